@@ -1,0 +1,197 @@
+"""Planner configuration: frozen dataclasses, validated on construction.
+
+Distances are in the scenario's length unit, times in seconds, speeds in length/s.
+The scenario file (swarm/scenario.py) is parsed into these; the planner takes nothing else.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from coordinator.errors import ConfigError
+
+FORMULATIONS = ("sdp", "socp")
+COVERAGE_METHODS = ("combinations", "sum_smallest")
+GAMMA_RULES = ("paper", "scale_free")
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """Agent-target visibility f_V^t (eq. 9) and agent-agent visibility f_V^a.
+
+    standoff       r: the desired agent-target distance.
+    tolerance_low  eps_l: an agent observes a target when r - eps_l <= d <= r + eps_u.
+    tolerance_high eps_u.
+    gamma          "paper" (sqrt(7/eps), the paper's rule), "scale_free" (sqrt(7)/eps), or a number.
+    agent_agent    f_V^a: a constant in [0, 1] (0: no agent-agent edges, 1: the paper's timing runs)
+                   or "potential" (a Gaussian like f_V^t with agent_standoff/agent_tolerance).
+    cutoff         True: f_V^t is 0 outside the band in the optimised model (eq. 9 as printed).
+                   False: Gaussian tails everywhere (agents that see nothing still feel a pull).
+                   The guarantees are always counted with the band.
+    """
+
+    standoff: float = 0.1
+    tolerance_low: float = 0.04
+    tolerance_high: float = 0.04
+    gamma: str | float = "paper"
+    agent_agent: str | float = 0.0
+    agent_standoff: float = 0.1
+    agent_tolerance: float = 0.04
+    cutoff: bool = True
+
+    def __post_init__(self) -> None:
+        _positive("sensing.standoff", self.standoff)
+        _positive("sensing.tolerance_low", self.tolerance_low)
+        _positive("sensing.tolerance_high", self.tolerance_high)
+        if isinstance(self.gamma, str):
+            if self.gamma not in GAMMA_RULES:
+                raise ConfigError(f"sensing.gamma: expected one of {GAMMA_RULES} or a positive number, got {self.gamma!r}")
+        else:
+            _positive("sensing.gamma", self.gamma)
+        if isinstance(self.agent_agent, str):
+            if self.agent_agent != "potential":
+                raise ConfigError(f"sensing.agent_agent: expected a number in [0, 1] or 'potential', got {self.agent_agent!r}")
+        elif not (0.0 <= float(self.agent_agent) <= 1.0):
+            raise ConfigError(f"sensing.agent_agent: expected a number in [0, 1] or 'potential', got {self.agent_agent!r}")
+        _positive("sensing.agent_standoff", self.agent_standoff)
+        _positive("sensing.agent_tolerance", self.agent_tolerance)
+
+    @property
+    def gamma_value(self) -> float:
+        """gamma as a number: the paper's rule uses eps = mean of the two tolerances."""
+        return resolve_gamma(self.gamma, 0.5 * (self.tolerance_low + self.tolerance_high))
+
+    @property
+    def agent_gamma_value(self) -> float:
+        return resolve_gamma(self.gamma, self.agent_tolerance)
+
+
+def resolve_gamma(gamma: str | float, eps: float) -> float:
+    if gamma == "paper":
+        return math.sqrt(7.0 / eps)
+    if gamma == "scale_free":
+        return math.sqrt(7.0) / eps
+    return float(gamma)
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Radio link quality f_N (eq. 10): 1 below q_min, exponential decay to q_max, 0 beyond."""
+
+    q_min: float
+    q_max: float
+
+    def __post_init__(self) -> None:
+        _positive("network.q_min", self.q_min)
+        if not self.q_max > self.q_min:
+            raise ConfigError(f"network.q_max: expected a number > q_min = {self.q_min}, got {self.q_max!r}")
+
+
+@dataclass(frozen=True)
+class CoverageConfig:
+    """k-coverage (section 6): target j must be observed by at least k[j] agents.
+
+    k       one int for every target, or a tuple with one per target.
+    method  "combinations" (eq. 16-17, exact, C(n, n-k+1) edges per target) or
+            "sum_smallest" (equivalent, O(n) per target: the n-k+1 smallest weights sum > 0).
+    """
+
+    k: int | tuple[int, ...] = 1
+    method: str = "combinations"
+
+    def __post_init__(self) -> None:
+        ks = (self.k,) if isinstance(self.k, int) else self.k
+        for v in ks:
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ConfigError(f"coverage.k: expected a positive integer (or one per target), got {self.k!r}")
+        if self.method not in COVERAGE_METHODS:
+            raise ConfigError(f"coverage.method: expected one of {COVERAGE_METHODS}, got {self.method!r}")
+
+    def k_per_target(self, m: int) -> tuple[int, ...]:
+        if isinstance(self.k, int):
+            return (self.k,) * m
+        if len(self.k) != m:
+            raise ConfigError(f"coverage.k: expected {m} values (one per target), got {len(self.k)}")
+        return tuple(self.k)
+
+
+@dataclass(frozen=True)
+class CollisionConfig:
+    """Agents keep at least d_min apart (section 7, linearised squared distance)."""
+
+    d_min: float
+
+    def __post_init__(self) -> None:
+        _positive("collision.d_min", self.d_min)
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """Which conic solver cvxpy calls, and its options (passed through)."""
+
+    name: str = "CLARABEL"
+    options: tuple[tuple[str, object], ...] = ()
+
+    def options_dict(self) -> dict[str, object]:
+        return dict(self.options)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Everything the per-step planner needs.
+
+    dim          2 or 3.
+    dt           step length in seconds; agent i may move at most speeds[i] * dt per step.
+    speeds       one speed (all agents) or one per agent, length/s.
+    formulation  "sdp" (eq. 14 / 17) or "socp" (eq. 20).
+    objective    a name in coordinator.objectives.OBJECTIVES.
+    margin       "> 0" is implemented as ">= margin" in the convex program.
+    max_backtracks  how many times a step whose exact check fails is re-solved with the
+                 step bound shrunk by `shrink`, before the planner holds position.
+    """
+
+    dim: int = 2
+    dt: float = 0.1
+    speeds: float | tuple[float, ...] = 0.1
+    formulation: str = "sdp"
+    objective: str = "max_lambda2_visibility"
+    sensing: SensingConfig = field(default_factory=SensingConfig)
+    network: NetworkConfig | None = None
+    coverage: CoverageConfig | None = None
+    collision: CollisionConfig | None = None
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    margin: float = 1e-4
+    max_backtracks: int = 3
+    shrink: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.dim not in (2, 3):
+            raise ConfigError(f"dim: expected 2 or 3, got {self.dim!r}")
+        _positive("dt", self.dt)
+        speeds = (self.speeds,) if isinstance(self.speeds, (int, float)) else self.speeds
+        for s in speeds:
+            _positive("agents.speed", s)
+        if self.formulation not in FORMULATIONS:
+            raise ConfigError(f"formulation: expected one of {FORMULATIONS}, got {self.formulation!r}")
+        _positive("margin", self.margin)
+        if not (isinstance(self.max_backtracks, int) and self.max_backtracks >= 0):
+            raise ConfigError(f"max_backtracks: expected an integer >= 0, got {self.max_backtracks!r}")
+        if not (0.0 < self.shrink < 1.0):
+            raise ConfigError(f"shrink: expected a number in (0, 1), got {self.shrink!r}")
+        from coordinator.objectives import OBJECTIVES  # registry; imported late to avoid a cycle
+
+        if self.objective not in OBJECTIVES:
+            raise ConfigError(f"objective: expected one of {sorted(OBJECTIVES)}, got {self.objective!r}")
+
+    def speeds_for(self, n: int) -> tuple[float, ...]:
+        if isinstance(self.speeds, (int, float)):
+            return (float(self.speeds),) * n
+        if len(self.speeds) != n:
+            raise ConfigError(f"agents.speed: expected 1 or {n} values (one per agent), got {len(self.speeds)}")
+        return tuple(float(s) for s in self.speeds)
+
+
+def _positive(name: str, value: object) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ConfigError(f"{name}: expected a positive finite number, got {value!r}")
