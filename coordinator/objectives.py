@@ -1,9 +1,12 @@
 """The objective registry: a name (as written in scenario files) -> how to build it.
 
-Each objective is a function of the formulation's context (coordinator.formulation.base.Context)
-returning a cvxpy objective. The functions use only what the context exposes, so adding one
-here is all it takes to make it selectable from a scenario file. No cvxpy import at module
-level: the context carries cvxpy objects.
+Every formulation exposes an epigraph variable t bounded by a coverage metric (see
+coordinator.formulation.problem): lambda2 of the linearised visibility graph, the per-target
+lambda2 or weight, ... `metric` says which one t stands for under this objective. `build`
+returns the convex expression to MINIMISE, given the formulation's context (cvxpy objects:
+ctx.cp, ctx.dx (n, d) the step, ctx.t). While a guarantee is still being acquired the planner
+maximises t instead (see Planner), so every objective first reaches coverage, then optimises.
+Registering one here is all it takes to make it selectable from a scenario file.
 """
 
 from __future__ import annotations
@@ -15,30 +18,30 @@ from typing import Any, Callable
 @dataclass(frozen=True)
 class Objective:
     name: str
-    needs: str  # "visibility" (t <= lambda2(L_V)), "coverage" (t <= per-target coverage), "none"
+    metric: str  # "visibility" or "coverage": what the epigraph variable t is bounded by
     build: Callable[[Any], Any]
     doc: str
 
 
-def _max_t(ctx: Any) -> Any:
-    return ctx.cp.Maximize(ctx.t)
+def _neg_t(ctx: Any) -> Any:
+    return -ctx.t
 
 
-def _min_motion(ctx: Any) -> Any:
-    return ctx.cp.Minimize(ctx.cp.sum(ctx.cp.norm(ctx.dx, 2, axis=1)))
+def _motion(ctx: Any) -> Any:
+    return ctx.cp.sum(ctx.cp.norm(ctx.dx, 2, axis=1))
 
 
 OBJECTIVES: dict[str, Objective] = {
     o.name: o
     for o in (
-        Objective("max_lambda2_visibility", "visibility", _max_t,
+        Objective("max_lambda2_visibility", "visibility", _neg_t,
                   "maximise lambda2 of the linearised visibility graph (the paper's Psi = -lambda2(L_V)); "
-                  "SOCP: the smallest bi-nodal weight; k-coverage: the smallest per-target lambda2"),
-        Objective("max_min_coverage", "coverage", _max_t,
-                  "maximise the smallest per-target coverage: bi-nodal weight (SOCP), lambda2 of the "
-                  "target's combination graph (k-coverage, combinations) or smallest combination weight "
-                  "(sum_smallest); with k = 1 under the SDP, the smallest per-target total weight"),
-        Objective("min_motion", "none", _min_motion,
+                  "SOCP: the smallest bi-nodal weight (eq. 20); k-coverage: the smallest per-target lambda2"),
+        Objective("max_min_coverage", "coverage", _neg_t,
+                  "maximise the smallest per-target coverage: the bi-nodal weight mean_i f_V^t (SDP, SOCP), "
+                  "lambda2 of the target's combination graph (k-coverage, combinations) or its smallest "
+                  "combination weight (sum_smallest)"),
+        Objective("min_motion", "visibility", _motion,
                   "least total motion sum_i ||dx_i|| subject to the guarantees"),
     )
 }

@@ -1,0 +1,155 @@
+"""Weighted Laplacians (eq. 3, 12, 13), lambda2, the k-coverage graphs (section 6) and the
+exact checks the planner verifies every step with. Pure numpy.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from coordinator.config import PlannerConfig
+from coordinator.weights import agent_weights, network_weights, observed, pair_offsets, target_weights
+
+# Above this many combinations per target the exact k-coverage graph is not materialised.
+MAX_COMBINATIONS = 2000
+
+
+def laplacian(w: np.ndarray) -> np.ndarray:
+    """L = diag(W 1) - W for a symmetric weight matrix W with zero diagonal (eq. 3)."""
+    w = np.asarray(w, dtype=float)
+    return np.diag(w.sum(axis=1)) - w
+
+
+def lambda2(lap: np.ndarray) -> float:
+    """Second-smallest eigenvalue of a symmetric matrix (algebraic connectivity)."""
+    if lap.shape[0] < 2:
+        return 0.0
+    return float(np.linalg.eigvalsh(0.5 * (lap + lap.T))[1])
+
+
+def visibility_weight_matrix(w_at: np.ndarray, w_aa: np.ndarray) -> np.ndarray:
+    """The (n+m, n+m) weight matrix of G_V: agents first, then targets (eq. 12)."""
+    n, m = w_at.shape
+    w = np.zeros((n + m, n + m))
+    w[:n, :n] = w_aa
+    w[:n, n:] = w_at
+    w[n:, :n] = w_at.T
+    return w
+
+
+def visibility_laplacian(w_at: np.ndarray, w_aa: np.ndarray) -> np.ndarray:
+    return laplacian(visibility_weight_matrix(w_at, w_aa))
+
+
+def combination_matrix(n: int, k: int) -> np.ndarray:
+    """(q, n) averaging matrix over the q = C(n, n-k+1) agent combinations of section 6.
+
+    Row c holds 1/(n-k+1) at the members of combination c: its weight is the mean of their
+    f_V^t (the combination weight f_{V_j}^{A_i}).
+    """
+    if not 1 <= k <= n:
+        raise ValueError(f"k: expected 1 <= k <= n = {n}, got {k}")
+    size = n - k + 1
+    q = math.comb(n, size)
+    if q > MAX_COMBINATIONS:
+        raise ValueError(f"k-coverage: C({n}, {size}) = {q} combinations exceed {MAX_COMBINATIONS}; "
+                         "use coverage.method = 'sum_smallest'")
+    mat = np.zeros((q, n))
+    for row, combo in enumerate(itertools.combinations(range(n), size)):
+        mat[row, list(combo)] = 1.0 / size
+    return mat
+
+
+def star_laplacian(leaf_weights: np.ndarray) -> np.ndarray:
+    """Laplacian of a star: leaves 0..q-1 joined to one centre (the target) at index q."""
+    q = leaf_weights.shape[0]
+    w = np.zeros((q + 1, q + 1))
+    w[:q, q] = leaf_weights
+    w[q, :q] = leaf_weights
+    return laplacian(w)
+
+
+def star_lambda2(leaf_weights: np.ndarray) -> float:
+    return lambda2(star_laplacian(leaf_weights))
+
+
+def kcoverage_lambda2(w_col: np.ndarray, k: int) -> float | None:
+    """lambda2 of target j's combination graph G_{V_j} given f_V^t(., o_j) (n,), or None if
+    the graph is too large to materialise."""
+    n = w_col.shape[0]
+    if math.comb(n, n - k + 1) > MAX_COMBINATIONS:
+        return None
+    return star_lambda2(combination_matrix(n, k) @ w_col)
+
+
+def smallest_combination_weight(w_col: np.ndarray, k: int) -> float:
+    """min over combinations of the mean weight = mean of the n-k+1 smallest weights."""
+    size = w_col.shape[0] - k + 1
+    return float(np.sort(w_col)[:size].mean())
+
+
+def min_distance(agents: np.ndarray) -> float | None:
+    """Smallest distance between two agents (None for a single agent)."""
+    n = agents.shape[0]
+    if n < 2:
+        return None
+    _, dist = pair_offsets(agents, agents)
+    return float(dist[np.triu_indices(n, 1)].min())
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """The exact state of the guarantees at one configuration (band weights, no linearisation)."""
+
+    lambda2_visibility: float
+    lambda2_network: float | None
+    lambda2_targets: tuple[float, ...]
+    observers: tuple[int, ...]
+    min_distance: float | None
+    coverage: bool
+    connectivity: bool | None
+    separation: bool | None
+
+    def guarantees(self) -> dict[str, bool]:
+        out = {"coverage": self.coverage}
+        if self.connectivity is not None:
+            out["connectivity"] = self.connectivity
+        if self.separation is not None:
+            out["separation"] = self.separation
+        return out
+
+
+def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: float = 1e-9) -> Assessment:
+    """Evaluate every guarantee exactly at (agents, targets) with the band weights.
+
+    coverage: SDP without k-coverage -> lambda2(L_V) > tol (eq. 4); with k-coverage -> every
+    target j has >= k_j observers (Theorem 1); SOCP -> every target has an observer (eq. 19).
+    """
+    m = targets.shape[0]
+    w_at = target_weights(agents, targets, config.sensing, cutoff=True).f
+    w_aa = agent_weights(agents, config.sensing, cutoff=True).f
+    lam_v = lambda2(visibility_laplacian(w_at, w_aa))
+    obs = observed(agents, targets, config.sensing).sum(axis=0)
+    ks = config.coverage.k_per_target(m) if config.coverage else (1,) * m
+    lam_t = tuple(_target_lambda2(w_at[:, j], ks[j]) for j in range(m))
+    if config.coverage is not None:
+        coverage = bool(np.all(obs >= np.array(ks)))
+    elif config.formulation == "socp":
+        coverage = bool(np.all(obs >= 1))
+    else:
+        coverage = lam_v > tol
+    lam_n = conn = None
+    if config.network is not None:
+        lam_n = lambda2(laplacian(network_weights(agents, config.network).f))
+        conn = lam_n > tol
+    dmin = min_distance(agents)
+    sep = None if config.collision is None else (dmin is None or dmin >= config.collision.d_min * (1 - 1e-9))
+    return Assessment(lam_v, lam_n, lam_t, tuple(int(o) for o in obs), dmin, coverage, conn, sep)
+
+
+def _target_lambda2(w_col: np.ndarray, k: int) -> float:
+    lam = kcoverage_lambda2(w_col, k)
+    return smallest_combination_weight(w_col, k) if lam is None else lam

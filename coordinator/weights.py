@@ -1,0 +1,112 @@
+"""Edge weights of the paper's graphs and their gradients, vectorised over all pairs.
+
+- f_V^t (eq. 9): agent-target visibility, a Gaussian well around the standoff r, zero outside
+  the band r - eps_l <= d <= r + eps_u when `cutoff` is on.
+- f_V^a: agent-agent visibility, a constant or a Gaussian potential like f_V^t.
+- f_N (eq. 10): radio link quality, 1 below q_min, exponential decay to q_max, 0 beyond.
+
+Gradients are taken with respect to the FIRST endpoint (agent i); eq. 11 and its f_N analogue:
+grad_i f(||x_i - y||) = tau * (x_i - y) with tau = f'(d) / d. Where d = 0 the direction is
+undefined and the gradient is 0. Arrays: agents (n, d), targets (m, d); weights (n, m) or
+(n, n); gradients (n, m, d) or (n, n, d). Pure numpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coordinator.config import NetworkConfig, SensingConfig
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Edge weights f (..., k) and their gradients g (..., k, d) w.r.t. the first endpoint."""
+
+    f: np.ndarray
+    g: np.ndarray
+
+
+def pair_offsets(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets a_i - b_j (na, nb, d) and their lengths (na, nb)."""
+    diff = a[:, None, :] - b[None, :, :]
+    return diff, np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+
+
+def in_band(dist: np.ndarray, r: float, eps_l: float, eps_u: float) -> np.ndarray:
+    """True where r - eps_l <= d <= r + eps_u (eq. 8): the track is active."""
+    return (dist >= r - eps_l) & (dist <= r + eps_u)
+
+
+def gaussian_weights(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float,
+                     band: np.ndarray | None) -> Weights:
+    """exp(-gamma^2 (d - r)^2 / 2), zeroed outside `band` (None: the tails are kept)."""
+    f = np.exp(-0.5 * gamma**2 * (dist - r) ** 2)
+    if band is not None:
+        f = np.where(band, f, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(dist > 0.0, -(gamma**2) * (dist - r) / dist * f, 0.0)
+    return Weights(f=f, g=tau[..., None] * diff)
+
+
+def target_weights(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig,
+                   cutoff: bool | None = None) -> Weights:
+    """f_V^t(x_i, o_j) (n, m) and grad_{x_i} (n, m, d) (eq. 9, 11)."""
+    cut = sensing.cutoff if cutoff is None else cutoff
+    diff, dist = pair_offsets(agents, targets)
+    band = in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high) if cut else None
+    return gaussian_weights(diff, dist, sensing.standoff, sensing.gamma_value, band)
+
+
+def observed(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig) -> np.ndarray:
+    """(n, m) bool: agent i observes target j (inside the band of eq. 8)."""
+    _, dist = pair_offsets(agents, targets)
+    return in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high)
+
+
+def agent_weights(agents: np.ndarray, sensing: SensingConfig, cutoff: bool | None = None) -> Weights:
+    """f_V^a between agents (n, n), zero diagonal, and grad w.r.t. the row agent (n, n, d)."""
+    n, d = agents.shape
+    if not isinstance(sensing.agent_agent, str):
+        f = np.full((n, n), float(sensing.agent_agent))
+        np.fill_diagonal(f, 0.0)
+        return Weights(f=f, g=np.zeros((n, n, d)))
+    cut = sensing.cutoff if cutoff is None else cutoff
+    diff, dist = pair_offsets(agents, agents)
+    r, eps = sensing.agent_standoff, sensing.agent_tolerance
+    band = in_band(dist, r, eps, eps) if cut else None
+    w = gaussian_weights(diff, dist, r, sensing.agent_gamma_value, band)
+    eye = np.eye(n, dtype=bool)
+    return Weights(f=np.where(eye, 0.0, w.f), g=np.where(eye[..., None], 0.0, w.g))
+
+
+def network_weights(agents: np.ndarray, network: NetworkConfig) -> Weights:
+    """f_N (eq. 10) between agents (n, n), zero diagonal, and grad w.r.t. the row agent.
+
+    The gradient is tau_N (x_i - x_j) on (q_min, q_max] and 0 elsewhere (f_N is flat below
+    q_min and beyond q_max; the jump at q_max has no derivative).
+    """
+    n = agents.shape[0]
+    diff, dist = pair_offsets(agents, agents)
+    span = network.q_max - network.q_min
+    decay = (dist > network.q_min) & (dist <= network.q_max)
+    f = np.where(dist <= network.q_min, 1.0, np.where(decay, np.exp(-5.0 * (dist - network.q_min) / span), 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(decay, -5.0 * f / (span * dist), 0.0)
+    eye = np.eye(n, dtype=bool)
+    f = np.where(eye, 0.0, f)
+    g = np.where(eye[..., None], 0.0, tau[..., None] * diff)
+    return Weights(f=f, g=g)
+
+
+def linearised(w: Weights, dx_first: np.ndarray, dx_second: np.ndarray | None = None) -> np.ndarray:
+    """The first-order prediction f + g . (dx_i - dx_j) of every weight after a move.
+
+    dx_first (na, d) moves the first endpoints; dx_second (nb, d) the second ones (None: fixed,
+    as targets are). For agent-agent weights g_ji = -g_ij, so the change is g_ij . (dx_i - dx_j).
+    """
+    change = np.einsum("ijk,ik->ij", w.g, dx_first)
+    if dx_second is not None:
+        change -= np.einsum("ijk,jk->ij", w.g, dx_second)
+    return w.f + change
