@@ -1,0 +1,446 @@
+"""Scenario files (TOML) -> frozen, validated dataclasses.
+
+A scenario describes one run: the team, the targets and how they move, the sensing and
+radio models, the guarantees asked for, and the solver. Units: lengths in the scenario's
+length unit, times in seconds, speeds in length/s. Unknown keys are errors. Every error is
+a one-line ScenarioError naming the file, the dotted field and what was expected.
+
+Pure leaf: imports only the standard library, numpy and swarm.errors.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from swarm.errors import (MISSING, Fields, ScenarioError, check_choice, check_integer, check_number,
+                          check_points, check_vector, toml_error)
+
+DIMS = (2, 3)
+FORMULATIONS = ("sdp", "socp")
+OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion")
+COVERAGE_METHODS = ("combinations", "sum_smallest")
+GAMMA_RULES = ("paper", "scale_free")
+MOTION_PARAMS: dict[str, tuple[str, ...]] = {  # motion model -> its own keys in [[targets]]
+    "static": (),
+    "constant_velocity": ("velocity",),
+    "waypoints": ("waypoints", "speed", "loop"),
+    "diverging": ("velocity", "speed"),
+    "evasive": ("speed", "flee_radius"),
+    "random_walk": ("sigma",),
+}
+MOTIONS = tuple(MOTION_PARAMS)
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+_TOP_KEYS = ("name", "description", "dim", "dt", "steps", "seed", "formulation", "objective",
+             "margin", "max_backtracks", "sensing", "network", "coverage", "collision", "agents",
+             "targets", "solver")
+_SENSING_KEYS = ("standoff", "tolerance", "tolerance_low", "tolerance_high", "gamma",
+                 "agent_agent", "agent_standoff", "agent_tolerance", "cutoff")
+Point = tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SensingSpec:
+    """f_V^t (eq. 9): observed when standoff - tolerance_low <= d <= standoff + tolerance_high.
+
+    gamma is "paper" (sqrt(7/eps)), "scale_free" (sqrt(7)/eps) or a number; agent_agent is
+    f_V^a, a constant in [0, 1] or "potential" (a Gaussian with agent_standoff and
+    agent_tolerance, which default to standoff and the mean tolerance); cutoff: f_V^t is 0
+    outside the band in the optimised model.
+    """
+
+    standoff: float
+    tolerance_low: float
+    tolerance_high: float
+    gamma: str | float
+    agent_agent: str | float
+    agent_standoff: float
+    agent_tolerance: float
+    cutoff: bool
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    """f_N (eq. 10): link quality 1 below q_min, decaying to 0 at q_max (lengths)."""
+
+    q_min: float
+    q_max: float
+
+
+@dataclass(frozen=True)
+class CoverageSpec:
+    """k-coverage (section 6): k[j] observers for target j (already one per target)."""
+
+    k: tuple[int, ...]
+    method: str
+
+
+@dataclass(frozen=True)
+class CollisionSpec:
+    """Agents keep at least d_min (length) apart."""
+
+    d_min: float
+
+
+@dataclass(frozen=True)
+class RandomStart:
+    """Random agent starts: count points drawn from N(center, sigma^2 I) with the scenario seed."""
+
+    count: int
+    center: Point
+    sigma: float
+
+    def draw(self, seed: int) -> tuple[Point, ...]:
+        """The starts for `seed`: numpy.random.default_rng(seed), standard normals, row-major."""
+        rng = np.random.default_rng(seed)
+        pts = np.asarray(self.center) + self.sigma * rng.standard_normal((self.count, len(self.center)))
+        return tuple(tuple(float(x) for x in row) for row in pts)
+
+
+@dataclass(frozen=True)
+class AgentsSpec:
+    """The team: one speed (length/s) and one initial position per agent."""
+
+    speeds: tuple[float, ...]
+    initial_positions: tuple[Point, ...]
+    random: RandomStart | None = None
+
+    def redrawn(self, seed: int) -> AgentsSpec:
+        """The same team with random starts re-drawn for `seed` (given positions are kept)."""
+        if self.random is None:
+            return self
+        return replace(self, initial_positions=self.random.draw(seed))
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """One target: initial position, motion model name and that model's parameters.
+
+    velocity (length/s): constant_velocity and diverging (for diverging given `speed`, the
+    resolved velocity pointing away from the targets' initial centroid); speed (length/s):
+    waypoints, evasive, diverging; waypoints and loop: waypoints; flee_radius (length, inf =
+    always flee): evasive; sigma (length/sqrt(s)): random_walk; bounds ((lo...), (hi...)):
+    any model, the target reflects at the box.
+    """
+
+    position: Point
+    motion: str = "static"
+    velocity: Point | None = None
+    speed: float | None = None
+    waypoints: tuple[Point, ...] | None = None
+    loop: bool = False
+    flee_radius: float = math.inf
+    sigma: float | None = None
+    bounds: tuple[Point, Point] | None = None
+
+
+@dataclass(frozen=True)
+class SolverSpec:
+    """The conic solver cvxpy calls, and its options passed through as (key, value) pairs."""
+
+    name: str = "CLARABEL"
+    options: tuple[tuple[str, object], ...] = ()
+
+    def options_dict(self) -> dict[str, object]:
+        return dict(self.options)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One validated scenario. `text` is the raw TOML (for logs); it is not compared."""
+
+    name: str
+    description: str
+    dim: int
+    dt: float
+    steps: int
+    seed: int
+    formulation: str
+    objective: str
+    margin: float
+    max_backtracks: int
+    sensing: SensingSpec
+    network: NetworkSpec | None
+    coverage: CoverageSpec | None
+    collision: CollisionSpec | None
+    agents: AgentsSpec
+    targets: tuple[TargetSpec, ...]
+    solver: SolverSpec
+    source: str = "<string>"
+    text: str = field(default="", repr=False, compare=False)
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.agents.initial_positions)
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.targets)
+
+    def initial_agent_positions(self) -> np.ndarray:
+        """(n, dim) float array, a fresh copy."""
+        return np.array(self.agents.initial_positions, dtype=float).reshape(self.n_agents, self.dim)
+
+    def initial_target_positions(self) -> np.ndarray:
+        """(m, dim) float array, a fresh copy."""
+        return np.array([t.position for t in self.targets], dtype=float).reshape(self.n_targets, self.dim)
+
+    def agent_speeds(self) -> np.ndarray:
+        """(n,) float array of speeds, length/s."""
+        return np.array(self.agents.speeds, dtype=float)
+
+    def with_overrides(self, steps: int | None = None, seed: int | None = None) -> Scenario:
+        """A copy with steps and/or seed replaced; a new seed re-draws random agent starts."""
+        changes: dict[str, object] = {}
+        if steps is not None:
+            changes["steps"] = check_integer(self.source, "steps (override)", steps, 1)
+        if seed is not None:
+            changes["seed"] = check_integer(self.source, "seed (override)", seed, 0)
+            changes["agents"] = self.agents.redrawn(changes["seed"])
+        return replace(self, **changes)
+
+
+# ----------------------------------------------------------------------------- public API
+
+
+def shipped_scenarios() -> tuple[str, ...]:
+    """Names (without .toml) of the scenarios shipped in swarm/scenarios/."""
+    return tuple(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
+
+
+def find_scenario(name_or_path: str | Path) -> Path:
+    """An existing file path as is, else the shipped scenario of that name (.toml optional)."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    stem = path.name[:-5] if path.name.endswith(".toml") else path.name
+    shipped = SCENARIO_DIR / f"{stem}.toml"
+    if path.parent == Path(".") and shipped.is_file():
+        return shipped
+    names = ", ".join(shipped_scenarios()) or "none are shipped"
+    raise ScenarioError(str(name_or_path), "scenario",
+                        f"an existing file or a shipped scenario name ({names})", str(name_or_path))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file (a path, or a shipped name: see find_scenario)."""
+    found = find_scenario(path)
+    try:
+        text = found.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(str(found), "file", "UTF-8 text", exc.reason) from None
+    except OSError as exc:
+        raise ScenarioError(str(found), "file", "a readable file", exc.strerror) from None
+    return parse_scenario(text, str(found))
+
+
+def parse_scenario(text: str, source: str = "<string>") -> Scenario:
+    """Parse and validate scenario TOML text; `source` names the file in errors."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise toml_error(source, text, exc) from None
+    return _build(Fields(source, "", data), text)
+
+
+# ----------------------------------------------------------------------------- sections
+
+
+def _build(top: Fields, text: str) -> Scenario:
+    top.only(_TOP_KEYS)
+    name, description = top.string("name"), top.string("description", "", nonempty=False)
+    dim, dt, steps = top.choice("dim", DIMS), top.num("dt", positive=True), top.integer("steps", 1)
+    seed = top.integer("seed", 0, default=0)
+    formulation = top.choice("formulation", FORMULATIONS, "sdp")
+    objective = top.choice("objective", OBJECTIVES, "max_lambda2_visibility")
+    margin, max_backtracks = top.num("margin", 1e-4, positive=True), top.integer("max_backtracks", 0, 3)
+    sensing = _sensing(top.table("sensing", _SENSING_KEYS, required=True))
+    network = _network(top.table("network", ("q_min", "q_max")))
+    collision = _collision(top.table("collision", ("d_min",)))
+    agents = _agents(top.table("agents", ("speed", "positions", "random"), required=True), dim, seed)
+    targets = _targets(top, dim)
+    coverage = _coverage(top.table("coverage", ("k", "method")), len(agents.speeds), len(targets))
+    return Scenario(name=name, description=description, dim=dim, dt=dt, steps=steps, seed=seed,
+                    formulation=formulation, objective=objective, margin=margin,
+                    max_backtracks=max_backtracks, sensing=sensing, network=network, coverage=coverage,
+                    collision=collision, agents=agents, targets=targets,
+                    solver=_solver(top.table("solver", ("name", "options"))), source=top.src, text=text)
+
+
+def _sensing(t: Fields) -> SensingSpec:
+    standoff = t.num("standoff", positive=True)
+    split = "tolerance_low" in t or "tolerance_high" in t
+    if "tolerance" in t and split:
+        want = "either tolerance or tolerance_low + tolerance_high, not both"
+        raise ScenarioError(t.src, t.fld("tolerance"), want, t.data["tolerance"])
+    if split:
+        low, high = t.num("tolerance_low", positive=True), t.num("tolerance_high", positive=True)
+    elif "tolerance" in t:
+        low = high = t.num("tolerance", positive=True)
+    else:
+        raise ScenarioError(t.src, t.fld("tolerance"),
+                            "a finite number > 0 (or tolerance_low + tolerance_high)", MISSING)
+    gamma = t.data.get("gamma", "paper")
+    if isinstance(gamma, (str, bool)):
+        gamma = check_choice(t.src, t.fld("gamma"), gamma, GAMMA_RULES)
+    else:
+        gamma = t.num("gamma", positive=True)
+    agent_agent = t.data.get("agent_agent", 0.0)
+    if isinstance(agent_agent, str):
+        agent_agent = check_choice(t.src, t.fld("agent_agent"), agent_agent, ("potential",))
+    else:
+        agent_agent = t.num("agent_agent", 0.0, lo=0.0, hi=1.0)
+    return SensingSpec(standoff=standoff, tolerance_low=low, tolerance_high=high, gamma=gamma,
+                       agent_agent=agent_agent,
+                       agent_standoff=t.num("agent_standoff", standoff, positive=True),
+                       agent_tolerance=t.num("agent_tolerance", 0.5 * (low + high), positive=True),
+                       cutoff=t.boolean("cutoff", True))
+
+
+def _network(t: Fields | None) -> NetworkSpec | None:
+    if t is None:
+        return None
+    q_min, q_max = t.num("q_min", positive=True), t.num("q_max", positive=True)
+    if not q_max > q_min:
+        raise ScenarioError(t.src, t.fld("q_max"), f"a number > network.q_min = {q_min}", t.data["q_max"])
+    return NetworkSpec(q_min, q_max)
+
+
+def _coverage(t: Fields | None, n: int, m: int) -> CoverageSpec | None:
+    if t is None:
+        return None
+    k = t.data.get("k", 1)
+    if isinstance(k, list):
+        if len(k) != m:
+            want = f"an integer >= 1 or a list of {m} integers (one per target)"
+            raise ScenarioError(t.src, t.fld("k"), want, k)
+        fields = [(f"{t.fld('k')}[{j}]", v) for j, v in enumerate(k)]
+    else:
+        fields = [(t.fld("k"), k)] * m
+    ks = tuple(check_integer(t.src, f, v, 1) for f, v in fields)
+    for f, v in fields:
+        if v > n:
+            raise ScenarioError(t.src, f, f"an integer <= the number of agents ({n})", v)
+    return CoverageSpec(k=ks, method=t.choice("method", COVERAGE_METHODS, "combinations"))
+
+
+def _collision(t: Fields | None) -> CollisionSpec | None:
+    return None if t is None else CollisionSpec(t.num("d_min", positive=True))
+
+
+def _agents(t: Fields, dim: int, seed: int) -> AgentsSpec:
+    if ("positions" in t) == ("random" in t):
+        raise ScenarioError(t.src, t.fld("positions"), "exactly one of agents.positions or agents.random",
+                            ["positions", "random"] if "random" in t else MISSING)
+    random = None
+    if "positions" in t:
+        positions = check_points(t.src, t.fld("positions"), t.data["positions"], dim)
+    else:
+        r = t.table("random", ("count", "center", "sigma"), required=True)
+        random = RandomStart(count=r.integer("count", 1), center=r.vec("center", dim),
+                             sigma=r.num("sigma", positive=True))
+        positions = random.draw(seed)
+    return AgentsSpec(speeds=_per_agent_speeds(t, len(positions)), initial_positions=positions,
+                      random=random)
+
+
+def _per_agent_speeds(t: Fields, n: int) -> tuple[float, ...]:
+    speed = t.data.get("speed", MISSING)
+    if not isinstance(speed, list):
+        return (t.num("speed", positive=True),) * n
+    if len(speed) != n:
+        raise ScenarioError(t.src, t.fld("speed"), f"a number > 0 or a list of {n} (one per agent)", speed)
+    return tuple(check_number(t.src, f"agents.speed[{i}]", s, positive=True) for i, s in enumerate(speed))
+
+
+def _targets(top: Fields, dim: int) -> tuple[TargetSpec, ...]:
+    raw = top.data.get("targets", MISSING)
+    if not isinstance(raw, list) or not raw or not all(isinstance(d, dict) for d in raw):
+        raise ScenarioError(top.src, "targets", "one or more [[targets]] tables", raw)
+    specs = [_target(Fields(top.src, f"targets[{j}]", d), dim) for j, d in enumerate(raw)]
+    centroid = np.mean([s.position for s in specs], axis=0)
+    return tuple(_resolve_diverging(top.src, j, s, centroid) for j, s in enumerate(specs))
+
+
+def _target(t: Fields, dim: int) -> TargetSpec:
+    motion = t.choice("motion", MOTIONS, "static")
+    t.only(("position", "motion", "bounds") + MOTION_PARAMS[motion])
+    position, bounds = t.vec("position", dim), _bounds(t, dim)
+    kw: dict[str, object] = {}
+    if motion == "constant_velocity":
+        kw["velocity"] = t.vec("velocity", dim)
+    elif motion == "diverging":
+        if ("velocity" in t) == ("speed" in t):
+            raise ScenarioError(t.src, t.fld("velocity"), "exactly one of velocity or speed (diverging)",
+                                t.data.get("velocity", MISSING))
+        if "velocity" in t:
+            kw["velocity"] = t.vec("velocity", dim)
+        else:
+            kw["speed"] = t.num("speed", positive=True)
+    elif motion in ("waypoints", "evasive"):
+        kw["speed"] = t.num("speed", positive=True)
+    if motion == "waypoints":
+        kw["waypoints"] = check_points(t.src, t.fld("waypoints"), t.data.get("waypoints", MISSING), dim)
+        kw["loop"] = t.boolean("loop", False)
+    if motion == "evasive" and "flee_radius" in t:
+        kw["flee_radius"] = t.num("flee_radius", positive=True)
+    if motion == "random_walk":
+        kw["sigma"] = t.num("sigma", positive=True)
+    if bounds is not None:
+        _inside(t, "position", position, bounds)
+        for i, w in enumerate(kw.get("waypoints", ())):
+            _inside(t, f"waypoints[{i}]", w, bounds)
+    return TargetSpec(position=position, motion=motion, bounds=bounds, **kw)
+
+
+def _inside(t: Fields, key: str, p: Point, bounds: tuple[Point, Point]) -> None:
+    if any(not lo <= x <= hi for x, lo, hi in zip(p, *bounds)):
+        raise ScenarioError(t.src, t.fld(key), f"a point inside {t.fld('bounds')}", list(p))
+
+
+def _bounds(t: Fields, dim: int) -> tuple[Point, Point] | None:
+    if "bounds" not in t:
+        return None
+    v = t.data["bounds"]
+    if not isinstance(v, list) or len(v) != 2:
+        raise ScenarioError(t.src, t.fld("bounds"), f"[[lo...], [hi...]] (two lists of {dim} numbers)", v)
+    lo, hi = (check_vector(t.src, f"{t.fld('bounds')}[{i}]", p, dim) for i, p in enumerate(v))
+    if any(a >= b for a, b in zip(lo, hi)):
+        raise ScenarioError(t.src, t.fld("bounds"), "lo < hi in every coordinate", v)
+    return lo, hi
+
+
+def _resolve_diverging(src: str, j: int, spec: TargetSpec, centroid: np.ndarray) -> TargetSpec:
+    """A diverging target given only a speed moves away from the targets' initial centroid."""
+    if spec.motion != "diverging" or spec.velocity is not None:
+        return spec
+    away = np.asarray(spec.position) - centroid
+    norm = float(np.linalg.norm(away))
+    if norm <= 1e-12 * max(1.0, float(np.abs(centroid).max())):
+        want = "a diverging target away from the targets' centroid (else give velocity)"
+        raise ScenarioError(src, f"targets[{j}].speed", want, spec.speed)
+    return replace(spec, velocity=tuple(float(x) for x in away * (spec.speed / norm)))
+
+
+def _solver(t: Fields | None) -> SolverSpec:
+    if t is None:
+        return SolverSpec()
+    opts = t.data.get("options", {})
+    if not isinstance(opts, dict):
+        raise ScenarioError(t.src, t.fld("options"), "a table of solver options", opts)
+    options = tuple((k, _option(t.src, f"solver.options.{k}", v)) for k, v in opts.items())
+    return SolverSpec(name=t.string("name", "CLARABEL"), options=options)
+
+
+def _option(src: str, fld: str, v: object) -> object:
+    """A solver option: a string, bool, finite number, or a list of those (as a tuple)."""
+    if isinstance(v, list):
+        return tuple(_option(src, f"{fld}[{i}]", x) for i, x in enumerate(v))
+    if isinstance(v, (str, bool, int)) or (isinstance(v, float) and math.isfinite(v)):
+        return v
+    raise ScenarioError(src, fld, "a string, boolean, finite number or list of those", v)
