@@ -29,6 +29,9 @@ class SensingConfig:
     cutoff         True: f_V^t is 0 outside the band in the optimised model (eq. 9 as printed).
                    False: Gaussian tails everywhere (agents that see nothing still feel a pull).
                    The guarantees are always counted with the band.
+    acquire_tails  while coverage does not hold yet, the Gaussian outside the band is kept at
+                   this fraction (0: none): agents that see nothing feel a weak pull toward the
+                   targets without the tails outweighing real, in-band tracks.
     """
 
     standoff: float = 0.1
@@ -39,9 +42,12 @@ class SensingConfig:
     agent_standoff: float = 0.1
     agent_tolerance: float = 0.04
     cutoff: bool = True
+    acquire_tails: float = 0.1
 
     def __post_init__(self) -> None:
         _positive("sensing.standoff", self.standoff)
+        if isinstance(self.acquire_tails, bool) or not (0.0 <= float(self.acquire_tails) <= 1.0):
+            raise ConfigError(f"sensing.acquire_tails: expected a number in [0, 1], got {self.acquire_tails!r}")
         _positive("sensing.tolerance_low", self.tolerance_low)
         _positive("sensing.tolerance_high", self.tolerance_high)
         if isinstance(self.gamma, str):

@@ -129,8 +129,8 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     target j has >= k_j observers (Theorem 1); SOCP -> every target has an observer (eq. 19).
     """
     m = targets.shape[0]
-    w_at = target_weights(agents, targets, config.sensing, cutoff=True).f
-    w_aa = agent_weights(agents, config.sensing, cutoff=True).f
+    w_at = target_weights(agents, targets, config.sensing, outside=0.0).f
+    w_aa = agent_weights(agents, config.sensing, outside=0.0).f
     lam_v = lambda2(visibility_laplacian(w_at, w_aa))
     obs = observed(agents, targets, config.sensing).sum(axis=0)
     ks = config.coverage.k_per_target(m) if config.coverage else (1,) * m

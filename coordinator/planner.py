@@ -133,10 +133,11 @@ class Planner:
         return x, o
 
     def _model(self, x: np.ndarray, o: np.ndarray, tracking: bool) -> _Model:
-        cut = self.config.sensing.cutoff and tracking
+        sensing = self.config.sensing
+        outside = None if tracking else max(sensing.acquire_tails, 0.0 if sensing.cutoff else 1.0)
         net = network_weights(x, self.config.network) if self.config.network else None
-        return _Model(at=target_weights(x, o, self.config.sensing, cutoff=cut),
-                      aa=agent_weights(x, self.config.sensing, cutoff=cut), net=net)
+        return _Model(at=target_weights(x, o, sensing, outside=outside),
+                      aa=agent_weights(x, sensing, outside=outside), net=net)
 
     def _values(self, x: np.ndarray, model: _Model, now: graph.Assessment, rho: np.ndarray) -> dict:
         c, d = self.config, x.shape[1]

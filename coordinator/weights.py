@@ -40,23 +40,27 @@ def in_band(dist: np.ndarray, r: float, eps_l: float, eps_u: float) -> np.ndarra
 
 
 def gaussian_weights(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float,
-                     band: np.ndarray | None) -> Weights:
-    """exp(-gamma^2 (d - r)^2 / 2), zeroed outside `band` (None: the tails are kept)."""
+                     band: np.ndarray | None, outside: float = 0.0) -> Weights:
+    """exp(-gamma^2 (d - r)^2 / 2), scaled by `outside` where not in `band` (None: no band)."""
     f = np.exp(-0.5 * gamma**2 * (dist - r) ** 2)
     if band is not None:
-        f = np.where(band, f, 0.0)
+        f = np.where(band, f, outside * f)
     with np.errstate(divide="ignore", invalid="ignore"):
         tau = np.where(dist > 0.0, -(gamma**2) * (dist - r) / dist * f, 0.0)
     return Weights(f=f, g=tau[..., None] * diff)
 
 
 def target_weights(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig,
-                   cutoff: bool | None = None) -> Weights:
-    """f_V^t(x_i, o_j) (n, m) and grad_{x_i} (n, m, d) (eq. 9, 11)."""
-    cut = sensing.cutoff if cutoff is None else cutoff
+                   outside: float | None = None) -> Weights:
+    """f_V^t(x_i, o_j) (n, m) and grad_{x_i} (n, m, d) (eq. 9, 11).
+
+    outside: the factor on the Gaussian outside the band: 0 is eq. 9's cutoff, 1 keeps the
+    tails; None takes the configured model (sensing.cutoff).
+    """
+    scale = (0.0 if sensing.cutoff else 1.0) if outside is None else outside
     diff, dist = pair_offsets(agents, targets)
-    band = in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high) if cut else None
-    return gaussian_weights(diff, dist, sensing.standoff, sensing.gamma_value, band)
+    band = in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high)
+    return gaussian_weights(diff, dist, sensing.standoff, sensing.gamma_value, band, scale)
 
 
 def observed(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig) -> np.ndarray:
@@ -65,18 +69,17 @@ def observed(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig) ->
     return in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high)
 
 
-def agent_weights(agents: np.ndarray, sensing: SensingConfig, cutoff: bool | None = None) -> Weights:
+def agent_weights(agents: np.ndarray, sensing: SensingConfig, outside: float | None = None) -> Weights:
     """f_V^a between agents (n, n), zero diagonal, and grad w.r.t. the row agent (n, n, d)."""
     n, d = agents.shape
     if not isinstance(sensing.agent_agent, str):
         f = np.full((n, n), float(sensing.agent_agent))
         np.fill_diagonal(f, 0.0)
         return Weights(f=f, g=np.zeros((n, n, d)))
-    cut = sensing.cutoff if cutoff is None else cutoff
+    scale = (0.0 if sensing.cutoff else 1.0) if outside is None else outside
     diff, dist = pair_offsets(agents, agents)
     r, eps = sensing.agent_standoff, sensing.agent_tolerance
-    band = in_band(dist, r, eps, eps) if cut else None
-    w = gaussian_weights(diff, dist, r, sensing.agent_gamma_value, band)
+    w = gaussian_weights(diff, dist, r, sensing.agent_gamma_value, in_band(dist, r, eps, eps), scale)
     eye = np.eye(n, dtype=bool)
     return Weights(f=np.where(eye, 0.0, w.f), g=np.where(eye[..., None], 0.0, w.g))
 
