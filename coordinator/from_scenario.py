@@ -1,0 +1,21 @@
+"""Scenario (swarm.scenario) -> PlannerConfig. The one place the two vocabularies meet."""
+
+from __future__ import annotations
+
+from coordinator.config import (CollisionConfig, CoverageConfig, NetworkConfig, PlannerConfig,
+                                SensingConfig, SolverConfig)
+from swarm.scenario import Scenario
+
+
+def planner_config(sc: Scenario) -> PlannerConfig:
+    s = sc.sensing
+    sensing = SensingConfig(standoff=s.standoff, tolerance_low=s.tolerance_low, tolerance_high=s.tolerance_high,
+                            gamma=s.gamma, agent_agent=s.agent_agent, agent_standoff=s.agent_standoff,
+                            agent_tolerance=s.agent_tolerance, cutoff=s.cutoff)
+    network = NetworkConfig(sc.network.q_min, sc.network.q_max) if sc.network else None
+    coverage = CoverageConfig(k=tuple(sc.coverage.k), method=sc.coverage.method) if sc.coverage else None
+    collision = CollisionConfig(sc.collision.d_min) if sc.collision else None
+    return PlannerConfig(dim=sc.dim, dt=sc.dt, speeds=tuple(sc.agent_speeds()), formulation=sc.formulation,
+                         objective=sc.objective, sensing=sensing, network=network, coverage=coverage,
+                         collision=collision, solver=SolverConfig(sc.solver.name, tuple(sc.solver.options)),
+                         margin=sc.margin, max_backtracks=sc.max_backtracks)

@@ -1,0 +1,198 @@
+"""The coordinator process: gathers the snapshot of step k, plans, publishes waypoints and
+the step report (DESIGN §2). Thin: the planning is coordinator.stepper.RunPlanner, the same
+code the in-process simulation runs.
+
+lockstep: step k is planned once every live agent's pose(k) and targets(k) are in.
+realtime: every dt of wall-clock time with the latest data; its age goes in the report.
+Membership is by liveliness: a lost agent is reported and planning goes on without it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from coordinator.stepper import RunPlanner
+from swarm import protocol as P
+from swarm import transport
+from swarm.inbox import DropCounter
+from swarm.scenario import Scenario, load_scenario
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class _State:
+    poses: dict[int, P.AgentPose]
+    targets: P.TargetStates | None = None
+
+
+class CoordinatorNode:
+    def __init__(self, session, scenario: Scenario, run: str, mode: str, stop: threading.Event) -> None:
+        self.session, self.sc, self.run, self.mode, self.stop = session, scenario, run, mode, stop
+        self.planner = RunPlanner(scenario)
+        self.drops = DropCounter()
+        self.cond = threading.Condition()
+        self.state = _State(poses={})
+        self.ever_alive: set[int] = set()
+        self.waypoint_pubs = {i: session.declare_publisher(P.waypoint_key(run, i)) for i in range(scenario.n_agents)}
+        self.report_pub = session.declare_publisher(P.report_key(run))
+        self.subs = [session.declare_subscriber(P.all_poses_key(run), self._on_pose),
+                     session.declare_subscriber(P.targets_key(run), self._on_targets)]
+        self.watcher = transport.AliveWatcher(session, run, "agent", on_gone=self._on_gone)
+        self.token = transport.declare_alive(session, run, "coordinator", 0)
+
+    # -- inputs (zenoh threads) ----------------------------------------------------------
+    def _on_pose(self, sample) -> None:
+        msg = self.drops.decode(bytes(sample.payload), P.AgentPose)
+        if msg is None:
+            return
+        key_id = _key_agent(str(sample.key_expr))
+        if msg.agent_id >= self.sc.n_agents or key_id != msg.agent_id:
+            self.drops.drop("unknown_agent", f"pose of agent {msg.agent_id} on {sample.key_expr}")
+            return
+        if len(msg.position) != self.sc.dim:
+            self.drops.drop("bad_dim", f"agent {msg.agent_id}: {len(msg.position)}-D position")
+            return
+        with self.cond:
+            old = self.state.poses.get(msg.agent_id)
+            if old is not None and self.mode == "lockstep" and msg.step < old.step:
+                self.drops.drop("stale_step", f"agent {msg.agent_id} step {msg.step} < {old.step}")
+                return
+            self.state.poses[msg.agent_id] = msg
+            self.cond.notify_all()
+
+    def _on_targets(self, sample) -> None:
+        msg = self.drops.decode(bytes(sample.payload), P.TargetStates)
+        if msg is None:
+            return
+        if len(msg.positions) != self.sc.n_targets or any(len(p) != self.sc.dim for p in msg.positions):
+            self.drops.drop("bad_shape", "targets of the wrong shape")
+            return
+        with self.cond:
+            self.state.targets = msg
+            self.cond.notify_all()
+
+    def _on_gone(self, member) -> None:
+        log.warning("agent %s lost", member)
+        with self.cond:
+            self.cond.notify_all()
+
+    # -- the loop ----------------------------------------------------------------------
+    def live_agents(self) -> tuple[int, ...]:
+        alive = {a for a in self.watcher.alive() if isinstance(a, int) and a < self.sc.n_agents}
+        self.ever_alive |= alive
+        return tuple(sorted(alive))
+
+    def wait_for_team(self, timeout_s: float) -> bool:
+        """Wait until every agent of the scenario is alive (or the timeout, then go on)."""
+        return self.watcher.wait_for(lambda s: len({a for a in s if isinstance(a, int)}) >= self.sc.n_agents,
+                                     timeout_s)
+
+    def snapshot_lockstep(self, k: int) -> tuple[tuple[int, ...], list[P.AgentPose], P.TargetStates] | None:
+        """Block until targets(k) and pose(k) of every live agent are in (None if stopped)."""
+        with self.cond:
+            while not self.stop.is_set():
+                ids = self.live_agents()
+                t = self.state.targets
+                poses = [self.state.poses.get(i) for i in ids]
+                if ids and t is not None and t.step == k and all(p is not None and p.step == k for p in poses):
+                    return ids, poses, t
+                self.cond.wait(0.05)
+        return None
+
+    def snapshot_realtime(self) -> tuple[tuple[int, ...], list[P.AgentPose], P.TargetStates] | None:
+        with self.cond:
+            ids = tuple(i for i in self.live_agents() if i in self.state.poses)
+            if not ids or self.state.targets is None:
+                return None
+            return ids, [self.state.poses[i] for i in ids], self.state.targets
+
+    def step(self, k: int, snap) -> P.StepReport:
+        ids, poses, targets = snap
+        positions = np.array([p.position for p in poses], dtype=float)
+        lost = tuple(sorted(self.ever_alive - set(ids)))
+        age = None
+        if self.mode == "realtime":
+            age = max(0.0, (time.time_ns() - min(p.t_ns for p in poses)) / 1e6)
+        t_ns = targets.t_ns if self.mode == "lockstep" else time.time_ns()
+        res = self.planner.plan(k, t_ns, ids, positions, np.array(targets.positions, dtype=float),
+                                lost=lost, data_age_ms=age, dropped=self.drops.snapshot())
+        hold = res.plan.status.startswith("hold")
+        for i, wp in zip(ids, res.waypoints):
+            msg = P.Waypoint(agent_id=i, step=k, t_ns=t_ns, position=tuple(float(v) for v in wp), hold=hold)
+            self.waypoint_pubs[i].put(msg.encode())
+        self.report_pub.put(res.report.encode())
+        return res.report
+
+    def run_steps(self, steps: int) -> int:
+        dt = self.sc.dt
+        next_tick = time.monotonic()
+        for k in range(steps):
+            if self.mode == "lockstep":
+                snap = self.snapshot_lockstep(k)
+            else:
+                next_tick += dt
+                snap = None
+                while snap is None and not self.stop.is_set():
+                    snap = self.snapshot_realtime()
+                    if snap is None:
+                        self.stop.wait(0.01)
+            if snap is None:
+                return k
+            self.step(k, snap)
+            if self.mode == "realtime":
+                self.stop.wait(max(0.0, next_tick - time.monotonic()))
+        return steps
+
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.undeclare()
+        self.watcher.close()
+        self.token.undeclare()
+
+
+def _key_agent(key: str) -> int | None:
+    try:
+        return P.parse_agent_id(key)
+    except (P.ProtocolError, ValueError):
+        return None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="swarm coordinator", description="Run the coordinator process.")
+    parser.add_argument("scenario", help="a scenario file or a shipped name")
+    parser.add_argument("--run", default="default", help="run name (the key prefix swarm/RUN/...)")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--steps", type=int, help="override the scenario's steps")
+    parser.add_argument("--seed", type=int, help="override the scenario's seed")
+    parser.add_argument("--team-timeout", type=float, default=30.0, metavar="S",
+                        help="wait this long for every agent to be alive before starting (default 30)")
+    transport.add_transport_arguments(parser)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ns = build_parser().parse_args(argv)
+    sc = load_scenario(ns.scenario).with_overrides(steps=ns.steps, seed=ns.seed)
+    P.run_prefix(ns.run)
+    opts = transport.options_from_args(ns)
+    stop = threading.Event()
+    transport.install_stop_signals(stop)
+    with transport.open_session(opts, stop) as session:
+        node = CoordinatorNode(session, sc, ns.run, ns.mode, stop)
+        try:
+            if not node.wait_for_team(ns.team_timeout):
+                log.warning("only %d of %d agents alive after %.0fs: planning for those",
+                            len(node.live_agents()), sc.n_agents, ns.team_timeout)
+            done = node.run_steps(sc.steps)
+            log.info("coordinator finished %d/%d steps", done, sc.steps)
+        finally:
+            node.close()
+    return 0

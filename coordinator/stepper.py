@@ -1,0 +1,58 @@
+"""One planning step of a run, shared by the in-process simulation and the coordinator node,
+so both produce the same waypoints and the same StepReport to the last bit.
+
+The team may shrink (a lost agent) or grow again: the planner is called with the live agents
+only, in increasing id order, with their own speeds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coordinator.from_scenario import planner_config
+from coordinator.planner import Planner, PlanReport
+from swarm.kinematics import step_toward_all
+from swarm.protocol import StepReport
+from swarm.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class StepResult:
+    waypoints: np.ndarray  # (n, d) rows in the order of `agent_ids`; reachable exactly
+    report: StepReport
+    plan: PlanReport
+
+
+class RunPlanner:
+    """Plans the steps of one scenario's run."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.config = planner_config(scenario)
+        self.planner = Planner(self.config)
+        self.speeds = np.asarray(scenario.agent_speeds(), dtype=float)
+
+    def plan(self, step: int, t_ns: int, agent_ids: tuple[int, ...], positions: np.ndarray,
+             targets: np.ndarray, *, lost: tuple[int, ...] = (), data_age_ms: float | None = None,
+             dropped: tuple[tuple[str, int], ...] = ()) -> StepResult:
+        """Plan step `step` for the agents `agent_ids` (increasing) at `positions` (n, d)."""
+        speeds = self.speeds[list(agent_ids)]
+        plan = self.planner.step(positions, targets, speeds=speeds)
+        # clip to the reachable set so an ideal agent lands on the waypoint bit for bit
+        waypoints = step_toward_all(positions, plan.waypoints, speeds * self.config.dt)
+        report = to_message(step, t_ns, plan.report, agent_ids, waypoints, lost, data_age_ms, dropped)
+        return StepResult(waypoints=waypoints, report=report, plan=plan.report)
+
+
+def to_message(step: int, t_ns: int, r: PlanReport, agent_ids, waypoints, lost, data_age_ms, dropped) -> StepReport:
+    return StepReport(
+        step=step, t_ns=t_ns, status=r.status, objective=r.objective,
+        lambda2_visibility=r.lambda2_visibility, lambda2_visibility_linear=r.lambda2_visibility_linear,
+        lambda2_network=r.lambda2_network, lambda2_network_linear=r.lambda2_network_linear,
+        lambda2_targets=tuple(float(v) for v in r.lambda2_targets), observers=tuple(r.observers),
+        min_distance=r.min_distance, solve_ms=float(r.solve_ms), backtracks=int(r.backtracks),
+        guarantees=tuple(sorted(r.guarantees.items())), agents=tuple(int(i) for i in agent_ids),
+        lost=tuple(lost), data_age_ms=data_age_ms, dropped=tuple(dropped),
+        waypoints=tuple(tuple(float(v) for v in row) for row in waypoints))

@@ -1,0 +1,133 @@
+"""The `swarm` command: one entry point, one subcommand per job (DESIGN §6).
+
+Flags are parsed here, once, at the edge. A user mistake (bad scenario, bad flag value,
+missing log, port in use, no router) ends in one line on stderr and exit status 2; roles
+that need their own flags (agent, router, coordinator, worldsim, replay) parse them in their
+own main(argv), called from here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from typing import Callable, Sequence
+
+USER_ERROR = 2
+
+
+def _sim(ns: argparse.Namespace) -> int:
+    from swarm.run.sim import run_sim
+    from swarm.run.summary import summarize
+    from swarm.scenario import load_scenario
+
+    sc = load_scenario(ns.scenario or "fig8-ring").with_overrides(steps=ns.steps, seed=ns.seed)
+    recorder = _open_log(ns.log, sc, "sim") if ns.log else None
+    try:
+        result = run_sim(sc, sink=recorder.sink if recorder else None,
+                         on_step=recorder.on_step if recorder else None, progress=None if not ns.json else False)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    summary = summarize(sc, result.reports, result.agent_positions, result.target_positions)
+    _print_summary(summary, ns.json)
+    return 0
+
+
+def _open_log(path: str, sc, run: str):
+    from swarm.run.logging_sink import LogSink
+
+    return LogSink(path, sc, run)
+
+
+def _print_summary(summary: dict, as_json: bool) -> None:
+    if as_json:
+        json.dump(summary, sys.stdout, indent=None, separators=(",", ":"))
+        sys.stdout.write("\n")
+        return
+    final = summary["final"]
+    print(f"{summary['scenario']}: {summary['agents']} agents, {summary['targets']} targets, "
+          f"R^{summary['dim']}, {summary['steps']} steps")
+    print(f"  final objective {_fmt(final['objective'])}  lambda2_V {_fmt(final['lambda2_visibility'])}  "
+          f"lambda2_N {_fmt(final['lambda2_network'])}")
+    for name, c in summary["guarantees"].items():
+        print(f"  {name}: held on {c['held']}/{c['of']} steps")
+
+
+def _fmt(v: float | None) -> str:
+    return "-" if v is None else f"{v:.4f}"
+
+
+def _delegate(target: str) -> Callable[[Sequence[str]], int]:
+    """A role's own main(argv), imported only when that role runs."""
+
+    def run(argv: Sequence[str]) -> int:
+        module, func = target.split(":")
+        mod = __import__(module, fromlist=[func])
+        return int(getattr(mod, func)(list(argv)) or 0)
+
+    return run
+
+
+ROLES: dict[str, tuple[str, str]] = {
+    "router": ("swarm.transport:main", "run the embedded zenoh router"),
+    "agent": ("swarm.agent:main", "run one agent process"),
+    "coordinator": ("coordinator.node:main", "run the coordinator process"),
+    "worldsim": ("worldsim.node:main", "run the world-sim process (targets, clock, recorder)"),
+    "up": ("swarm.run.launch:main", "start a whole run as processes (router, world-sim, coordinator, agents)"),
+    "replay": ("worldsim.replay:main", "re-publish an MCAP log over zenoh with its recorded timing"),
+    "plot": ("worldsim.plots:main", "plot a run's log to a PNG"),
+    "log": ("worldsim.logtools:main", "inspect (info) or repair (recover) an MCAP log"),
+    "bench": ("coordinator.bench:main", "time the planner step against the plain transcription"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="swarm", description="swarmtrack: optimal multi-robot target tracking")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sim = sub.add_parser("sim", help="run a scenario in one process (the reference run, no zenoh)")
+    sim.add_argument("scenario", nargs="?", help="a scenario file or a shipped name (default: fig8-ring)")
+    sim.add_argument("--steps", type=int, help="override the scenario's steps")
+    sim.add_argument("--seed", type=int, help="override the scenario's seed")
+    sim.add_argument("--json", action="store_true", help="print the run summary as one JSON object")
+    sim.add_argument("--log", metavar="FILE", help="record the run to an MCAP file")
+    for name, (_, help_text) in ROLES.items():
+        role = sub.add_parser(name, help=help_text, add_help=False)
+        role.add_argument("args", nargs=argparse.REMAINDER)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    verbose = bool(argv) and argv[0] in ("-v", "--verbose")
+    argv = argv[1:] if verbose else argv
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    command = argv[0] if argv else ""
+    try:
+        if command in ROLES:  # the role parses its own flags (and its own --help)
+            return _delegate(ROLES[command][0])(argv[1:])
+        ns = build_parser().parse_args(argv)
+        return _sim(ns)
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:  # the one boundary where a user mistake becomes one line
+        if not _is_user_error(exc):
+            raise
+        print(f"swarm {command}: error: {exc}", file=sys.stderr)
+        return USER_ERROR
+
+
+def _is_user_error(exc: Exception) -> bool:
+    """Errors that name a user's mistake: ValueErrors we raise (scenario, config, log,
+    protocol) and transport failures (port in use, no router). Anything else is a bug and
+    keeps its traceback."""
+    from swarm.transport import TransportError
+
+    return isinstance(exc, (ValueError, TransportError, FileNotFoundError, PermissionError))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

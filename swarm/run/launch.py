@@ -1,0 +1,227 @@
+"""`swarm up`: a whole run as processes — the embedded router, the world-sim, the
+coordinator and one process per agent — supervised until the run completes.
+
+Every child is spawned as a fresh interpreter (`python -m swarm.run.cli ROLE ...`), in its
+own process group led by this launcher's children, and is told to die with the launcher
+(PR_SET_PDEATHSIG on Linux), so no process of a run outlives it: on completion, on SIGINT /
+SIGTERM, or when a child dies, every other child gets SIGTERM, then SIGKILL after a grace.
+The launcher follows the run through its own zenoh session (step reports and targets) and
+prints the same summary object as `swarm sim --json`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from typing import Sequence
+
+import numpy as np
+
+from swarm import protocol as P
+from swarm import transport
+from swarm.inbox import DropCounter
+from swarm.run.progress import Progress
+from swarm.run.summary import summarize
+from swarm.scenario import Scenario, load_scenario
+
+log = logging.getLogger(__name__)
+DEFAULT_SCENARIO = "fig8-ring"
+GRACE_S = 3.0
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class Children:
+    """The run's processes; stop() ends them all, SIGTERM then SIGKILL."""
+
+    def __init__(self, log_dir: str | None) -> None:
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.log_dir = log_dir
+        if log_dir:
+            os.makedirs(log_dir, exist_ok=True)
+
+    def spawn(self, name: str, args: list[str]) -> None:
+        cmd = [sys.executable, "-m", "swarm.run.cli", *args]
+        out = subprocess.DEVNULL
+        if self.log_dir:
+            out = open(os.path.join(self.log_dir, f"{name}.log"), "wb")  # noqa: SIM115 - owned by the child
+        self.procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out,
+                                            preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+
+    def dead(self) -> list[tuple[str, int]]:
+        return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
+
+    def wait(self, name: str, timeout: float) -> int | None:
+        try:
+            return self.procs[name].wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self) -> None:
+        live = [p for p in self.procs.values() if p.poll() is None]
+        for p in live:
+            p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + GRACE_S
+        for p in live:
+            try:
+                p.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def wait_port(port: int, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        time.sleep(0.05)
+    return False
+
+
+class Follower:
+    """The launcher's view of the run: every step report and the latest targets."""
+
+    def __init__(self, session, run: str) -> None:
+        self.reports: dict[int, P.StepReport] = {}
+        self.targets: P.TargetStates | None = None
+        self.drops = DropCounter()
+        self.cond = threading.Condition()
+        self.subs = [session.declare_subscriber(P.report_key(run), self._on_report),
+                     session.declare_subscriber(P.targets_key(run), self._on_targets)]
+
+    def _on_report(self, sample) -> None:
+        msg = self.drops.decode(bytes(sample.payload), P.StepReport)
+        if msg is not None:
+            with self.cond:
+                self.reports.setdefault(msg.step, msg)
+                self.cond.notify_all()
+
+    def _on_targets(self, sample) -> None:
+        msg = self.drops.decode(bytes(sample.payload), P.TargetStates)
+        if msg is not None:
+            with self.cond:
+                if self.targets is None or msg.step >= self.targets.step:
+                    self.targets = msg
+
+
+def _role_args(sc_arg: str, run: str, mode: str, endpoint: str, ns: argparse.Namespace) -> list[str]:
+    extra = [] if ns.steps is None else ["--steps", str(ns.steps)]
+    extra += [] if ns.seed is None else ["--seed", str(ns.seed)]
+    return [sc_arg, "--run", run, "--mode", mode, "--connect", endpoint, *extra]
+
+
+def start_run(sc: Scenario, sc_arg: str, ns: argparse.Namespace, children: Children) -> tuple[str, str]:
+    port = ns.port or free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    run = ns.run or f"up-{uuid.uuid4().hex[:8]}"
+    children.spawn("router", ["router", "--listen", endpoint])
+    if not wait_port(port, 10.0):
+        raise transport.TransportError(f"the router did not start on {endpoint} (port in use?)")
+    base = _role_args(sc_arg, run, ns.mode, endpoint, ns)
+    children.spawn("worldsim", ["worldsim", *base, *(["--log", ns.log] if ns.log else [])])
+    children.spawn("coordinator", ["coordinator", *base])
+    for i in range(sc.n_agents):
+        agent = ["agent", "--id", str(i), "--scenario", sc_arg, "--run", run, "--mode", ns.mode,
+                 "--connect", endpoint, *([] if ns.seed is None else ["--seed", str(ns.seed)])]
+        children.spawn(f"agent-{i}", agent)
+    return endpoint, run
+
+
+def follow(follower: Follower, children: Children, steps: int, stop: threading.Event, label: str) -> str:
+    """Wait for the run's end; returns 'completed', 'interrupted' or 'child died: ...'."""
+    bar = Progress(steps, label)
+    try:
+        while True:
+            with follower.cond:
+                follower.cond.wait(0.1)
+                done = len(follower.reports)
+            bar.update(done)
+            if done >= steps:
+                return "completed"
+            if stop.is_set():
+                return "interrupted"
+            dead = [(n, rc) for n, rc in children.dead() if not n.startswith("agent-") or rc != 0]
+            if dead:
+                return "child died: " + ", ".join(f"{n} (exit {rc})" for n, rc in dead)
+    finally:
+        bar.close()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="swarm up", description="Start a whole run as processes.")
+    parser.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                        help=f"a scenario file or a shipped name (default {DEFAULT_SCENARIO})")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--steps", type=int, help="override the scenario's steps")
+    parser.add_argument("--seed", type=int, help="override the scenario's seed")
+    parser.add_argument("--json", action="store_true", help="print the run summary as one JSON object")
+    parser.add_argument("--log", metavar="FILE", help="record the run to this MCAP file (by the world-sim)")
+    parser.add_argument("--run", help="run name (default: a fresh one)")
+    parser.add_argument("--port", type=int, help="router port on 127.0.0.1 (default: a free one)")
+    parser.add_argument("--process-logs", metavar="DIR", help="write each process's output to DIR/NAME.log")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ns = build_parser().parse_args(argv)
+    sc = load_scenario(ns.scenario).with_overrides(steps=ns.steps, seed=ns.seed)
+    stop = threading.Event()
+    transport.install_stop_signals(stop)
+    children = Children(ns.process_logs)
+    try:
+        endpoint, run = start_run(sc, ns.scenario, ns, children)
+        opts = transport.TransportOptions(connect=(endpoint,))
+        with transport.open_session(opts, stop) as session:
+            follower = Follower(session, run)
+            outcome = follow(follower, children, sc.steps, stop, f"{sc.name} ({ns.mode})")
+            if outcome == "completed":
+                children.wait("worldsim", 10.0)  # lets the recorder close its file
+            summary = _summary(sc, follower, ns.mode)
+    finally:
+        children.stop()
+    if summary is not None:
+        _print(summary, ns.json)
+    if outcome != "completed":
+        print(f"swarm up: run {outcome}", file=sys.stderr)
+        return 130 if outcome == "interrupted" else 1
+    return 0
+
+
+def _summary(sc: Scenario, follower: Follower, mode: str) -> dict | None:
+    with follower.cond:
+        reports = [follower.reports[k] for k in sorted(follower.reports)]
+        targets = follower.targets
+    if not reports:
+        return None
+    agents = np.array(reports[-1].waypoints, dtype=float)
+    tpos = np.array(targets.positions, dtype=float) if targets else sc.initial_target_positions()
+    return summarize(sc, reports, agents, tpos, mode=mode)
+
+
+def _print(summary: dict, as_json: bool) -> None:
+    from swarm.run.cli import _print_summary
+
+    _print_summary(summary, as_json)

@@ -1,0 +1,64 @@
+"""The run summary printed by `swarm sim --json` and `swarm up --json`, built from the
+coordinator's step reports, so both commands print the same object for the same run."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from swarm.protocol import StepReport
+from swarm.scenario import Scenario
+
+HISTORY_FIELDS = ("step", "objective", "lambda2_visibility", "lambda2_network", "lambda2_targets",
+                  "observers", "min_distance", "status", "solve_ms", "backtracks")
+TIMING_FIELDS = ("solve_ms",)  # the only fields that differ between two identical runs
+
+
+def history_entry(report: StepReport) -> dict[str, Any]:
+    d = report.to_dict()
+    entry = {name: d[name] for name in HISTORY_FIELDS}
+    entry["guarantees"] = dict(report.guarantees)
+    if report.lost:
+        entry["lost"] = list(report.lost)
+    if report.data_age_ms is not None:
+        entry["data_age_ms"] = report.data_age_ms
+    return entry
+
+
+def summarize(sc: Scenario, reports: list[StepReport], agent_positions: np.ndarray,
+              target_positions: np.ndarray, *, mode: str = "sim") -> dict[str, Any]:
+    """One JSON-able object: scenario, sizes, final state, per-step history, guarantee counts."""
+    last = reports[-1] if reports else None
+    counts: dict[str, dict[str, int]] = {}
+    for rep in reports:
+        for name, held in rep.guarantees:
+            c = counts.setdefault(name, {"held": 0, "of": 0})
+            c["of"] += 1
+            c["held"] += int(held)
+    return {
+        "scenario": sc.name,
+        "mode": mode,
+        "agents": sc.n_agents,
+        "targets": sc.n_targets,
+        "dim": sc.dim,
+        "steps": len(reports),
+        "final": {
+            "objective": None if last is None else last.objective,
+            "lambda2_visibility": None if last is None else last.lambda2_visibility,
+            "lambda2_network": None if last is None else last.lambda2_network,
+            "agent_positions": np.asarray(agent_positions, dtype=float).tolist(),
+            "target_positions": np.asarray(target_positions, dtype=float).tolist(),
+        },
+        "history": [history_entry(r) for r in reports],
+        "guarantees": counts,
+    }
+
+
+def strip_timing(summary: dict[str, Any]) -> dict[str, Any]:
+    """The summary without wall-clock fields (for comparing two runs)."""
+    out = dict(summary)
+    out["history"] = [{k: v for k, v in h.items() if k not in TIMING_FIELDS and k != "data_age_ms"}
+                      for h in summary["history"]]
+    out.pop("mode", None)
+    return out

@@ -1,0 +1,166 @@
+"""The world-sim process: owns time, moves the targets, records every message on the run's
+bus (plus the viewer channels) to MCAP (DESIGN §2, §5).
+
+lockstep: publishes clock(k) and targets(k) (re-sent until the coordinator answers); on
+report(k) advances the targets given the report's waypoints and publishes targets(k+1).
+realtime: advances every dt of wall-clock time given the latest agent poses.
+After the last step it publishes a clock with done = True, which ends the agents.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from typing import Sequence
+
+import numpy as np
+
+from swarm import protocol as P
+from swarm import transport
+from swarm.inbox import DropCounter
+from swarm.scenario import Scenario, load_scenario
+from worldsim.recorder import Recorder
+from worldsim.viewer import ViewerModel
+from worldsim.world import World
+
+log = logging.getLogger(__name__)
+RESEND_S = 0.05
+
+
+class WorldNode:
+    def __init__(self, session, scenario: Scenario, run: str, mode: str, stop: threading.Event,
+                 recorder: Recorder | None) -> None:
+        self.session, self.sc, self.run, self.mode, self.stop = session, scenario, run, mode, stop
+        self.world = World(scenario)
+        self.recorder = recorder
+        self.viewer = ViewerModel(scenario) if recorder else None
+        self.drops = DropCounter()
+        self.cond = threading.Condition()
+        self.reports: dict[int, P.StepReport] = {}
+        self.poses: dict[int, np.ndarray] = {}
+        self.targets_pub = session.declare_publisher(P.targets_key(run))
+        self.clock_pub = session.declare_publisher(P.clock_key(run))
+        self.subs = [session.declare_subscriber(P.report_key(run), self._on_report),
+                     session.declare_subscriber(P.all_poses_key(run), self._on_pose)]
+        if recorder is not None:
+            self.subs.append(session.declare_subscriber(P.run_prefix_key(run), self._record))
+        self.token = transport.declare_alive(session, run, "worldsim", 0)
+
+    def _record(self, sample) -> None:
+        self.recorder.record_raw(str(sample.key_expr), bytes(sample.payload), time.time_ns())
+
+    def _on_report(self, sample) -> None:
+        msg = self.drops.decode(bytes(sample.payload), P.StepReport)
+        if msg is None:
+            return
+        with self.cond:
+            self.reports.setdefault(msg.step, msg)
+            self.cond.notify_all()
+
+    def _on_pose(self, sample) -> None:
+        msg = self.drops.decode(bytes(sample.payload), P.AgentPose)
+        if msg is not None and len(msg.position) == self.sc.dim:
+            with self.cond:
+                self.poses[msg.agent_id] = np.array(msg.position)
+
+    def publish_state(self, done: bool = False) -> None:
+        w = self.world
+        t_ns = w.time_ns if self.mode == "lockstep" else time.time_ns()
+        rows = tuple(tuple(float(v) for v in row) for row in w.targets())
+        self.clock_pub.put(P.Clock(step=w.step, t_ns=t_ns, dt_ns=w.dt_ns, mode=self.mode, done=done).encode())
+        if not done:
+            self.targets_pub.put(P.TargetStates(step=w.step, t_ns=t_ns, positions=rows).encode())
+
+    def wait_report(self, k: int) -> P.StepReport | None:
+        """Re-send the current state until report(k) arrives (None if stopped)."""
+        while not self.stop.is_set():
+            with self.cond:
+                if k in self.reports:
+                    return self.reports[k]
+            self.publish_state()
+            with self.cond:
+                self.cond.wait_for(lambda: k in self.reports or self.stop.is_set(), RESEND_S)
+        return None
+
+    def after_report(self, report: P.StepReport, targets_before: np.ndarray) -> None:
+        if self.recorder is not None and report.waypoints:
+            agents = np.array(report.waypoints, dtype=float)
+            vis, net = self.viewer.weights(agents, targets_before)
+            self.recorder.record_viewer(report.step, report.t_ns, agents, targets_before, vis, net, self.viewer.band)
+            self.recorder.record_report_json(report.to_dict(), report.t_ns)
+            self.recorder.flush()
+
+    def run_lockstep(self, steps: int) -> int:
+        for k in range(steps):
+            report = self.wait_report(k)
+            if report is None:
+                return k
+            before = self.world.targets()
+            agents = np.array(report.waypoints, dtype=float) if report.waypoints else np.zeros((0, self.sc.dim))
+            self.world.advance(agents)
+            self.after_report(report, before)
+            self.publish_state()
+        return steps
+
+    def run_realtime(self, steps: int) -> int:
+        next_tick = time.monotonic()
+        for k in range(steps):
+            self.publish_state()
+            next_tick += self.sc.dt
+            if self.stop.wait(max(0.0, next_tick - time.monotonic())):
+                return k
+            with self.cond:
+                agents = np.array(list(self.poses.values())) if self.poses else np.zeros((0, self.sc.dim))
+                report = self.reports.get(k)
+            before = self.world.targets()
+            self.world.advance(agents)
+            if report is not None:
+                self.after_report(report, before)
+        return steps
+
+    def finish(self) -> None:
+        for _ in range(5):  # a few times: a late subscriber still hears it
+            self.publish_state(done=True)
+            time.sleep(RESEND_S)
+
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.undeclare()
+        self.token.undeclare()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="swarm worldsim", description="Run the world-sim process.")
+    parser.add_argument("scenario", help="a scenario file or a shipped name")
+    parser.add_argument("--run", default="default", help="run name (the key prefix swarm/RUN/...)")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--steps", type=int, help="override the scenario's steps")
+    parser.add_argument("--seed", type=int, help="override the scenario's seed")
+    parser.add_argument("--log", metavar="FILE", help="record the run to this MCAP file")
+    transport.add_transport_arguments(parser)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ns = build_parser().parse_args(argv)
+    sc = load_scenario(ns.scenario).with_overrides(steps=ns.steps, seed=ns.seed)
+    P.run_prefix(ns.run)
+    opts = transport.options_from_args(ns)
+    stop = threading.Event()
+    transport.install_stop_signals(stop)
+    recorder = Recorder(ns.log, scenario_text=sc.text, scenario_name=sc.name, run=ns.run).open() if ns.log else None
+    try:
+        with transport.open_session(opts, stop) as session:
+            node = WorldNode(session, sc, ns.run, ns.mode, stop, recorder)
+            try:
+                done = node.run_lockstep(sc.steps) if ns.mode == "lockstep" else node.run_realtime(sc.steps)
+                node.finish()
+                log.info("world-sim finished %d/%d steps", done, sc.steps)
+            finally:
+                node.close()
+    finally:
+        if recorder is not None:
+            recorder.close()
+    return 0
