@@ -104,21 +104,27 @@ class WorldNode:
             self.publish_state()
         return steps
 
-    def run_realtime(self, steps: int) -> int:
+    def run_realtime(self, steps: int, timeout_s: float) -> int:
+        """Tick every dt until the coordinator has reported its last step (or the timeout)."""
         next_tick = time.monotonic()
-        for k in range(steps):
+        deadline = next_tick + steps * self.sc.dt + timeout_s
+        recorded = 0
+        while time.monotonic() < deadline:
             self.publish_state()
             next_tick += self.sc.dt
             if self.stop.wait(max(0.0, next_tick - time.monotonic())):
-                return k
+                break
             with self.cond:
                 agents = np.array(list(self.poses.values())) if self.poses else np.zeros((0, self.sc.dim))
-                report = self.reports.get(k)
+                new = [self.reports[k] for k in sorted(self.reports) if k >= recorded]
             before = self.world.targets()
             self.world.advance(agents)
-            if report is not None:
+            for report in new:
                 self.after_report(report, before)
-        return steps
+                recorded = report.step + 1
+            if recorded >= steps:
+                return steps
+        return recorded
 
     def finish(self) -> None:
         for _ in range(5):  # a few times: a late subscriber still hears it
@@ -139,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--steps", type=int, help="override the scenario's steps")
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
     parser.add_argument("--log", metavar="FILE", help="record the run to this MCAP file")
+    parser.add_argument("--realtime-timeout", type=float, default=120.0, metavar="S",
+                        help="realtime: stop this long after steps*dt if the coordinator has not finished")
     transport.add_transport_arguments(parser)
     return parser
 
@@ -155,7 +163,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         with transport.open_session(opts, stop) as session:
             node = WorldNode(session, sc, ns.run, ns.mode, stop, recorder)
             try:
-                done = node.run_lockstep(sc.steps) if ns.mode == "lockstep" else node.run_realtime(sc.steps)
+                done = (node.run_lockstep(sc.steps) if ns.mode == "lockstep"
+                        else node.run_realtime(sc.steps, ns.realtime_timeout))
                 node.finish()
                 log.info("world-sim finished %d/%d steps", done, sc.steps)
             finally:

@@ -19,6 +19,8 @@ def history_entry(report: StepReport) -> dict[str, Any]:
     d = report.to_dict()
     entry = {name: d[name] for name in HISTORY_FIELDS}
     entry["guarantees"] = dict(report.guarantees)
+    entry["agents"] = list(report.agents)
+    entry["agent_positions"] = d["waypoints"]  # where each planned agent is at the end of the step
     if report.lost:
         entry["lost"] = list(report.lost)
     if report.data_age_ms is not None:

@@ -1,0 +1,162 @@
+"""The distributed runtime with real processes and real zenoh on loopback (free ports):
+lockstep reproduces the in-process run, realtime runs complete, nothing is left behind."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import numpy as np
+import pytest
+
+from swarm.run.launch import free_port
+from swarm.run.sim import run_sim
+from swarm.run.summary import summarize
+from swarm.scenario import load_scenario
+
+CLI = [sys.executable, "-m", "swarm.run.cli"]
+
+
+def run_processes(run: str) -> list[int]:
+    """pids of live processes whose command line names this run."""
+    pids = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/cmdline", "rb") as f:
+                cmd = f.read().split(b"\0")
+            with open(f"/proc/{entry}/stat") as f:
+                state = f.read().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if run.encode() in cmd and state != "Z":
+            pids.append(int(entry))
+    return pids
+
+
+def wait_gone(run: str, timeout: float = 10.0) -> list[int]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        left = run_processes(run)
+        if not left:
+            return []
+        time.sleep(0.1)
+    return run_processes(run)
+
+
+def up(*args, timeout=600):
+    run = f"t{uuid.uuid4().hex[:8]}"
+    res = subprocess.run([*CLI, "up", *args, "--run", run, "--json"], capture_output=True, text=True,
+                         timeout=timeout)
+    return run, res
+
+
+def sim_summary(name, steps):
+    sc = load_scenario(name).with_overrides(steps=steps)
+    r = run_sim(sc, progress=False)
+    return summarize(sc, r.reports, r.agent_positions, r.target_positions)
+
+
+@pytest.mark.parametrize("name, steps", [("fig8-ring", 25), ("fig3", 40)])
+def test_lockstep_reproduces_sim(name, steps):
+    run, res = up(name, "--steps", str(steps), "--mode", "lockstep")
+    assert res.returncode == 0, res.stderr[-2000:]
+    dist, ref = json.loads(res.stdout), sim_summary(name, steps)
+    assert len(dist["history"]) == len(ref["history"]) == steps
+    for a, b in zip(dist["history"], ref["history"]):
+        assert a["agents"] == b["agents"]
+        np.testing.assert_allclose(a["agent_positions"], b["agent_positions"], rtol=0, atol=1e-9)
+        assert a["status"] == b["status"]
+    np.testing.assert_allclose(dist["final"]["target_positions"], ref["final"]["target_positions"], atol=1e-9)
+    assert wait_gone(run) == []
+
+
+def test_realtime_ten_agents_complete_with_data_age(tmp_path):
+    log = tmp_path / "rt.mcap"
+    run, res = up("fig8-ring", "--steps", "20", "--mode", "realtime", "--log", str(log))
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads(res.stdout)
+    assert len(summary["history"]) == 20
+    assert all(h["agents"] == list(range(10)) for h in summary["history"][1:])
+    assert all(isinstance(h.get("data_age_ms"), float) for h in summary["history"])
+    # every agent applied waypoints: its poses in the log name the waypoint step it follows
+    from mcap.reader import make_reader
+
+    from swarm import protocol as P
+    last_wp = {}
+    with open(log, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.topic.endswith("/pose"):
+                pose = P.decode(message.data, P.AgentPose)
+                last_wp[pose.agent_id] = max(last_wp.get(pose.agent_id, -1), pose.waypoint_step)
+    assert sorted(last_wp) == list(range(10))
+    assert all(v >= 5 for v in last_wp.values()), last_wp
+    assert wait_gone(run) == []
+
+
+def _start_up(run, *extra):
+    return subprocess.Popen([*CLI, "up", "fig8-ring", "--run", run, "--steps", "400", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_all_started(run, count, timeout=60):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and len(run_processes(run)) < count:
+        time.sleep(0.2)
+    time.sleep(3.0)  # let them connect
+    return run_processes(run)
+
+
+def test_sigint_stops_everything():
+    run = f"t{uuid.uuid4().hex[:8]}"
+    proc = _start_up(run)
+    started = _wait_all_started(run, 13)
+    assert len(started) >= 13  # launcher + router + world-sim + coordinator + 10 agents
+    proc.send_signal(signal.SIGINT)
+    proc.wait(30)
+    assert proc.returncode != 0
+    assert wait_gone(run) == []
+
+
+def test_child_death_stops_everything():
+    run = f"t{uuid.uuid4().hex[:8]}"
+    proc = _start_up(run)
+    _wait_all_started(run, 13)
+    coord = [p for p in run_processes(run) if b"coordinator" in open(f"/proc/{p}/cmdline", "rb").read()]
+    assert coord
+    os.kill(coord[0], signal.SIGKILL)
+    proc.wait(30)
+    assert proc.returncode == 1 and "coordinator" in proc.stderr.read()
+    assert wait_gone(run) == []
+
+
+def test_roles_started_by_hand_form_a_run(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    run = f"t{uuid.uuid4().hex[:8]}"
+    log = tmp_path / "hand.mcap"
+    procs = [subprocess.Popen([*CLI, "router", "--listen", endpoint])]
+    try:
+        time.sleep(1.0)
+        common = ["--run", run, "--connect", endpoint]
+        procs.append(subprocess.Popen([*CLI, "worldsim", "fig6", "--steps", "10", "--log", str(log), *common]))
+        coord = subprocess.Popen([*CLI, "coordinator", "fig6", "--steps", "10", *common])
+        procs.append(coord)
+        for i in range(4):
+            procs.append(subprocess.Popen([*CLI, "agent", "--id", "auto", "--scenario", "fig6", *common]))
+        assert coord.wait(180) == 0
+        assert procs[1].wait(30) == 0  # the world-sim ends after the last report
+        for p in procs[3:]:
+            assert p.wait(30) == 0  # agents end on the done clock
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    from worldsim.logtools import log_info
+    info = log_info(log)
+    assert info["messages"] > 0
