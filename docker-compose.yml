@@ -1,0 +1,105 @@
+# swarmtrack as containers: one zenoh router, the world-sim (recorder), the coordinator and
+# a scalable pool of agents, all from the one image of ./Dockerfile.
+#
+#   docker compose up --build                         # fig8-ring, 10 agents
+#   SWARM_SCENARIO=fig3 docker compose up --build     # another shipped scenario
+#   docker compose up --build --scale agent=8         # 8 agents, ids claimed automatically
+#
+# Variables (all optional):
+#   SWARM_SCENARIO  shipped scenario name              (default fig8-ring)
+#   SWARM_RUN       run name: key prefix swarm/RUN/ and the log file logs/RUN.mcap
+#                                                      (default compose)
+#   SWARM_MODE      realtime | lockstep                (default realtime)
+#   SWARM_AGENTS    agent replicas when not --scale'd (default 10, fig8-ring's team;
+#                   the coordinator waits up to 30 s for the scenario's agents, then
+#                   plans for those alive)
+#   SWARM_UID/GID   the (non-root) uid:gid worldsim runs as: it must be able to write the
+#                   bind-mounted ./logs, so create ./logs first and
+#                   `export SWARM_UID=$(id -u) SWARM_GID=$(id -g)` (default 1000:1000)
+#   SWARM_ROUTER_BIND, SWARM_ROUTER_PORT  where the host publishes the router
+#                   (default 127.0.0.1:7447; 0.0.0.0 lets roles on other hosts join)
+#
+# Every role is a zenoh client of the router, reached by its service name
+# (tcp/router:7447), multicast scouting off (swarm's transport default), so nothing
+# depends on multicast working on the container network. docs/deployment.md covers
+# several machines and the locked-down (TLS + access control) bus.
+name: swarmtrack
+
+x-image: &image
+  image: ${SWARM_IMAGE:-swarmtrack:latest}
+  build:
+    context: .
+  init: true
+
+x-client: &client
+  <<: *image
+  depends_on:
+    router:
+      condition: service_healthy
+
+services:
+  router:
+    <<: *image
+    command: ["router", "--listen", "tcp/0.0.0.0:7447"]
+    ports:
+      - "${SWARM_ROUTER_BIND:-127.0.0.1}:${SWARM_ROUTER_PORT:-7447}:7447"
+    healthcheck:
+      # healthy once the router accepts TCP connections on its zenoh port
+      test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2).close()"]
+      interval: 2s
+      timeout: 3s
+      retries: 15
+      start_period: 10s
+    restart: unless-stopped
+
+  worldsim:
+    <<: *client
+    command:
+      - worldsim
+      - ${SWARM_SCENARIO:-fig8-ring}
+      - --run
+      - ${SWARM_RUN:-compose}
+      - --connect
+      - tcp/router:7447
+      - --mode
+      - ${SWARM_MODE:-realtime}
+      - --log
+      - /app/logs/${SWARM_RUN:-compose}.mcap
+    user: "${SWARM_UID:-1000}:${SWARM_GID:-1000}"
+    volumes:
+      - ./logs:/app/logs
+    # time to flush and close the MCAP log on `docker compose down`/Ctrl-C
+    stop_grace_period: 15s
+
+  coordinator:
+    <<: *client
+    command:
+      - coordinator
+      - ${SWARM_SCENARIO:-fig8-ring}
+      - --run
+      - ${SWARM_RUN:-compose}
+      - --connect
+      - tcp/router:7447
+      - --mode
+      - ${SWARM_MODE:-realtime}
+    restart: on-failure:3
+
+  agent:
+    <<: *client
+    # --id auto: each replica claims the lowest free id through zenoh liveliness, so
+    # `--scale agent=N` needs no per-replica configuration
+    command:
+      - agent
+      - --id
+      - auto
+      - --scenario
+      - ${SWARM_SCENARIO:-fig8-ring}
+      - --run
+      - ${SWARM_RUN:-compose}
+      - --connect
+      - tcp/router:7447
+      - --mode
+      - ${SWARM_MODE:-realtime}
+    deploy:
+      replicas: ${SWARM_AGENTS:-10}
+    restart: on-failure:3

@@ -1,0 +1,486 @@
+"""The locked-down bus, with real processes: a zenoh router (deploy/zenoh_router.py, its
+own process) running the access-control policy of deploy/gen_acl.py or the TLS configs of
+deploy/zenoh/, and client sessions authenticated as swarm roles. Loopback only, free ports.
+
+Every "never arrives" below is checked after a later authorised message on the same path
+has arrived (so the bus was demonstrably delivering), and test_forged_flows_leak_without_acl
+shows that the very same forged messages do arrive when the policy is switched off -- the
+negative results come from the ACL, not from timing.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+zenoh = pytest.importorskip("zenoh")
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPLOY = ROOT / "deploy"
+RUN = "acltest"
+P = f"swarm/{RUN}"
+N_AGENTS = 2
+GRACE_S = 0.4  # how long "never arrives" waits after the control message arrived
+WAIT_S = 5.0
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(name, DEPLOY / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+gen_acl = _load("gen_acl")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Router:
+    """A zenoh router in its own process, on a free loopback port."""
+
+    def __init__(self, conf: dict | str, tmp: Path, scheme: str = "tcp"):
+        """`conf`: a config dict, or the text of a JSON5 config file."""
+        self.port = _free_port()
+        self.endpoint = f"{scheme}/127.0.0.1:{self.port}"
+        path = tmp / f"router-{self.port}.json5"
+        path.write_text(conf if isinstance(conf, str) else json.dumps(conf))
+        self.proc = subprocess.Popen(
+            [sys.executable, str(DEPLOY / "zenoh_router.py"), str(path), "--listen", self.endpoint],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "RUST_LOG": "error"},
+        )
+        line = self._readline(timeout=20.0)
+        if not line.startswith("ready"):
+            self.close()
+            raise RuntimeError(f"router did not start: {line!r} {self.proc.stderr.read()}")
+
+    def _readline(self, timeout: float) -> str:
+        out: list[str] = []
+        t = threading.Thread(target=lambda: out.append(self.proc.stdout.readline()), daemon=True)
+        t.start()
+        t.join(timeout)
+        return out[0] if out else ""
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+class Inbox:
+    """Collects (key, payload) of the samples a subscriber gets."""
+
+    def __init__(self):
+        self.items: list[tuple[str, str]] = []
+        self._cv = threading.Condition()
+
+    def __call__(self, sample) -> None:
+        with self._cv:
+            self.items.append((str(sample.key_expr), sample.payload.to_bytes().decode("utf-8", "replace")))
+            self._cv.notify_all()
+
+    def wait_for(self, payload: str, timeout: float = WAIT_S) -> bool:
+        with self._cv:
+            return self._cv.wait_for(lambda: any(p == payload for _, p in self.items), timeout)
+
+    def payloads(self) -> set[str]:
+        with self._cv:
+            return {p for _, p in self.items}
+
+
+@pytest.fixture
+def sessions():
+    """Open client sessions; all closed at teardown (an open session at interpreter exit
+    can hang the process)."""
+    opened = []
+
+    def open_(endpoint: str, *, user=None, password=None, tls: dict | None = None, base=None):
+        conf = base if base is not None else zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        if user is not None:
+            conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": password}))
+        for k, v in (tls or {}).items():
+            conf.insert_json5(f"transport/link/tls/{k}", json.dumps(v))
+        s = zenoh.open(conf)
+        opened.append(s)
+        return s
+
+    yield open_
+    for s in reversed(opened):
+        s.close()
+
+
+# --- usrpwd identities -------------------------------------------------------------------
+
+PASSWORDS = {i.name: f"pw-{i.name}" for i in gen_acl.identities(N_AGENTS)}
+PASSWORDS["viewer"] = "pw-viewer"  # authenticated, but no role in the policy
+
+
+def _usrpwd_router(tmp: Path, enabled: bool = True) -> Router:
+    dictionary = tmp / "dictionary.txt"
+    dictionary.write_text(gen_acl.dictionary_text(PASSWORDS))
+    conf = gen_acl.router_config(N_AGENTS, RUN, dictionary_file=str(dictionary), enabled=enabled)
+    return Router(conf, tmp)
+
+
+@pytest.fixture(scope="module")
+def acl_router(tmp_path_factory):
+    r = _usrpwd_router(tmp_path_factory.mktemp("acl"))
+    yield r
+    r.close()
+
+
+@pytest.fixture
+def bus(acl_router, sessions):
+    """Role sessions on the ACL router: bus('agent-0') -> session."""
+
+    def role(name: str):
+        return sessions(acl_router.endpoint, user=name, password=PASSWORDS[name])
+
+    return role
+
+
+def _settle():
+    time.sleep(0.3)  # let subscriber declarations reach the router
+
+
+def test_authorised_run_flows(bus):
+    coord, world, a0 = bus("coordinator"), bus("worldsim"), bus("agent-0")
+    at_a0, at_coord, recorded = Inbox(), Inbox(), Inbox()
+    a0.declare_subscriber(f"{P}/agent/0/waypoint", at_a0)
+    a0.declare_subscriber(f"{P}/world/clock", at_a0)
+    coord.declare_subscriber(f"{P}/agent/*/pose", at_coord)
+    world.declare_subscriber(f"{P}/**", recorded)
+    _settle()
+    # declared publishers: they only send once the router has told them of a subscriber
+    waypoint_pub = coord.declare_publisher(f"{P}/agent/0/waypoint")
+    pose_pub = a0.declare_publisher(f"{P}/agent/0/pose")
+    _settle()
+    waypoint_pub.put("wp-from-coordinator")
+    pose_pub.put("pose-of-agent-0")
+    world.put(f"{P}/world/clock", "clock-1")
+    coord.put(f"{P}/coordinator/report", "report-1")
+    assert at_a0.wait_for("wp-from-coordinator"), "coordinator's waypoint did not reach agent 0"
+    assert at_a0.wait_for("clock-1"), "worldsim's clock did not reach agent 0"
+    assert at_coord.wait_for("pose-of-agent-0"), "agent 0's pose did not reach the coordinator"
+    for p in ("wp-from-coordinator", "pose-of-agent-0", "clock-1", "report-1"):
+        assert recorded.wait_for(p), f"the recorder (worldsim on {P}/**) missed {p}"
+
+
+def test_only_the_coordinator_gets_a_waypoint_to_an_agent(bus):
+    coord, a0 = bus("coordinator"), bus("agent-0")
+    intruders = {name: bus(name) for name in ("agent-1", "worldsim", "viewer")}
+    inbox = Inbox()
+    a0.declare_subscriber(f"{P}/agent/0/waypoint", inbox)
+    _settle()
+    for name, s in intruders.items():
+        s.put(f"{P}/agent/0/waypoint", f"forged-by-{name}")
+        s.declare_publisher(f"{P}/agent/0/waypoint").put(f"forged-pub-by-{name}")
+    time.sleep(0.1)
+    coord.put(f"{P}/agent/0/waypoint", "genuine")
+    assert inbox.wait_for("genuine")
+    time.sleep(GRACE_S)
+    assert inbox.payloads() == {"genuine"}
+
+
+def test_an_agent_cannot_publish_another_agents_pose(bus):
+    coord, a1 = bus("coordinator"), bus("agent-1")
+    inbox = Inbox()
+    coord.declare_subscriber(f"{P}/agent/*/pose", inbox)
+    _settle()
+    a1.put(f"{P}/agent/0/pose", "forged-pose")
+    a1.declare_publisher(f"{P}/agent/0/pose").put("forged-pose-pub")
+    time.sleep(0.1)
+    a1.put(f"{P}/agent/1/pose", "own-pose")  # the same session, its own key: allowed
+    assert inbox.wait_for("own-pose")
+    time.sleep(GRACE_S)
+    assert inbox.items == [(f"{P}/agent/1/pose", "own-pose")]
+
+
+def test_an_agent_reads_only_its_own_waypoint(bus):
+    coord, a0, a1 = bus("coordinator"), bus("agent-0"), bus("agent-1")
+    at_a0, at_a1 = Inbox(), Inbox()
+    a0.declare_subscriber(f"{P}/agent/0/waypoint", at_a0)
+    a1.declare_subscriber(f"{P}/agent/0/waypoint", at_a1)  # snooping, exact key
+    a1.declare_subscriber(f"{P}/agent/*/waypoint", at_a1)  # snooping, wildcard
+    a1.declare_subscriber(f"{P}/agent/*/pose", at_a1)  # nor the other agents' poses
+    _settle()
+    coord.put(f"{P}/agent/0/waypoint", "for-agent-0")
+    a0.put(f"{P}/agent/0/pose", "pose-0")
+    assert at_a0.wait_for("for-agent-0")
+    time.sleep(GRACE_S)
+    assert at_a1.items == []
+
+
+def test_only_worldsim_publishes_world_state(bus):
+    world, a0, a1, coord = bus("worldsim"), bus("agent-0"), bus("agent-1"), bus("coordinator")
+    watcher = bus("coordinator")  # a second session: a session's own puts reach its own
+    at_a0, at_coord = Inbox(), Inbox()  # subscribers locally, without the router
+    a0.declare_subscriber(f"{P}/world/clock", at_a0)
+    watcher.declare_subscriber(f"{P}/world/*", at_coord)
+    _settle()
+    for s, who in ((a1, "agent-1"), (coord, "coordinator")):
+        s.put(f"{P}/world/clock", f"clock-by-{who}")
+        s.put(f"{P}/world/targets", f"targets-by-{who}")
+    time.sleep(0.1)
+    world.put(f"{P}/world/clock", "clock-genuine")
+    world.put(f"{P}/world/targets", "targets-genuine")
+    assert at_a0.wait_for("clock-genuine") and at_coord.wait_for("targets-genuine")
+    time.sleep(GRACE_S)
+    assert at_a0.payloads() == {"clock-genuine"}
+    assert at_coord.payloads() == {"clock-genuine", "targets-genuine"}
+
+
+def test_liveliness_tokens_only_under_own_identity(bus):
+    coord, a0, a1 = bus("coordinator"), bus("agent-0"), bus("agent-1")
+    tokens = [
+        a0.liveliness().declare_token(f"{P}/alive/agent/0"),
+        a1.liveliness().declare_token(f"{P}/alive/agent/1"),
+        a1.liveliness().declare_token(f"{P}/alive/agent/7"),  # claiming an id not its own
+        a1.liveliness().declare_token(f"{P}/alive/coordinator/0"),  # posing as coordinator
+    ]
+    try:
+        seen: set[str] = set()
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline and seen != {f"{P}/alive/agent/0", f"{P}/alive/agent/1"}:
+            seen = {str(r.ok.key_expr) for r in coord.liveliness().get(f"{P}/alive/**", timeout=1.0) if r.ok}
+            time.sleep(0.1)
+        time.sleep(GRACE_S)
+        seen = {str(r.ok.key_expr) for r in a0.liveliness().get(f"{P}/alive/**", timeout=1.0) if r.ok}
+        assert seen == {f"{P}/alive/agent/0", f"{P}/alive/agent/1"}
+    finally:
+        for t in tokens:
+            t.undeclare()
+
+
+def test_sessions_without_valid_credentials_are_refused(acl_router, sessions):
+    with pytest.raises(zenoh.ZError):
+        sessions(acl_router.endpoint)  # no credentials at all
+    with pytest.raises(zenoh.ZError):
+        sessions(acl_router.endpoint, user="agent-0", password="wrong")
+    with pytest.raises(zenoh.ZError):
+        sessions(acl_router.endpoint, user="intruder", password="pw-intruder")
+
+
+def test_forged_flows_leak_without_acl(tmp_path, sessions):
+    """Control: the same router with `access_control.enabled: false` delivers exactly the
+    messages the tests above see dropped, so their silence is the policy's doing."""
+    router = _usrpwd_router(tmp_path, enabled=False)
+    try:
+        role = lambda n: sessions(router.endpoint, user=n, password=PASSWORDS[n])  # noqa: E731
+        coord, a0, a1 = role("coordinator"), role("agent-0"), role("agent-1")
+        at_a0, at_coord = Inbox(), Inbox()
+        a0.declare_subscriber(f"{P}/agent/0/waypoint", at_a0)
+        coord.declare_subscriber(f"{P}/agent/*/pose", at_coord)
+        _settle()
+        a1.put(f"{P}/agent/0/waypoint", "forged-by-agent-1")
+        a1.put(f"{P}/agent/0/pose", "forged-pose")
+        assert at_a0.wait_for("forged-by-agent-1")
+        assert at_coord.wait_for("forged-pose")
+    finally:
+        router.close()
+
+
+# --- TLS ---------------------------------------------------------------------------------
+
+needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not on PATH")
+
+
+@pytest.fixture(scope="module")
+def pki(tmp_path_factory):
+    """Two independent PKIs from deploy/gen-certs.sh: ours, and another CA's."""
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl not on PATH (deploy/gen-certs.sh needs it)")
+    dirs = {}
+    for name in ("ours", "other"):
+        d = tmp_path_factory.mktemp(f"pki-{name}")
+        subprocess.run(
+            ["bash", str(DEPLOY / "gen-certs.sh"), "-o", str(d), "-n", str(N_AGENTS)],
+            check=True, capture_output=True, timeout=60,
+        )
+        dirs[name] = d
+    return dirs
+
+
+def _shipped(name: str, certs: Path, overrides: dict[str, object]):
+    """Load a shipped deploy/zenoh config, pointing its certificate paths at `certs`."""
+    conf = zenoh.Config.from_file(str(DEPLOY / "zenoh" / name))
+    tls = json.loads(conf.get_json("transport/link/tls"))
+    for k, v in tls.items():
+        if isinstance(v, str) and v.startswith("deploy/certs/"):
+            conf.insert_json5(f"transport/link/tls/{k}", json.dumps(str(certs / Path(v).name)))
+    for k, v in overrides.items():
+        conf.insert_json5(k, json.dumps(v))
+    return conf
+
+
+def _client_tls(certs: Path, name: str | None, ca: Path | None = None) -> dict:
+    d = {"root_ca_certificate": str(ca or certs / "ca.pem")}
+    if name:
+        d |= {"enable_mtls": True, "connect_certificate": str(certs / f"{name}.pem"),
+              "connect_private_key": str(certs / f"{name}-key.pem")}
+    return d
+
+
+@pytest.fixture(scope="module")
+def mtls_router(pki, tmp_path_factory):
+    """The shipped deploy/zenoh/router-tls.json5, certificates from gen-certs.sh."""
+    tmp = tmp_path_factory.mktemp("mtls")
+    text = (DEPLOY / "zenoh" / "router-tls.json5").read_text()
+    assert text.count('"deploy/certs/') == 3
+    r = Router(text.replace('"deploy/certs/', f'"{pki["ours"]}/'), tmp, scheme="tls")
+    yield r
+    r.close()
+
+
+@needs_openssl
+def test_mtls_admits_a_client_with_our_certificate(mtls_router, pki, sessions):
+    ours = pki["ours"]
+    base = lambda n: _shipped("client-tls.json5", ours, {  # noqa: E731
+        "transport/link/tls/connect_certificate": str(ours / f"{n}.pem"),
+        "transport/link/tls/connect_private_key": str(ours / f"{n}-key.pem"),
+    })
+    sub_s = sessions(mtls_router.endpoint, base=base("agent-0"))
+    pub_s = sessions(mtls_router.endpoint.replace("127.0.0.1", "localhost"), base=base("coordinator"))
+    inbox = Inbox()
+    sub_s.declare_subscriber(f"{P}/agent/0/waypoint", inbox)
+    _settle()
+    pub_s.put(f"{P}/agent/0/waypoint", "over-mtls")
+    assert inbox.wait_for("over-mtls")
+
+
+@needs_openssl
+@pytest.mark.parametrize(
+    "case",
+    ["no client certificate", "client certificate from another CA",
+     "router not trusted (other CA as root)", "plain tcp to the tls port"],
+)
+def test_mtls_refuses_clients_without_the_right_certificate(case, mtls_router, pki, sessions):
+    ours, other = pki["ours"], pki["other"]
+    ep = mtls_router.endpoint
+    with pytest.raises(zenoh.ZError):
+        if case == "no client certificate":
+            sessions(ep, tls=_client_tls(ours, None))
+        elif case == "client certificate from another CA":
+            sessions(ep, tls=_client_tls(other, "agent-0", ca=ours / "ca.pem"))
+        elif case == "router not trusted (other CA as root)":
+            sessions(ep, tls=_client_tls(ours, "agent-0", ca=other / "ca.pem"))
+        else:
+            sessions(ep.replace("tls/", "tcp/"))
+
+
+@needs_openssl
+def test_acl_by_certificate_common_name(pki, tmp_path, sessions):
+    """gen_acl --auth cert: mutual TLS, and the certificate's CN is the role identity."""
+    ours = pki["ours"]
+    conf = gen_acl.router_config(N_AGENTS, RUN, auth="cert", certs=str(ours))
+    router = Router(conf, tmp_path, scheme="tls")
+    try:
+        role = lambda n: sessions(router.endpoint, tls=_client_tls(ours, n))  # noqa: E731
+        coord, a0, a1 = role("coordinator"), role("agent-0"), role("agent-1")
+        at_a0, at_coord = Inbox(), Inbox()
+        a0.declare_subscriber(f"{P}/agent/0/waypoint", at_a0)
+        coord.declare_subscriber(f"{P}/agent/*/pose", at_coord)
+        _settle()
+        a1.put(f"{P}/agent/0/waypoint", "forged-waypoint")
+        a1.put(f"{P}/agent/0/pose", "forged-pose")
+        time.sleep(0.1)
+        coord.put(f"{P}/agent/0/waypoint", "genuine-waypoint")
+        a0.put(f"{P}/agent/0/pose", "genuine-pose")
+        assert at_a0.wait_for("genuine-waypoint") and at_coord.wait_for("genuine-pose")
+        time.sleep(GRACE_S)
+        assert at_a0.payloads() == {"genuine-waypoint"}
+        assert at_coord.payloads() == {"genuine-pose"}
+    finally:
+        router.close()
+
+
+# --- the real agent process under the policy ---------------------------------------------
+
+def _agent_config_flag() -> str:
+    """The role flag that takes a zenoh config file (the contract says --config; the
+    transport's flag has been --zenoh-config)."""
+    agent = pytest.importorskip("swarm.agent", reason="swarm.agent is not there yet")
+    if not hasattr(agent, "build_parser"):
+        pytest.skip("swarm.agent has no build_parser()")
+    flags = agent.build_parser()._option_string_actions
+    for flag in ("--config", "--zenoh-config"):
+        if flag in flags:
+            return flag
+    pytest.skip("swarm agent takes no zenoh config file")
+
+
+def test_real_agent_process_under_the_policy(tmp_path, sessions):
+    """`swarm agent` as a process with the client configs gen_acl writes: with agent-1's
+    credentials it cannot act as agent 0 (nothing it publishes arrives, its token is not
+    seen); with agent-0's, its poses and its liveliness token reach the coordinator."""
+    flag = _agent_config_flag()
+    port = _free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    files = gen_acl.write_bundle(tmp_path / "bundle", N_AGENTS, RUN, listen=[ep], connect=ep)
+    router = Router((files["router"]).read_text(), tmp_path)
+    procs = []
+
+    def agent(credentials: str, agent_id: str):
+        log = open(tmp_path / f"{credentials}-as-{agent_id}.log", "w")
+        p = subprocess.Popen(
+            [sys.executable, "-m", "swarm.run.cli", "agent", "--id", agent_id, "--run", RUN,
+             "--mode", "realtime", "--connect", router.endpoint, flag, str(files[credentials])],
+            cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+            env={**os.environ, "PYTHONPATH": str(ROOT), "RUST_LOG": "error"},
+        )
+        procs.append(p)
+        return p
+
+    def alive_agents(s) -> set[str]:
+        return {str(r.ok.key_expr) for r in s.liveliness().get(f"{P}/alive/agent/*", timeout=1.0) if r.ok}
+
+    try:
+        coord = sessions(router.endpoint, base=zenoh.Config.from_file(str(files["coordinator"])))
+        poses = Inbox()
+        coord.declare_subscriber(f"{P}/agent/*/pose", poses)
+        impostor = agent("agent-1", "0")
+        time.sleep(3.0)  # it connects, claims id 0 and publishes (20 Hz) ... into the void
+        assert impostor.poll() is None, (tmp_path / "agent-1-as-0.log").read_text()
+        assert poses.items == [] and alive_agents(coord) == set()
+        impostor.terminate()
+        assert impostor.wait(timeout=10) == 0
+        genuine = agent("agent-0", "0")
+        deadline = time.monotonic() + 15.0
+        while not poses.items and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert poses.items, (tmp_path / "agent-0-as-0.log").read_text()
+        assert {k for k, _ in poses.items} == {f"{P}/agent/0/pose"}
+        assert alive_agents(coord) == {f"{P}/alive/agent/0"}
+        genuine.terminate()
+        assert genuine.wait(timeout=10) == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        router.close()
