@@ -4,7 +4,7 @@
     python deploy/zenoh_router.py CONFIG [--listen EP]...
 
 For trying the configs in deploy/ without the `swarm` CLI (and for tests/test_acl.py):
-`swarm router --config CONFIG` is the same thing for a real run, and `zenohd -c CONFIG`
+`swarm router --zenoh-config CONFIG` is the same thing for a real run, and `zenohd -c CONFIG`
 where zenohd is installed. Prints one line `ready <zid> <endpoint>...` on stdout once the
 router listens, then runs until SIGTERM or SIGINT and exits 0. A config zenoh rejects
 exits 2 with zenoh's message on stderr.
@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("config", help="zenoh config file (.json5, .json or .yaml)")
     p.add_argument("--listen", action="append", help="override listen/endpoints (repeatable)")
     a = p.parse_args(argv)
-    zenoh.try_init_log_from_env()
+    zenoh.init_log_from_env_or("warn")  # RUST_LOG overrides, e.g. RUST_LOG=info
     try:
         conf = zenoh.Config.from_file(a.config)
         conf.insert_json5("mode", '"router"')

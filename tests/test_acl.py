@@ -63,21 +63,23 @@ class Router:
         self.proc = subprocess.Popen(
             [sys.executable, str(DEPLOY / "zenoh_router.py"), str(path), "--listen", self.endpoint],
             stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
             text=True,
             env={**os.environ, "RUST_LOG": "error"},
         )
-        line = self._readline(timeout=20.0)
-        if not line.startswith("ready"):
+        # zenoh logs to stdout too: keep draining it, note the "ready" line
+        self.output: list[str] = []
+        self._ready = threading.Event()
+        threading.Thread(target=self._drain, daemon=True).start()
+        if not self._ready.wait(20.0):
             self.close()
-            raise RuntimeError(f"router did not start: {line!r} {self.proc.stderr.read()}")
+            raise RuntimeError("router did not start:\n" + "".join(self.output))
 
-    def _readline(self, timeout: float) -> str:
-        out: list[str] = []
-        t = threading.Thread(target=lambda: out.append(self.proc.stdout.readline()), daemon=True)
-        t.start()
-        t.join(timeout)
-        return out[0] if out else ""
+    def _drain(self) -> None:
+        for line in self.proc.stdout:
+            self.output.append(line)
+            if line.startswith("ready"):
+                self._ready.set()
 
     def close(self) -> None:
         if self.proc.poll() is None:
@@ -464,8 +466,17 @@ def test_real_agent_process_under_the_policy(tmp_path, sessions):
         poses = Inbox()
         coord.declare_subscriber(f"{P}/agent/*/pose", poses)
         impostor = agent("agent-1", "0")
-        time.sleep(3.0)  # it connects, claims id 0 and publishes (20 Hz) ... into the void
-        assert impostor.poll() is None, (tmp_path / "agent-1-as-0.log").read_text()
+        impostor_log = tmp_path / "agent-1-as-0.log"
+        # it is in its loop (publishing poses at 20 Hz) once it logs that it joined (INFO)
+        # or, 2 s later, that no waypoint came (WARNING, the default log level)
+        running = lambda: any(m in impostor_log.read_text() for m in ("joined run", "no waypoint"))  # noqa: E731
+        deadline = time.monotonic() + 20.0
+        while not running() and time.monotonic() < deadline:
+            assert impostor.poll() is None, impostor_log.read_text()
+            time.sleep(0.05)
+        assert running(), impostor_log.read_text()
+        time.sleep(0.5)  # it believes it is agent 0 and publishes ... into the void
+        assert impostor.poll() is None, impostor_log.read_text()
         assert poses.items == [] and alive_agents(coord) == set()
         impostor.terminate()
         assert impostor.wait(timeout=10) == 0
