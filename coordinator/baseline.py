@@ -1,0 +1,57 @@
+"""The plain transcription of the paper, for benchmarks only: the problem is rebuilt from
+scratch every step (no Parameters), the LMIs use the paper's basis form P^T L P >= t I
+(eq. 5-7), and Clarabel solves it. It is what `swarm bench --baseline` times against.
+"""
+
+from __future__ import annotations
+
+import time
+
+import cvxpy as cp
+import numpy as np
+import scipy.linalg
+
+from coordinator.config import PlannerConfig
+from coordinator.weights import agent_weights, network_weights, target_weights
+
+
+def _basis(size: int) -> np.ndarray:
+    """An orthonormal basis P (size, size-1) of the complement of 1 (eq. 5)."""
+    return scipy.linalg.null_space(np.ones((1, size)))
+
+
+def _lmi(lap: cp.Expression, size: int, bound) -> cp.Constraint:
+    p = _basis(size)
+    inner = p.T @ lap @ p
+    return 0.5 * (inner + inner.T) - bound * np.eye(size - 1) >> 0
+
+
+def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: str = "CLARABEL") -> tuple[np.ndarray, float]:
+    """One step of eq. 14 (SDP) or eq. 20 (SOCP), built anew; returns (dx, ms)."""
+    start = time.perf_counter()
+    n, d = x.shape
+    m = o.shape[0]
+    dx = cp.Variable((n, d))
+    t = cp.Variable()
+    rho = np.asarray(config.speeds_for(n)) * config.dt
+    at = target_weights(x, o, config.sensing)
+    w_at = at.f + sum(cp.multiply(at.g[..., k], cp.reshape(dx[:, k], (n, 1), order="F") @ np.ones((1, m)))
+                      for k in range(d))
+    cons = [cp.norm(dx, 2, axis=1) <= rho]
+    if config.formulation == "socp":
+        cons.append(t <= cp.sum(w_at, axis=0) / n)
+    else:
+        aa = agent_weights(x, config.sensing).f
+        top = cp.diag(cp.sum(w_at, axis=1) + aa.sum(axis=1)) - aa
+        lap = cp.bmat([[top, -w_at], [-w_at.T, cp.diag(cp.sum(w_at, axis=0))]])
+        cons.append(_lmi(lap, n + m, t))
+        if config.network is not None:
+            net = network_weights(x, config.network)
+            w = net.f
+            for k in range(d):
+                col = cp.reshape(dx[:, k], (n, 1), order="F") @ np.ones((1, n))
+                w = w + cp.multiply(net.g[..., k], col - col.T)
+            cons.append(_lmi(cp.diag(cp.sum(w, axis=1)) - w, n, config.margin))
+    cp.Problem(cp.Maximize(t), cons).solve(solver=solver)
+    value = np.zeros((n, d)) if dx.value is None else dx.value
+    return value, 1e3 * (time.perf_counter() - start)

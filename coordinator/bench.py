@@ -1,0 +1,117 @@
+"""`swarm bench`: per-step planner time on random instances, with the plain transcription
+(coordinator.baseline) timed on the same instances in the same run, so every figure is a
+ratio. Medians; the first (compiling) step is reported apart as `first_ms`.
+
+Instances follow the paper's timing runs (section 8.2): agents scattered around the targets
+at about the standoff, f_V^a = 1 (so lambda2_V > 0 is "every target seen"), R^2 or R^3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from typing import Sequence
+
+import numpy as np
+
+from coordinator.baseline import baseline_step
+from coordinator.config import CoverageConfig, NetworkConfig, PlannerConfig, SensingConfig, SolverConfig
+from coordinator.planner import Planner
+
+
+def instance(n: int, m: int, dim: int, seed: int, standoff: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """m targets in a box; agent i near target i mod m, at about the standoff."""
+    rng = np.random.default_rng(seed)
+    targets = rng.uniform(-0.5, 0.5, (m, dim))
+    direction = rng.normal(size=(n, dim))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    radius = standoff * rng.uniform(0.8, 1.2, (n, 1))
+    return targets[np.arange(n) % m] + radius * direction, targets
+
+
+def bench_config(ns: argparse.Namespace) -> PlannerConfig:
+    sensing = SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free",
+                            agent_agent=1.0 if ns.formulation != "kcoverage" else 0.0)
+    network = NetworkConfig(q_min=0.2, q_max=2.0) if ns.network and ns.formulation == "sdp" else None
+    coverage = CoverageConfig(k=ns.k, method=ns.method) if ns.formulation == "kcoverage" else None
+    return PlannerConfig(dim=ns.dim, dt=0.1, speeds=0.2, formulation="socp" if ns.formulation == "socp" else "sdp",
+                         sensing=sensing, network=network, coverage=coverage,
+                         solver=SolverConfig(ns.solver), max_backtracks=0)
+
+
+def run_bench(ns: argparse.Namespace) -> dict:
+    config = bench_config(ns)
+    planner = Planner(config)
+    x, o = instance(ns.agents, ns.targets, ns.dim, ns.seed)
+    times, solver, base = [], [], []
+    first = None
+    for step in range(ns.steps + 1):
+        t0 = time.perf_counter()
+        plan = planner.step(x, o)
+        ms = 1e3 * (time.perf_counter() - t0)
+        if step == 0:
+            first = ms
+        else:
+            times.append(ms)
+            if plan.report.solver_ms is not None:
+                solver.append(plan.report.solver_ms)
+            if ns.baseline and config.coverage is None:
+                base.append(baseline_step(config, x, o)[1])
+        x = plan.waypoints
+        _progress(ns, step)
+    out = {"formulation": ns.formulation, "agents": ns.agents, "targets": ns.targets, "dim": ns.dim,
+           "network": config.network is not None, "solver": ns.solver, "steps": len(times),
+           "first_ms": first, "median_ms": statistics.median(times), "p90_ms": _p90(times),
+           "solver_median_ms": statistics.median(solver) if solver else None}
+    if base:
+        out["baseline_median_ms"] = statistics.median(base)
+        out["speedup"] = out["baseline_median_ms"] / out["median_ms"]
+    if config.coverage is not None:
+        out.update({"k": ns.k, "method": ns.method})
+    return out
+
+
+def _p90(values: list[float]) -> float:
+    return float(np.percentile(values, 90)) if values else float("nan")
+
+
+def _progress(ns: argparse.Namespace, step: int) -> None:
+    if sys.stderr.isatty() and not ns.json:
+        sys.stderr.write(f"\rbench step {step}/{ns.steps}")
+        sys.stderr.flush()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarm bench", description="Time the planner step on random instances.")
+    p.add_argument("--formulation", choices=("sdp", "socp", "kcoverage"), default="socp")
+    p.add_argument("--agents", type=int, default=150)
+    p.add_argument("--targets", type=int, default=3)
+    p.add_argument("--dim", type=int, choices=(2, 3), default=2)
+    p.add_argument("--network", action=argparse.BooleanOptionalAction, default=True,
+                   help="SDP: with the network LMI (default on)")
+    p.add_argument("--k", type=int, default=2, help="k-coverage: k per target")
+    p.add_argument("--method", choices=("combinations", "sum_smallest"), default="combinations")
+    p.add_argument("--solver", default="CLARABEL")
+    p.add_argument("--steps", type=int, default=5, help="timed steps after the first")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--baseline", action="store_true", help="also time the plain transcription")
+    p.add_argument("--json", action="store_true")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ns = build_parser().parse_args(argv)
+    if ns.agents < 1 or ns.targets < 1 or ns.steps < 1:
+        raise ValueError("--agents, --targets and --steps: expected positive integers")
+    out = run_bench(ns)
+    if sys.stderr.isatty() and not ns.json:
+        sys.stderr.write("\n")
+    if ns.json:
+        print(json.dumps(out))
+    else:
+        for key, value in out.items():
+            print(f"{key:>20}: {value:.3f}" if isinstance(value, float) else f"{key:>20}: {value}")
+    return 0
