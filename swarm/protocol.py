@@ -1,0 +1,447 @@
+"""Messages on the bus: frozen dataclasses, a validating msgpack codec, key expressions.
+
+Every message is a msgpack map ``{"v": PROTOCOL_VERSION, "type": "<ClassName>", <fields>}``.
+Times are int nanoseconds, positions tuples of floats (rows are agents or targets).
+Constructing a message validates it (so nothing invalid is ever published) and ``decode``
+validates whatever bytes arrive: any problem raises ``ProtocolError`` naming the message
+type and the field, never another exception.
+
+Imports only the standard library, msgpack and numpy (no zenoh, nothing else of ours).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import reprlib
+from typing import Any, Callable, ClassVar, NoReturn
+
+import msgpack
+import numpy as np
+
+PROTOCOL_VERSION = 1
+MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB: larger payloads are rejected before unpacking
+_INT64 = (-(1 << 63), (1 << 63) - 1)
+_MAX_STR = 256
+_INDEX = re.compile(r"\[[0-9]+\]")
+_REPR = reprlib.Repr()  # bounded, recursion-safe repr of offending values
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlist, _REPR.maxtuple = 3, 60, 60, 6, 6
+
+
+class ProtocolError(ValueError):
+    """Bad bytes or a bad field: ``"{message_type}.{field}: {expected}, got {value!r}"``."""
+
+    def __init__(self, message_type: str, field: str, expected: str, value: object) -> None:
+        self.message_type = str(message_type)
+        self.field = str(field)
+        self.expected = str(expected)
+        self.value = value
+        super().__init__(str(self))
+
+    @property
+    def reason(self) -> str:
+        """A short, countable reason such as ``"AgentPose.position"`` (indices dropped)."""
+        return f"{self.message_type}.{_INDEX.sub('', self.field)}"
+
+    def __str__(self) -> str:
+        return f"{self.message_type}.{self.field}: {self.expected}, got {_REPR.repr(self.value)}"
+
+    def __reduce__(self):  # picklable despite the custom __init__
+        return (type(self), (self.message_type, self.field, self.expected, self.value))
+
+
+# --------------------------------------------------------------------------- field checks
+# A check takes (message type, field, value) and returns the normalised value or raises.
+Check = Callable[[str, str, Any], Any]
+
+
+def _fail(mt: str, field: str, expected: str, value: object) -> NoReturn:
+    raise ProtocolError(mt, field, expected, value)
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _int(lo: int = _INT64[0]) -> Check:
+    def check(mt: str, field: str, v: Any) -> int:
+        if not _is_int(v) or not lo <= int(v) <= _INT64[1]:
+            _fail(mt, field, f"an int >= {lo}", v)
+        return int(v)
+    return check
+
+
+def _real(mt: str, field: str, v: Any, lo: float | None = None, strict: bool = False) -> float:
+    x = float(v) if isinstance(v, (float, np.floating)) else None
+    if _is_int(v) and abs(int(v)) < 2**1023:  # ints are accepted as floats
+        x = float(v)
+    if x is None or not math.isfinite(x):
+        _fail(mt, field, "a finite float", v)
+    if lo is not None and (x <= lo if strict else x < lo):
+        _fail(mt, field, f"a finite float {'>' if strict else '>='} {lo}", v)
+    return x
+
+
+def _float(lo: float | None = None, strict: bool = False, optional: bool = False) -> Check:
+    def check(mt: str, field: str, v: Any) -> float | None:
+        if v is None and optional:
+            return None
+        return _real(mt, field, v, lo, strict)
+    return check
+
+
+def _seq(mt: str, field: str, v: Any) -> tuple:
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    if not isinstance(v, (tuple, list)):
+        _fail(mt, field, "a sequence", v)
+    return tuple(v)
+
+
+def _floats(mt: str, field: str, v: Any, dims: tuple[int, ...] | None = None) -> tuple:
+    items = _seq(mt, field, v)
+    if dims is not None and len(items) not in dims:
+        _fail(mt, field, f"{' or '.join(map(str, dims))} coordinates", v)
+    return tuple(_real(mt, f"{field}[{i}]", x) for i, x in enumerate(items))
+
+
+def _position(mt: str, field: str, v: Any) -> tuple[float, ...]:
+    return _floats(mt, field, v, dims=(2, 3))
+
+
+def _rows(mt: str, field: str, v: Any) -> tuple[tuple[float, ...], ...]:
+    rows = tuple(_position(mt, f"{field}[{i}]", r) for i, r in enumerate(_seq(mt, field, v)))
+    if len({len(r) for r in rows}) > 1:
+        _fail(mt, field, "rows all of the same length (2 or 3)", v)
+    return rows
+
+
+def _id_list(mt: str, field: str, v: Any) -> tuple[int, ...]:
+    check = _int(0)
+    return tuple(check(mt, f"{field}[{i}]", x) for i, x in enumerate(_seq(mt, field, v)))
+
+
+def _str(mt: str, field: str, v: Any) -> str:
+    if not isinstance(v, str) or not 0 < len(v) <= _MAX_STR:
+        _fail(mt, field, f"a non-empty str of at most {_MAX_STR} characters", v)
+    return v
+
+
+def _choice(*choices: str) -> Check:
+    def check(mt: str, field: str, v: Any) -> str:
+        if not isinstance(v, str) or v not in choices:
+            _fail(mt, field, f"one of {choices}", v)
+        return v
+    return check
+
+
+def _bool(mt: str, field: str, v: Any) -> bool:
+    if not isinstance(v, (bool, np.bool_)):
+        _fail(mt, field, "a bool", v)
+    return bool(v)
+
+
+def _pairs(value_check: Check) -> Check:
+    def check(mt: str, field: str, v: Any) -> tuple[tuple[str, Any], ...]:
+        out = []
+        for i, pair in enumerate(_seq(mt, field, v)):
+            name = f"{field}[{i}]"
+            pair = _seq(mt, name, pair)
+            if len(pair) != 2:
+                _fail(mt, name, "a (name, value) pair", pair)
+            out.append((_str(mt, name, pair[0]), value_check(mt, name, pair[1])))
+        return tuple(out)
+    return check
+
+
+_ID, _STEP, _T_NS = _int(0), _int(0), _int(0)
+
+
+# --------------------------------------------------------------------------- messages
+class _Message:
+    """Shared codec behaviour; subclasses are frozen dataclasses with a ``SPEC``."""
+
+    SPEC: ClassVar[dict[str, Check]]
+
+    def __post_init__(self) -> None:
+        name = type(self).__name__
+        for field, check in self.SPEC.items():
+            object.__setattr__(self, field, check(name, field, getattr(self, field)))
+        self._check_whole(name)
+
+    def _check_whole(self, name: str) -> None:
+        """Cross-field checks; none by default."""
+
+    def _fields(self) -> dict[str, Any]:
+        return {f: getattr(self, f) for f in self.SPEC}
+
+    def encode(self) -> bytes:
+        """The msgpack bytes of this message (raises ProtocolError if over the size limit)."""
+        data = msgpack.packb(
+            {"v": PROTOCOL_VERSION, "type": type(self).__name__, **self._fields()},
+            use_bin_type=True,
+        )
+        if len(data) > MAX_MESSAGE_BYTES:
+            _fail(type(self).__name__, "payload", f"at most {MAX_MESSAGE_BYTES} bytes", len(data))
+        return data
+
+    def to_dict(self) -> dict[str, Any]:
+        """A plain dict of JSON types (lists, not tuples), with ``v`` and ``type``."""
+        return {"v": PROTOCOL_VERSION, "type": type(self).__name__,
+                **{k: _jsonable(v) for k, v in self._fields().items()}}
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentPose(_Message):
+    """An agent's position at the start of step ``step`` (lockstep) or now (realtime)."""
+
+    agent_id: int
+    step: int
+    t_ns: int
+    position: tuple[float, ...]
+    waypoint_step: int  # step of the last waypoint applied, -1 for none
+    speed: float  # m/s, > 0
+
+    SPEC: ClassVar[dict[str, Check]] = {
+        "agent_id": _ID, "step": _STEP, "t_ns": _T_NS, "position": _position,
+        "waypoint_step": _int(-1), "speed": _float(0.0, strict=True),
+    }
+
+
+@dataclasses.dataclass(frozen=True)
+class Waypoint(_Message):
+    """The position agent ``agent_id`` must reach by the end of step ``step``."""
+
+    agent_id: int
+    step: int
+    t_ns: int
+    position: tuple[float, ...]
+    hold: bool = False  # the planner fell back to holding this agent
+
+    SPEC: ClassVar[dict[str, Check]] = {
+        "agent_id": _ID, "step": _STEP, "t_ns": _T_NS, "position": _position, "hold": _bool,
+    }
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetStates(_Message):
+    """Target positions at the start of step ``step``; rows are targets."""
+
+    step: int
+    t_ns: int
+    positions: tuple[tuple[float, ...], ...]
+
+    SPEC: ClassVar[dict[str, Check]] = {"step": _STEP, "t_ns": _T_NS, "positions": _rows}
+
+
+@dataclasses.dataclass(frozen=True)
+class Clock(_Message):
+    """World time: step ``step`` starts at ``t_ns``; ``done`` ends the run."""
+
+    step: int
+    t_ns: int
+    dt_ns: int
+    mode: str  # "lockstep" | "realtime"
+    done: bool = False
+
+    SPEC: ClassVar[dict[str, Check]] = {
+        "step": _STEP, "t_ns": _T_NS, "dt_ns": _int(1),
+        "mode": _choice("lockstep", "realtime"), "done": _bool,
+    }
+
+
+@dataclasses.dataclass(frozen=True)
+class StepReport(_Message):
+    """What the coordinator planned for step ``step`` and what it measured."""
+
+    step: int
+    t_ns: int
+    status: str
+    objective: float | None = None
+    lambda2_visibility: float | None = None
+    lambda2_visibility_linear: float | None = None
+    lambda2_network: float | None = None
+    lambda2_network_linear: float | None = None
+    lambda2_targets: tuple[float, ...] = ()
+    observers: tuple[int, ...] = ()  # observers per target
+    min_distance: float | None = None  # m
+    solve_ms: float = 0.0
+    backtracks: int = 0
+    guarantees: tuple[tuple[str, bool], ...] = ()  # e.g. (("coverage", True), ...)
+    agents: tuple[int, ...] = ()  # ids planned for
+    lost: tuple[int, ...] = ()
+    data_age_ms: float | None = None
+    dropped: tuple[tuple[str, int], ...] = ()  # bad messages dropped, by reason
+    waypoints: tuple[tuple[float, ...], ...] = ()  # one row per planned agent
+
+    SPEC: ClassVar[dict[str, Check]] = {
+        "step": _STEP, "t_ns": _T_NS, "status": _str,
+        "objective": _float(optional=True),
+        "lambda2_visibility": _float(optional=True),
+        "lambda2_visibility_linear": _float(optional=True),
+        "lambda2_network": _float(optional=True),
+        "lambda2_network_linear": _float(optional=True),
+        "lambda2_targets": _floats, "observers": _id_list,
+        "min_distance": _float(0.0, optional=True), "solve_ms": _float(0.0),
+        "backtracks": _int(0), "guarantees": _pairs(_bool), "agents": _id_list,
+        "lost": _id_list, "data_age_ms": _float(optional=True),
+        "dropped": _pairs(_int(0)), "waypoints": _rows,
+    }
+
+    def _check_whole(self, name: str) -> None:
+        if len(set(self.agents)) != len(self.agents):
+            _fail(name, "agents", "distinct agent ids", self.agents)
+        if len(self.waypoints) != len(self.agents):
+            _fail(name, "waypoints", f"{len(self.agents)} rows (one per agent)",
+                  f"{len(self.waypoints)} rows")
+
+
+MESSAGE_TYPES: dict[str, type[_Message]] = {
+    cls.__name__: cls for cls in (AgentPose, Waypoint, TargetStates, Clock, StepReport)
+}
+Message = AgentPose | Waypoint | TargetStates | Clock | StepReport
+
+
+# --------------------------------------------------------------------------- decoding
+def _no_ext(code: int, data: bytes) -> NoReturn:
+    raise ValueError(f"msgpack ext type {code} is not allowed")
+
+
+def decode(data: bytes, expected: type | None = None) -> Message:
+    """Validate and decode msgpack bytes; raise ProtocolError for anything wrong.
+
+    With ``expected`` set, a valid message of another type is an error too.
+    """
+    name = expected.__name__ if expected is not None else "message"
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        _fail(name, "payload", "bytes", type(data).__name__)
+    if len(data) > MAX_MESSAGE_BYTES:
+        _fail(name, "payload", f"at most {MAX_MESSAGE_BYTES} bytes", f"{len(data)} bytes")
+    try:
+        obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=False,
+                              ext_hook=_no_ext)
+    except Exception as exc:  # noqa: BLE001 - the codec boundary: every unpack failure
+        raise ProtocolError(name, "payload", "valid msgpack", f"{type(exc).__name__}: {exc}") \
+            from None
+    return from_dict(obj, expected)
+
+
+def from_dict(obj: Any, expected: type | None = None) -> Message:
+    """Build a message from a decoded map (as from msgpack or ``to_dict``), validated."""
+    name = expected.__name__ if expected is not None else "message"
+    if not isinstance(obj, dict):
+        _fail(name, "payload", "a map", type(obj).__name__)
+    if not all(isinstance(k, str) for k in obj):
+        _fail(name, "payload", "str keys only", [k for k in obj if not isinstance(k, str)][:3])
+    kind = obj.get("type")
+    cls = MESSAGE_TYPES.get(kind) if isinstance(kind, str) else None
+    if cls is None or (expected is not None and cls is not expected):
+        allowed = repr(name) if expected is not None else f"one of {tuple(MESSAGE_TYPES)}"
+        _fail(name, "type", allowed, kind)
+    version = obj.get("v")
+    if not _is_int(version) or version != PROTOCOL_VERSION:
+        _fail(cls.__name__, "v", f"protocol version {PROTOCOL_VERSION}", version)
+    fields = {k: v for k, v in obj.items() if k not in ("v", "type")}
+    for key in fields:
+        if key not in cls.SPEC:
+            _fail(cls.__name__, key, "no such field", fields[key])
+    for key in cls.SPEC:
+        if key not in fields:
+            _fail(cls.__name__, key, "a value", "missing")
+    return cls(**fields)
+
+
+# --------------------------------------------------------------------------- keys
+_NAME = re.compile(r"[A-Za-z0-9_-]+")
+_KEY = re.compile(r"swarm/[A-Za-z0-9_-]+/(?:agent/(0|[1-9][0-9]{0,17})/(pose|waypoint)"
+                  r"|alive/agent/(0|[1-9][0-9]{0,17})|(world/targets|world/clock"
+                  r"|coordinator/report))")
+_KEY_TYPES: dict[str, type[_Message]] = {
+    "pose": AgentPose, "waypoint": Waypoint, "world/targets": TargetStates,
+    "world/clock": Clock, "coordinator/report": StepReport,
+}
+
+
+def _name(kind: str, value: object) -> str:
+    if not isinstance(value, str) or not _NAME.fullmatch(value):
+        _fail("key", kind, "a name of [A-Za-z0-9_-]+", value)
+    return value
+
+
+def _member(member_id: object) -> str:
+    if isinstance(member_id, str):
+        return _name("id", member_id)
+    return str(_ID("key", "id", member_id))
+
+
+def run_prefix(run: str) -> str:
+    """``swarm/{run}``, after checking that ``run`` matches ``[A-Za-z0-9_-]+``."""
+    return f"swarm/{_name('run', run)}"
+
+
+def pose_key(run: str, agent_id: int) -> str:
+    return f"{run_prefix(run)}/agent/{_member(agent_id)}/pose"
+
+
+def waypoint_key(run: str, agent_id: int) -> str:
+    return f"{run_prefix(run)}/agent/{_member(agent_id)}/waypoint"
+
+
+def all_poses_key(run: str) -> str:
+    return f"{run_prefix(run)}/agent/*/pose"
+
+
+def targets_key(run: str) -> str:
+    return f"{run_prefix(run)}/world/targets"
+
+
+def clock_key(run: str) -> str:
+    return f"{run_prefix(run)}/world/clock"
+
+
+def report_key(run: str) -> str:
+    return f"{run_prefix(run)}/coordinator/report"
+
+
+def run_prefix_key(run: str) -> str:
+    return f"{run_prefix(run)}/**"
+
+
+def alive_key(run: str, role: str, member_id: int | str) -> str:
+    return f"{run_prefix(run)}/alive/{_name('role', role)}/{_member(member_id)}"
+
+
+def alive_prefix(run: str, role: str) -> str:
+    """Every liveliness token of ``role``: ``swarm/{run}/alive/{role}/*``."""
+    return f"{run_prefix(run)}/alive/{_name('role', role)}/*"
+
+
+def claim_key(run: str, role: str, member_id: int | str, stamp: str) -> str:
+    """An id-claim token (transport.claim_id): ``swarm/{run}/claim/{role}/{id}/{stamp}``."""
+    role, stamp = _name("role", role), _name("stamp", stamp)
+    return f"{run_prefix(run)}/claim/{role}/{_member(member_id)}/{stamp}"
+
+
+def claim_prefix(run: str, role: str) -> str:
+    return f"{run_prefix(run)}/claim/{_name('role', role)}/*/*"
+
+
+def parse_agent_id(key: str) -> int:
+    """The id in ``swarm/{run}/agent/{id}/pose|waypoint`` or ``swarm/{run}/alive/agent/{id}``."""
+    match = _KEY.fullmatch(str(key))
+    if match is None or match.group(4):
+        _fail("key", "agent_id", "swarm/{run}/agent/{id}/... or .../alive/agent/{id}", key)
+    return int(match.group(1) or match.group(3))
+
+
+def message_type_for_key(key: str) -> type[_Message] | None:
+    """The message class a bus key carries, or None for keys that carry no message."""
+    match = _KEY.fullmatch(str(key))
+    return None if match is None else _KEY_TYPES.get(match.group(2) or match.group(4) or "")

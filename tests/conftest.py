@@ -1,0 +1,86 @@
+"""Shared fixtures: a free loopback port and a real zenoh router process on 127.0.0.1.
+
+``free_port()`` is importable (``from conftest import free_port``); ``router`` yields the
+endpoint string ``tcp/127.0.0.1:PORT`` of a freshly spawned ``python -m swarm.transport``
+process, which is killed at teardown. Loopback only: no other address is ever used.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterator
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+LOOPBACK = "127.0.0.1"
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((LOOPBACK, 0))
+        return sock.getsockname()[1]
+
+
+def wait_for_port(port: int, timeout_s: float = 10.0) -> bool:
+    """True once something accepts TCP connections on 127.0.0.1:port."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.settimeout(0.2)
+            if sock.connect_ex((LOOPBACK, port)) == 0:
+                return True
+        time.sleep(0.05)
+    return False
+
+
+def python_env() -> dict[str, str]:
+    """The environment for child processes: the repository importable, output unbuffered."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:
+    """Terminate a child (then kill it) and reap it."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout_s)
+
+
+def spawn_router(port: int) -> subprocess.Popen:
+    """Start ``python -m swarm.transport --listen tcp/127.0.0.1:port``; wait until it listens."""
+    log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty child never blocks
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarm.transport", "--listen", f"tcp/{LOOPBACK}:{port}"],
+        cwd=REPO, env=python_env(), stdout=subprocess.DEVNULL, stderr=log)
+    if not wait_for_port(port):
+        stop_process(proc)
+        log.seek(0)
+        raise RuntimeError(f"router on port {port} did not start: {log.read()!r}")
+    log.close()
+    return proc
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    """A real router process on a free loopback port; yields ``tcp/127.0.0.1:PORT``."""
+    port = free_port()
+    proc = spawn_router(port)
+    try:
+        yield f"tcp/{LOOPBACK}:{port}"
+    finally:
+        proc.kill()
+        proc.wait(5)
