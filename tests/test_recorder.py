@@ -1,0 +1,379 @@
+"""Recorder + logtools: round trip, Foxglove schema, metadata, SIGKILL + recover, errors.
+
+``write_synthetic_log`` (also used by test_replay and test_plots) records a small run made of
+real protocol messages and returns what it recorded, so tests compare bytes exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from swarm import protocol as P
+from worldsim import foxglove, logtools
+from worldsim.logtools import LogError
+from worldsim.recorder import REPORT_TOPIC, SCENE_TOPIC, Recorder
+
+SCHEMA_DIR = Path(__file__).parent / "data" / "foxglove_schemas"
+RUN = "t1"
+DT_NS = 50_000_000  # 50 ms between steps
+T0_NS = 1_700_000_000_000_000_000
+
+
+def synthetic_step(step: int, n: int, m: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """Agents circling two targets drifting along x (metres)."""
+    angle = 0.3 * step + np.arange(n) * 2 * math.pi / n
+    targets = np.zeros((m, dim))
+    targets[:, 0] = 0.02 * step + np.arange(m)
+    agents = np.zeros((n, dim))
+    agents[:, 0], agents[:, 1] = 0.5 + 0.4 * np.cos(angle), 0.4 * np.sin(angle)
+    if dim == 3:
+        agents[:, 2], targets[:, 2] = 0.1 * np.sin(angle), 0.05 * step
+    return agents, targets
+
+
+def step_messages(step: int, agents: np.ndarray, targets: np.ndarray
+                  ) -> list[tuple[str, bytes, int]]:
+    """(key, bytes, t_ns) of one lockstep step, in publication order."""
+    t = T0_NS + step * DT_NS
+    out = [(P.targets_key(RUN), P.TargetStates(step, t, targets).encode(), t)]
+    out += [(P.pose_key(RUN, i), P.AgentPose(i, step, t, p, step - 1, 1.0).encode(), t + 1000 + i)
+            for i, p in enumerate(agents)]
+    n = len(agents)
+    report = P.StepReport(step, t, "optimal", objective=-0.4 - 0.01 * step,
+                          lambda2_visibility=0.4 + 0.01 * step, lambda2_network=0.2,
+                          solve_ms=3.0 + step % 3, agents=tuple(range(n)), waypoints=agents)
+    out += [(P.waypoint_key(RUN, i), P.Waypoint(i, step, t, p).encode(), t + 2_000_000 + i)
+            for i, p in enumerate(agents)]
+    out.append((P.report_key(RUN), report.encode(), t + 3_000_000))
+    return out
+
+
+def write_synthetic_log(path: Path, n: int = 3, m: int = 2, steps: int = 20, dim: int = 2
+                        ) -> list[tuple[str, bytes, int]]:
+    """Record ``steps`` steps (raw + viewer + report JSON, flush per step); return raw."""
+    recorded: list[tuple[str, bytes, int]] = []
+    with Recorder(path, scenario_text="[run]\nname = 'synthetic'\n", scenario_name="synthetic",
+                  run=RUN, metadata={"seed": "7"}) as rec:
+        for k in range(steps):
+            agents, targets = synthetic_step(k, n, m, dim)
+            raw = step_messages(k, agents, targets)
+            for key, data, t in raw:
+                rec.record_raw(key, data, t)
+            vis = np.exp(-np.linalg.norm(agents[:, None] - targets[None], axis=2))
+            net = np.exp(-np.linalg.norm(agents[:, None] - agents[None], axis=2))
+            rec.record_viewer(k, raw[-1][2], agents, targets, vis, net, (0.3, 0.5))
+            rec.record_report_json(P.decode(raw[-1][1]).to_dict(), raw[-1][2])
+            rec.flush()
+            recorded += raw
+    return recorded
+
+
+def read_all(path: Path) -> list:
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        return list(reader.iter_messages(log_time_order=False))
+
+
+@pytest.fixture(scope="module")
+def log2d(tmp_path_factory) -> tuple[Path, list]:
+    path = tmp_path_factory.mktemp("rec") / "run.mcap"
+    return path, write_synthetic_log(path)
+
+
+def test_every_raw_message_present_byte_identical_in_order(log2d):
+    path, recorded = log2d
+    messages = read_all(path)
+    raw = [(ch.topic, msg.data, msg.log_time) for _, ch, msg in messages
+           if ch.message_encoding == "msgpack"]
+    assert raw == recorded
+    assert len(recorded) == 20 * (1 + 3 + 3 + 1)
+    for _, ch, msg in messages:
+        if ch.message_encoding == "msgpack":
+            assert ch.schema_id == 0
+            kind = P.message_type_for_key(ch.topic)
+            assert ch.metadata["message_type"] == kind.__name__
+            assert isinstance(P.decode(msg.data, expected=kind), kind)
+
+
+def test_viewer_channels_validate_against_vendored_foxglove_schema(log2d):
+    path, _ = log2d
+    upstream = json.loads((SCHEMA_DIR / "SceneUpdate.json").read_text())
+    assert upstream["title"] == "foxglove.SceneUpdate"
+    validator = jsonschema.validators.validator_for(upstream)(upstream)
+    validator.check_schema(upstream)
+    scenes = [(s, ch, msg) for s, ch, msg in read_all(path) if ch.topic == SCENE_TOPIC]
+    assert len(scenes) == 20
+    for schema, channel, message in scenes:
+        assert schema.name == "foxglove.SceneUpdate" and schema.encoding == "jsonschema"
+        assert channel.message_encoding == "json"
+        scene = json.loads(message.data)
+        validator.validate(scene)
+        ids = [e["id"] for e in scene["entities"]]
+        assert ids == ["agents", "targets", "visibility", "network", "sensing_band"]
+    entities = {e["id"]: e for e in json.loads(scenes[0][2].data)["entities"]}
+    assert len(entities["agents"]["spheres"]) == 3 and len(entities["targets"]["cubes"]) == 2
+    assert len(entities["sensing_band"]["lines"]) == 4  # 2 rings x 2 targets
+    assert all(line["type"] == 1 for line in entities["sensing_band"]["lines"])
+    assert sum(len(ln["indices"]) for ln in entities["visibility"]["lines"]) == 2 * 3 * 2
+
+
+def _same_structure(ours: dict, upstream: dict, where: str = "") -> None:
+    """Every property and type in ``ours`` exists, with the same type, in ``upstream``."""
+    for key in ("type", "const", "minimum", "maximum"):
+        if key in ours:
+            assert ours[key] == upstream.get(key), f"{where}.{key}"
+    for name, sub in ours.get("properties", {}).items():
+        assert name in upstream["properties"], f"{where}.{name} not upstream"
+        _same_structure(sub, upstream["properties"][name], f"{where}.{name}")
+    if "items" in ours:
+        _same_structure(ours["items"], upstream["items"], f"{where}[]")
+    for i, option in enumerate(ours.get("oneOf", [])):
+        _same_structure(option, upstream["oneOf"][i], f"{where}|{i}")
+
+
+def test_embedded_scene_schema_is_a_subset_of_upstream():
+    upstream = json.loads((SCHEMA_DIR / "SceneUpdate.json").read_text())
+    ours = foxglove.scene_schema()
+    assert ours["title"] == upstream["title"] == foxglove.SCENE_SCHEMA_NAME
+    _same_structure(ours, upstream)
+
+
+def test_report_channel_is_plottable_json(log2d):
+    path, _ = log2d
+    reports = [(s, msg) for s, ch, msg in read_all(path) if ch.topic == REPORT_TOPIC]
+    assert len(reports) == 20
+    schema = json.loads(reports[0][0].data)
+    for _, message in reports:
+        report = json.loads(message.data)
+        jsonschema.validate(report, schema)
+        for key in ("lambda2_visibility", "lambda2_network", "objective", "solve_ms"):
+            assert isinstance(report[key], float)
+
+
+def test_metadata_and_log_info(log2d):
+    path, _ = log2d
+    with open(path, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    record = meta["swarmtrack"]
+    assert record["scenario_name"] == "synthetic" and record["run"] == RUN
+    assert record["scenario_text"].startswith("[run]") and record["seed"] == "7"
+    for package in ("eclipse-zenoh", "numpy", "mcap", "msgpack", "cvxpy", "clarabel",
+                    "swarmtrack"):
+        assert record[f"version.{package}"]
+    info = logtools.log_info(path)
+    assert info["complete"] and info["scenario_name"] == "synthetic"
+    counts = {c["topic"]: c["messages"] for c in info["channels"]}
+    assert counts[P.pose_key(RUN, 0)] == 20 and counts[SCENE_TOPIC] == 20
+    assert info["messages"] == 20 * 8 + 40
+    assert info["duration_s"] == pytest.approx(19 * DT_NS / 1e9 + 0.003, abs=1e-3)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_scene_variants_validate(dim):
+    upstream = json.loads((SCHEMA_DIR / "SceneUpdate.json").read_text())
+    validator = jsonschema.validators.validator_for(upstream)(upstream)
+    agents, targets = synthetic_step(4, 5, 3, dim)
+    for vis, net, band, m in [(None, None, None, 3), (np.ones((5, 3)), np.ones((5, 5)),
+                                                      (0.1, 0.2), 3),
+                              (None, None, (0.1, 0.2), 0)]:
+        scene = foxglove.scene_update(4, 1_500_000_001, agents, targets[:m],
+                                      None if vis is None else vis[:, :m], net, band, 0.02)
+        validator.validate(scene)
+        entities = {e["id"]: e for e in scene["entities"]}
+        assert entities["agents"]["timestamp"] == {"sec": 1, "nsec": 500_000_001}
+        assert len(entities["targets"]["cubes"]) == m
+        zs = {p["pose"]["position"]["z"] for p in entities["agents"]["spheres"]}
+        assert (zs == {0.0}) == (dim == 2)
+        if net is not None:  # all 10 pairs, one shade (weight 1)
+            assert [len(ln["indices"]) for ln in entities["network"]["lines"]] == [20]
+    with pytest.raises(ValueError, match="finite"):
+        foxglove.scene_json(0, 0, np.full((2, 2), np.nan), targets, None, None, None, 0.1)
+
+
+def test_report_json_handles_numpy_nan_and_pairs():
+    report = {"step": np.int64(3), "t_ns": 5, "status": "optimal", "objective": float("nan"),
+              "lambda2_visibility": np.float64(0.25), "lambda2_targets": np.array([0.1, 0.2]),
+              "guarantees": [["coverage", True]], "dropped": [["AgentPose.position", 2]]}
+    view = json.loads(foxglove.report_json(report))
+    jsonschema.validate(view, foxglove.report_schema())
+    assert view["objective"] is None and view["lambda2_visibility"] == 0.25
+    assert view["guarantees"] == {"coverage": True} and view["dropped_total"] == 2
+
+
+@pytest.mark.parametrize("mode", ["background", "step", "off"])
+def test_every_fsync_mode_writes_a_valid_log(tmp_path, mode):
+    path = tmp_path / f"{mode}.mcap"
+    with Recorder(path, scenario_text="", scenario_name="s", run="r", fsync=mode) as rec:
+        for k in range(5):
+            rec.record_raw("swarm/r/world/clock", P.Clock(k, k, 1, "lockstep").encode(), k)
+            rec.flush()
+    assert len(read_all(path)) == 5
+    with pytest.raises(ValueError, match="fsync"):
+        Recorder(path, scenario_text="", scenario_name="s", run="r", fsync="always")
+
+
+def test_lifecycle_errors(tmp_path):
+    rec = Recorder(tmp_path / "x.mcap", scenario_text="", scenario_name="s", run="r")
+    with pytest.raises(RuntimeError, match="not open"):
+        rec.record_raw("swarm/r/world/clock", b"\x80", 0)
+    with rec:
+        with pytest.raises(ValueError, match="key"):
+            rec.record_raw("/scene", b"", 0)
+        with pytest.raises(ValueError, match="agent_positions"):
+            rec.record_viewer(0, 0, np.zeros((3, 4)), np.zeros((1, 4)))
+        with pytest.raises(ValueError, match="visibility_weights"):
+            rec.record_viewer(0, 0, np.zeros((3, 2)), np.zeros((1, 2)), np.zeros((2, 2)))
+        rec.record_viewer(0, 0, [], np.zeros((2, 3)))  # every agent lost
+        rec.record_viewer(1, 1, np.zeros((2, 3)), [])  # no targets
+    rec.close()  # idempotent
+    assert rec.closed
+    with pytest.raises(RuntimeError, match="opens once"):
+        rec.open()  # would truncate the finished log
+    with pytest.raises(ValueError, match="reserved"):
+        Recorder(tmp_path / "y.mcap", scenario_text="", scenario_name="s", run="r",
+                 metadata={"run": "other"})
+
+
+def test_recorder_is_thread_safe(tmp_path):
+    import threading
+
+    path = tmp_path / "threads.mcap"
+    with Recorder(path, scenario_text="", scenario_name="s", run="r") as rec:
+        def pump(i: int) -> None:
+            for k in range(200):
+                rec.record_raw(P.pose_key("r", i), P.AgentPose(i, k, k, (0.0, 1.0), -1,
+                                                                1.0).encode(), k)
+        threads = [threading.Thread(target=pump, args=(i,)) for i in range(8)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    info = logtools.log_info(path)
+    assert info["messages"] == 1600 and info["complete"]
+
+
+# ----------------------------------------------------------------------------- SIGKILL
+CHILD = textwrap.dedent("""
+    import sys, time
+    sys.path[:0] = [{root!r}, {tests!r}]
+    import numpy as np
+    from test_recorder import synthetic_step, step_messages
+    from worldsim.recorder import Recorder
+    with Recorder(sys.argv[1], scenario_text="", scenario_name="kill", run="t1",
+                  chunk_size=4096) as rec:
+        for k in range(100000):
+            agents, targets = synthetic_step(k, 20, 3, 2)
+            for key, data, t in step_messages(k, agents, targets):
+                rec.record_raw(key, data, t)
+                time.sleep(0.0002)
+            rec.record_viewer(k, t, agents, targets)
+            rec.flush()
+            print(k, flush=True)
+""")
+
+
+def test_sigkilled_recorder_is_recovered_with_all_but_the_last_step(tmp_path):
+    path, fixed = tmp_path / "killed.mcap", tmp_path / "fixed.mcap"
+    root = str(Path(__file__).resolve().parents[1])
+    code = CHILD.format(root=root, tests=str(Path(__file__).resolve().parent))
+    child = subprocess.Popen([sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE,
+                             text=True)
+    try:
+        flushed = -1
+        while flushed < 8:
+            line = child.stdout.readline()
+            assert line, "recorder child exited early"
+            flushed = int(line)
+        time.sleep(0.013)  # land the kill somewhere inside a later step
+        os.kill(child.pid, signal.SIGKILL)
+    finally:
+        child.wait(timeout=10)
+    assert child.returncode == -signal.SIGKILL
+    with pytest.raises(LogError, match="truncated"):
+        list(logtools.iter_messages(path))
+    assert not logtools.log_info(path)["complete"]
+
+    result = logtools.recover(path, fixed)
+    assert result.last_step is not None and result.last_step >= flushed
+    steps: dict[int, int] = {}
+    for _, channel, message in read_all(fixed):  # valid file: summary present
+        if channel.message_encoding == "msgpack":
+            step = P.decode(message.data).step
+            steps[step] = steps.get(step, 0) + 1
+    per_step = 1 + 20 + 20 + 1
+    complete = [k for k, count in steps.items() if count == per_step]
+    assert sorted(steps) == list(range(len(steps)))  # no gaps
+    assert set(range(flushed + 1)) <= set(complete)  # every flushed step whole
+    assert len(steps) - len(complete) <= 1  # at most the last one partial
+    assert steps[max(steps)] <= per_step and result.messages >= per_step * (flushed + 1)
+
+
+def test_recover_on_every_truncation_point_yields_a_valid_prefix(tmp_path, log2d):
+    data = log2d[0].read_bytes()
+    previous = -1
+    for cut in range(0, len(data), max(1, len(data) // 150)):
+        cut_path = tmp_path / "cut.mcap"
+        cut_path.write_bytes(data[:cut])
+        try:
+            result = logtools.recover(cut_path, tmp_path / "out.mcap")
+        except LogError:
+            assert cut < 8  # only a file without the magic is refused
+            continue
+        assert len(read_all(tmp_path / "out.mcap")) == result.messages >= previous
+        previous = result.messages
+    assert logtools.recover(log2d[0], tmp_path / "whole.mcap").messages == 200
+    assert logtools.recover(log2d[0], tmp_path / "whole.mcap").stopped == ""
+
+
+def test_corrupted_chunk_stops_recovery_there(tmp_path, log2d):
+    data = bytearray(log2d[0].read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 16] = b"\xff" * 16
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    result = logtools.recover(bad, tmp_path / "out.mcap")
+    assert 0 < result.messages < 200 and result.stopped
+    assert len(read_all(tmp_path / "out.mcap")) == result.messages
+
+
+@pytest.mark.parametrize("content, problem", [
+    (None, "no such file"), (b"", "not an MCAP"), (b"hello, not a log at all", "not an MCAP")])
+def test_bad_files_give_one_line_log_errors(tmp_path, content, problem):
+    path = tmp_path / "bad.mcap"
+    if content is not None:
+        path.write_bytes(content)
+    for call in (lambda: logtools.log_info(path), lambda: list(logtools.iter_messages(path)),
+                 lambda: logtools.recover(path, tmp_path / "o.mcap")):
+        with pytest.raises(LogError) as err:
+            call()
+        assert problem in str(err.value) and str(path) in str(err.value)
+        assert "\n" not in str(err.value) and isinstance(err.value, ValueError)
+
+
+def test_log_cli_info_and_recover(tmp_path, log2d, capsys):
+    assert logtools.main(["info", str(log2d[0])]) == 0
+    out = capsys.readouterr().out
+    assert "complete" in out and "foxglove.SceneUpdate" in out and "synthetic" in out
+    assert logtools.main(["info", "--json", str(log2d[0])]) == 0
+    assert json.loads(capsys.readouterr().out)["messages"] == 200
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(log2d[0].read_bytes()[:20000])
+    assert logtools.main(["recover", str(cut), str(tmp_path / "ok.mcap")]) == 0
+    assert "last step" in capsys.readouterr().out
+    assert logtools.main(["info", str(tmp_path / "missing.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no such file" in err

@@ -1,0 +1,290 @@
+"""Foxglove viewer messages: one ``foxglove.SceneUpdate`` per step, and the report schema.
+
+Pure: numpy and the standard library only. The recorder writes what this module builds on
+the MCAP topics ``/scene`` (schema ``foxglove.SceneUpdate``, JSON) and ``/report`` (schema
+``swarmtrack.StepReport``, JSON), so a log opens in Foxglove as it is.
+
+One scene update holds five entities, each replaced every step (same ``id``):
+
+- ``agents``: one sphere per agent (blue), ``targets``: one cube per target (red);
+- ``visibility``: agent–target edges with weight > ``EDGE_MIN_WEIGHT``, and
+  ``network``: agent–agent edges (i < j) likewise. Edges are LINE_LIST primitives over the
+  node positions with ``indices``; edges are bucketed into ``SHADES`` weight levels, one
+  primitive per non-empty level whose colour alpha grows with the weight;
+- ``sensing_band``: per target two LINE_LOOP rings (radius r_lo and r_hi) in the plane
+  z = target z (for R^3 runs too: the ring is the band's equator).
+
+Positions are metres; R^2 runs are drawn at z = 0. ``scene_schema()`` is the part of the
+upstream Foxglove JSON schema these messages use (same structure and types, descriptions
+dropped); the tests check it against the vendored upstream file and validate every message
+against the upstream schema itself.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+SCENE_SCHEMA_NAME = "foxglove.SceneUpdate"
+REPORT_SCHEMA_NAME = "swarmtrack.StepReport"
+FRAME_ID = "world"
+EDGE_MIN_WEIGHT = 1e-3
+SHADES = 5
+RING_POINTS = 32
+_DECIMALS = 6  # metres: positions are rounded to the micrometre in the JSON
+
+AGENT_COLOR = (0.12, 0.47, 0.71)
+TARGET_COLOR = (0.84, 0.15, 0.16)
+VISIBILITY_COLOR = (0.17, 0.63, 0.17)
+NETWORK_COLOR = (1.0, 0.5, 0.05)
+BAND_COLOR = (0.58, 0.40, 0.74)
+
+# Numeric StepReport fields charted by Foxglove's plot panel (null when not computed).
+REPORT_NUMBERS = (
+    "objective", "lambda2_visibility", "lambda2_visibility_linear", "lambda2_network",
+    "lambda2_network_linear", "min_distance", "solve_ms", "data_age_ms",
+)
+REPORT_INTEGERS = ("step", "t_ns", "backtracks", "dropped_total")
+REPORT_PAIRS = ("guarantees", "dropped")  # (name, value) pairs, shown as JSON objects
+
+
+# The scene is written straight to JSON text from templates: a SceneUpdate of 100 agents is
+# ~1,500 points, and json.dumps of the equivalent dicts costs several times more. Python
+# floats' repr is what json writes too, so json.loads(scene_json(...)) is plain JSON.
+_POINT = '{"x":%r,"y":%r,"z":%r}'
+_COLOR = '{"r":%r,"g":%r,"b":%r,"a":%r}'
+_ORIGIN = '{"position":{"x":0.0,"y":0.0,"z":0.0},"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}}'
+_SOLID = ('{"pose":{"position":%s,"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}},'
+          '"size":%s,"color":%s}')
+_LINE = ('{"type":%d,"pose":' + _ORIGIN + ',"thickness":%r,"scale_invariant":false,'
+         '"points":%s,"color":%s,"indices":[%s]}')
+_ENTITY = ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"' + FRAME_ID + '","id":"%s",'
+           '"lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
+           '"metadata":[{"key":"step","value":"%d"}],"%s":[%s]}')
+LINE_LOOP, LINE_LIST = 1, 2
+
+
+def _point_list(points: np.ndarray) -> list[str]:
+    """Foxglove points (JSON) from the rows of a (k, 2|3) array (z = 0 for R^2)."""
+    pts = np.round(np.asarray(points, dtype=float), _DECIMALS)
+    if pts.shape[1] == 2:
+        pts = np.hstack([pts, np.zeros((len(pts), 1))])
+    return [_POINT % tuple(p) for p in pts.tolist()]
+
+
+def _points(points: np.ndarray) -> str:
+    return "[" + ",".join(_point_list(points)) + "]"
+
+
+def _color(rgb: tuple[float, float, float], a: float = 1.0) -> str:
+    return _COLOR % (float(rgb[0]), float(rgb[1]), float(rgb[2]), round(float(a), 4))
+
+
+def _solids(points: np.ndarray, size: float, rgb: tuple[float, float, float]) -> list[str]:
+    """Sphere or cube primitives of edge ``size`` metres centred on each row of ``points``."""
+    dims, color = _POINT % (size, size, size), _color(rgb)
+    return [_SOLID % (p, dims, color) for p in _point_list(points)]
+
+
+def _edge_lines(nodes: np.ndarray, pairs: np.ndarray, weights: np.ndarray,
+                rgb: tuple[float, float, float], thickness: float) -> list[str]:
+    """LINE_LIST primitives, one per weight shade, indexing into ``nodes``."""
+    if len(pairs) == 0:
+        return []
+    points = _points(nodes)
+    levels = np.minimum((weights * SHADES).astype(int), SHADES - 1)
+    lines = []
+    for level in np.unique(levels).tolist():
+        indices = ",".join(map(str, pairs[levels == level].ravel().tolist()))
+        alpha = 0.2 + 0.8 * (level + 1) / SHADES
+        lines.append(_LINE % (LINE_LIST, thickness, points, _color(rgb, alpha), indices))
+    return lines
+
+
+def visibility_lines(agents: np.ndarray, targets: np.ndarray, weights: Any,
+                     thickness: float) -> list[str]:
+    """Agent-target edges from an (n, m) weight matrix; node j of targets is n + j."""
+    if weights is None:
+        return []
+    w = _checked_weights(weights, (len(agents), len(targets)), "visibility_weights")
+    i, j = np.nonzero(w > EDGE_MIN_WEIGHT)
+    pairs = np.stack([i, j + len(agents)], axis=1)
+    return _edge_lines(np.vstack([agents, targets]), pairs, w[i, j], VISIBILITY_COLOR,
+                       thickness)
+
+
+def network_lines(agents: np.ndarray, weights: Any, thickness: float) -> list[str]:
+    """Agent-agent edges (i < j) from an (n, n) weight matrix."""
+    if weights is None:
+        return []
+    w = _checked_weights(weights, (len(agents), len(agents)), "network_weights")
+    i, j = np.nonzero(np.triu(w > EDGE_MIN_WEIGHT, k=1))
+    return _edge_lines(agents, np.stack([i, j], axis=1), w[i, j], NETWORK_COLOR, thickness)
+
+
+def _checked_weights(weights: Any, shape: tuple[int, int], name: str) -> np.ndarray:
+    w = np.asarray(weights, dtype=float)
+    if w.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {w.shape}")
+    return np.clip(np.nan_to_num(w, nan=0.0), 0.0, 1.0)
+
+
+_RING = np.array([[math.cos(a), math.sin(a)]
+                  for a in np.linspace(0.0, 2 * math.pi, RING_POINTS, endpoint=False)])
+
+
+def band_rings(targets: np.ndarray, band: tuple[float, float] | None,
+               thickness: float) -> list[str]:
+    """Two LINE_LOOP rings per target at the band's radii (metres)."""
+    if band is None or len(targets) == 0:
+        return []
+    o = np.asarray(targets, dtype=float)
+    radii = np.array([float(r) for r in band])
+    rings = np.zeros((len(o), len(radii), RING_POINTS, 3))  # target, radius, point, xyz
+    rings[..., :2] = o[:, None, None, :2] + radii[None, :, None, None] * _RING[None, None]
+    if o.shape[1] == 3:
+        rings[..., 2] = o[:, None, None, 2]
+    points = _point_list(rings.reshape(-1, 3))
+    color = _color(BAND_COLOR, 0.6)
+    return [_LINE % (LINE_LOOP, thickness, "[" + ",".join(points[k:k + RING_POINTS]) + "]",
+                     color, "") for k in range(0, len(points), RING_POINTS)]
+
+
+def _entity(name: str, step: int, t_ns: int, kind: str, primitives: list[str]) -> str:
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return _ENTITY % (sec, nsec, name, int(step), kind, ",".join(primitives))
+
+
+def _finite_rows(positions: Any, name: str) -> np.ndarray:
+    arr = np.asarray(positions, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] not in (2, 3):
+        raise ValueError(f"{name}: expected shape (k, 2) or (k, 3), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name}: expected finite coordinates, got NaN or inf")
+    return arr
+
+
+def scene_json(step: int, t_ns: int, agents: Any, targets: Any, visibility_weights: Any,
+               network_weights: Any, sensing_band: tuple[float, float] | None,
+               marker_size: float) -> bytes:
+    """The ``foxglove.SceneUpdate`` of step ``step`` as compact JSON bytes.
+
+    agents (n, d) and targets (m, d) in metres, d in {2, 3}; weights in [0, 1] or None;
+    sensing_band (r_lo, r_hi) in metres or None; marker_size is the sphere/cube edge (m).
+    """
+    if int(t_ns) < 0:
+        raise ValueError(f"t_ns: expected int nanoseconds >= 0, got {t_ns!r}")
+    x, o = _finite_rows(agents, "agent_positions"), _finite_rows(targets, "target_positions")
+    size = float(marker_size)
+    thin = size / 5.0
+    entities = [
+        _entity("agents", step, t_ns, "spheres", _solids(x, size, AGENT_COLOR)),
+        _entity("targets", step, t_ns, "cubes", _solids(o, size, TARGET_COLOR)),
+        _entity("visibility", step, t_ns, "lines",
+                visibility_lines(x, o, visibility_weights, thin)),
+        _entity("network", step, t_ns, "lines", network_lines(x, network_weights, thin)),
+        _entity("sensing_band", step, t_ns, "lines", band_rings(o, sensing_band, thin)),
+    ]
+    return ('{"deletions":[],"entities":[' + ",".join(entities) + "]}").encode()
+
+
+def scene_update(step: int, t_ns: int, agents: Any, targets: Any, visibility_weights: Any,
+                 network_weights: Any, sensing_band: tuple[float, float] | None,
+                 marker_size: float) -> dict:
+    """``scene_json`` as a dict (same arguments)."""
+    return json.loads(scene_json(step, t_ns, agents, targets, visibility_weights,
+                                 network_weights, sensing_band, marker_size))
+
+
+def scene_schema() -> dict:
+    """The subset of upstream ``foxglove.SceneUpdate`` (JSON schema) these messages use."""
+    num = {"type": "number"}
+    vec = {"type": "object", "properties": {k: dict(num) for k in "xyz"}}
+    quat = {"type": "object", "properties": {k: dict(num) for k in "xyzw"}}
+    pose = {"type": "object", "properties": {"position": vec, "orientation": quat}}
+    color = {"type": "object", "properties": {k: dict(num) for k in "rgba"}}
+    time = {"type": "object", "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}}
+    solid = {"type": "object", "properties": {"pose": pose, "size": vec, "color": color}}
+    line = {"type": "object", "properties": {
+        "type": {"oneOf": [{"const": 0}, {"const": 1}, {"const": 2}]}, "pose": pose,
+        "thickness": num, "scale_invariant": {"type": "boolean"},
+        "points": {"type": "array", "items": vec}, "color": color,
+        "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}}}}
+    entity = {"type": "object", "properties": {
+        "timestamp": time, "frame_id": {"type": "string"}, "id": {"type": "string"},
+        "lifetime": {"type": "object", "properties": {"sec": {"type": "integer"},
+                                                      "nsec": time["properties"]["nsec"]}},
+        "frame_locked": {"type": "boolean"},
+        "metadata": {"type": "array", "items": {"type": "object", "properties": {
+            "key": {"type": "string"}, "value": {"type": "string"}}}},
+        "cubes": {"type": "array", "items": solid},
+        "spheres": {"type": "array", "items": solid},
+        "lines": {"type": "array", "items": line}}}
+    return {"title": SCENE_SCHEMA_NAME, "type": "object", "properties": {
+        "deletions": {"type": "array", "items": {"type": "object"}},
+        "entities": {"type": "array", "items": entity}}}
+
+
+def report_schema() -> dict:
+    """Plain JSON schema of the ``/report`` channel (numbers Foxglove can plot)."""
+    props: dict[str, Any] = {k: {"type": ["number", "null"]} for k in REPORT_NUMBERS}
+    props.update({k: {"type": "integer"} for k in REPORT_INTEGERS})
+    props["status"] = {"type": "string"}
+    props["lambda2_targets"] = {"type": "array", "items": {"type": ["number", "null"]}}
+    props["observers"] = {"type": "array", "items": {"type": "integer"}}
+    props["guarantees"] = {"type": "object", "additionalProperties": {"type": "boolean"}}
+    props["dropped"] = {"type": "object", "additionalProperties": {"type": "integer"}}
+    return {"title": REPORT_SCHEMA_NAME, "type": "object", "properties": props}
+
+
+def report_view(report: dict[str, Any]) -> dict[str, Any]:
+    """A step report for the ``/report`` channel: the (name, value) pair lists as objects
+    (so a plot path reads ``/report.guarantees.coverage``) and ``dropped_total``."""
+    view = dict(report)
+    for key in REPORT_PAIRS:
+        pairs = view.get(key)
+        if isinstance(pairs, (list, tuple)) and all(
+                isinstance(p, (list, tuple)) and len(p) == 2 and isinstance(p[0], str)
+                for p in pairs):
+            view[key] = {name: value for name, value in pairs}
+    dropped = view.get("dropped")
+    if isinstance(dropped, dict):
+        view["dropped_total"] = sum(int(v) for v in dropped.values())
+    return view
+
+
+def report_json(report: dict[str, Any]) -> bytes:
+    """``report_view`` as compact JSON; numpy values become Python, NaN/inf become null."""
+    view = report_view(report)
+    try:
+        text = json.dumps(view, separators=(",", ":"), allow_nan=False, default=_plain)
+    except ValueError:  # a NaN or inf somewhere: the slow, thorough path
+        text = json.dumps(json_ready(view), separators=(",", ":"), allow_nan=False)
+    return text.encode()
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def json_ready(value: Any) -> Any:
+    """Plain JSON types: numpy scalars/arrays to Python, NaN/inf to None (JSON has neither)."""
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [json_ready(v) for v in (value.tolist() if isinstance(value, np.ndarray)
+                                        else value)]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value

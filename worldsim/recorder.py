@@ -1,0 +1,290 @@
+"""The run recorder: every bus message plus Foxglove viewer channels, in one MCAP file.
+
+Layout of a swarmtrack log (see DESIGN §5):
+
+- one channel per bus key, topic = the zenoh key itself (``swarm/{run}/agent/0/pose`` ...),
+  message encoding ``msgpack``, no schema (schema id 0), channel metadata
+  ``{"key": key, "message_type": "AgentPose" | ... | ""}``. Messages are the bytes exactly as
+  received, so ``worldsim.replay`` re-publishes the same bytes on the same keys;
+- ``/scene``: JSON, schema ``foxglove.SceneUpdate`` (agents, targets, visibility and network
+  edges, sensing band); see ``worldsim.foxglove``;
+- ``/report``: JSON, schema ``swarmtrack.StepReport`` (plain JSON schema), one per step;
+- a metadata record ``swarmtrack``: scenario name and text, run, recorder format, package
+  versions (``version.<package>``) and the caller's extra string pairs.
+
+Zenoh keys never begin with ``/``, so the viewer topics cannot collide with bus keys.
+
+Durability: chunks of ``chunk_size`` bytes (32 KiB), uncompressed, and ``flush()`` once per
+step ends the open chunk and writes it to the file, so a SIGKILLed recorder loses at most
+the step in progress (written data sits in the kernel's page cache, which outlives the
+process); ``worldsim.logtools.recover`` rewrites such a file into a valid one. Against a
+machine crash the file is also fsynced after each flush: ``fsync="background"`` (default)
+does it on a helper thread so a step never waits for the disk, ``"step"`` inside
+``flush()``, ``"off"`` never (until close).
+
+Thread-safe: zenoh callbacks call ``record_raw`` from their own threads; one lock guards the
+writer. Times are int nanoseconds (``log_time`` = ``publish_time`` = the caller's ``t_ns``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from swarm import protocol
+from worldsim import foxglove
+
+log = logging.getLogger(__name__)
+
+CHUNK_SIZE = 32 * 1024
+RAW_ENCODING = "msgpack"
+SCENE_TOPIC = "/scene"
+REPORT_TOPIC = "/report"
+METADATA_NAME = "swarmtrack"
+FORMAT_VERSION = "1"
+VERSIONED_PACKAGES = ("swarmtrack", "eclipse-zenoh", "cvxpy", "clarabel", "numpy", "mcap",
+                      "msgpack")
+_RESERVED = ("scenario_name", "scenario_text", "run", "format")
+FSYNC_MODES = ("background", "step", "off")
+
+
+def package_versions() -> dict[str, str]:
+    """``{"version.<package>": version}`` for the packages a run depends on."""
+    versions = {}
+    for name in VERSIONED_PACKAGES:
+        try:
+            versions[f"version.{name}"] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            versions[f"version.{name}"] = "not installed"
+    return versions
+
+
+class _Syncer:
+    """fsyncs a file descriptor on a helper thread whenever asked (requests coalesce)."""
+
+    def __init__(self, fd: int) -> None:
+        self._fd = fd
+        self._wanted = threading.Event()
+        self._closing = False
+        self._thread = threading.Thread(target=self._run, name="recorder-fsync", daemon=True)
+        self._thread.start()
+
+    def request(self) -> None:
+        self._wanted.set()
+
+    def _run(self) -> None:
+        while True:
+            self._wanted.wait()
+            self._wanted.clear()
+            if self._closing:
+                return
+            try:
+                os.fsync(self._fd)
+            except OSError as exc:  # a full or vanished disk: say so, keep recording
+                log.warning("fsync of the log failed: %s", exc)
+
+    def close(self) -> None:
+        self._closing = True
+        self._wanted.set()
+        self._thread.join()
+
+
+def _message_type(key: str) -> str:
+    """The protocol message type carried on ``key`` ("" when the key is not ours)."""
+    found = protocol.message_type_for_key(key)
+    return "" if found is None else found.__name__
+
+
+def _check_metadata(metadata: dict[str, str]) -> dict[str, str]:
+    for key, value in metadata.items():
+        if not isinstance(key, str) or not isinstance(value, str):
+            raise ValueError(f"metadata: expected dict[str, str], got {key!r}: {value!r}")
+        if key in _RESERVED or key.startswith("version."):
+            raise ValueError(f"metadata: key {key!r} is reserved by the recorder")
+    return dict(metadata)
+
+
+class Recorder:
+    """Writes one run's MCAP log. Lifecycle: ``open()`` (or ``with``), record..., ``flush()``
+    after each step, ``close()``. Records made before ``open()`` or after ``close()`` raise
+    RuntimeError.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, scenario_text: str, scenario_name: str,
+                 run: str, metadata: dict[str, str] | None = None,
+                 chunk_size: int = CHUNK_SIZE, fsync: str = "background",
+                 marker_size: float | None = None) -> None:
+        if fsync not in FSYNC_MODES:
+            raise ValueError(f"fsync: expected one of {FSYNC_MODES}, got {fsync!r}")
+        self.path = Path(path)
+        self._info = {"scenario_name": str(scenario_name), "scenario_text": str(scenario_text),
+                      "run": str(run), "format": FORMAT_VERSION}
+        self._extra = _check_metadata(metadata or {})
+        self._chunk_size = int(chunk_size)
+        self._fsync = fsync
+        self._syncer: _Syncer | None = None
+        self._marker_size = marker_size
+        self._lock = threading.Lock()
+        self._file: BinaryIO | None = None
+        self._writer: Writer | None = None
+        self._channels: dict[str, int] = {}
+        self._sequence = 0
+        self._finished = False
+        self.messages = 0
+
+    # -- lifecycle ---------------------------------------------------------------------
+    def open(self) -> Recorder:
+        """Create the file, write header, schemas, viewer channels and metadata; flush."""
+        with self._lock:
+            if self._writer is not None or self._finished:
+                raise RuntimeError(f"{self.path}: a recorder opens once (already "
+                                   f"{'open' if self._writer is not None else 'closed'})")
+            self._file = open(self.path, "wb")
+            writer = Writer(self._file, chunk_size=self._chunk_size,
+                            compression=CompressionType.NONE)
+            writer.start(profile="", library="swarmtrack worldsim.recorder")
+            self._writer = writer
+            self._register_viewer_channels(writer)
+            if self._fsync == "background":
+                self._syncer = _Syncer(self._file.fileno())
+            writer.add_metadata(METADATA_NAME,
+                                {**self._info, **package_versions(), **self._extra})
+        self.flush()
+        log.info("recording %s (run %s)", self.path, self._info["run"])
+        return self
+
+    def _register_viewer_channels(self, writer: Writer) -> None:
+        for topic, name, schema in (
+                (SCENE_TOPIC, foxglove.SCENE_SCHEMA_NAME, foxglove.scene_schema()),
+                (REPORT_TOPIC, foxglove.REPORT_SCHEMA_NAME, foxglove.report_schema())):
+            schema_id = writer.register_schema(name=name, encoding="jsonschema",
+                                               data=json.dumps(schema).encode())
+            self._channels[topic] = writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id)
+
+    def __enter__(self) -> Recorder:
+        return self if self._writer is not None else self.open()
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def flush(self) -> None:
+        """End the open chunk and write it to the file; fsync as ``fsync`` says."""
+        with self._lock:
+            writer, stream = self._require_open()
+            writer.flush()
+            if self._syncer is not None:
+                self._syncer.request()
+            elif self._fsync == "step":
+                os.fsync(stream.fileno())
+
+    def close(self) -> None:
+        """Write the summary and footer and close the file. Idempotent."""
+        with self._lock:
+            if self._writer is None or self._file is None:
+                return
+            self._writer.finish()
+            self._file.flush()
+            if self._syncer is not None:
+                self._syncer.close()
+                self._syncer = None
+            if self._fsync != "off":
+                os.fsync(self._file.fileno())
+            self._file.close()
+            self._writer = None
+            self._file = None
+            self._finished = True
+        log.info("closed %s: %d messages", self.path, self.messages)
+
+    @property
+    def closed(self) -> bool:
+        return self._writer is None
+
+    # -- records -----------------------------------------------------------------------
+    def record_raw(self, key: str, data: bytes, t_ns: int) -> None:
+        """One bus message as received: ``data`` (msgpack bytes) on zenoh key ``key``."""
+        if not isinstance(key, str) or not key or key.startswith("/"):
+            raise ValueError(f"key: expected a zenoh key like 'swarm/run/...', got {key!r}")
+        payload = bytes(data)
+        with self._lock:
+            writer, _ = self._require_open()
+            channel = self._channels.get(key)
+            if channel is None:
+                channel = writer.register_channel(
+                    topic=key, message_encoding=RAW_ENCODING, schema_id=0,
+                    metadata={"key": key, "message_type": _message_type(key)})
+                self._channels[key] = channel
+            self._add(writer, channel, payload, t_ns)
+
+    def record_viewer(self, step: int, t_ns: int, agent_positions: Any,
+                      target_positions: Any, visibility_weights: Any = None,
+                      network_weights: Any = None,
+                      sensing_band: tuple[float, float] | None = None) -> None:
+        """One ``foxglove.SceneUpdate`` on ``/scene``: agents (n, d), targets (m, d) in
+        metres, weights (n, m) and (n, n) in [0, 1] or None, band (r_lo, r_hi) or None."""
+        agents = _rows(agent_positions, "agent_positions")
+        targets = _rows(target_positions, "target_positions",
+                        dim=agents.shape[1] if len(agents) else None)
+        if not len(agents):  # every agent lost: take the dimension from the targets
+            agents = agents.reshape(0, targets.shape[1])
+        if self._marker_size is None:
+            self._marker_size = _auto_marker_size(agents, targets, sensing_band)
+        self._record_json(SCENE_TOPIC, foxglove.scene_json(
+            step, t_ns, agents, targets, visibility_weights, network_weights, sensing_band,
+            self._marker_size), t_ns)
+
+    def record_report_json(self, report_dict: dict[str, Any], t_ns: int) -> None:
+        """A step report (``StepReport.to_dict()``) as JSON on ``/report``; see
+        ``foxglove.report_view`` for the (small) changes of form."""
+        if not isinstance(report_dict, dict):
+            raise ValueError(f"report_dict: expected a dict, got {type(report_dict).__name__}")
+        self._record_json(REPORT_TOPIC, foxglove.report_json(report_dict), t_ns)
+
+    def _record_json(self, topic: str, payload: bytes, t_ns: int) -> None:
+        with self._lock:
+            writer, _ = self._require_open()
+            self._add(writer, self._channels[topic], payload, t_ns)
+
+    def _add(self, writer: Writer, channel: int, payload: bytes, t_ns: int) -> None:
+        t = int(t_ns)
+        if t < 0:
+            raise ValueError(f"t_ns: expected int nanoseconds >= 0, got {t_ns!r}")
+        writer.add_message(channel_id=channel, log_time=t, data=payload, publish_time=t,
+                           sequence=self._sequence)
+        self._sequence = (self._sequence + 1) & 0xFFFFFFFF
+        self.messages += 1
+
+    def _require_open(self) -> tuple[Writer, BinaryIO]:
+        if self._writer is None or self._file is None:
+            raise RuntimeError(f"{self.path}: recorder is not open")
+        return self._writer, self._file
+
+
+def _rows(positions: Any, name: str, dim: int | None = None) -> np.ndarray:
+    """An (k, d) float array with d in {2, 3} (and d == dim when given)."""
+    arr = np.asarray(positions, dtype=float)
+    if arr.size == 0:
+        return arr.reshape(0, dim or 2)
+    if arr.ndim != 2 or arr.shape[1] not in (2, 3) or (dim is not None and arr.shape[1] != dim):
+        want = f"(k, {dim})" if dim else "(k, 2) or (k, 3)"
+        raise ValueError(f"{name}: expected shape {want}, got {arr.shape}")
+    return arr
+
+
+def _auto_marker_size(agents: np.ndarray, targets: np.ndarray,
+                      band: tuple[float, float] | None) -> float:
+    """Marker edge (metres): 2 % of the first scene's extent, at most a quarter of r_hi."""
+    points = np.vstack([agents, targets])
+    extent = float(np.ptp(points, axis=0).max()) if len(points) > 1 else 0.0
+    size = 0.02 * extent if extent > 0 else 0.05
+    if band is not None and band[1] > 0:
+        size = min(size, 0.25 * float(band[1])) if extent > 0 else 0.25 * float(band[1])
+    return size
