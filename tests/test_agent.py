@@ -295,3 +295,12 @@ def test_bad_flags_exit_2(args):
                           cwd=REPO, env=python_env(), capture_output=True, text=True, timeout=30)
     assert done.returncode == 2, done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_agent_imports_no_solver():
+    code = ("import sys, swarm.agent; bad = [m for m in sys.modules if m.split('.')[0] in "
+            "('cvxpy', 'clarabel', 'coordinator', 'worldsim') or m.startswith('swarm.run')]; "
+            "sys.exit(str(bad) if bad else 0)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=python_env(),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr

@@ -407,3 +407,21 @@ def test_structured_valid_round_trip_and_wrong_values(cls, data):
         assert err.field.split("[")[0] in {key, "payload"} | paired
     else:
         assert decode(back.encode()) == back
+
+
+def test_specs_match_dataclass_fields():
+    import dataclasses
+    for cls in MESSAGE_TYPES.values():
+        assert list(cls.SPEC) == [f.name for f in dataclasses.fields(cls)], cls
+
+
+def test_protocol_imports_no_zenoh_and_nothing_else_of_ours():
+    import subprocess
+    import sys
+    code = ("import sys, swarm.protocol; bad = [m for m in sys.modules if m == 'zenoh' or "
+            "(m.split('.')[0] in ('swarm', 'coordinator', 'worldsim') and "
+            "m not in ('swarm', 'swarm.protocol'))]; sys.exit(str(bad) if bad else 0)")
+    from conftest import REPO, python_env
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=python_env(),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
