@@ -32,6 +32,10 @@ class SensingConfig:
     acquire_tails  while coverage does not hold yet, the Gaussian outside the band is kept at
                    this fraction (0: none): agents that see nothing feel a weak pull toward the
                    targets without the tails outweighing real, in-band tracks.
+    track_tails    while coverage holds (SDP, visibility objective): the objective's visibility
+                   graph keeps the Gaussian outside the band at this fraction, so an agent whose
+                   tracks are redundant still feels the targets it does not see; the coverage
+                   guarantee is a second LMI on the band weights (0: one LMI, band weights).
     """
 
     standoff: float = 0.1
@@ -43,11 +47,14 @@ class SensingConfig:
     agent_tolerance: float = 0.04
     cutoff: bool = True
     acquire_tails: float = 0.1
+    track_tails: float = 0.01
 
     def __post_init__(self) -> None:
         _positive("sensing.standoff", self.standoff)
-        if isinstance(self.acquire_tails, bool) or not (0.0 <= float(self.acquire_tails) <= 1.0):
-            raise ConfigError(f"sensing.acquire_tails: expected a number in [0, 1], got {self.acquire_tails!r}")
+        for name in ("acquire_tails", "track_tails"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0.0 <= value <= 1.0):
+                raise ConfigError(f"sensing.{name}: expected a number in [0, 1], got {value!r}")
         _positive("sensing.tolerance_low", self.tolerance_low)
         _positive("sensing.tolerance_high", self.tolerance_high)
         if isinstance(self.gamma, str):
@@ -155,6 +162,18 @@ class PlannerConfig:
     margin       "> 0" is implemented as ">= margin" in the convex program.
     max_backtracks  how many times a step whose exact check fails is re-solved with the
                  step bound shrunk by `shrink`, before the planner holds position.
+    trust_region while coverage (and separation) hold and the objective maximises t, a step is
+                 accepted only if the exact metric gains at least `accept_ratio` times the
+                 linearised gain; the step fraction is remembered between steps (shrunk by
+                 `shrink` on a rejection, grown by 1/shrink on an acceptance that gained at
+                 least 0.75 of the prediction, never below `min_scale`). False: every
+                 verified step is taken at the full step bound.
+    accept_ratio the least exact/predicted gain of an accepted step, in [0, 1).
+    min_scale    the smallest step fraction; a step rejected there is a hold
+                 ("hold:no_progress"), which the planner repeats while nothing changes.
+    link_cap_rounds  how many times a rejected step that lost radio links (past q_max) or
+                 tracks (past the band's edge) is re-solved with those pairs capped, before
+                 it is shrunk instead.
     """
 
     dim: int = 2
@@ -170,6 +189,10 @@ class PlannerConfig:
     margin: float = 1e-4
     max_backtracks: int = 3
     shrink: float = 0.5
+    trust_region: bool = True
+    accept_ratio: float = 0.1
+    min_scale: float = 1.0 / 256.0
+    link_cap_rounds: int = 3
 
     def __post_init__(self) -> None:
         if self.dim not in (2, 3):
@@ -185,6 +208,12 @@ class PlannerConfig:
             raise ConfigError(f"max_backtracks: expected an integer >= 0, got {self.max_backtracks!r}")
         if not (0.0 < self.shrink < 1.0):
             raise ConfigError(f"shrink: expected a number in (0, 1), got {self.shrink!r}")
+        if not (0.0 <= self.accept_ratio < 1.0):
+            raise ConfigError(f"accept_ratio: expected a number in [0, 1), got {self.accept_ratio!r}")
+        if not (0.0 < self.min_scale <= 1.0):
+            raise ConfigError(f"min_scale: expected a number in (0, 1], got {self.min_scale!r}")
+        if not (isinstance(self.link_cap_rounds, int) and self.link_cap_rounds >= 0):
+            raise ConfigError(f"link_cap_rounds: expected an integer >= 0, got {self.link_cap_rounds!r}")
         from coordinator.objectives import OBJECTIVES  # registry; imported late to avoid a cycle
 
         if self.objective not in OBJECTIVES:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coordinator.config import PlannerConfig
+from coordinator.objectives import OBJECTIVES
 from coordinator.weights import agent_weights, network_weights, observed, pair_offsets, target_weights
 
 # Above this many combinations per target the exact k-coverage graph is not materialised.
@@ -89,6 +90,22 @@ def smallest_combination_weight(w_col: np.ndarray, k: int) -> float:
     """min over combinations of the mean weight = mean of the n-k+1 smallest weights."""
     size = w_col.shape[0] - k + 1
     return float(np.sort(w_col)[:size].mean())
+
+
+def t_metric(config: PlannerConfig, w_at: np.ndarray, w_aa: np.ndarray) -> float:
+    """What the formulation's epigraph variable t is bounded by, at weights w_at (n, m) and
+    w_aa (n, n): the smallest per-target lambda2 of the combination graphs or the smallest
+    combination weight (k-coverage), the smallest bi-nodal weight mean_i w_at[i, j] (SOCP or
+    the coverage metric), else lambda2 of the visibility graph."""
+    n, m = w_at.shape
+    if config.coverage is not None:
+        ks = config.coverage.k_per_target(m)
+        if config.coverage.method == "combinations":
+            return min(star_lambda2(combination_matrix(n, k) @ w_at[:, j]) for j, k in enumerate(ks))
+        return min(smallest_combination_weight(w_at[:, j], k) for j, k in enumerate(ks))
+    if config.formulation == "socp" or OBJECTIVES[config.objective].metric == "coverage":
+        return float(w_at.mean(axis=0).min())
+    return lambda2(visibility_laplacian(w_at, w_aa))
 
 
 def min_distance(agents: np.ndarray) -> float | None:

@@ -6,6 +6,8 @@ lambda2 or weight, ... `metric` says which one t stands for under this objective
 returns the convex expression to MINIMISE, given the formulation's context (cvxpy objects:
 ctx.cp, ctx.dx (n, d) the step, ctx.t). While a guarantee is still being acquired the planner
 maximises t instead (see Planner), so every objective first reaches coverage, then optimises.
+For an `ascent` objective (maximise t) the planner accepts a step only when the exact value of
+t's metric improves by a fair share of the linearised promise (a trust region, see Planner).
 Registering one here is all it takes to make it selectable from a scenario file.
 """
 
@@ -21,6 +23,7 @@ class Objective:
     metric: str  # "visibility" or "coverage": what the epigraph variable t is bounded by
     build: Callable[[Any], Any]
     doc: str
+    ascent: bool = True  # the objective is "maximise t": the planner's trust region tests its progress
 
 
 def _neg_t(ctx: Any) -> Any:
@@ -42,6 +45,6 @@ OBJECTIVES: dict[str, Objective] = {
                   "lambda2 of the target's combination graph (k-coverage, combinations) or its smallest "
                   "combination weight (sum_smallest)"),
         Objective("min_motion", "visibility", _motion,
-                  "least total motion sum_i ||dx_i|| subject to the guarantees"),
+                  "least total motion sum_i ||dx_i|| subject to the guarantees", ascent=False),
     )
 }

@@ -3,13 +3,25 @@
 One step:
 1. check the input; assess the guarantees exactly at the current positions;
 2. a guarantee that holds now is promised for the next step (its bound is the margin); one
-   that does not hold yet is being acquired (bound off; the objective becomes "maximise the
-   coverage metric" and the visibility model keeps its Gaussian tails, so agents that see
-   nothing are still pulled toward the targets);
+   that does not hold yet is being acquired (bound off). While coverage is acquired the
+   objective is "maximise the coverage metric" with a share of the Gaussian tails, so agents
+   that see nothing are pulled toward the targets, and every target seen now stays seen;
+   while separation is acquired, pairs closer than d_min are pushed apart (a soft row);
+   while tracking (SDP) the objective's graph keeps a small share of the tails
+   (sensing.track_tails) and coverage is a second LMI on the band weights;
 3. solve the convex program (built once per team shape, re-solved with new Parameters);
-4. verify with the exact weights at the new positions; if a promised guarantee fails,
-   shrink the step bound and re-solve (max_backtracks times), else hold position.
+4. judge the candidate with the exact weights at the new positions (the fallback ladder):
+   - it lost radio links past q_max or tracks past the band's edge (the weights' cliffs, which
+     the linearisation cannot see) and was rejected: cap those pairs (exact cones, see
+     formulation/caps.py) and re-solve, up to `link_cap_rounds` times;
+   - a promised guarantee fails, or (trust region, while tracking an ascent objective) the
+     exact metric gains less than `accept_ratio` of the linearised gain: shrink the step bound
+     and re-solve (`max_backtracks` times); a linearised gain of ~0 is a stationary point:
+     hold ("converged");
+   - the solver fails (error, infeasible, non-finite): re-solve once with the step shrunk;
+   - else hold position (always safe: every guarantee that holds now holds at dx = 0).
 It never raises for an infeasible or failed solve and never returns a non-finite waypoint.
+The trust-region fraction and the link caps are remembered per team shape between steps.
 """
 
 from __future__ import annotations
@@ -24,9 +36,18 @@ from coordinator.config import PlannerConfig
 from coordinator.errors import InputError
 from coordinator.formulation.base import OFF, SolveOutcome
 from coordinator.formulation.collision import collision_values
+from coordinator.formulation.caps import at_risk, band_values, link_values, lost_links
 from coordinator.formulation.problem import ProblemShape, StepProblem
 from coordinator.objectives import OBJECTIVES
-from coordinator.weights import Weights, agent_weights, linearised, network_weights, target_weights
+from coordinator.weights import Weights, agent_weights, linearised, network_weights, observed, target_weights
+
+# A linearised gain per full step bound below this (relative to the metric, at least 1) is a
+# stationary point of the model: the planner holds ("converged"). The gain at a fraction s of
+# the step bound is at least s times the gain at the full bound (the model is convex and dx = 0
+# is feasible), so gain / s bounds the full-step gain from above.
+STATIONARY = 1e-7
+# A step whose exact gain is at least this share of the predicted gain grows the trust region.
+GROW_RATIO = 0.75
 
 
 @dataclass(frozen=True)
@@ -49,6 +70,10 @@ class PlanReport:
     backtracks: int
     promised: dict[str, bool] = field(default_factory=dict)
     guarantees: dict[str, bool] = field(default_factory=dict)
+    step_scale: float = 1.0  # the fraction of the full step bound the returned step used
+    capped_links: int = 0  # radio links held within q_max by a cap in the returned step
+    solves: int = 0  # convex solves this step
+    trust_scale: float = 1.0  # the step fraction remembered for the next step (trust region)
 
 
 @dataclass(frozen=True)
@@ -61,9 +86,32 @@ class Plan:
 class _Model:
     """The weights the program is linearised with at this step."""
 
-    at: Weights
+    at: Weights  # agent-target weights of the coverage guarantee (and of t, unless split)
+    obj: Weights  # agent-target weights of the objective's graph (the same object unless split)
     aa: Weights
     net: Weights | None
+
+
+@dataclass
+class _Memory:
+    """What the planner carries between steps for one team shape."""
+
+    scale: float = 1.0  # trust-region fraction of the full step bound
+    capped: np.ndarray | None = None  # (P,) bool over pairs i < j: links capped at q_max
+
+
+@dataclass
+class _Ladder:
+    """One step's way down the fallback ladder."""
+
+    scale: float
+    tracks: np.ndarray  # (n, m) bool: agent-target pairs capped inside the band this step
+    backtracks: int = 0
+    failures: int = 0
+    cap_rounds: int = 0
+    solves: int = 0
+    status: str = "hold"
+    ratio: float = 1.0  # exact / predicted gain of the last judged candidate
 
 
 class Planner:
@@ -72,6 +120,7 @@ class Planner:
     def __init__(self, config: PlannerConfig) -> None:
         self.config = config
         self._problems: dict[tuple[int, int], StepProblem] = {}
+        self._memory: dict[tuple[int, int], _Memory] = {}
 
     def problem_for(self, n: int, m: int) -> StepProblem:
         key = (n, m)
@@ -85,41 +134,138 @@ class Planner:
         return ProblemShape(n=n, m=m, d=c.dim, formulation=c.formulation, objective=c.objective,
                             agent_agent=c.sensing.agent_agent, network=c.network is not None,
                             coverage_ks=ks, coverage_method=c.coverage.method if c.coverage else "combinations",
-                            collision=c.collision is not None)
+                            collision=c.collision is not None, objective_tails=self._split(),
+                            band_caps=c.formulation == "sdp")
 
     def step(self, agent_positions: np.ndarray, target_positions: np.ndarray,
              speeds: np.ndarray | None = None) -> Plan:
-        """Plan the next step. speeds (n,) overrides the configured speeds (e.g. live agents)."""
+        """Plan the next step. agents (n, d), targets (m, d); speeds (n,) overrides the
+        configured speeds (e.g. live agents). Returns the waypoints (n, d) and a report."""
         start = time.perf_counter()
         x, o = self._check(agent_positions, target_positions)
         n, m = x.shape[0], o.shape[0]
-        rho_full = (np.asarray(self.config.speeds_for(n)) if speeds is None else np.asarray(speeds, float)) * self.config.dt
+        rho_full = self._rho(n, speeds)
         now = graph.assess(self.config, x, o)
         promised = {k: v for k, v in now.guarantees().items() if v}
         model = self._model(x, o, tracking=now.coverage)
-        values = self._values(x, model, now, rho_full)
-        problem = self.problem_for(n, m)
-        scale, backtracks, status = 1.0, 0, "hold"
-        outcome = None
-        while True:
-            values["rho"] = rho_full * scale
-            outcome = problem.solve(values, self.config.solver.name, self.config.solver.options_dict())
-            if outcome.ok:
-                new = graph.assess(self.config, x + outcome.dx, o)
-                broken = [k for k in promised if not new.guarantees().get(k, False)]
-                if not broken:
-                    status = outcome.status if backtracks == 0 else f"{outcome.status}:backtracked"
-                    break
-                status = "hold:verify_failed:" + ",".join(broken)
-            else:
-                status = f"hold:{outcome.status}"
-            if backtracks >= self.config.max_backtracks:
-                outcome = None
-                break
-            backtracks += 1
-            scale *= self.config.shrink
+        values = self._values(x, o, model, now, rho_full)
+        memory = self._memory.setdefault((n, m), _Memory(capped=np.zeros(n * (n - 1) // 2, dtype=bool)))
+        self._remember(memory, x, rho_full)  # caps remembered from an earlier step must still apply here
+        ladder, outcome = self._descend(x, o, model, values, now, promised, rho_full, memory)
         dx = outcome.dx if outcome is not None else np.zeros_like(x)
-        return self._plan(x, o, dx, model, outcome, status, now.coverage, promised, backtracks, start)
+        self._remember(memory, x + dx, rho_full)
+        extra = {"step_scale": ladder.scale if outcome is not None else 0.0,
+                 "capped_links": int(memory.capped.sum()), "solves": ladder.solves, "trust_scale": memory.scale}
+        return self._plan(x, o, dx, model, outcome, ladder, now.coverage, promised, start, extra)
+
+    # -- the fallback ladder ------------------------------------------------------------------
+
+    def _descend(self, x, o, model, values, now, promised, rho_full, memory) -> tuple[_Ladder, SolveOutcome | None]:
+        """Solve, judge, and climb down the ladder until a step is accepted or the planner holds."""
+        c = self.config
+        problem = self.problem_for(x.shape[0], o.shape[0])
+        tested = self._trust_tested(now)
+        ladder = _Ladder(scale=memory.scale if tested else 1.0, tracks=np.zeros((x.shape[0], o.shape[0]), dtype=bool))
+        base = self._metric(model) if tested else None
+        while True:
+            self._cap_values(values, x, o, rho_full, memory, ladder)
+            values["rho"] = rho_full * ladder.scale
+            outcome = problem.solve(values, c.solver.name, c.solver.options_dict())
+            ladder.solves += 1
+            verdict, detail = self._judge(x, o, model, outcome, now, promised, base, memory, ladder)
+            if verdict == "accept":
+                ladder.status = outcome.status if ladder.solves == 1 else f"{outcome.status}:backtracked"
+                grow = ladder.ratio >= GROW_RATIO
+                memory.scale = (min(1.0, ladder.scale / c.shrink) if grow else ladder.scale) if tested else 1.0
+                return ladder, outcome
+            if verdict == "stationary":
+                ladder.status = "converged"
+                return ladder, None
+            if not self._retry(ladder, verdict, detail, memory, tested):
+                return ladder, None
+
+    def _retry(self, ladder: _Ladder, verdict: str, detail: str, memory: _Memory, tested: bool) -> bool:
+        """Take the next rung for a rejected candidate; False: hold position."""
+        c = self.config
+        ladder.status = f"hold:{detail}"
+        if verdict == "cap" and ladder.cap_rounds < c.link_cap_rounds:
+            ladder.cap_rounds += 1
+            return True
+        if verdict == "failed":  # caps are feasible at dx = 0, but drop them for the retry all the same
+            ladder.failures += 1
+            ok = ladder.failures <= 1
+            memory.capped[:] = False
+            ladder.tracks[:] = False
+        else:
+            ladder.backtracks += 1
+            ok = ladder.backtracks <= c.max_backtracks
+        ladder.scale *= c.shrink
+        if tested and verdict == "no_progress":
+            memory.scale = max(c.min_scale, ladder.scale)
+            ok = ok and ladder.scale >= c.min_scale
+        return ok
+
+    def _judge(self, x, o, model, outcome, now, promised, base, memory, ladder) -> tuple[str, str]:
+        """The verdict on a candidate: accept, stationary, cap, shrink, no_progress or failed.
+        While coverage is acquired, a target seen now must stay seen ("seen" below)."""
+        if not outcome.ok:
+            return "failed", outcome.status
+        new_x = x + outcome.dx
+        new = graph.assess(self.config, new_x, o)
+        broken = [k for k in promised if not new.guarantees().get(k, False)]
+        if not now.coverage and np.any((np.asarray(now.observers) > 0) & (np.asarray(new.observers) == 0)):
+            broken.append("seen")
+        if broken:
+            verdict, detail = "shrink", "verify_failed:" + ",".join(broken)
+        elif base is None:
+            return "accept", ""
+        else:
+            predicted = (outcome.t if outcome.t is not None else base) - base
+            if predicted <= STATIONARY * ladder.scale * max(1.0, abs(base)):
+                return "stationary", ""
+            gained = self._metric(self._model(new_x, o, tracking=True, network=False)) - base
+            ladder.ratio = gained / predicted
+            if ladder.ratio >= self.config.accept_ratio:
+                return "accept", ""
+            verdict, detail = "no_progress", "no_progress"
+        if self._cap_losses(x, o, new_x, model, promised, detail, memory, ladder):
+            return "cap", detail
+        return verdict, detail
+
+    def _cap_losses(self, x, o, new_x, model, promised, detail, memory, ladder) -> bool:
+        """Cap the radio links and (while coverage is promised) the tracks the rejected
+        candidate lost at a cliff; True if any new cap was added."""
+        added = False
+        if model.net is not None and x.shape[0] > 1:
+            lost = lost_links(model.net.f, network_weights(new_x, self.config.network).f) & ~memory.capped
+            memory.capped |= lost
+            added = bool(lost.any())
+        if self.config.formulation == "sdp" and ("coverage" in promised or "seen" in detail):
+            s = self.config.sensing
+            lost_t = observed(x, o, s) & ~observed(new_x, o, s) & ~ladder.tracks
+            ladder.tracks |= lost_t
+            added = added or bool(lost_t.any())
+        return added
+
+    def _cap_values(self, values, x, o, rho_full, memory, ladder) -> None:
+        """The caps' parameter values for this solve (links: remembered; tracks: this step)."""
+        s = self.config.sensing
+        if self.config.formulation == "sdp":
+            values.update(band_values(x, o, rho_full, ladder.tracks, s.standoff - s.tolerance_low,
+                                      s.standoff + s.tolerance_high))
+        if self.config.network is not None and x.shape[0] > 1:
+            values.update(link_values(x, rho_full, memory.capped, self.config.network.q_max))
+
+    def _trust_tested(self, now: graph.Assessment) -> bool:
+        """The trust region applies while tracking (coverage and separation held) an ascent objective."""
+        c = self.config
+        return (c.trust_region and OBJECTIVES[c.objective].ascent and now.coverage
+                and now.separation is not False)
+
+    def _remember(self, memory: _Memory, new_x: np.ndarray, rho_full: np.ndarray) -> None:
+        """Keep only the caps on links that can still pass q_max within one step."""
+        if self.config.network is not None and new_x.shape[0] > 1:
+            memory.capped &= at_risk(new_x, rho_full, self.config.network.q_max)
 
     # -- pieces -------------------------------------------------------------------------------
 
@@ -132,44 +278,82 @@ class Planner:
                 raise InputError(f"coverage.k: expected k <= number of agents ({x.shape[0]}), got {max(ks)}")
         return x, o
 
-    def _model(self, x: np.ndarray, o: np.ndarray, tracking: bool) -> _Model:
-        sensing = self.config.sensing
-        outside = None if tracking else max(sensing.acquire_tails, 0.0 if sensing.cutoff else 1.0)
-        net = network_weights(x, self.config.network) if self.config.network else None
-        return _Model(at=target_weights(x, o, sensing, outside=outside),
-                      aa=agent_weights(x, sensing, outside=outside), net=net)
+    def _rho(self, n: int, speeds: np.ndarray | None) -> np.ndarray:
+        """The full step bounds (n,) in length units: speed * dt."""
+        if speeds is None:
+            return np.asarray(self.config.speeds_for(n)) * self.config.dt
+        try:
+            v = np.array(speeds, dtype=float)
+        except (TypeError, ValueError):
+            v = np.full(0, np.nan)
+        if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v < 0):
+            raise InputError(f"speeds: expected shape ({n},) of finite numbers >= 0, got {np.shape(speeds)}")
+        return v * self.config.dt
 
-    def _values(self, x: np.ndarray, model: _Model, now: graph.Assessment, rho: np.ndarray) -> dict:
+    def _split(self) -> bool:
+        """The objective's visibility graph has weights of its own (a second LMI, see
+        ProblemShape.objective_tails): SDP, no k-coverage, visibility metric, tails kept."""
+        c = self.config
+        return (c.formulation == "sdp" and c.coverage is None and OBJECTIVES[c.objective].metric == "visibility"
+                and (c.sensing.track_tails > 0.0 or not c.sensing.cutoff))
+
+    def _model(self, x: np.ndarray, o: np.ndarray, tracking: bool, network: bool = True) -> _Model:
+        """The weights to linearise at x (n, d), o (m, d): the guarantee's and the objective's."""
+        s = self.config.sensing
+        configured = 0.0 if s.cutoff else 1.0
+        tails = max(s.track_tails if tracking else s.acquire_tails, configured)
+        if self._split():
+            at, obj = target_weights(x, o, s, outside=0.0), target_weights(x, o, s, outside=tails)
+        else:
+            at = obj = target_weights(x, o, s, outside=configured if tracking else max(s.acquire_tails, configured))
+        net = network_weights(x, self.config.network) if self.config.network and network else None
+        aa = agent_weights(x, s, outside=None if tracking else max(s.acquire_tails, configured))
+        return _Model(at=at, obj=obj, aa=aa, net=net)
+
+    def _values(self, x: np.ndarray, o: np.ndarray, model: _Model, now: graph.Assessment, rho: np.ndarray) -> dict:
         c, d = self.config, x.shape[1]
         vals: dict[str, object] = {"f_at": model.at.f}
         vals.update({f"g_at_{k}": model.at.g[..., k] for k in range(d)})
+        if self._split():
+            vals["f_obj"] = model.obj.f
+            vals.update({f"g_obj_{k}": model.obj.g[..., k] for k in range(d)})
         if isinstance(c.sensing.agent_agent, str):
             vals["aa_f"] = model.aa.f
             vals.update({f"aa_g_{k}": model.aa.g[..., k] for k in range(d)})
         vals["b_cov"] = min(c.margin, 0.5 * self._coverage_value(model)) if now.coverage else OFF
+        vals.update(self._seen_values(x, o, now))
         if model.net is not None:
             vals["net_f"] = model.net.f
             vals.update({f"net_g_{k}": model.net.g[..., k] for k in range(d)})
             vals["b_net"] = min(c.margin, 0.5 * now.lambda2_network) if now.connectivity else OFF
         if c.collision is not None:
-            vals.update(collision_values(x, rho, c.collision.d_min))
+            vals.update(collision_values(x, rho, c.collision.d_min, push=now.separation is False))
         vals["w_obj"], vals["w_acq"] = (1.0, 0.0) if now.coverage else (0.0, 1.0)
         return vals
 
+    def _seen_values(self, x: np.ndarray, o: np.ndarray, now: graph.Assessment) -> dict:
+        """While coverage is acquired, every target seen now stays seen: sum_i f_band(i, j) >=
+        b_seen_j on the linearised band weights (OFF for unseen targets and while tracking)."""
+        band = target_weights(x, o, self.config.sensing, outside=0.0)
+        total = band.f.sum(axis=0)
+        keep = (np.asarray(now.observers) > 0) & (total > 0.0) & (not now.coverage)
+        out = {"f_seen": band.f, "b_seen": np.where(keep, np.minimum(self.config.margin, 0.5 * total), OFF)}
+        out.update({f"g_seen_{k}": band.g[..., k] for k in range(x.shape[1])})
+        return out
+
     def _coverage_value(self, model: _Model) -> float:
         """The coverage guarantee's value at dx = 0 under the model weights (what b_cov bounds)."""
-        c, f = self.config, model.at.f
-        n, m = f.shape
-        if c.coverage is not None:
-            ks = c.coverage.k_per_target(m)
-            if c.coverage.method == "combinations":
-                return min(graph.star_lambda2(graph.combination_matrix(n, k) @ f[:, j]) for j, k in enumerate(ks))
-            return min(graph.smallest_combination_weight(f[:, j], k) for j, k in enumerate(ks))
-        if c.formulation == "socp":
-            return float(f.mean(axis=0).min())
-        return graph.lambda2(graph.visibility_laplacian(f, model.aa.f))
+        c = self.config
+        if c.coverage is None and c.formulation == "sdp":
+            return graph.lambda2(graph.visibility_laplacian(model.at.f, model.aa.f))
+        return graph.t_metric(c, model.at.f, model.aa.f)
 
-    def _plan(self, x, o, dx, model, outcome: SolveOutcome | None, status, tracking, promised, backtracks, start) -> Plan:
+    def _metric(self, model: _Model) -> float:
+        """What the epigraph variable t stands for, exactly, with the objective's weights."""
+        return graph.t_metric(self.config, model.obj.f, model.aa.f)
+
+    def _plan(self, x, o, dx, model, outcome: SolveOutcome | None, ladder: _Ladder, tracking, promised,
+              start, extra) -> Plan:
         new_x = x + dx
         new = graph.assess(self.config, new_x, o)
         lin_at = linearised(model.at, dx)
@@ -179,14 +363,14 @@ class Planner:
         if model.net is not None:
             lam_n_lin = graph.lambda2(graph.laplacian(linearised(model.net, dx, dx)))
         report = PlanReport(
-            status=status, mode="track" if tracking else "acquire",
+            status=ladder.status, mode="track" if tracking else "acquire",
             objective=self._objective_value(new, dx), objective_linear=None if outcome is None else outcome.t,
             lambda2_visibility=new.lambda2_visibility, lambda2_visibility_linear=lam_v_lin,
             lambda2_network=new.lambda2_network, lambda2_network_linear=lam_n_lin,
             lambda2_targets=new.lambda2_targets, observers=new.observers, min_distance=new.min_distance,
             solve_ms=1e3 * (time.perf_counter() - start),
-            solver_ms=None if outcome is None else outcome.solver_ms, backtracks=backtracks,
-            promised=promised, guarantees=new.guarantees())
+            solver_ms=None if outcome is None else outcome.solver_ms, backtracks=ladder.backtracks,
+            promised=promised, guarantees=new.guarantees(), **extra)
         return Plan(waypoints=new_x, report=report)
 
     def _objective_value(self, new: graph.Assessment, dx: np.ndarray) -> float:

@@ -5,6 +5,7 @@ and the one place where solver outcomes become statuses (no exception escapes a 
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -26,12 +27,19 @@ class Context:
     t: cp.Variable
     rho: cp.Parameter
     constraints: list = field(default_factory=list)
+    penalties: list = field(default_factory=list)  # convex terms added to the objective
     params: dict[str, cp.Parameter] = field(default_factory=dict)
+    neutral: dict[str, object] = field(default_factory=dict)
     cp: Any = cp
 
-    def param(self, name: str, shape: tuple[int, ...] | tuple = (), **kw: Any) -> cp.Parameter:
+    def param(self, name: str, shape: tuple[int, ...] | tuple = (), neutral: float | None = None,
+              **kw: Any) -> cp.Parameter:
+        """A named Parameter; `neutral` is the value that switches its rows off, used when a
+        caller of StepProblem.solve does not give one (optional rows: caps, pushes, ...)."""
         p = cp.Parameter(shape, name=name, **kw)
         self.params[name] = p
+        if neutral is not None:
+            self.neutral[name] = np.full(shape, neutral) if shape else neutral
         return p
 
     def column(self, d: int, width: int) -> cp.Expression:
@@ -72,7 +80,9 @@ def solve(problem: cp.Problem, dx: cp.Variable, t: cp.Variable, solver: str, opt
     """Solve and map every outcome to a status; the step is returned only when it is finite."""
     start = time.perf_counter()
     try:
-        problem.solve(solver=solver, **options)
+        with warnings.catch_warnings():  # an inaccurate solve is a status, not a warning
+            warnings.simplefilter("ignore", UserWarning)
+            problem.solve(solver=solver, **options)
     except (cp.SolverError, ValueError, ArithmeticError) as exc:
         return SolveOutcome(f"solver_error: {type(exc).__name__}", None, None, _ms(start), None)
     status = str(problem.status)
@@ -91,14 +101,14 @@ def _ms(start: float) -> float:
     return 1e3 * (time.perf_counter() - start)
 
 
-def target_weights_expr(ctx: Context) -> cp.Expression:
+def target_weights_expr(ctx: Context, prefix: str = "at", neutral: float | None = None) -> cp.Expression:
     """The linearised agent-target weights f + g . dx_i as an (n, m) expression (eq. 11).
 
-    Parameters: f_at (n, m) and g_at_{k} (n, m), the k-th gradient component.
+    Parameters: f_{prefix} (n, m) and g_{prefix}_{k} (n, m), the k-th gradient component.
     """
-    expr = ctx.param("f_at", (ctx.n, ctx.m))
+    expr = ctx.param(f"f_{prefix}", (ctx.n, ctx.m), neutral=neutral)
     for k in range(ctx.d):
-        g = ctx.param(f"g_at_{k}", (ctx.n, ctx.m))
+        g = ctx.param(f"g_{prefix}_{k}", (ctx.n, ctx.m), neutral=neutral)
         expr = expr + cp.multiply(g, ctx.column(k, ctx.m))
     return expr
 

@@ -4,9 +4,14 @@ Parameter values every step (DPP: cvxpy compiles it once).
     minimise    w_obj * J(dx, t) - w_acq * t
     subject to  ||dx_i|| <= rho_i                                  (step cones, eq. 14)
                 t <= coverage metric (lambda2(L_V), per-target lambda2 or weight)
+                     (objective_tails: lambda2 of a second L_V built on the objective's
+                     weights f_obj, which keep a share of the Gaussian tails)
                 coverage guarantee >= b_cov                        (eq. 14 / 17 / 20)
                 lambda2(L_N) >= b_net                              (optional, eq. 14)
-                linearised squared distances >= d_min^2            (optional, section 7)
+                linearised distances >= d_min                      (optional, section 7)
+                ||x_i - x_j + dx_i - dx_j|| <= cap_ij              (with the network: link caps)
+                r - eps_l <= ||x_i - o_j + dx_i|| <= r + eps_u     (band caps, chosen pairs)
+                sum_i f_V^t(x_i, o_j)(k+1) >= b_seen_j             (acquiring: seen targets stay seen)
 
 b_cov / b_net are the guarantees' bounds (the margin while a guarantee holds, OFF while it is
 being acquired); w_obj / w_acq switch between the scenario's objective and "maximise t".
@@ -14,13 +19,13 @@ being acquired); w_obj / w_acq switch between the scenario's objective and "maxi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cvxpy as cp
 import numpy as np
 
-from coordinator.formulation import collision, kcoverage, sdp, socp
-from coordinator.formulation.base import Context, SolveOutcome, solve, target_weights_expr
+from coordinator.formulation import caps, collision, kcoverage, sdp, socp
+from coordinator.formulation.base import OFF, Context, SolveOutcome, solve, target_weights_expr
 from coordinator.objectives import OBJECTIVES
 
 
@@ -38,6 +43,9 @@ class ProblemShape:
     coverage_ks: tuple[int, ...] | None
     coverage_method: str
     collision: bool
+    band_caps: bool = True  # rows that can keep chosen agent-target pairs inside the band
+    # (the planner builds them for the SDP only: n m cones triple the SOCP's solve time at n = 150)
+    objective_tails: bool = False  # SDP, visibility metric: t bounds a second LMI on f_obj, g_obj
 
 
 class StepProblem:
@@ -51,14 +59,20 @@ class StepProblem:
         ctx.params["rho"] = ctx.rho
         ctx.constraints.append(cp.norm(ctx.dx, 2, axis=1) <= ctx.rho)
         self._add_coverage(ctx)
+        seen = cp.sum(target_weights_expr(ctx, "seen", neutral=0.0), axis=0)  # (m,) band weight per target
+        ctx.constraints.append(seen >= ctx.param("b_seen", (shape.m,), neutral=OFF))
         if shape.network:
             sdp.add_network(ctx)
+            caps.add_link_caps(ctx)
+        if shape.band_caps:
+            caps.add_band_caps(ctx)
         if shape.collision:
             collision.add_collision(ctx)
         objective = OBJECTIVES[shape.objective]
         w_obj = ctx.param("w_obj", nonneg=True)
         w_acq = ctx.param("w_acq", nonneg=True)
-        self.problem = cp.Problem(cp.Minimize(w_obj * objective.build(ctx) - w_acq * ctx.t), ctx.constraints)
+        cost = w_obj * objective.build(ctx) - w_acq * ctx.t + sum(ctx.penalties)
+        self.problem = cp.Problem(cp.Minimize(cost), ctx.constraints)
         self.ctx = ctx
 
     def _add_coverage(self, ctx: Context) -> None:
@@ -74,6 +88,9 @@ class StepProblem:
             ctx.constraints.append(ctx.t >= b_cov)
         elif shape.formulation == "socp":
             ctx.constraints += [ctx.t <= socp.binodal_weights(ctx, w_at), ctx.t >= b_cov]
+        elif metric == "visibility" and shape.objective_tails:
+            sdp.add_visibility(ctx, w_at, shape.agent_agent, b_cov)
+            sdp.add_visibility(ctx, target_weights_expr(ctx, "obj"), shape.agent_agent, ctx.t)
         elif metric == "visibility":
             sdp.add_visibility(ctx, w_at, shape.agent_agent, ctx.t)
             ctx.constraints.append(ctx.t >= b_cov)
@@ -89,6 +106,25 @@ class StepProblem:
         return self.problem.is_dpp()
 
     def solve(self, values: dict[str, np.ndarray | float], solver: str, options: dict) -> SolveOutcome:
+        """Set every Parameter from `values` (optional rows fall back to their neutral value)
+        and solve; a missing required value is a KeyError naming it."""
         for name, param in self.ctx.params.items():
-            param.value = values[name]
-        return solve(self.problem, self.ctx.dx, self.ctx.t, solver, options)
+            if name not in values and name not in self.ctx.neutral:
+                raise KeyError(f"StepProblem.solve: no value for the parameter {name!r}")
+            try:
+                param.value = values[name] if name in values else self.ctx.neutral[name]
+            except ValueError as exc:  # a value of the wrong shape or sign: a failed solve, mapped here
+                return SolveOutcome(f"solver_error: parameter {name}: {exc}", None, None, 0.0, None)
+        out = solve(self.problem, self.ctx.dx, self.ctx.t, solver, options)
+        if out.dx is None:
+            return out
+        return replace(out, dx=clip_steps(out.dx, self.ctx.rho.value))
+
+
+def clip_steps(dx: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """dx (n, d) scaled back onto the step cones ||dx_i|| <= rho_i (n,): an interior-point
+    solution may exceed them by the solver's tolerance (an agent with speed 0 must not move)."""
+    norm = np.linalg.norm(dx, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = np.where(norm > rho, rho / norm, 1.0)
+    return dx * factor[:, None]
