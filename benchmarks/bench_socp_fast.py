@@ -80,6 +80,10 @@ def bench_size(rng, n, kinked=False):
     return {key: statistics.median(v) if isinstance(v, list) and v else v for key, v in row.items()}
 
 
+def _ratio(a, b):
+    return f"{a / b:.2g}x"
+
+
 def table(title, rows):
     """Markdown table of the rows (n -> medians)."""
     print(f"\n### {title}\n")
@@ -89,9 +93,9 @@ def table(title, rows):
     for n, r in rows.items():
         dpp = bool(r["dpp"])
         t_dpp, t_cl = (f"{r['dpp']:.1f}", f"{r['clarabel']:.1f}") if dpp else ("skipped*", "-")
-        dpp_ratio, comp = (f"{r['dpp'] / r['fast']:.0f}x", f"{r['compile']:.0f}") if dpp else ("-", "-")
+        dpp_ratio, comp = (_ratio(r["dpp"], r["fast"]), f"{r['compile']:.0f}") if dpp else ("-", "-")
         print(f"| {n} | {r['fast']:.3f} | {r['its']:.0f} | {t_dpp} | {t_cl} | {r['rebuild']:.1f} | "
-              f"{dpp_ratio} | {r['rebuild'] / r['fast']:.0f}x | {comp} | {r['ds']:.1e} |")
+              f"{dpp_ratio} | {_ratio(r['rebuild'], r['fast'])} | {comp} | {r['ds']:.1e} |")
 
 
 def main():
