@@ -81,7 +81,7 @@ def bench_size(rng, n, kinked=False):
 
 
 def _ratio(a, b):
-    return f"{a / b:.2g}x"
+    return f"{a / b:.2g}x" if a < 10 * b else f"{a / b:.0f}x"
 
 
 def table(title, rows):
