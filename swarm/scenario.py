@@ -40,7 +40,8 @@ _TOP_KEYS = ("name", "description", "dim", "dt", "steps", "seed", "formulation",
              "margin", "max_backtracks", "sensing", "network", "coverage", "collision", "agents",
              "targets", "solver")
 _SENSING_KEYS = ("standoff", "tolerance", "tolerance_low", "tolerance_high", "gamma",
-                 "agent_agent", "agent_standoff", "agent_tolerance", "cutoff")
+                 "agent_agent", "agent_standoff", "agent_tolerance", "cutoff", "acquire_tails",
+                 "track_tails")
 Point = tuple[float, ...]
 
 
@@ -62,6 +63,8 @@ class SensingSpec:
     agent_standoff: float
     agent_tolerance: float
     cutoff: bool
+    acquire_tails: float = 0.1
+    track_tails: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -299,7 +302,9 @@ def _sensing(t: Fields) -> SensingSpec:
                        agent_agent=agent_agent,
                        agent_standoff=t.num("agent_standoff", standoff, positive=True),
                        agent_tolerance=t.num("agent_tolerance", 0.5 * (low + high), positive=True),
-                       cutoff=t.boolean("cutoff", True))
+                       cutoff=t.boolean("cutoff", True),
+                       acquire_tails=t.num("acquire_tails", 0.1, lo=0.0, hi=1.0),
+                       track_tails=t.num("track_tails", 0.01, lo=0.0, hi=1.0))
 
 
 def _network(t: Fields | None) -> NetworkSpec | None:
