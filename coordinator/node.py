@@ -41,6 +41,7 @@ class CoordinatorNode:
         self.cond = threading.Condition()
         self.state = _State(poses={})
         self.ever_alive: set[int] = set()
+        self.last_planned: frozenset[int] = frozenset()
         self.waypoint_pubs = {i: session.declare_publisher(P.waypoint_key(run, i)) for i in range(scenario.n_agents)}
         self.report_pub = session.declare_publisher(P.report_key(run))
         self.subs = [session.declare_subscriber(P.all_poses_key(run), self._on_pose),
@@ -61,12 +62,25 @@ class CoordinatorNode:
             self.drops.drop("bad_dim", f"agent {msg.agent_id}: {len(msg.position)}-D position")
             return
         with self.cond:
-            old = self.state.poses.get(msg.agent_id)
-            if old is not None and self.mode == "lockstep" and msg.step < old.step:
-                self.drops.drop("stale_step", f"agent {msg.agent_id} step {msg.step} < {old.step}")
+            reason = self._reject(self.state.poses.get(msg.agent_id), msg)
+            if reason == "heartbeat":
+                return
+            if reason:
+                self.drops.drop(reason, f"agent {msg.agent_id} step {msg.step}")
                 return
             self.state.poses[msg.agent_id] = msg
             self.cond.notify_all()
+
+    def _reject(self, old: P.AgentPose | None, new: P.AgentPose) -> str:
+        """Why a pose is not taken ('' if it is): an older step, or in lockstep a second,
+        different pose for a step already in (the first one of a step stands)."""
+        if old is None or new.step > old.step:
+            return ""
+        if new.step < old.step:
+            return "stale_step"
+        if self.mode == "realtime":
+            return ""
+        return "heartbeat" if new.position == old.position else "conflicting_duplicate"
 
     def _on_targets(self, sample) -> None:
         msg = self.drops.decode(bytes(sample.payload), P.TargetStates)
@@ -102,10 +116,22 @@ class CoordinatorNode:
                 ids = self.live_agents()
                 t = self.state.targets
                 poses = [self.state.poses.get(i) for i in ids]
-                if ids and t is not None and t.step == k and all(p is not None and p.step == k for p in poses):
+                if ids and t is not None and t.step == k and all(self._ready(i, p, k) for i, p in zip(ids, poses)):
                     return ids, poses, t
                 self.cond.wait(0.05)
         return None
+
+    def _ready(self, agent_id: int, pose: P.AgentPose | None, k: int) -> bool:
+        """pose(k) is in; an agent that (re)joined since the last step counts with any pose."""
+        if pose is None:
+            return False
+        return pose.step == k or agent_id not in self.last_planned
+
+    def first_step(self, timeout_s: float) -> int:
+        """lockstep: the world's current step (0 for a new run, later for a restarted coordinator)."""
+        with self.cond:
+            self.cond.wait_for(lambda: self.state.targets is not None or self.stop.is_set(), timeout_s)
+            return 0 if self.state.targets is None else self.state.targets.step
 
     def snapshot_realtime(self) -> tuple[tuple[int, ...], list[P.AgentPose], P.TargetStates] | None:
         with self.cond:
@@ -129,12 +155,13 @@ class CoordinatorNode:
             msg = P.Waypoint(agent_id=i, step=k, t_ns=t_ns, position=tuple(float(v) for v in wp), hold=hold)
             self.waypoint_pubs[i].put(msg.encode())
         self.report_pub.put(res.report.encode())
+        self.last_planned = frozenset(ids)
         return res.report
 
-    def run_steps(self, steps: int) -> int:
+    def run_steps(self, steps: int, start: int = 0) -> int:
         dt = self.sc.dt
         next_tick = time.monotonic()
-        for k in range(steps):
+        for k in range(start, steps):
             if self.mode == "lockstep":
                 snap = self.snapshot_lockstep(k)
             else:
@@ -191,7 +218,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not node.wait_for_team(ns.team_timeout):
                 log.warning("only %d of %d agents alive after %.0fs: planning for those",
                             len(node.live_agents()), sc.n_agents, ns.team_timeout)
-            done = node.run_steps(sc.steps)
+            start = node.first_step(ns.team_timeout) if ns.mode == "lockstep" else 0
+            if start:
+                log.info("resuming the run at step %d", start)
+            done = node.run_steps(sc.steps, start)
             log.info("coordinator finished %d/%d steps", done, sc.steps)
         finally:
             node.close()
