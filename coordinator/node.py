@@ -36,7 +36,7 @@ class _State:
 class CoordinatorNode:
     def __init__(self, session, scenario: Scenario, run: str, mode: str, stop: threading.Event) -> None:
         self.session, self.sc, self.run, self.mode, self.stop = session, scenario, run, mode, stop
-        self.planner = RunPlanner(scenario)
+        self.planner = RunPlanner(scenario, time_limit_s=0.8 * scenario.dt if mode == "realtime" else None)
         self.drops = DropCounter()
         self.cond = threading.Condition()
         self.state = _State(poses={})

@@ -7,7 +7,7 @@ only, in increasing id order, with their own speeds.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -28,9 +28,12 @@ class StepResult:
 class RunPlanner:
     """Plans the steps of one scenario's run."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, time_limit_s: float | None = None) -> None:
+        """time_limit_s: a budget per solve (realtime: about dt). A solve cut short is judged by
+        the same exact verification as any other; one that fails it leads down the planner's
+        fallback ladder (shrink, re-solve, hold)."""
         self.scenario = scenario
-        self.config = planner_config(scenario)
+        self.config = with_time_limit(planner_config(scenario), time_limit_s)
         self.planner = Planner(self.config)
         self.speeds = np.asarray(scenario.agent_speeds(), dtype=float)
 
@@ -44,6 +47,14 @@ class RunPlanner:
         waypoints = step_toward_all(positions, plan.waypoints, speeds * self.config.dt)
         report = to_message(step, t_ns, plan.report, agent_ids, waypoints, lost, data_age_ms, dropped)
         return StepResult(waypoints=waypoints, report=report, plan=plan.report)
+
+
+def with_time_limit(config, time_limit_s: float | None):
+    """Add Clarabel's time_limit (s) to the solver options, unless the scenario set one."""
+    solver = config.solver
+    if time_limit_s is None or solver.name.upper() != "CLARABEL" or "time_limit" in solver.options_dict():
+        return config
+    return replace(config, solver=replace(solver, options=(*solver.options, ("time_limit", float(time_limit_s)))))
 
 
 def to_message(step: int, t_ns: int, r: PlanReport, agent_ids, waypoints, lost, data_age_ms, dropped) -> StepReport:
