@@ -163,7 +163,7 @@ def follow(follower: Follower, children: Children, steps: int, stop: threading.E
                 return "completed"
             if stop.is_set():
                 return "interrupted"
-            dead = [(n, rc) for n, rc in children.dead() if not n.startswith("agent-") or rc != 0]
+            dead = [(n, rc) for n, rc in children.dead() if not n.startswith("agent-")]  # the coordinator copes with lost agents
             if dead:
                 return "child died: " + ", ".join(f"{n} (exit {rc})" for n, rc in dead)
     finally:
