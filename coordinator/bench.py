@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="SDP: with the network LMI (default on)")
     p.add_argument("--k", type=int, default=2, help="k-coverage: k per target")
     p.add_argument("--method", choices=("combinations", "sum_smallest"), default="combinations")
-    p.add_argument("--solver", default="CLARABEL")
+    p.add_argument("--solver", default="auto",
+                   help="auto (solve_socp_fast where it applies, else Clarabel), FAST, or a cvxpy solver name")
     p.add_argument("--steps", type=int, default=5, help="timed steps after the first")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--baseline", action="store_true", help="also time the plain transcription")

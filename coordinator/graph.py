@@ -12,10 +12,19 @@ import numpy as np
 
 from coordinator.config import PlannerConfig
 from coordinator.objectives import OBJECTIVES
-from coordinator.weights import agent_weights, network_weights, observed, pair_offsets, target_weights
+from coordinator.weights import Weights, agent_weights, network_weights, pair_offsets, target_band
 
 # Above this many combinations per target the exact k-coverage graph is not materialised.
 MAX_COMBINATIONS = 2000
+# lambda2(L_V) is the SDP's coverage guarantee and always computed there. For the SOCP (whose
+# guarantee is per target) it is a diagnostic, computed while n + m <= this: an eigensolve of
+# the (n + m)^2 Laplacian costs 0.15 ms at 64, 1.3 ms at 153 and grows as (n + m)^3 (measured),
+# more than the whole SOCP step at 150 agents.
+VISIBILITY_EIG_MAX = 64
+# Above this many agents the smallest distance comes from a k-d tree instead of all pairs, and
+# is computed only where it is a guarantee (collision avoidance): 0.23 ms at 150 agents, 18 ms
+# at 10,000 (measured), more than the rest of a large SOCP step.
+PAIRWISE_MAX = 64
 
 
 def laplacian(w: np.ndarray) -> np.ndarray:
@@ -109,19 +118,35 @@ def t_metric(config: PlannerConfig, w_at: np.ndarray, w_aa: np.ndarray) -> float
 
 
 def min_distance(agents: np.ndarray) -> float | None:
-    """Smallest distance between two agents (None for a single agent)."""
+    """Smallest distance between two agents (None for a single agent); O(n log n) for large teams."""
     n = agents.shape[0]
     if n < 2:
         return None
+    if n > PAIRWISE_MAX:
+        from scipy.spatial import cKDTree
+
+        return float(cKDTree(agents).query(agents, k=2)[0][:, 1].min())
     _, dist = pair_offsets(agents, agents)
     return float(dist[np.triu_indices(n, 1)].min())
+
+
+def visibility_reported(config: PlannerConfig, n: int, m: int) -> bool:
+    """Whether lambda2(L_V) is computed for a team of n agents and m targets (see VISIBILITY_EIG_MAX)."""
+    return config.formulation == "sdp" or n + m <= VISIBILITY_EIG_MAX
+
+
+def target_lambda2s(w_at: np.ndarray, ks: tuple[int, ...]) -> tuple[float, ...]:
+    """Per target the lambda2 of its coverage graph at weights w_at (n, m): for k = 1 the star
+    of one combination (all agents, weight the mean f_V^t) is a two-node graph: 2 * mean."""
+    two_mean = 2.0 * w_at.mean(axis=0)
+    return tuple(float(two_mean[j]) if k == 1 else _target_lambda2(w_at[:, j], k) for j, k in enumerate(ks))
 
 
 @dataclass(frozen=True)
 class Assessment:
     """The exact state of the guarantees at one configuration (band weights, no linearisation)."""
 
-    lambda2_visibility: float
+    lambda2_visibility: float | None  # None: not computed (a large SOCP team, see visibility_reported)
     lambda2_network: float | None
     lambda2_targets: tuple[float, ...]
     observers: tuple[int, ...]
@@ -139,19 +164,23 @@ class Assessment:
         return out
 
 
-def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: float = 1e-9) -> Assessment:
-    """Evaluate every guarantee exactly at (agents, targets) with the band weights.
+def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: float = 1e-9,
+           band: tuple[Weights, np.ndarray] | None = None) -> Assessment:
+    """Evaluate every guarantee exactly at (agents, targets) with the band weights (`band`:
+    weights.target_band at these positions when the caller has it).
 
     coverage: SDP without k-coverage -> lambda2(L_V) > tol (eq. 4); with k-coverage -> every
     target j has >= k_j observers (Theorem 1); SOCP -> every target has an observer (eq. 19).
+    For a large SOCP team the assessment is O(n m): lambda2(L_V) is left out (None, see
+    visibility_reported) and so is the smallest distance unless collision avoidance asks for it.
     """
-    m = targets.shape[0]
-    w_at = target_weights(agents, targets, config.sensing, outside=0.0).f
-    w_aa = agent_weights(agents, config.sensing, outside=0.0).f
-    lam_v = lambda2(visibility_laplacian(w_at, w_aa))
-    obs = observed(agents, targets, config.sensing).sum(axis=0)
+    n, m = agents.shape[0], targets.shape[0]
+    at, seen = target_band(agents, targets, config.sensing) if band is None else band
+    lam_v = None
+    if visibility_reported(config, n, m):
+        lam_v = lambda2(visibility_laplacian(at.f, agent_weights(agents, config.sensing, outside=0.0).f))
+    obs = seen.sum(axis=0)
     ks = config.coverage.k_per_target(m) if config.coverage else (1,) * m
-    lam_t = tuple(_target_lambda2(w_at[:, j], ks[j]) for j in range(m))
     if config.coverage is not None:
         coverage = bool(np.all(obs >= np.array(ks)))
     elif config.formulation == "socp":
@@ -162,9 +191,9 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     if config.network is not None:
         lam_n = lambda2(laplacian(network_weights(agents, config.network).f))
         conn = lam_n > tol
-    dmin = min_distance(agents)
+    dmin = min_distance(agents) if config.collision is not None or n <= PAIRWISE_MAX else None
     sep = None if config.collision is None else (dmin is None or dmin >= config.collision.d_min * (1 - 1e-9))
-    return Assessment(lam_v, lam_n, lam_t, tuple(int(o) for o in obs), dmin, coverage, conn, sep)
+    return Assessment(lam_v, lam_n, target_lambda2s(at.f, ks), tuple(obs.tolist()), dmin, coverage, conn, sep)
 
 
 def _target_lambda2(w_col: np.ndarray, k: int) -> float:

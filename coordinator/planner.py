@@ -27,19 +27,21 @@ The trust-region fraction and the link caps are remembered per team shape betwee
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from coordinator import graph
 from coordinator.config import PlannerConfig
-from coordinator.errors import InputError
+from coordinator.errors import ConfigError, InputError
+from coordinator.formulation import fast_step
 from coordinator.formulation.base import OFF, SolveOutcome
 from coordinator.formulation.collision import collision_values
 from coordinator.formulation.caps import at_risk, band_values, link_values, lost_links
 from coordinator.formulation.problem import ProblemShape, StepProblem
 from coordinator.objectives import OBJECTIVES
-from coordinator.weights import Weights, agent_weights, linearised, network_weights, observed, target_weights
+from coordinator.plan import Plan, PlanReport, _Ladder, _Memory, _Model, _array
+from coordinator.weights import (Weights, agent_weights, linearised, network_weights, observed, target_band,
+                                 target_weights)
 
 # A linearised gain per full step bound below this (relative to the metric, at least 1) is a
 # stationary point of the model: the planner holds ("converged"). The gain at a fraction s of
@@ -50,82 +52,32 @@ STATIONARY = 1e-7
 GROW_RATIO = 0.75
 
 
-@dataclass(frozen=True)
-class PlanReport:
-    """Diagnostics of one step. lambda2 values are exact (band weights) unless `_linear`."""
-
-    status: str
-    mode: str  # "track" (coverage promised) or "acquire" (coverage not yet held)
-    objective: float | None
-    objective_linear: float | None
-    lambda2_visibility: float
-    lambda2_visibility_linear: float | None
-    lambda2_network: float | None
-    lambda2_network_linear: float | None
-    lambda2_targets: tuple[float, ...]
-    observers: tuple[int, ...]
-    min_distance: float | None
-    solve_ms: float
-    solver_ms: float | None
-    backtracks: int
-    promised: dict[str, bool] = field(default_factory=dict)
-    guarantees: dict[str, bool] = field(default_factory=dict)
-    step_scale: float = 1.0  # the fraction of the full step bound the returned step used
-    capped_links: int = 0  # radio links held within q_max by a cap in the returned step
-    solves: int = 0  # convex solves this step
-    trust_scale: float = 1.0  # the step fraction remembered for the next step (trust region)
-
-
-@dataclass(frozen=True)
-class Plan:
-    waypoints: np.ndarray  # (n, d): where each agent must be at the end of the step
-    report: PlanReport
-
-
-@dataclass(frozen=True)
-class _Model:
-    """The weights the program is linearised with at this step."""
-
-    at: Weights  # agent-target weights of the coverage guarantee (and of t, unless split)
-    obj: Weights  # agent-target weights of the objective's graph (the same object unless split)
-    aa: Weights
-    net: Weights | None
-
-
-@dataclass
-class _Memory:
-    """What the planner carries between steps for one team shape."""
-
-    scale: float = 1.0  # trust-region fraction of the full step bound
-    capped: np.ndarray | None = None  # (P,) bool over pairs i < j: links capped at q_max
-
-
-@dataclass
-class _Ladder:
-    """One step's way down the fallback ladder."""
-
-    scale: float
-    tracks: np.ndarray  # (n, m) bool: agent-target pairs capped inside the band this step
-    backtracks: int = 0
-    failures: int = 0
-    cap_rounds: int = 0
-    solves: int = 0
-    status: str = "hold"
-    ratio: float = 1.0  # exact / predicted gain of the last judged candidate
-
-
 class Planner:
     """Plans one step at a time for a team of any size (a problem is built per team shape)."""
 
     def __init__(self, config: PlannerConfig) -> None:
         self.config = config
-        self._problems: dict[tuple[int, int], StepProblem] = {}
+        c = config
+        self.fast = fast_step.eligible(c.formulation, c.network is not None, c.collision is not None,
+                                       c.coverage is not None, c.objective)
+        name = c.solver.name.upper()
+        if name == fast_step.FAST and not self.fast:
+            raise ConfigError("solver.name: FAST solves the SOCP without network, collision and k-coverage, "
+                              f"with objective max_lambda2_visibility or max_min_coverage; got {c.formulation!r}")
+        self.fast = self.fast and name in (fast_step.FAST, fast_step.AUTO)
+        self._solver = fast_step.cvxpy_solver(c.solver.name)
+        self._options = c.solver.options_dict()
+        self._problems: dict[tuple[int, int], StepProblem | fast_step.FastSocpStep] = {}
         self._memory: dict[tuple[int, int], _Memory] = {}
+        self._speeds: dict[int, np.ndarray] = {}
 
-    def problem_for(self, n: int, m: int) -> StepProblem:
+    def problem_for(self, n: int, m: int) -> StepProblem | fast_step.FastSocpStep:
+        """The step's program for n agents and m targets: solve_socp_fast's (solver FAST, or AUTO
+        where it applies) or the cvxpy DPP problem, built once per team shape."""
         key = (n, m)
         if key not in self._problems:
-            self._problems[key] = StepProblem(self._shape(n, m))
+            shape = self._shape(n, m)
+            self._problems[key] = fast_step.FastSocpStep(shape) if self.fast else StepProblem(shape)
         return self._problems[key]
 
     def _shape(self, n: int, m: int) -> ProblemShape:
@@ -145,18 +97,27 @@ class Planner:
         x, o = self._check(agent_positions, target_positions)
         n, m = x.shape[0], o.shape[0]
         rho_full = self._rho(n, speeds)
-        now = graph.assess(self.config, x, o)
+        band = target_band(x, o, self.config.sensing)
+        now = graph.assess(self.config, x, o, band=band)
         promised = {k: v for k, v in now.guarantees().items() if v}
-        model = self._model(x, o, tracking=now.coverage)
-        values = self._values(x, o, model, now, rho_full)
-        memory = self._memory.setdefault((n, m), _Memory(capped=np.zeros(n * (n - 1) // 2, dtype=bool)))
+        model = self._model(x, o, tracking=now.coverage, band=band[0])
+        values = self._values(x, o, model, now, rho_full, band[0])
+        memory = self._memory_for(n, m)
         self._remember(memory, x, rho_full)  # caps remembered from an earlier step must still apply here
         ladder, outcome = self._descend(x, o, model, values, now, promised, rho_full, memory)
         dx = outcome.dx if outcome is not None else np.zeros_like(x)
         self._remember(memory, x + dx, rho_full)
         extra = {"step_scale": ladder.scale if outcome is not None else 0.0,
                  "capped_links": int(memory.capped.sum()), "solves": ladder.solves, "trust_scale": memory.scale}
-        return self._plan(x, o, dx, model, outcome, ladder, now.coverage, promised, start, extra)
+        new = ladder.judged[1] if outcome is not None and ladder.judged is not None else now
+        return self._plan(x, o, dx, model, outcome, ladder, (now.coverage, new), promised, start, extra)
+
+    def _memory_for(self, n: int, m: int) -> _Memory:
+        """The memory of this team shape (link caps only with the network: P = n(n-1)/2 flags)."""
+        if (n, m) not in self._memory:
+            pairs = n * (n - 1) // 2 if self.config.network is not None else 0
+            self._memory[(n, m)] = _Memory(capped=np.zeros(pairs, dtype=bool))
+        return self._memory[(n, m)]
 
     # -- the fallback ladder ------------------------------------------------------------------
 
@@ -170,7 +131,7 @@ class Planner:
         while True:
             self._cap_values(values, x, o, rho_full, memory, ladder)
             values["rho"] = rho_full * ladder.scale
-            outcome = problem.solve(values, c.solver.name, c.solver.options_dict())
+            outcome = problem.solve(values, self._solver, self._options)
             ladder.solves += 1
             verdict, detail = self._judge(x, o, model, outcome, now, promised, base, memory, ladder)
             if verdict == "accept":
@@ -211,7 +172,9 @@ class Planner:
         if not outcome.ok:
             return "failed", outcome.status
         new_x = x + outcome.dx
-        new = graph.assess(self.config, new_x, o)
+        band = target_band(new_x, o, self.config.sensing, gradient=False)
+        new = graph.assess(self.config, new_x, o, band=band)
+        ladder.judged = (new_x, new)
         broken = [k for k in promised if not new.guarantees().get(k, False)]
         if not now.coverage and np.any((np.asarray(now.observers) > 0) & (np.asarray(new.observers) == 0)):
             broken.append("seen")
@@ -223,7 +186,7 @@ class Planner:
             predicted = (outcome.t if outcome.t is not None else base) - base
             if predicted <= STATIONARY * ladder.scale * max(1.0, abs(base)):
                 return "stationary", ""
-            gained = self._metric(self._model(new_x, o, tracking=True, network=False)) - base
+            gained = self._metric(self._model(new_x, o, tracking=True, network=False, band=band[0], check=True)) - base
             ladder.ratio = gained / predicted
             if ladder.ratio >= self.config.accept_ratio:
                 return "accept", ""
@@ -281,7 +244,9 @@ class Planner:
     def _rho(self, n: int, speeds: np.ndarray | None) -> np.ndarray:
         """The full step bounds (n,) in length units: speed * dt."""
         if speeds is None:
-            return np.asarray(self.config.speeds_for(n)) * self.config.dt
+            if n not in self._speeds:
+                self._speeds[n] = np.asarray(self.config.speeds_for(n)) * self.config.dt
+            return self._speeds[n]
         try:
             v = np.array(speeds, dtype=float)
         except (TypeError, ValueError):
@@ -297,31 +262,39 @@ class Planner:
         return (c.formulation == "sdp" and c.coverage is None and OBJECTIVES[c.objective].metric == "visibility"
                 and (c.sensing.track_tails > 0.0 or not c.sensing.cutoff))
 
-    def _model(self, x: np.ndarray, o: np.ndarray, tracking: bool, network: bool = True) -> _Model:
-        """The weights to linearise at x (n, d), o (m, d): the guarantee's and the objective's."""
+    def _model(self, x: np.ndarray, o: np.ndarray, tracking: bool, network: bool = True,
+               band: Weights | None = None, check: bool = False) -> _Model:
+        """The weights to linearise at x (n, d), o (m, d): the guarantee's and the objective's
+        (band: the band weights at x, reused where the model asks for exactly those; check:
+        only the weights are read, band may have no gradient)."""
         s = self.config.sensing
         configured = 0.0 if s.cutoff else 1.0
         tails = max(s.track_tails if tracking else s.acquire_tails, configured)
+        outside = configured if tracking else max(s.acquire_tails, configured)
         if self._split():
-            at, obj = target_weights(x, o, s, outside=0.0), target_weights(x, o, s, outside=tails)
+            at = band if band is not None else target_weights(x, o, s, outside=0.0)
+            obj = target_weights(x, o, s, outside=tails)
         else:
-            at = obj = target_weights(x, o, s, outside=configured if tracking else max(s.acquire_tails, configured))
+            at = obj = band if band is not None and outside == 0.0 else target_weights(x, o, s, outside=outside)
         net = network_weights(x, self.config.network) if self.config.network and network else None
-        aa = agent_weights(x, s, outside=None if tracking else max(s.acquire_tails, configured))
+        aa = None
+        if self.config.formulation == "sdp" or (not check and graph.visibility_reported(self.config, *x.shape[:1], o.shape[0])):
+            aa = agent_weights(x, s, outside=None if tracking else max(s.acquire_tails, configured))
         return _Model(at=at, obj=obj, aa=aa, net=net)
 
-    def _values(self, x: np.ndarray, o: np.ndarray, model: _Model, now: graph.Assessment, rho: np.ndarray) -> dict:
+    def _values(self, x: np.ndarray, o: np.ndarray, model: _Model, now: graph.Assessment, rho: np.ndarray,
+                band: Weights) -> dict:
         c, d = self.config, x.shape[1]
-        vals: dict[str, object] = {"f_at": model.at.f}
+        vals: dict[str, object] = {"f_at": model.at.f, "G_at": model.at.g}
         vals.update({f"g_at_{k}": model.at.g[..., k] for k in range(d)})
         if self._split():
             vals["f_obj"] = model.obj.f
             vals.update({f"g_obj_{k}": model.obj.g[..., k] for k in range(d)})
-        if isinstance(c.sensing.agent_agent, str):
+        if isinstance(c.sensing.agent_agent, str) and model.aa is not None:
             vals["aa_f"] = model.aa.f
             vals.update({f"aa_g_{k}": model.aa.g[..., k] for k in range(d)})
         vals["b_cov"] = min(c.margin, 0.5 * self._coverage_value(model)) if now.coverage else OFF
-        vals.update(self._seen_values(x, o, now))
+        vals.update(self._seen_values(band, now))
         if model.net is not None:
             vals["net_f"] = model.net.f
             vals.update({f"net_g_{k}": model.net.g[..., k] for k in range(d)})
@@ -331,14 +304,15 @@ class Planner:
         vals["w_obj"], vals["w_acq"] = (1.0, 0.0) if now.coverage else (0.0, 1.0)
         return vals
 
-    def _seen_values(self, x: np.ndarray, o: np.ndarray, now: graph.Assessment) -> dict:
+    def _seen_values(self, band: Weights, now: graph.Assessment) -> dict:
         """While coverage is acquired, every target seen now stays seen: sum_i f_band(i, j) >=
         b_seen_j on the linearised band weights (OFF for unseen targets and while tracking)."""
-        band = target_weights(x, o, self.config.sensing, outside=0.0)
+        if now.coverage:  # tracking: no seen rows (the problem's neutral values switch them off)
+            return {}
         total = band.f.sum(axis=0)
-        keep = (np.asarray(now.observers) > 0) & (total > 0.0) & (not now.coverage)
+        keep = (np.asarray(now.observers) > 0) & (total > 0.0)
         out = {"f_seen": band.f, "b_seen": np.where(keep, np.minimum(self.config.margin, 0.5 * total), OFF)}
-        out.update({f"g_seen_{k}": band.g[..., k] for k in range(x.shape[1])})
+        out.update({f"g_seen_{k}": band.g[..., k] for k in range(band.g.shape[-1])})
         return out
 
     def _coverage_value(self, model: _Model) -> float:
@@ -346,19 +320,20 @@ class Planner:
         c = self.config
         if c.coverage is None and c.formulation == "sdp":
             return graph.lambda2(graph.visibility_laplacian(model.at.f, model.aa.f))
-        return graph.t_metric(c, model.at.f, model.aa.f)
+        return graph.t_metric(c, model.at.f, None if model.aa is None else model.aa.f)
 
     def _metric(self, model: _Model) -> float:
         """What the epigraph variable t stands for, exactly, with the objective's weights."""
-        return graph.t_metric(self.config, model.obj.f, model.aa.f)
+        return graph.t_metric(self.config, model.obj.f, None if model.aa is None else model.aa.f)
 
-    def _plan(self, x, o, dx, model, outcome: SolveOutcome | None, ladder: _Ladder, tracking, promised,
+    def _plan(self, x, o, dx, model, outcome: SolveOutcome | None, ladder: _Ladder, states, promised,
               start, extra) -> Plan:
+        """The plan and its report; states = (tracking, the assessment at the new positions)."""
+        tracking, new = states
         new_x = x + dx
-        new = graph.assess(self.config, new_x, o)
-        lin_at = linearised(model.at, dx)
-        lin_aa = linearised(model.aa, dx, dx)
-        lam_v_lin = graph.lambda2(graph.visibility_laplacian(lin_at, lin_aa))
+        lam_v_lin = None
+        if model.aa is not None:
+            lam_v_lin = graph.lambda2(graph.visibility_laplacian(linearised(model.at, dx), linearised(model.aa, dx, dx)))
         lam_n_lin = None
         if model.net is not None:
             lam_n_lin = graph.lambda2(graph.laplacian(linearised(model.net, dx, dx)))
@@ -381,15 +356,3 @@ class Planner:
         if c.coverage is not None or c.formulation == "socp" or OBJECTIVES[c.objective].metric == "coverage":
             return float(min(new.lambda2_targets)) / (1.0 if c.coverage is not None else 2.0)
         return new.lambda2_visibility
-
-
-def _array(name: str, value: object, dim: int) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected an array of shape (count, {dim}) of numbers ({exc})") from None
-    if arr.ndim != 2 or arr.shape[1] != dim or arr.shape[0] < 1:
-        raise InputError(f"{name}: expected shape (count >= 1, {dim}), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: expected finite values, got NaN or inf")
-    return arr

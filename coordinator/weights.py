@@ -63,6 +63,18 @@ def target_weights(agents: np.ndarray, targets: np.ndarray, sensing: SensingConf
     return gaussian_weights(diff, dist, sensing.standoff, sensing.gamma_value, band, scale)
 
 
+def target_band(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig,
+                gradient: bool = True) -> tuple[Weights, np.ndarray]:
+    """The band weights (eq. 9 with the cutoff: what the guarantees count) and the observed
+    mask (n, m) bool, from one distance computation; gradient=False: g is None (a check)."""
+    diff, dist = pair_offsets(agents, targets)
+    band = in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high)
+    if not gradient:
+        return Weights(f=np.where(band, np.exp(-0.5 * sensing.gamma_value**2 * (dist - sensing.standoff) ** 2), 0.0),
+                       g=None), band
+    return gaussian_weights(diff, dist, sensing.standoff, sensing.gamma_value, band, 0.0), band
+
+
 def observed(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig) -> np.ndarray:
     """(n, m) bool: agent i observes target j (inside the band of eq. 8)."""
     _, dist = pair_offsets(agents, targets)

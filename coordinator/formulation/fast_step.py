@@ -1,0 +1,85 @@
+"""The SOCP step (eq. 20) solved by solve_socp_fast instead of cvxpy, behind the interface of
+StepProblem (`solve(values, solver, options) -> SolveOutcome`), so the planner's ladder does
+not know which one it drives.
+
+It applies to the program StepProblem builds for the SOCP without network, collision or
+k-coverage and with an objective that maximises t (`eligible`):
+
+    maximise t  s.t.  t <= mean_i (f_at + g_at . dx_i)_j,  ||dx_i|| <= rho_i,  t >= b_cov,
+                      sum_i (f_seen + g_seen . dx_i)_j >= b_seen_j   (acquiring: seen stay seen)
+
+The first three are solve_socp_fast's problem exactly (b_cov = OFF: no bound). The seen rows
+are checked at its optimum: if they hold there, it is optimal for the whole program too (a
+constraint that holds at the optimum of a relaxation changes nothing); if one fails, the same
+values go to the cvxpy StepProblem of this shape, built on first use, with Clarabel.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from coordinator.formulation.base import OFF, SolveOutcome
+from coordinator.formulation.socp_fast import solve_socp_fast
+
+# Names that select a solver: FAST (this module; an error where it does not apply), AUTO (this
+# module where it applies, Clarabel through cvxpy elsewhere); any other name goes to cvxpy.
+FAST, AUTO = "FAST", "AUTO"
+# The fast solver stops on a certified duality gap of this much (absolute, on t).
+GAP_TOL = 1e-9
+# A seen row may fall short by this much before it counts as violated (rounding of the sum).
+SEEN_SLACK = 1e-12
+
+
+def eligible(formulation: str, network: bool, collision: bool, kcoverage: bool, objective: str) -> bool:
+    """Whether the step is solve_socp_fast's problem (see the module docstring)."""
+    return (formulation == "socp" and not network and not collision and not kcoverage
+            and objective in ("max_lambda2_visibility", "max_min_coverage"))
+
+
+def cvxpy_solver(name: str) -> str:
+    """The solver cvxpy is given for a configured name (FAST and AUTO fall back to Clarabel)."""
+    return "CLARABEL" if name.upper() in (FAST, AUTO) else name
+
+
+class FastSocpStep:
+    """The SOCP step of one team shape, solved by solve_socp_fast; cvxpy only for seen rows that
+    fail at the fast optimum. `shape` is the ProblemShape the cvxpy fallback is built from."""
+
+    def __init__(self, shape) -> None:
+        self.shape = shape
+        self._fallback = None
+        self.fallbacks = 0  # solves handed to cvxpy (seen rows violated at the fast optimum)
+
+    def solve(self, values: dict, solver: str, options: dict) -> SolveOutcome:
+        start = time.perf_counter()
+        G = values["G_at"] if "G_at" in values else np.stack(
+            [values[f"g_at_{k}"] for k in range(self.shape.d)], axis=-1)
+        bound = float(values["b_cov"])
+        res = solve_socp_fast(values["f_at"], G, values["rho"], margin=bound, enforce=bound > 0.5 * OFF,
+                              tol=GAP_TOL)
+        ms = 1e3 * (time.perf_counter() - start)
+        if res.status != "optimal":
+            return SolveOutcome(res.status, None, None, ms, ms)
+        if not self._seen_hold(values, res.dx):
+            self.fallbacks += 1
+            return self._cvxpy().solve(values, cvxpy_solver(solver), options)
+        return SolveOutcome("optimal", res.dx, res.s, ms, ms)
+
+    def _seen_hold(self, values: dict, dx: np.ndarray) -> bool:
+        """The rows sum_i f_seen(k+1)_ij >= b_seen_j (OFF: no row) at the step dx (n, d)."""
+        bound = values.get("b_seen")
+        if bound is None or not np.any(on := np.asarray(bound) > 0.5 * OFF):
+            return True
+        total = values["f_seen"].sum(axis=0)
+        for k in range(dx.shape[1]):
+            total = total + dx[:, k] @ values[f"g_seen_{k}"]
+        return bool(np.all(total[on] >= np.asarray(bound)[on] - SEEN_SLACK))
+
+    def _cvxpy(self):
+        if self._fallback is None:
+            from coordinator.formulation.problem import StepProblem
+
+            self._fallback = StepProblem(self.shape)
+        return self._fallback

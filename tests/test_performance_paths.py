@@ -1,0 +1,124 @@
+"""The fast paths of the planner give what the cvxpy path gives: the SOCP step through
+solve_socp_fast (solver "auto" / "FAST") against Clarabel through cvxpy (solver "CLARABEL"), a
+forced solver choice is honoured, and a large SOCP team's report (lambda2_V and the smallest
+distance left out) goes through the protocol. No timing assertions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coordinator.config import PlannerConfig, SensingConfig, SolverConfig
+from coordinator.errors import ConfigError
+from coordinator.formulation.fast_step import FastSocpStep
+from coordinator.formulation.problem import StepProblem
+from coordinator.planner import Planner
+from coordinator.stepper import to_message
+from swarm.protocol import StepReport, decode
+
+TIGHT = (("tol_gap_abs", 1e-11), ("tol_gap_rel", 1e-11), ("tol_feas", 1e-11))
+SENSING = SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free")
+
+
+def socp_config(solver: str, options=(), **kw) -> PlannerConfig:
+    return PlannerConfig(dim=kw.pop("dim", 2), dt=0.1, speeds=0.2, formulation="socp", sensing=SENSING,
+                         solver=SolverConfig(solver, options), **kw)
+
+
+def overlapping(rng, n, m, d):
+    """Targets within 0.03 of the origin, agents about 0.2 from it: every agent sees every
+    target with a nonzero gradient, so the optimal step of every agent is unique."""
+    o = rng.uniform(-0.03, 0.03, (m, d))
+    u = rng.normal(size=(n, d))
+    return 0.2 * rng.uniform(0.85, 1.15, (n, 1)) * u / np.linalg.norm(u, axis=1, keepdims=True), o
+
+
+def separate(rng, n, m, d):
+    """Targets far apart, agent i near target i mod m (each sees one target): the optimum is
+    unique in value only (agents of the targets that do not bind may move in many ways)."""
+    o = rng.uniform(-1.0, 1.0, (m, d)) * 3.0
+    u = rng.normal(size=(n, d))
+    return o[np.arange(n) % m] + 0.2 * rng.uniform(0.8, 1.2, (n, 1)) * u / np.linalg.norm(u, axis=1, keepdims=True), o
+
+
+@pytest.mark.parametrize("objective", ["max_lambda2_visibility", "max_min_coverage"])
+def test_fast_and_cvxpy_paths_give_the_same_waypoints(objective):
+    """20 random instances (n 1..60, m 1..4, R^2 and R^3), three steps each from the same
+    positions: the waypoints agree to 1e-6 and so do status, objective and guarantees."""
+    rng = np.random.default_rng(11)
+    for trial in range(20):
+        n, m, d = int(rng.integers(1, 61)), int(rng.integers(1, 5)), int(rng.integers(2, 4))
+        fast = Planner(socp_config("auto", objective=objective, dim=d))
+        ref = Planner(socp_config("CLARABEL", TIGHT, objective=objective, dim=d))
+        x, o = overlapping(rng, n, m, d)
+        for _ in range(3):
+            a, b = fast.step(x, o), ref.step(x, o)
+            assert a.report.status == b.report.status, (trial, a.report.status, b.report.status)
+            np.testing.assert_allclose(a.waypoints, b.waypoints, atol=1e-6, rtol=0, err_msg=str(trial))
+            assert a.report.guarantees == b.report.guarantees
+            if b.report.objective_linear is not None:
+                assert a.report.objective_linear == pytest.approx(b.report.objective_linear, abs=1e-6)
+            x = b.waypoints
+
+
+def test_fast_and_cvxpy_paths_agree_in_value_where_steps_are_not_unique():
+    """Each agent sees one target: the optimum (the smallest linearised bi-nodal weight) agrees
+    to 1e-6 and every promise is kept by both. (The steps differ: where the optimum is not
+    unique, the fast path moves the agents of the targets that do not bind to raise their own
+    targets as far as possible, Clarabel stops near the middle of the optimal face.)"""
+    rng = np.random.default_rng(12)
+    for trial in range(10):
+        n, m = int(rng.integers(3, 80)), int(rng.integers(2, 5))
+        fast, ref = Planner(socp_config("FAST")), Planner(socp_config("CLARABEL", TIGHT))
+        x, o = separate(rng, n, m, 2)
+        a, b = fast.step(x, o), ref.step(x, o)
+        assert a.report.objective_linear == pytest.approx(b.report.objective_linear, abs=1e-6), trial
+        for plan in (a, b):
+            assert all(plan.report.guarantees[k] for k in plan.report.promised)
+
+
+def test_acquisition_with_seen_rows_matches_cvxpy():
+    """A target nobody sees (coverage acquired, seen targets must stay seen): the fast path
+    either keeps the seen rows at its optimum or hands the step to cvxpy; the value agrees."""
+    rng = np.random.default_rng(13)
+    for trial in range(6):
+        x, o = overlapping(rng, 12, 2, 2)
+        o = np.vstack([o, [[0.6, 0.0]]])  # a third target out of everyone's band
+        fast, ref = Planner(socp_config("auto")), Planner(socp_config("CLARABEL", TIGHT))
+        a, b = fast.step(x, o), ref.step(x, o)
+        assert a.report.mode == b.report.mode == "acquire"
+        assert a.report.objective_linear == pytest.approx(b.report.objective_linear, abs=1e-6), trial
+        assert a.report.observers[:2] == b.report.observers[:2] and min(a.report.observers[:2]) >= 1
+
+
+def test_forced_solver_choice_is_honoured():
+    x, o = overlapping(np.random.default_rng(1), 8, 2, 2)
+    auto, clarabel, fast = (Planner(socp_config(name)) for name in ("auto", "CLARABEL", "FAST"))
+    for planner, kind in ((auto, FastSocpStep), (fast, FastSocpStep), (clarabel, StepProblem)):
+        planner.step(x, o)
+        assert isinstance(planner.problem_for(8, 2), kind)
+    sdp = Planner(PlannerConfig(sensing=SENSING, solver=SolverConfig("auto")))
+    assert isinstance(sdp.problem_for(4, 1), StepProblem)  # auto: Clarabel where the fast path does not apply
+    assert sdp.step(x[:4], o[:1]).report.solves >= 1
+    with pytest.raises(ConfigError, match="solver.name"):
+        Planner(PlannerConfig(sensing=SENSING, solver=SolverConfig("FAST")))  # SDP: not the fast path's problem
+    with pytest.raises(ConfigError, match="solver.name"):
+        Planner(socp_config("FAST", objective="min_motion"))
+
+
+def test_large_socp_team_report_without_lambda2_visibility():
+    """500 agents: lambda2_V (an eigensolve of the 503 x 503 Laplacian) and the smallest
+    distance are left out (None); the report still goes through the protocol."""
+    x, o = separate(np.random.default_rng(2), 500, 3, 2)
+    planner = Planner(socp_config("auto"))
+    for _ in range(2):
+        plan = planner.step(x, o)
+        x = plan.waypoints
+    rep = plan.report
+    assert rep.lambda2_visibility is None and rep.lambda2_visibility_linear is None and rep.min_distance is None
+    assert rep.guarantees["coverage"] and min(rep.observers) >= 1 and rep.objective is not None
+    msg = to_message(1, 0, rep, tuple(range(500)), x, (), None, ())
+    back = decode(msg.encode(), StepReport)
+    assert back.lambda2_visibility is None and back.observers == rep.observers
+    small = Planner(socp_config("auto")).step(x[:20], o).report
+    assert small.lambda2_visibility is not None and small.min_distance is not None
