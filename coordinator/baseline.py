@@ -20,14 +20,20 @@ def _basis(size: int) -> np.ndarray:
     return scipy.linalg.null_space(np.ones((1, size)))
 
 
-def _lmi(lap: cp.Expression, size: int, bound) -> cp.Constraint:
+def _lmi(lap: cp.Expression, size: int, bound, form: str = "P") -> cp.Constraint:
+    """lambda2(lap) >= bound: P^T L P >= bound I (form "P", eq. 5) or L + 2 11^T - bound I >= 0
+    (form "shift", DESIGN section 4; beta = 2 size as in formulation.base.shift_lmi)."""
+    if form == "shift":
+        sym = 0.5 * (lap + lap.T)
+        return sym + 2.0 * np.ones((size, size)) - bound * np.eye(size) >> 0
     p = _basis(size)
     inner = p.T @ lap @ p
     return 0.5 * (inner + inner.T) - bound * np.eye(size - 1) >> 0
 
 
-def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: str = "CLARABEL") -> tuple[np.ndarray, float]:
-    """One step of eq. 14 (SDP) or eq. 20 (SOCP), built anew; returns (dx, ms)."""
+def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: str = "CLARABEL",
+                  form: str = "P") -> tuple[np.ndarray, float]:
+    """One step of eq. 14 (SDP, LMIs in `form`) or eq. 20 (SOCP), built anew; returns (dx, ms)."""
     start = time.perf_counter()
     n, d = x.shape
     m = o.shape[0]
@@ -44,14 +50,14 @@ def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: s
         aa = agent_weights(x, config.sensing).f
         top = cp.diag(cp.sum(w_at, axis=1) + aa.sum(axis=1)) - aa
         lap = cp.bmat([[top, -w_at], [-w_at.T, cp.diag(cp.sum(w_at, axis=0))]])
-        cons.append(_lmi(lap, n + m, t))
+        cons.append(_lmi(lap, n + m, t, form))
         if config.network is not None:
             net = network_weights(x, config.network)
             w = net.f
             for k in range(d):
                 col = cp.reshape(dx[:, k], (n, 1), order="F") @ np.ones((1, n))
                 w = w + cp.multiply(net.g[..., k], col - col.T)
-            cons.append(_lmi(cp.diag(cp.sum(w, axis=1)) - w, n, config.margin))
+            cons.append(_lmi(cp.diag(cp.sum(w, axis=1)) - w, n, config.margin, form))
     cp.Problem(cp.Maximize(t), cons).solve(solver=solver)
     value = np.zeros((n, d)) if dx.value is None else dx.value
     return value, 1e3 * (time.perf_counter() - start)
