@@ -22,7 +22,8 @@ from coordinator.stepper import RunPlanner
 from swarm import protocol as P
 from swarm import transport
 from swarm.inbox import DropCounter
-from swarm.scenario import Scenario, load_scenario
+from swarm.roles import role_parser, role_setup
+from swarm.scenario import Scenario
 
 log = logging.getLogger(__name__)
 
@@ -193,12 +194,7 @@ def _key_agent(key: str) -> int | None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="swarm coordinator", description="Run the coordinator process.")
-    parser.add_argument("scenario", help="a scenario file or a shipped name")
-    parser.add_argument("--run", default="default", help="run name (the key prefix swarm/RUN/...)")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    parser.add_argument("--steps", type=int, help="override the scenario's steps")
-    parser.add_argument("--seed", type=int, help="override the scenario's seed")
+    parser = role_parser("swarm coordinator", "Run the coordinator process.")
     parser.add_argument("--team-timeout", type=float, default=30.0, metavar="S",
                         help="wait this long for every agent to be alive before starting (default 30)")
     transport.add_transport_arguments(parser)
@@ -207,11 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ns = build_parser().parse_args(argv)
-    sc = load_scenario(ns.scenario).with_overrides(steps=ns.steps, seed=ns.seed)
-    P.run_prefix(ns.run)
-    opts = transport.options_from_args(ns)
-    stop = threading.Event()
-    transport.install_stop_signals(stop)
+    sc, opts, stop = role_setup(ns)
     with transport.open_session(opts, stop) as session:
         node = CoordinatorNode(session, sc, ns.run, ns.mode, stop)
         try:

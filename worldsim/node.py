@@ -20,7 +20,8 @@ import numpy as np
 from swarm import protocol as P
 from swarm import transport
 from swarm.inbox import DropCounter
-from swarm.scenario import Scenario, load_scenario
+from swarm.roles import role_parser, role_setup
+from swarm.scenario import Scenario
 from worldsim.recorder import Recorder
 from worldsim.viewer import ViewerModel
 from worldsim.world import World
@@ -138,12 +139,7 @@ class WorldNode:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="swarm worldsim", description="Run the world-sim process.")
-    parser.add_argument("scenario", help="a scenario file or a shipped name")
-    parser.add_argument("--run", default="default", help="run name (the key prefix swarm/RUN/...)")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    parser.add_argument("--steps", type=int, help="override the scenario's steps")
-    parser.add_argument("--seed", type=int, help="override the scenario's seed")
+    parser = role_parser("swarm worldsim", "Run the world-sim process.")
     parser.add_argument("--log", metavar="FILE", help="record the run to this MCAP file")
     parser.add_argument("--realtime-timeout", type=float, default=120.0, metavar="S",
                         help="realtime: stop this long after steps*dt if the coordinator has not finished")
@@ -153,11 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ns = build_parser().parse_args(argv)
-    sc = load_scenario(ns.scenario).with_overrides(steps=ns.steps, seed=ns.seed)
-    P.run_prefix(ns.run)
-    opts = transport.options_from_args(ns)
-    stop = threading.Event()
-    transport.install_stop_signals(stop)
+    sc, opts, stop = role_setup(ns)
     recorder = Recorder(ns.log, scenario_text=sc.text, scenario_name=sc.name, run=ns.run).open() if ns.log else None
     try:
         with transport.open_session(opts, stop) as session:
