@@ -169,11 +169,20 @@ def _series(reports: dict[int, dict[str, Any]], key: str) -> tuple[np.ndarray, n
     return steps, np.array([np.nan if v is None else float(v) for v in values], dtype=float)
 
 
+def _min_target_lambda2(reports: dict[int, dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    steps = np.array(sorted(reports), dtype=float)
+    values = [reports[int(s)].get("lambda2_targets") or [] for s in steps]
+    return steps, np.array([min(v) if v else np.nan for v in values], dtype=float)
+
+
 def _draw_reports(lam: Any, ms: Any, reports: dict[int, dict[str, Any]]) -> None:
     for key, label in (("lambda2_visibility", "λ2(L_V)"), ("lambda2_network", "λ2(L_N)")):
         steps, values = _series(reports, key)
         if np.isfinite(values).any():
             lam.plot(steps, values, "-", lw=1.4, label=label)
+    steps, per_target = _min_target_lambda2(reports)
+    if np.isfinite(per_target).any():  # the per-target graphs: k-coverage (sec. 6), bi-nodal (sec. 8)
+        lam.plot(steps, per_target, "--", lw=1.4, label="min_j λ2(L_Vj)")
     lam.axhline(0.0, color="grey", lw=0.8)
     lam.set_ylabel("λ2")
     lam.set_title("algebraic connectivity per step")
