@@ -45,8 +45,9 @@ def _predict(history: list[tuple[int, float]], n: int) -> float:
     return t1 * (n / n1) ** slope
 
 
-def sweep_sizes(part: str, limit_ms: float) -> list[dict]:
-    """One row per size: the planner (if predicted within the limit) and the baseline (same)."""
+def sweep_sizes(part: str, limit_ms: float, save=lambda rows: None) -> list[dict]:
+    """One row per size: the planner (if predicted within the limit) and the baseline (same);
+    save(rows) after each size, so an interrupted sweep keeps what it measured."""
     rows, plan_hist, base_hist = [], [], []
     for n in SIZES[part]:
         steps = "3" if part == "sdp" else ("5" if n >= 10000 else "10")
@@ -66,17 +67,28 @@ def sweep_sizes(part: str, limit_ms: float) -> list[dict]:
         else:
             row["planner_skipped_ms"] = _predict(plan_hist, n)
         rows.append(row)
+        save(rows)
     return rows
 
 
-def sweep_kcoverage() -> list[dict]:
+def sweep_kcoverage(limit_ms: float, save=lambda rows: None) -> list[dict]:
+    """k = 2, 3 by n, both methods; a run predicted (first step included) above the limit is
+    skipped: the exact combinations method's first step grows with C(n, n-k+1)."""
     rows = []
     for k in KCOV_KS:
-        for n in KCOV_SIZES:
-            for method in ("combinations", "sum_smallest"):
-                _progress(f"kcoverage k={k} n={n} {method}")
-                rows.append(_bench(["--formulation", "kcoverage", "--agents", str(n), "--k", str(k),
-                                    "--method", method, "--steps", "5"]))
+        for method in ("combinations", "sum_smallest"):
+            hist: list[tuple[int, float]] = []
+            for n in KCOV_SIZES:
+                row = {"k": k, "agents": n, "method": method}
+                if _predict(hist, n) > limit_ms:
+                    row["planner_skipped_ms"] = _predict(hist, n)
+                else:
+                    _progress(f"kcoverage k={k} n={n} {method}")
+                    row = _bench(["--formulation", "kcoverage", "--agents", str(n), "--k", str(k),
+                                  "--method", method, "--steps", "5"])
+                    hist.append((n, max(row["first_ms"], row["median_ms"])))
+                rows.append(row)
+                save(rows)
     return rows
 
 
@@ -89,9 +101,11 @@ def _fmt(v: float | None, digits: int = 2) -> str:
 def table(part: str, rows: list[dict]) -> str:
     if part == "kcoverage":
         head = "| k | n | method | median ms | p90 ms | solver ms | first step ms |\n|---:|---:|---|---:|---:|---:|---:|\n"
-        return head + "".join(f"| {r['k']} | {r['agents']} | {r['method']} | {_fmt(r['median_ms'])} | "
-                              f"{_fmt(r['p90_ms'])} | {_fmt(r['solver_median_ms'])} | {_fmt(r['first_ms'])} |\n"
-                              for r in rows)
+        return head + "".join(
+            f"| {r['k']} | {r['agents']} | {r['method']} | {_fmt(r['median_ms'])} | {_fmt(r['p90_ms'])} | "
+            f"{_fmt(r['solver_median_ms'])} | {_fmt(r['first_ms'])} |\n" if "median_ms" in r else
+            f"| {r['k']} | {r['agents']} | {r['method']} | skipped (predicted {r['planner_skipped_ms'] / 1e3:.0f} s) | | | |\n"
+            for r in rows)
     head = ("| n | planner median ms | p90 ms | solver ms | overhead | first step ms | baseline median ms "
             "| baseline / planner |\n|---:|---:|---:|---:|---:|---:|---:|---:|\n")
     lines = []
@@ -151,13 +165,18 @@ def main() -> int:
         print(plot())
         return 0
     t0, load = time.perf_counter(), os.getloadavg()
-    rows = sweep_kcoverage() if ns.part == "kcoverage" else sweep_sizes(ns.part, 1e3 * ns.limit_s)
-    note = (f"machine: {os.cpu_count()} cpus, load average at start {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, "
-            f"at end {os.getloadavg()[0]:.2f}; sweep took {time.perf_counter() - t0:.0f} s")
-    text = f"{note}\n\n{table(ns.part, rows)}"
-    (OUT / f"{ns.part}.md").write_text(text)
-    (OUT / f"{ns.part}.json").write_text(json.dumps({"note": note, "rows": rows}, indent=1))
-    print(text)
+
+    def save(rows: list[dict], done: bool = False) -> str:
+        note = (f"machine: {os.cpu_count()} cpus, load average at start {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, "
+                f"now {os.getloadavg()[0]:.2f}; {'took' if done else 'partial after'} {time.perf_counter() - t0:.0f} s")
+        text = f"{note}\n\n{table(ns.part, rows)}"
+        (OUT / f"{ns.part}.md").write_text(text)
+        (OUT / f"{ns.part}.json").write_text(json.dumps({"note": note, "rows": rows}, indent=1))
+        return text
+
+    rows = (sweep_kcoverage(1e3 * ns.limit_s, save) if ns.part == "kcoverage"
+            else sweep_sizes(ns.part, 1e3 * ns.limit_s, save))
+    print(save(rows, done=True))
     return 0
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from coordinator import graph
 from coordinator.config import PlannerConfig
 from coordinator.errors import ConfigError, InputError
-from coordinator.formulation import fast_step
+from coordinator.formulation import fast_step, sdp_fast
 from coordinator.formulation.base import OFF, SolveOutcome
 from coordinator.formulation.collision import collision_values
 from coordinator.formulation.caps import at_risk, band_values, link_values, lost_links
@@ -65,19 +65,28 @@ class Planner:
             raise ConfigError("solver.name: FAST solves the SOCP without network, collision and k-coverage, "
                               f"with objective max_lambda2_visibility or max_min_coverage; got {c.formulation!r}")
         self.fast = self.fast and name in (fast_step.FAST, fast_step.AUTO)
+        self.sdp_fast = (name == fast_step.AUTO and sdp_fast.available()
+                         and sdp_fast.eligible(c.formulation, c.objective, c.coverage is not None,
+                                               c.collision is not None, c.sensing.agent_agent))
         self._solver = fast_step.cvxpy_solver(c.solver.name)
         self._options = c.solver.options_dict()
-        self._problems: dict[tuple[int, int], StepProblem | fast_step.FastSocpStep] = {}
+        self._problems: dict[tuple[int, int], object] = {}
         self._memory: dict[tuple[int, int], _Memory] = {}
         self._speeds: dict[int, np.ndarray] = {}
 
-    def problem_for(self, n: int, m: int) -> StepProblem | fast_step.FastSocpStep:
-        """The step's program for n agents and m targets: solve_socp_fast's (solver FAST, or AUTO
-        where it applies) or the cvxpy DPP problem, built once per team shape."""
+    def problem_for(self, n: int, m: int):
+        """The step's program for n agents and m targets, built once per team shape:
+        solve_socp_fast's (solver FAST, or AUTO where it applies), the structured SDP interior
+        point (AUTO, CVXOPT installed, from sdp_fast.MIN_AGENTS agents), else the cvxpy DPP problem."""
         key = (n, m)
         if key not in self._problems:
             shape = self._shape(n, m)
-            self._problems[key] = fast_step.FastSocpStep(shape) if self.fast else StepProblem(shape)
+            if self.fast:
+                self._problems[key] = fast_step.FastSocpStep(shape)
+            elif self.sdp_fast and n >= sdp_fast.MIN_AGENTS:
+                self._problems[key] = sdp_fast.SdpStep(shape)
+            else:
+                self._problems[key] = StepProblem(shape)
         return self._problems[key]
 
     def _shape(self, n: int, m: int) -> ProblemShape:

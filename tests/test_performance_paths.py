@@ -122,3 +122,58 @@ def test_large_socp_team_report_without_lambda2_visibility():
     assert back.lambda2_visibility is None and back.observers == rep.observers
     small = Planner(socp_config("auto")).step(x[:20], o).report
     assert small.lambda2_visibility is not None and small.min_distance is not None
+
+
+SDP_TIGHT = (("tol_gap_abs", 1e-9), ("tol_gap_rel", 1e-9), ("tol_feas", 1e-9))
+
+
+def _plain(status: str) -> str:
+    return status.replace("optimal_inaccurate", "optimal")
+
+
+def sdp_config(solver: str, options=(), network=True, **kw) -> PlannerConfig:
+    from coordinator.config import NetworkConfig
+
+    sensing = SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free", agent_agent=1.0)
+    return PlannerConfig(dim=kw.pop("dim", 2), dt=0.1, speeds=0.2, sensing=sensing,
+                         network=NetworkConfig(q_min=0.2, q_max=2.0) if network else None,
+                         solver=SolverConfig(solver, options), **kw)
+
+
+@pytest.mark.parametrize("network", [True, False])
+def test_structured_sdp_matches_clarabel(monkeypatch, network):
+    """The SDP through CVXOPT with the structured Schur complement (solver auto) against
+    Clarabel: same status, objective (the linearised lambda2 bound t) within 1e-6 relative, and
+    every promise kept; 8 random teams of 2-12 agents, R^2 and R^3, two steps each."""
+    pytest.importorskip("cvxopt")
+    from coordinator.formulation import sdp_fast
+
+    monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
+    rng = np.random.default_rng(21)
+    for trial in range(8):
+        n, m, d = int(rng.integers(2, 13)), int(rng.integers(1, 4)), int(rng.integers(2, 4))
+        fast = Planner(sdp_config("auto", network=network, dim=d))
+        ref = Planner(sdp_config("CLARABEL", SDP_TIGHT, network=network, dim=d))
+        x, o = separate(rng, n, m, d)
+        x = 0.1 * x  # a team close enough for the radio links
+        o = 0.1 * o
+        for _ in range(2):
+            a, b = fast.step(x, o), ref.step(x, o)
+            assert isinstance(fast.problem_for(n, m), sdp_fast.SdpStep)
+            assert _plain(a.report.status) == _plain(b.report.status), (trial, a.report.status, b.report.status)
+            if b.report.objective_linear is not None:
+                assert a.report.objective_linear == pytest.approx(b.report.objective_linear, rel=1e-6, abs=1e-8), trial
+            assert all(a.report.guarantees[k] for k in a.report.promised)
+            x = b.waypoints
+
+
+def test_structured_sdp_hands_zero_speeds_to_clarabel(monkeypatch):
+    pytest.importorskip("cvxopt")
+    from coordinator.formulation import sdp_fast
+
+    monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
+    x, o = separate(np.random.default_rng(3), 5, 2, 2)
+    planner = Planner(sdp_config("auto"))
+    plan = planner.step(0.1 * x, 0.1 * o, speeds=np.array([0.2, 0.0, 0.2, 0.2, 0.2]))
+    assert planner.problem_for(5, 2).fallbacks >= 1
+    np.testing.assert_array_equal(plan.waypoints[1], 0.1 * x[1])

@@ -1,0 +1,114 @@
+"""The SDP step (eq. 14, shift form) with a structured interior point: CVXOPT's cone-LP driver
+(NT scaling, Mehrotra) with a KKT solver of our own that works in the p = d n + 1 variables.
+
+Program (what StepProblem builds for the SDP without k-coverage, collision or agent-agent
+potential, objective max_lambda2_visibility; rows switched off by their OFF bound are left out,
+so are caps on pairs that are not capped):
+
+    maximise t  s.t.  ||dx_i|| <= rho_i
+                      L_V(f_at + g_at dx) + 2 11^T - b I >= 0     (b = t, or b_cov with the tails LMI)
+                      L_V(f_obj + g_obj dx) + 2 11^T - t I >= 0   (objective_tails)
+                      L_N(f_N + g_N (dx_i - dx_j)) + 2 11^T - b_net I >= 0
+                      t >= b_cov (no tails LMI), link and band caps, seen rows
+
+Every LMI basis matrix is a weighted Laplacian of the edges at one agent: F_(a,k) = sum_e
+g_e,k beta_e beta_e^T. With the scaling W (P = rti rti^T per LMI) the Schur complement
+H_ij = tr(F_i P F_j P) is then built from sums of squared quadratic forms beta^T P beta' —
+O(n^2 m^2 d) for L_V, a dozen n x n products per pair of coordinates for L_N — instead of
+forming W^-T G (p N^3). Imports cvxopt on first use; `available()` says whether it can.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from coordinator.formulation.base import OFF, SolveOutcome
+from coordinator.formulation.sdp_blocks import Blocks, blocks_from_values
+
+# Below this many agents Clarabel is faster (measured: 5 agents 10 vs 65 ms, 10 agents 52 vs
+# 79 ms; 25 agents 4.7 s vs 0.38 s, under load).
+MIN_AGENTS = 16
+
+
+def available() -> bool:
+    try:
+        import cvxopt  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def eligible(formulation: str, objective: str, kcoverage: bool, collision: bool, agent_agent) -> bool:
+    return (formulation == "sdp" and objective == "max_lambda2_visibility" and not kcoverage
+            and not collision and not isinstance(agent_agent, str))
+
+
+class SdpStep:
+    """The SDP step of one team shape (interface of StepProblem); Clarabel through the cvxpy
+    StepProblem when CVXOPT cannot finish (status other than optimal) or a step bound is 0."""
+
+    def __init__(self, shape, options: dict | None = None) -> None:
+        self.shape = shape
+        self.options = {"show_progress": False, "abstol": 1e-8, "reltol": 1e-8, "feastol": 1e-8,
+                        "maxiters": 60, **(options or {})}
+        self._fallback = None
+        self.fallbacks = 0
+
+    def solve(self, values: dict, solver: str, options: dict) -> SolveOutcome:
+        start = time.perf_counter()
+        rho = np.asarray(values["rho"], dtype=float)
+        if np.any(rho <= 1e-12):  # dx_i = 0 is then the whole cone: no interior, hand it to Clarabel
+            return self._clarabel(values, options)
+        blocks = blocks_from_values(self.shape, values)
+        try:
+            x, status = _conelp(blocks, self.options)
+        except (ValueError, ArithmeticError):
+            x, status = None, "error"
+        ms = 1e3 * (time.perf_counter() - start)
+        if x is None or status != "optimal" or not np.all(np.isfinite(x)):
+            return self._clarabel(values, options)
+        n, d = self.shape.n, self.shape.d
+        dx = x[: n * d].reshape(n, d)
+        norm = np.linalg.norm(dx, axis=1)
+        dx = dx * np.minimum(1.0, rho / np.maximum(norm, 1e-300))[:, None]
+        return SolveOutcome("optimal", dx, float(x[n * d]), ms, ms)
+
+    def _clarabel(self, values, options) -> SolveOutcome:
+        self.fallbacks += 1
+        if self._fallback is None:
+            from coordinator.formulation.problem import StepProblem
+
+            self._fallback = StepProblem(self.shape)
+        return self._fallback.solve(values, "CLARABEL", options)
+
+
+def _conelp(blocks: Blocks, options: dict):
+    from cvxopt import matrix, solvers
+
+    c = np.zeros(blocks.p)
+    c[-1] = -1.0
+    h, dims = blocks.h(), blocks.dims()
+
+    def G(u, v, alpha=1.0, beta=0.0, trans="N"):
+        uu = np.array(u, dtype=float).reshape(-1)
+        out = blocks.apply(uu) if trans == "N" else blocks.apply_t(uu)
+        v[:] = matrix(alpha * out + beta * np.array(v, dtype=float).reshape(-1))
+
+    def kkt(W):
+        return blocks.kkt(W)
+
+    old = dict(solvers.options)
+    try:
+        solvers.options.clear()
+        solvers.options.update(options)
+        sol = solvers.conelp(matrix(c), G, matrix(h), dims, kktsolver=kkt)
+    finally:
+        solvers.options.clear()
+        solvers.options.update(old)
+    x = None if sol["x"] is None else np.array(sol["x"]).reshape(-1)
+    return x, sol["status"]
+
+
+__all__ = ["SdpStep", "available", "eligible", "OFF"]
