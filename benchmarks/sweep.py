@@ -6,6 +6,7 @@ baseline (the plain transcription rebuilt every step, P form, Clarabel) in the s
     python benchmarks/sweep.py sdp         # SDP with the network LMI, n = 5 ... 150
     python benchmarks/sweep.py kcoverage   # k-coverage, both methods, n = 4 ... 12, k = 2, 3
     python benchmarks/sweep.py plot        # docs/performance.png from the saved results
+    python benchmarks/sweep.py tables      # rewrite the markdown tables from the saved rows
 
 Each part writes docs/perf/<part>.md (the table) and docs/perf/<part>.json (the rows, for the
 figure); progress goes to stderr. A run (planner or baseline) whose step is predicted to take
@@ -104,19 +105,19 @@ def table(part: str, rows: list[dict]) -> str:
         return head + "".join(
             f"| {r['k']} | {r['agents']} | {r['method']} | {_fmt(r['median_ms'])} | {_fmt(r['p90_ms'])} | "
             f"{_fmt(r['solver_median_ms'])} | {_fmt(r['first_ms'])} |\n" if "median_ms" in r else
-            f"| {r['k']} | {r['agents']} | {r['method']} | skipped (predicted {r['planner_skipped_ms'] / 1e3:.0f} s) | | | |\n"
+            f"| {r['k']} | {r['agents']} | {r['method']} | skipped (predicted > limit) | | | |\n"
             for r in rows)
     head = ("| n | planner median ms | p90 ms | solver ms | overhead | first step ms | baseline median ms "
             "| baseline / planner |\n|---:|---:|---:|---:|---:|---:|---:|---:|\n")
     lines = []
     for r in rows:
         if "median_ms" not in r:
-            lines.append(f"| {r['agents']} | skipped (predicted {r['planner_skipped_ms'] / 1e3:.0f} s) | | | | | | |")
+            lines.append(f"| {r['agents']} | skipped (predicted > limit) | | | | | | |")
             continue
         solver = r["solver_median_ms"]
         over = f"{100 * (r['median_ms'] - solver) / solver:.0f} %" if solver else "-"
         base = (_fmt(r["baseline_median_ms"]) if "baseline_median_ms" in r
-                else f"skipped (predicted {r.get('baseline_skipped_ms', 0) / 1e3:.0f} s)")
+                else "skipped (predicted > limit)")
         ratio = f"{r['speedup']:.1f}x" if "speedup" in r else "-"
         lines.append(f"| {r['agents']} | {_fmt(r['median_ms'], 3)} | {_fmt(r['p90_ms'], 3)} | {_fmt(solver, 3)} | "
                      f"{over} | {_fmt(r['first_ms'])} | {base} | {ratio} |")
@@ -156,13 +157,19 @@ def _progress(text: str) -> None:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("part", choices=("socp", "sdp", "kcoverage", "plot"))
+    p.add_argument("part", choices=("socp", "sdp", "kcoverage", "plot", "tables"))
     p.add_argument("--limit-s", type=float, default=60.0, help="skip runs predicted to take longer per step")
     ns = p.parse_args()
     warnings.filterwarnings("ignore")
     OUT.mkdir(parents=True, exist_ok=True)
     if ns.part == "plot":
         print(plot())
+        return 0
+    if ns.part == "tables":  # rewrite the markdown from the saved rows
+        for part in ("socp", "sdp", "kcoverage"):
+            if (path := OUT / f"{part}.json").exists():
+                saved = json.loads(path.read_text())
+                (OUT / f"{part}.md").write_text(f"{saved['note']}\n\n{table(part, saved['rows'])}")
         return 0
     t0, load = time.perf_counter(), os.getloadavg()
 

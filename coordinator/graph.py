@@ -113,7 +113,7 @@ def t_metric(config: PlannerConfig, w_at: np.ndarray, w_aa: np.ndarray) -> float
             return min(star_lambda2(combination_matrix(n, k) @ w_at[:, j]) for j, k in enumerate(ks))
         return min(smallest_combination_weight(w_at[:, j], k) for j, k in enumerate(ks))
     if config.formulation == "socp" or OBJECTIVES[config.objective].metric == "coverage":
-        return float(w_at.mean(axis=0).min())
+        return float(w_at.sum(axis=0).min()) / n
     return lambda2(visibility_laplacian(w_at, w_aa))
 
 
@@ -138,7 +138,7 @@ def visibility_reported(config: PlannerConfig, n: int, m: int) -> bool:
 def target_lambda2s(w_at: np.ndarray, ks: tuple[int, ...]) -> tuple[float, ...]:
     """Per target the lambda2 of its coverage graph at weights w_at (n, m): for k = 1 the star
     of one combination (all agents, weight the mean f_V^t) is a two-node graph: 2 * mean."""
-    two_mean = 2.0 * w_at.mean(axis=0)
+    two_mean = w_at.sum(axis=0) * (2.0 / w_at.shape[0])
     return tuple(float(two_mean[j]) if k == 1 else _target_lambda2(w_at[:, j], k) for j, k in enumerate(ks))
 
 
@@ -165,7 +165,7 @@ class Assessment:
 
 
 def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: float = 1e-9,
-           band: tuple[Weights, np.ndarray] | None = None) -> Assessment:
+           band: tuple[Weights, np.ndarray] | None = None, diagnostics: bool = True) -> Assessment:
     """Evaluate every guarantee exactly at (agents, targets) with the band weights (`band`:
     weights.target_band at these positions when the caller has it).
 
@@ -173,11 +173,13 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     target j has >= k_j observers (Theorem 1); SOCP -> every target has an observer (eq. 19).
     For a large SOCP team the assessment is O(n m): lambda2(L_V) is left out (None, see
     visibility_reported) and so is the smallest distance unless collision avoidance asks for it.
+    diagnostics=False: lambda2(L_V) and the distance only where they are guarantees.
     """
     n, m = agents.shape[0], targets.shape[0]
     at, seen = target_band(agents, targets, config.sensing) if band is None else band
     lam_v = None
-    if visibility_reported(config, n, m):
+    guarantee = config.formulation == "sdp" and config.coverage is None
+    if visibility_reported(config, n, m) and (diagnostics or guarantee):
         lam_v = lambda2(visibility_laplacian(at.f, agent_weights(agents, config.sensing, outside=0.0).f))
     obs = seen.sum(axis=0)
     ks = config.coverage.k_per_target(m) if config.coverage else (1,) * m
@@ -191,7 +193,7 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     if config.network is not None:
         lam_n = lambda2(laplacian(network_weights(agents, config.network).f))
         conn = lam_n > tol
-    dmin = min_distance(agents) if config.collision is not None or n <= PAIRWISE_MAX else None
+    dmin = min_distance(agents) if config.collision is not None or (diagnostics and n <= PAIRWISE_MAX) else None
     sep = None if config.collision is None else (dmin is None or dmin >= config.collision.d_min * (1 - 1e-9))
     return Assessment(lam_v, lam_n, target_lambda2s(at.f, ks), tuple(obs.tolist()), dmin, coverage, conn, sep)
 

@@ -107,7 +107,7 @@ class Planner:
         n, m = x.shape[0], o.shape[0]
         rho_full = self._rho(n, speeds)
         band = target_band(x, o, self.config.sensing)
-        now = graph.assess(self.config, x, o, band=band)
+        now = graph.assess(self.config, x, o, band=band, diagnostics=False)
         promised = {k: v for k, v in now.guarantees().items() if v}
         model = self._model(x, o, tracking=now.coverage, band=band[0])
         values = self._values(x, o, model, now, rho_full, band[0])
@@ -118,7 +118,8 @@ class Planner:
         self._remember(memory, x + dx, rho_full)
         extra = {"step_scale": ladder.scale if outcome is not None else 0.0,
                  "capped_links": int(memory.capped.sum()), "solves": ladder.solves, "trust_scale": memory.scale}
-        new = ladder.judged[1] if outcome is not None and ladder.judged is not None else now
+        held = outcome is None or ladder.judged is None
+        new = graph.assess(self.config, x, o, band=band) if held else ladder.judged[1]
         return self._plan(x, o, dx, model, outcome, ladder, (now.coverage, new), promised, start, extra)
 
     def _memory_for(self, n: int, m: int) -> _Memory:
