@@ -58,8 +58,9 @@ def sweep_sizes(part: str, limit_ms: float, save=lambda rows: None) -> list[dict
             with_base = _predict(base_hist, n) <= limit_ms
             if with_base:
                 _progress(f"{part} n={n}: planner and baseline")
+            loop = ["--baseline-loop"] if part == "socp" and n <= 1000 else []
             row = _bench(["--formulation", part, "--agents", str(n), "--steps", steps]
-                         + (["--baseline"] if with_base else []))
+                         + (["--baseline"] if with_base else []) + loop)
             plan_hist.append((n, row["median_ms"]))
             if "baseline_median_ms" in row:
                 base_hist.append((n, row["baseline_median_ms"]))
@@ -107,8 +108,10 @@ def table(part: str, rows: list[dict]) -> str:
             f"{_fmt(r['solver_median_ms'])} | {_fmt(r['first_ms'])} |\n" if "median_ms" in r else
             f"| {r['k']} | {r['agents']} | {r['method']} | skipped (predicted > limit) | | | |\n"
             for r in rows)
+    loop = part == "socp"
     head = ("| n | planner median ms | p90 ms | solver ms | overhead | first step ms | baseline median ms "
-            "| baseline / planner |\n|---:|---:|---:|---:|---:|---:|---:|---:|\n")
+            "| baseline / planner |" + (" one-by-one baseline ms | its ratio |" if loop else "") + "\n"
+            "|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|---:|" if loop else "") + "\n")
     lines = []
     for r in rows:
         if "median_ms" not in r:
@@ -119,8 +122,12 @@ def table(part: str, rows: list[dict]) -> str:
         base = (_fmt(r["baseline_median_ms"]) if "baseline_median_ms" in r
                 else "skipped (predicted > limit)")
         ratio = f"{r['speedup']:.1f}x" if "speedup" in r else "-"
+        extra = ""
+        if loop:
+            extra = (f" {_fmt(r['baseline_loop_median_ms'])} | {r['speedup_loop']:.0f}x |" if "speedup_loop" in r
+                     else " skipped | - |")
         lines.append(f"| {r['agents']} | {_fmt(r['median_ms'], 3)} | {_fmt(r['p90_ms'], 3)} | {_fmt(solver, 3)} | "
-                     f"{over} | {_fmt(r['first_ms'])} | {base} | {ratio} |")
+                     f"{over} | {_fmt(r['first_ms'])} | {base} | {ratio} |" + extra)
     return head + "\n".join(lines) + "\n"
 
 

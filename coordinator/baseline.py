@@ -33,7 +33,8 @@ def _lmi(lap: cp.Expression, size: int, bound, form: str = "P") -> cp.Constraint
 
 def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: str = "CLARABEL",
                   form: str = "P") -> tuple[np.ndarray, float]:
-    """One step of eq. 14 (SDP, LMIs in `form`) or eq. 20 (SOCP), built anew; returns (dx, ms)."""
+    """One step of eq. 14 (SDP, LMIs in `form`) or eq. 20 (SOCP; form "loop": one constraint
+    per agent and per target, as eq. 20 is written), built anew; returns (dx, ms)."""
     start = time.perf_counter()
     n, d = x.shape
     m = o.shape[0]
@@ -44,6 +45,8 @@ def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: s
     w_at = at.f + sum(cp.multiply(at.g[..., k], cp.reshape(dx[:, k], (n, 1), order="F") @ np.ones((1, m)))
                       for k in range(d))
     cons = [cp.norm(dx, 2, axis=1) <= rho]
+    if config.formulation == "socp" and form == "loop":
+        return _socp_loop(x, at, rho, solver, start)
     if config.formulation == "socp":
         cons.append(t <= cp.sum(w_at, axis=0) / n)
     else:
@@ -60,4 +63,17 @@ def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: s
             cons.append(_lmi(cp.diag(cp.sum(w, axis=1)) - w, n, config.margin, form))
     cp.Problem(cp.Maximize(t), cons).solve(solver=solver)
     value = np.zeros((n, d)) if dx.value is None else dx.value
+    return value, 1e3 * (time.perf_counter() - start)
+
+
+def _socp_loop(x: np.ndarray, at, rho: np.ndarray, solver: str, start: float) -> tuple[np.ndarray, float]:
+    """Eq. 20 transcribed constraint by constraint (the issue's "built one by one" baseline)."""
+    n, m = at.f.shape
+    dx = [cp.Variable(x.shape[1]) for _ in range(n)]
+    t = cp.Variable()
+    cons = [cp.norm(dx[i], 2) <= rho[i] for i in range(n)]
+    for j in range(m):
+        cons.append(t <= sum(at.f[i, j] + at.g[i, j] @ dx[i] for i in range(n)) / n)
+    cp.Problem(cp.Maximize(t), cons).solve(solver=solver)
+    value = np.array([np.zeros(x.shape[1]) if v.value is None else v.value for v in dx])
     return value, 1e3 * (time.perf_counter() - start)

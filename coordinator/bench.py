@@ -46,7 +46,7 @@ def run_bench(ns: argparse.Namespace) -> dict:
     config = bench_config(ns)
     planner = Planner(config)
     x, o = instance(ns.agents, ns.targets, ns.dim, ns.seed)
-    times, solver, base = [], [], []
+    times, solver, base, loop = [], [], [], []
     first = None
     for step in range(ns.steps + 1):
         t0 = time.perf_counter()
@@ -60,6 +60,8 @@ def run_bench(ns: argparse.Namespace) -> dict:
                 solver.append(plan.report.solver_ms)
             if ns.baseline and config.coverage is None:
                 base.append(baseline_step(config, x, o)[1])
+            if ns.baseline_loop and config.formulation == "socp":
+                loop.append(baseline_step(config, x, o, form="loop")[1])
         x = plan.waypoints
         _progress(ns, step)
     out = {"formulation": ns.formulation, "agents": ns.agents, "targets": ns.targets, "dim": ns.dim,
@@ -69,6 +71,9 @@ def run_bench(ns: argparse.Namespace) -> dict:
     if base:
         out["baseline_median_ms"] = statistics.median(base)
         out["speedup"] = out["baseline_median_ms"] / out["median_ms"]
+    if loop:
+        out["baseline_loop_median_ms"] = statistics.median(loop)
+        out["speedup_loop"] = out["baseline_loop_median_ms"] / out["median_ms"]
     if config.coverage is not None:
         out.update({"k": ns.k, "method": ns.method})
     return out
@@ -99,6 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=5, help="timed steps after the first")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--baseline", action="store_true", help="also time the plain transcription")
+    p.add_argument("--baseline-loop", action="store_true",
+                   help="SOCP: also time eq. 20 transcribed constraint by constraint")
     p.add_argument("--json", action="store_true")
     return p
 

@@ -18,9 +18,9 @@ from coordinator.weights import Weights, agent_weights, network_weights, pair_of
 MAX_COMBINATIONS = 2000
 # lambda2(L_V) is the SDP's coverage guarantee and always computed there. For the SOCP (whose
 # guarantee is per target) it is a diagnostic, computed while n + m <= this: an eigensolve of
-# the (n + m)^2 Laplacian costs 0.15 ms at 64, 1.3 ms at 153 and grows as (n + m)^3 (measured),
-# more than the whole SOCP step at 150 agents.
-VISIBILITY_EIG_MAX = 64
+# the (n + m)^2 Laplacian costs 0.02 ms at 13, 0.14 ms at 53 (0.5 ms under load), 1.3 ms at 153
+# and grows as (n + m)^3 (measured): at 153 more than the whole rest of the SOCP step.
+VISIBILITY_EIG_MAX = 32
 # Above this many agents the smallest distance comes from a k-d tree instead of all pairs, and
 # is computed only where it is a guarantee (collision avoidance): 0.23 ms at 150 agents, 18 ms
 # at 10,000 (measured), more than the rest of a large SOCP step.

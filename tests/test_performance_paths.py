@@ -120,7 +120,7 @@ def test_large_socp_team_report_without_lambda2_visibility():
     msg = to_message(1, 0, rep, tuple(range(500)), x, (), None, ())
     back = decode(msg.encode(), StepReport)
     assert back.lambda2_visibility is None and back.observers == rep.observers
-    small = Planner(socp_config("auto")).step(x[:20], o).report
+    small = Planner(socp_config("auto")).step(x[:12], o).report
     assert small.lambda2_visibility is not None and small.min_distance is not None
 
 
