@@ -177,3 +177,42 @@ def test_structured_sdp_hands_zero_speeds_to_clarabel(monkeypatch):
     plan = planner.step(0.1 * x, 0.1 * o, speeds=np.array([0.2, 0.0, 0.2, 0.2, 0.2]))
     assert planner.problem_for(5, 2).fallbacks >= 1
     np.testing.assert_array_equal(plan.waypoints[1], 0.1 * x[1])
+
+
+def test_fast_paths_on_hard_instances(monkeypatch):
+    """The hard instances of test_planner (teams of 1-8, coincident agents, zero speeds, targets
+    far away, R^2 and R^3) through the fast paths (solver auto: the SOCP's fast solver, the
+    structured SDP with and without the network): no exception, finite waypoints within the
+    step bounds, every promise kept."""
+    from coordinator.config import NetworkConfig
+    from coordinator.formulation import sdp_fast
+
+    monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
+    sens = SensingConfig(standoff=0.1, tolerance_low=0.04, tolerance_high=0.04, gamma="scale_free", agent_agent=1.0)
+    net = NetworkConfig(q_min=0.05, q_max=0.3)
+    configs = [PlannerConfig(sensing=sens, formulation="socp", solver=SolverConfig("auto")),
+               PlannerConfig(dim=3, sensing=sens, formulation="socp", solver=SolverConfig("auto"),
+                             objective="max_min_coverage")]
+    try:
+        import cvxopt  # noqa: F401
+        configs += [PlannerConfig(sensing=sens, network=net, solver=SolverConfig("auto")),
+                    PlannerConfig(dim=3, sensing=sens, solver=SolverConfig("auto"))]
+    except ImportError:
+        pass
+    planners = [Planner(cfg) for cfg in configs]
+    rng = np.random.default_rng(2025)
+    for trial in range(120):
+        planner = planners[trial % len(planners)]
+        dim = planner.config.dim
+        n, m = int(rng.integers(1, 9)), int(rng.integers(1, 3))
+        x = rng.normal(0.0, rng.choice([1e-6, 0.02, 0.1, 0.5]), (n, dim))
+        if n > 1 and rng.random() < 0.3:
+            x[1] = x[0]
+        o = rng.normal(0.0, 0.1, (m, dim)) + (rng.choice([0.0, 5.0, 1e3]) if rng.random() < 0.4 else 0.0)
+        speeds = rng.choice([0.0, 1e-9, 0.1, 5.0], size=n) if rng.random() < 0.5 else None
+        plan = planner.step(x, o, speeds=speeds)
+        assert plan.waypoints.shape == x.shape and np.all(np.isfinite(plan.waypoints)), trial
+        bound = (np.full(n, 0.1) if speeds is None else speeds) * planner.config.dt
+        assert np.all(np.linalg.norm(plan.waypoints - x, axis=1) <= bound * (1 + 1e-6) + 1e-9), trial
+        for name in plan.report.promised:
+            assert plan.report.guarantees[name], (trial, plan.report)
