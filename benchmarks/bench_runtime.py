@@ -4,16 +4,19 @@ For each team size it writes a scenario TOML (SOCP, 3 random-walk targets, agent
 ``random = {count, center, sigma}``, speed 0.2, standoff 0.2, tolerance 0.1, gamma
 "scale_free", Δt = 0.1 s), runs
 
-    swarm up SCENARIO --mode realtime --steps N --run RUN --port PORT --process-logs DIR
+    swarm up SCENARIO --mode realtime --steps N --run RUN --port PORT --process-logs DIR --json
 
-as a child process, and watches the run from outside:
+as a child process (``--port`` so that it knows where the router is, ``--json`` for the
+launcher's own list of the steps it saw), and watches the run from outside:
 
 * its own zenoh client session (127.0.0.1 only) subscribed to ``swarm/RUN/coordinator/report``,
   ``swarm/RUN/agent/*/waypoint``, ``swarm/RUN/agent/*/pose`` and the agents' liveliness tokens;
   the callbacks only append (arrival wall-clock ns, payload); decoding happens after the run;
 * every second, /proc: VmRSS / RssAnon (status) and utime+stime (stat) of every process whose
   command line contains the run name, plus the router (the launcher's child with ``router``
-  in its command line), /proc/stat for the whole machine and os.getloadavg().
+  in its command line), /proc/stat for the whole machine and os.getloadavg(), and from
+  /proc/net/tcp the bytes queued toward the coordinator, the world-sim and this benchmark
+  (the router's send queue to each plus its receive queue).
 
 Measured per size: missed steps (absent reports), late steps (tick interval > 1.5·Δt),
 schedule slip, solve_ms, data_age_ms, tick-to-waypoint delivery, tick to the last waypoint of
@@ -22,6 +25,12 @@ docs/runtime.md (only the part between the ``bench:begin``/``bench:end`` markers
 regenerated; text outside them is kept).
 
     python benchmarks/bench_runtime.py [--sizes 10 50 100] [--seconds 60] [--json]
+
+Variants, each written to its own labelled section of the doc: ``--solver auto`` (a
+``[solver]`` table in the scenario), ``--nice-agents 10`` (an experiment: the benchmark
+renices every agent thread, which changes the system under test), ``--costs`` (one agent's
+CPU at --rate 20/10/5 with a run's traffic, and the coordinator's 100-waypoint fan-out, in
+isolation).
 
 Bounded: each run is stopped after ``--timeout`` seconds (default 150 + 2·seconds) by
 signalling the launcher's PID, then its children's PIDs; nothing is killed by name.
