@@ -806,9 +806,13 @@ def goals(results: list[dict]) -> list[str]:
         rss_ok = r.get("agent_rss_mb_max") is not None and r["agent_rss_mb_max"] < 60
         lat = r.get("tick_to_last_wp_ms_p99")
         lat_ok = lat is not None and lat <= 50
-        out.append(f"- 100 agents, no missed step over {r['steps_expected']} steps: "
-                   f"{'met' if missed_ok else 'NOT met'} ({r.get('steps_missed')} missed, "
-                   f"{r.get('late_steps')} late)")
+        late = r.get("late_steps") or 0
+        verdict = "NOT met" if not missed_ok else ("met" if not late else "met to the letter only")
+        detail = f"{r.get('steps_missed')} missed, {late} late"
+        if missed_ok and late:
+            detail += (f": every step ran, but {late} of {r['steps_expected']} came more than 1.5·Δt after "
+                       f"the previous one, and the run fell up to {f(r.get('slip_ms_max', 0) / 1e3)} s behind schedule")
+        out.append(f"- 100 agents, no missed step over {r['steps_expected']} steps: {verdict} ({detail})")
         out.append(f"- 100 agents, agent RSS under 60 MB: {'met' if rss_ok else 'NOT met'} "
                    f"(max {f(r.get('agent_rss_mb_max'))} MB)")
         out.append(f"- 100 agents, tick to last waypoint delivered p99 ≤ 50 ms: "
