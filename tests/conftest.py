@@ -7,6 +7,7 @@ process, which is killed at teardown. Loopback only: no other address is ever us
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import socket
 import subprocess
@@ -84,3 +85,13 @@ def router() -> Iterator[str]:
     finally:
         proc.kill()
         proc.wait(5)
+
+
+def load_deploy_module(name: str):
+    """A script of deploy/ (not a package) imported as module `name`."""
+    path = Path(__file__).resolve().parents[1] / "deploy" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod

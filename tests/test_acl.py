@@ -10,7 +10,6 @@ negative results come from the ACL, not from timing.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import shutil
@@ -22,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import load_deploy_module
 
 zenoh = pytest.importorskip("zenoh")
 
@@ -35,11 +35,7 @@ WAIT_S = 5.0
 
 
 def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, DEPLOY / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_deploy_module(name)
 
 
 gen_acl = _load("gen_acl")

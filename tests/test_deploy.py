@@ -25,6 +25,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_deploy_module
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE_FILE = ROOT / "docker-compose.yml"
@@ -35,11 +36,7 @@ ROLES = ("router", "worldsim", "coordinator", "agent")
 
 
 def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, DEPLOY / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_deploy_module(name)
 
 
 def compose_binary() -> Path | None:

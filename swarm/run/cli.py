@@ -9,7 +9,6 @@ own main(argv), called from here.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 from typing import Callable, Sequence
@@ -19,7 +18,7 @@ USER_ERROR = 2
 
 def _sim(ns: argparse.Namespace) -> int:
     from swarm.run.sim import run_sim
-    from swarm.run.summary import summarize
+    from swarm.run.summary import print_summary, summarize
     from swarm.scenario import load_scenario
 
     sc = load_scenario(ns.scenario or "fig8-ring").with_overrides(steps=ns.steps, seed=ns.seed)
@@ -31,7 +30,7 @@ def _sim(ns: argparse.Namespace) -> int:
         if recorder is not None:
             recorder.close()
     summary = summarize(sc, result.reports, result.agent_positions, result.target_positions)
-    _print_summary(summary, ns.json)
+    print_summary(summary, ns.json)
     return 0
 
 
@@ -39,24 +38,6 @@ def _open_log(path: str, sc, run: str):
     from swarm.run.logging_sink import LogSink
 
     return LogSink(path, sc, run)
-
-
-def _print_summary(summary: dict, as_json: bool) -> None:
-    if as_json:
-        json.dump(summary, sys.stdout, indent=None, separators=(",", ":"))
-        sys.stdout.write("\n")
-        return
-    final = summary["final"]
-    print(f"{summary['scenario']}: {summary['agents']} agents, {summary['targets']} targets, "
-          f"R^{summary['dim']}, {summary['steps']} steps")
-    print(f"  final objective {_fmt(final['objective'])}  lambda2_V {_fmt(final['lambda2_visibility'])}  "
-          f"lambda2_N {_fmt(final['lambda2_network'])}")
-    for name, c in summary["guarantees"].items():
-        print(f"  {name}: held on {c['held']}/{c['of']} steps")
-
-
-def _fmt(v: float | None) -> str:
-    return "-" if v is None else f"{v:.4f}"
 
 
 def _delegate(target: str) -> Callable[[Sequence[str]], int]:

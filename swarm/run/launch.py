@@ -30,7 +30,7 @@ from swarm import protocol as P
 from swarm import transport
 from swarm.inbox import DropCounter
 from swarm.run.progress import Progress
-from swarm.run.summary import summarize
+from swarm.run.summary import print_summary, summarize
 from swarm.scenario import Scenario, load_scenario
 
 log = logging.getLogger(__name__)
@@ -202,7 +202,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         children.stop()
     if summary is not None:
-        _print(summary, ns.json)
+        print_summary(summary, ns.json)
     if outcome != "completed":
         print(f"swarm up: run {outcome}", file=sys.stderr)
         return 130 if outcome == "interrupted" else 1
@@ -218,9 +218,3 @@ def _summary(sc: Scenario, follower: Follower, mode: str) -> dict | None:
     agents = np.array(reports[-1].waypoints, dtype=float)
     tpos = np.array(targets.positions, dtype=float) if targets else sc.initial_target_positions()
     return summarize(sc, reports, agents, tpos, mode=mode)
-
-
-def _print(summary: dict, as_json: bool) -> None:
-    from swarm.run.cli import _print_summary
-
-    _print_summary(summary, as_json)

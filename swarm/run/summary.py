@@ -3,6 +3,8 @@ coordinator's step reports, so both commands print the same object for the same 
 
 from __future__ import annotations
 
+import json
+import sys
 from typing import Any
 
 import numpy as np
@@ -64,3 +66,22 @@ def strip_timing(summary: dict[str, Any]) -> dict[str, Any]:
                       for h in summary["history"]]
     out.pop("mode", None)
     return out
+
+
+def print_summary(summary: dict, as_json: bool) -> None:
+    """The summary on stdout: one JSON object, or a few human lines."""
+    if as_json:
+        json.dump(summary, sys.stdout, indent=None, separators=(",", ":"))
+        sys.stdout.write("\n")
+        return
+    final = summary["final"]
+    print(f"{summary['scenario']}: {summary['agents']} agents, {summary['targets']} targets, "
+          f"R^{summary['dim']}, {summary['steps']} steps")
+    print(f"  final objective {_fmt(final['objective'])}  lambda2_V {_fmt(final['lambda2_visibility'])}  "
+          f"lambda2_N {_fmt(final['lambda2_network'])}")
+    for name, c in summary["guarantees"].items():
+        print(f"  {name}: held on {c['held']}/{c['of']} steps")
+
+
+def _fmt(v: float | None) -> str:
+    return "-" if v is None else f"{v:.4f}"
