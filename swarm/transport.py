@@ -368,20 +368,35 @@ def alive_members_of(session: zenoh.Session, run: str, role: str, member_id: int
     return _query_keys(session, protocol.alive_key(run, role, member_id), timeout_s)
 
 
+def _held_agent_ids(session: zenoh.Session, run: str) -> set[int | str]:
+    """Agent ids alive now or being claimed now."""
+    held = alive_members(session, run, "agent")
+    held |= {_member_of(k.rsplit("/", 1)[0])
+             for k in _query_keys(session, protocol.claim_prefix(run, "agent"), 1.0)}
+    return held
+
+
 def claim_agent_id(session: zenoh.Session, run: str, *, settle_s: float = 0.25,
                    attempts: int = 50) -> IdClaim:
     """``--id auto``: take the lowest agent id that no live process holds or claims."""
     rank = 0
     for _ in range(attempts):
-        taken = alive_members(session, run, "agent")
-        taken |= {_member_of(k.rsplit("/", 1)[0])
-                  for k in _query_keys(session, protocol.claim_prefix(run, "agent"), 1.0)}
+        taken = _held_agent_ids(session, run)
         free = (i for i in range(1 << 31) if i not in taken)
         candidate = next(i for n, i in enumerate(free) if n >= max(rank - 1, 0))
         try:
-            return claim_id(session, run, "agent", candidate, settle_s=settle_s)
+            won = claim_id(session, run, "agent", candidate, settle_s=settle_s)
         except DuplicateIdError as exc:
             rank = exc.rank  # losers of one tie spread over the next free ids
+            continue
+        # Spreading over the next ids can overshoot when views differ (two losers skip
+        # past the same free id); a winner that sees a lower id still free gives its id
+        # back and tries again, so --id auto fills 0..n-1 without gaps.
+        held = _held_agent_ids(session, run)
+        if all(i in held for i in range(candidate)):
+            return won
+        won.close()
+        rank = 0
     raise TransportError(f"could not claim an agent id in run {run!r} after {attempts} tries")
 
 
