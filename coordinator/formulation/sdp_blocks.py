@@ -115,14 +115,24 @@ class Blocks:
         return solve
 
     def _schur(self, W) -> np.ndarray:
-        n, d, p = self.n, self.d, self.p
-        di = np.array(W["di"]).reshape(-1)
-        H = (self.lin_g.T * di**2) @ self.lin_g
-        H[:-1, :-1] += self._soc_schur(W)
-        for lmi, rti in zip(self.lmis, W["rti"]):
-            R = np.array(rti)
-            P = R @ R.T
-            hx, ht, htt = (_vis_schur if lmi.kind == "vis" else _net_schur)(lmi, P, n)
+        """H from CVXOPT's scaling W (see schur)."""
+        v = np.array([np.array(vk).reshape(-1) for vk in W["v"]]) if W["v"] else np.zeros((0, self.d + 1))
+        beta = np.array(W["beta"], dtype=float)
+        jv = v.copy()
+        jv[:, 1:] *= -1.0
+        J = np.diag(np.r_[1.0, -np.ones(self.d)])
+        winv = (2.0 * jv[:, :, None] * jv[:, None, :] - J) / beta[:, None, None]
+        B = np.einsum("kab,kbc->kac", winv, winv)[:, 1:, 1:]
+        rti = [np.array(r) for r in W["rti"]]
+        return self.schur(np.array(W["di"]).reshape(-1) ** 2, B, [R @ R.T for R in rti])
+
+    def schur(self, lin_w: np.ndarray, soc_b: np.ndarray, P: list) -> np.ndarray:
+        """H = G^T (W^T W)^-1 G: lin_w (ml,) the diagonal of (W^T W)^-1 on the linear rows,
+        soc_b (K, d, d) the vector parts of W_k^-2 per cone, P the PSD scalings (u -> P u P)."""
+        H = (self.lin_g.T * lin_w) @ self.lin_g
+        H[:-1, :-1] += self._soc_schur(soc_b)
+        for lmi, Pk in zip(self.lmis, P):
+            hx, ht, htt = (_vis_schur if lmi.kind == "vis" else _net_schur)(lmi, Pk, self.n)
             H[:-1, :-1] += hx
             if lmi.has_t:
                 H[:-1, -1] -= ht
@@ -130,25 +140,17 @@ class Blocks:
                 H[-1, -1] += htt
         return 0.5 * (H + H.T)
 
-    def _soc_schur(self, W) -> np.ndarray:
-        """sum over cones of S_k^T (W_k^-2)[1:, 1:] S_k, S_k x = dx_i - dx_j."""
-        n, d, K = self.n, self.d, self.soc_i.shape[0]
+    def _soc_schur(self, B: np.ndarray) -> np.ndarray:
+        """sum over cones of S_k^T B_k S_k, S_k x = dx_i - dx_j (B_k = (W_k^-2)[1:, 1:])."""
+        n, d = self.n, self.d
         H4 = np.zeros((n, n, d, d))
-        if K == 0:
-            return H4.transpose(0, 2, 1, 3).reshape(n * d, n * d)
-        v = np.array([np.array(vk).reshape(-1) for vk in W["v"]])
-        beta = np.array(W["beta"], dtype=float)
-        jv = v.copy()
-        jv[:, 1:] *= -1.0
-        J = np.diag(np.r_[1.0, -np.ones(d)])
-        winv = (2.0 * jv[:, :, None] * jv[:, None, :] - J) / beta[:, None, None]
-        B = np.einsum("kab,kbc->kac", winv, winv)[:, 1:, 1:]
-        np.add.at(H4, (self.soc_i, self.soc_i), B)
-        pair = self.soc_j >= 0
-        i, j, Bp = self.soc_i[pair], self.soc_j[pair], B[pair]
-        np.add.at(H4, (j, j), Bp)
-        np.add.at(H4, (i, j), -Bp)
-        np.add.at(H4, (j, i), -Bp)
+        if B.shape[0]:
+            np.add.at(H4, (self.soc_i, self.soc_i), B)
+            pair = self.soc_j >= 0
+            i, j, Bp = self.soc_i[pair], self.soc_j[pair], B[pair]
+            np.add.at(H4, (j, j), Bp)
+            np.add.at(H4, (i, j), -Bp)
+            np.add.at(H4, (j, i), -Bp)
         return H4.transpose(0, 2, 1, 3).reshape(n * d, n * d)
 
 

@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from coordinator.formulation import sdp_ipm
 from coordinator.formulation.base import OFF, SolveOutcome
 from coordinator.formulation.sdp_blocks import Blocks, blocks_from_values
 
@@ -49,8 +50,11 @@ class SdpStep:
     """The SDP step of one team shape (interface of StepProblem); Clarabel through the cvxpy
     StepProblem when CVXOPT cannot finish (status other than optimal) or a step bound is 0."""
 
-    def __init__(self, shape, options: dict | None = None) -> None:
+    def __init__(self, shape, options: dict | None = None, method: str = "ipm") -> None:
         self.shape = shape
+        self.method = method
+        self.ipm_options = {"feastol": 1e-8, "abstol": 1e-8, "reltol": 1e-8, "maxiters": 60}
+        self.iterations = 0
         self.options = {"show_progress": False, "abstol": 1e-8, "reltol": 1e-8, "feastol": 1e-8,
                         "maxiters": 60, **(options or {})}
         self._fallback = None
@@ -63,8 +67,11 @@ class SdpStep:
             return self._clarabel(values, options)
         blocks = blocks_from_values(self.shape, values)
         try:
-            x, status = _conelp(blocks, self.options)
-        except (ValueError, ArithmeticError):
+            if self.method == "cvxopt":
+                x, status = _conelp(blocks, self.options)
+            else:
+                x, status, self.iterations = sdp_ipm.solve(blocks, **self.ipm_options)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):
             x, status = None, "error"
         ms = 1e3 * (time.perf_counter() - start)
         if x is None or status != "optimal" or not np.all(np.isfinite(x)):

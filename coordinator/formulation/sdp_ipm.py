@@ -1,0 +1,261 @@
+"""A primal-dual interior point of our own for the SDP step's cone program (sdp_blocks.Blocks):
+
+    minimise c^T x  (c = -e_t)   s.t.   G x + s = h,   s in R+^l x (Q^(d+1))^K x S+^N1 x ...
+
+Infeasible start (CVXOPT's least-squares point shifted into the cone), NT scaling computed
+once per iteration (a PSD block: two Cholesky factors and one SVD) and used for the predictor,
+the corrector and both step lengths (the eigenvalues of the scaled steps against the diagonal
+lambda), Mehrotra's predictor-corrector, and the Schur complement H = G^T (W^T W)^-1 G in the
+p = d n + 1 variables from Blocks.schur with one p x p Cholesky factor. Cone vectors are
+`Cone(l (ml,), q (K, d + 1), s (list of symmetric N x N))`; numpy and scipy only.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+from coordinator.formulation.sdp_blocks import Blocks, _edge_forms, _laplacian_of
+
+STEP = 0.99  # fraction of the step to the boundary
+
+
+class Cone(NamedTuple):
+    l: np.ndarray
+    q: np.ndarray
+    s: list
+
+
+def _dot(a: Cone, b: Cone) -> float:
+    return float(a.l @ b.l + np.sum(a.q * b.q) + sum(np.sum(x * y) for x, y in zip(a.s, b.s)))
+
+
+def _comb(a: Cone, ca: float, b: Cone, cb: float) -> Cone:
+    """ca a + cb b."""
+    return Cone(ca * a.l + cb * b.l, ca * a.q + cb * b.q, [ca * x + cb * y for x, y in zip(a.s, b.s)])
+
+
+def _scale(a: Cone, ca: float) -> Cone:
+    return Cone(ca * a.l, ca * a.q, [ca * x for x in a.s])
+
+
+def _identity(like: Cone) -> Cone:
+    q = np.zeros_like(like.q)
+    q[:, 0] = 1.0
+    return Cone(np.ones_like(like.l), q, [np.eye(x.shape[0]) for x in like.s])
+
+
+def _g(B: Blocks, x: np.ndarray) -> Cone:
+    """G x."""
+    dx, t = x[:-1].reshape(B.n, B.d), x[-1]
+    q = np.concatenate([np.zeros((B.soc_i.shape[0], 1)), -B._moves(dx)], axis=1)
+    s = []
+    for lmi in B.lmis:
+        mat = -_laplacian_of(lmi, dx, B.n)
+        if lmi.has_t:
+            mat[np.diag_indices_from(mat)] += t
+        s.append(mat)
+    return Cone(B.lin_g @ x, q, s)
+
+
+def _gt(B: Blocks, z: Cone) -> np.ndarray:
+    """G^T z (z's PSD parts symmetric)."""
+    out = B.lin_g.T @ z.l
+    z1 = z.q[:, 1:]
+    grad = np.zeros((B.n, B.d))
+    np.add.at(grad, B.soc_i, -z1)
+    pair = B.soc_j >= 0
+    np.add.at(grad, B.soc_j[pair], z1[pair])
+    for lmi, Z in zip(B.lmis, z.s):
+        grad -= _edge_forms(lmi, Z, B.n)
+        if lmi.has_t:
+            out[-1] += np.trace(Z)
+    out[:-1] += grad.reshape(-1)
+    return out
+
+
+def _h(B: Blocks) -> Cone:
+    return Cone(B.lin_h.copy(), np.concatenate([B.soc_r[:, None], B.soc_o], axis=1),
+                [lmi.c0.copy() for lmi in B.lmis])
+
+
+def _soc_w(w0, w1, eta, u, inverse=False):
+    """W u (W^-1 u) for NT scalings eta [[w0, w1^T], [w1, I + w1 w1^T / (1 + w0)]], u (K, d + 1)."""
+    u0, u1 = u[:, 0], u[:, 1:]
+    wu = np.sum(w1 * u1, axis=1)
+    v1 = u1 + (wu / (1.0 + w0))[:, None] * w1
+    if inverse:
+        return np.concatenate([((w0 * u0 - wu) / eta)[:, None], (v1 - u0[:, None] * w1) / eta[:, None]], axis=1)
+    return np.concatenate([(eta * (w0 * u0 + wu))[:, None], eta[:, None] * (v1 + u0[:, None] * w1)], axis=1)
+
+
+class Scaling:
+    """The NT scaling at (s, z): W z = W^-T s = lambda; lam_l (ml,), lam_q (K, d + 1), lam_s
+    the eigenvalues of each PSD block's lambda (diagonal). PSD: W u = r^T u r, W^-1 u = rti u rti^T."""
+
+    def __init__(self, s: Cone, z: Cone) -> None:
+        self.lw = np.sqrt(s.l / z.l)
+        self.lam_l = np.sqrt(s.l * z.l)
+        ns = np.sqrt(s.q[:, 0] ** 2 - np.sum(s.q[:, 1:] ** 2, axis=1))
+        nz = np.sqrt(z.q[:, 0] ** 2 - np.sum(z.q[:, 1:] ** 2, axis=1))
+        if not (np.all(ns > 0) and np.all(nz > 0) and np.all(self.lam_l > 0)):
+            raise ArithmeticError("iterate left the cone")
+        sb, zb = s.q / ns[:, None], z.q / nz[:, None]
+        g2 = 2.0 * np.sqrt(0.5 * (1.0 + np.sum(sb * zb, axis=1)))
+        self.w0, self.w1 = (sb[:, 0] + zb[:, 0]) / g2, (sb[:, 1:] - zb[:, 1:]) / g2[:, None]
+        self.eta = np.sqrt(ns / nz)
+        self.lam_q = _soc_w(self.w0, self.w1, self.eta, z.q)
+        self.r, self.rti, self.lam_s = [], [], []
+        for S, Z in zip(s.s, z.s):
+            ls, lz = np.linalg.cholesky(S), np.linalg.cholesky(Z)
+            U, sv, Vt = np.linalg.svd(lz.T @ ls)
+            isq = 1.0 / np.sqrt(sv)
+            self.r.append((ls @ Vt.T) * isq)
+            self.rti.append((lz @ U) * isq)
+            self.lam_s.append(sv)
+        self.lam = Cone(self.lam_l, self.lam_q, [np.diag(v) for v in self.lam_s])
+
+    def w(self, u: Cone) -> Cone:
+        return Cone(self.lw * u.l, _soc_w(self.w0, self.w1, self.eta, u.q),
+                    [r.T @ x @ r for r, x in zip(self.r, u.s)])
+
+    def w_t(self, u: Cone) -> Cone:
+        return Cone(self.lw * u.l, _soc_w(self.w0, self.w1, self.eta, u.q),
+                    [r @ x @ r.T for r, x in zip(self.r, u.s)])
+
+    def winv(self, u: Cone) -> Cone:
+        return Cone(u.l / self.lw, _soc_w(self.w0, self.w1, self.eta, u.q, inverse=True),
+                    [r @ x @ r.T for r, x in zip(self.rti, u.s)])
+
+    def winv_t(self, u: Cone) -> Cone:
+        """W^-T u (W is symmetric on the linear and second-order parts)."""
+        return Cone(u.l / self.lw, _soc_w(self.w0, self.w1, self.eta, u.q, inverse=True),
+                    [r.T @ x @ r for r, x in zip(self.rti, u.s)])
+
+    def schur_data(self):
+        """(lin_w, soc_b, P) for Blocks.schur."""
+        K, d1 = self.w1.shape[0], self.w1.shape[1] + 1
+        cols = np.eye(d1)[None].repeat(K, axis=0)  # W^-1 column by column, (K, d1, d1)
+        winv = np.stack([_soc_w(self.w0, self.w1, self.eta, cols[:, :, c], inverse=True) for c in range(d1)], axis=2)
+        soc_b = np.einsum("kab,kbc->kac", winv, winv)[:, 1:, 1:]
+        return 1.0 / self.lw**2, soc_b, [r @ r.T for r in self.rti]
+
+    def jordan_solve(self, r: Cone) -> Cone:
+        """u with lambda o u = r."""
+        a0, a1, b0, b1 = self.lam_q[:, 0], self.lam_q[:, 1:], r.q[:, 0], r.q[:, 1:]
+        u0 = (a0 * b0 - np.sum(a1 * b1, axis=1)) / (a0 * a0 - np.sum(a1 * a1, axis=1))
+        u1 = (b1 - u0[:, None] * a1) / a0[:, None]
+        return Cone(r.l / self.lam_l, np.concatenate([u0[:, None], u1], axis=1),
+                    [2.0 * x / (v[:, None] + v[None, :]) for v, x in zip(self.lam_s, r.s)])
+
+    def max_step(self, u: Cone) -> float:
+        """Largest a with lambda + a u in the cone (inf if none)."""
+        steps = [np.inf]
+        neg = u.l < 0
+        if neg.any():
+            steps.append(float(np.min(-self.lam_l[neg] / u.l[neg])))
+        if u.q.shape[0]:
+            lam = self.lam_q
+            a = u.q[:, 0] ** 2 - np.sum(u.q[:, 1:] ** 2, axis=1)
+            b = lam[:, 0] * u.q[:, 0] - np.sum(lam[:, 1:] * u.q[:, 1:], axis=1)
+            c = lam[:, 0] ** 2 - np.sum(lam[:, 1:] ** 2, axis=1)  # f(a) = c + 2 b a + a a^2 > 0 at 0
+            disc = b * b - a * c
+            real = disc >= 0
+            sq = np.sqrt(np.where(real, disc, 0.0))
+            qq = -(b + np.where(b >= 0, sq, -sq))  # roots qq / a and c / qq
+            with np.errstate(divide="ignore", invalid="ignore"):
+                roots = np.concatenate([np.where(real, qq / a, np.inf), np.where(real, c / qq, np.inf)])
+            roots = roots[np.isfinite(roots) & (roots > 0)]
+            # leaving through the apex's other nappe is excluded: f > 0 and u0 < 0 at large a
+            if roots.size:
+                steps.append(float(roots.min()))
+        for v, x in zip(self.lam_s, u.s):
+            isq = 1.0 / np.sqrt(v)
+            low = np.linalg.eigvalsh(x * isq[:, None] * isq[None, :])[0]
+            if low < 0:
+                steps.append(-1.0 / low)
+        return min(steps)
+
+
+def _jordan(a: Cone, b: Cone) -> Cone:
+    q0 = np.sum(a.q * b.q, axis=1)
+    q1 = a.q[:, :1] * b.q[:, 1:] + b.q[:, :1] * a.q[:, 1:]
+    return Cone(a.l * b.l, np.concatenate([q0[:, None], q1], axis=1), [0.5 * (x @ y + y @ x) for x, y in zip(a.s, b.s)])
+
+
+def _shift_into_cone(u: Cone) -> Cone:
+    """u + (1 + a) e where a = -(smallest eigenvalue) >= 0 (CVXOPT's starting point)."""
+    low = [np.inf]
+    if u.l.size:
+        low.append(float(u.l.min()))
+    if u.q.shape[0]:
+        low.append(float(np.min(u.q[:, 0] - np.linalg.norm(u.q[:, 1:], axis=1))))
+    low += [float(np.linalg.eigvalsh(x)[0]) for x in u.s]
+    a = -min(low)
+    nrm = np.sqrt(_dot(u, u))
+    if a >= -1e-8 * max(nrm, 1.0):
+        return _comb(u, 1.0, _identity(u), 1.0 + a)
+    return u
+
+
+def _factor(H: np.ndarray):
+    try:
+        return cho_factor(H, lower=True, check_finite=False)
+    except LinAlgError:
+        reg = 1e-12 * max(float(np.trace(H)) / H.shape[0], 1.0)
+        return cho_factor(H + reg * np.eye(H.shape[0]), lower=True, check_finite=False)
+
+
+def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float = 1e-8, maxiters: int = 60):
+    """(x, status, iterations): status "optimal" or why not (then x is the last iterate or None)."""
+    p = B.p
+    c = np.zeros(p)
+    c[-1] = -1.0
+    h = _h(B)
+    e = _identity(h)
+    nu = h.l.size + h.q.shape[0] + sum(x.shape[0] for x in h.s)
+    K, d = h.q.shape[0], B.d
+    ones = np.ones(h.l.size)
+    soc_i = np.broadcast_to(np.eye(d), (K, d, d))
+    chol0 = _factor(B.schur(ones, soc_i, [np.eye(x.shape[0]) for x in h.s]))
+    x = cho_solve(chol0, _gt(B, h), check_finite=False)
+    s = _shift_into_cone(_comb(h, 1.0, _g(B, x), -1.0))
+    z = _shift_into_cone(_g(B, -cho_solve(chol0, c, check_finite=False)))
+    resx0, resz0 = max(1.0, float(np.linalg.norm(c))), max(1.0, np.sqrt(_dot(h, h)))
+    for it in range(maxiters + 1):
+        rd = _gt(B, z) + c
+        rp = _comb(_comb(_g(B, x), 1.0, s, 1.0), 1.0, h, -1.0)
+        gap, pcost, dcost = _dot(s, z), float(c @ x), -_dot(h, z)
+        pres, dres = np.sqrt(_dot(rp, rp)) / resz0, float(np.linalg.norm(rd)) / resx0
+        relgap = gap / -pcost if pcost < 0 else (gap / dcost if dcost > 0 else np.inf)
+        if not np.isfinite(gap + pres + dres):
+            return x, "error", it
+        if pres <= feastol and dres <= feastol and (gap <= abstol or relgap <= reltol):
+            return x, "optimal", it
+        if it == maxiters:
+            break
+        W = Scaling(s, z)
+        chol = _factor(B.schur(*W.schur_data()))
+        mu = gap / nu
+        bz = _scale(rp, -1.0)
+        pre_x = -rd + _gt(B, W.winv(W.winv_t(bz)))
+
+        def direction(q: Cone):
+            """(dx, ds~, dz~) for G^T dz = -rd, G dx + ds = -rp, ds~ + dz~ = q."""
+            dx = cho_solve(chol, pre_x - _gt(B, W.winv(q)), check_finite=False)
+            g = W.winv_t(_comb(_g(B, dx), 1.0, bz, -1.0))
+            return dx, _scale(g, -1.0), _comb(g, 1.0, q, 1.0)
+
+        lam = W.lam
+        dxa, dsa, dza = direction(_scale(lam, -1.0))
+        ta = min(1.0, W.max_step(dsa), W.max_step(dza))
+        sigma = min(1.0, max(0.0, 1.0 - ta + ta * ta * _dot(dsa, dza) / gap)) ** 3
+        rc = _comb(_comb(e, sigma * mu, _jordan(lam, lam), -1.0), 1.0, _jordan(dsa, dza), -1.0)
+        dx, ds, dz = direction(W.jordan_solve(rc))
+        step = min(1.0, STEP * min(W.max_step(ds), W.max_step(dz)))
+        x = x + step * dx
+        s = _comb(s, 1.0, W.w_t(ds), step)
+        z = _comb(z, 1.0, W.winv(dz), step)
+    return x, "maxiters", maxiters
