@@ -17,6 +17,8 @@ Every path stops on a certified gap Phi/n - s(dx) <= tol. `SocpProblem` / `solve
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from coordinator.formulation.socp_ipm import _dot, _dual_value, _ipm, _kink_polish, _kkt_inverse
@@ -29,21 +31,40 @@ __all__ = ["FastSocpResult", "solve_socp_fast", "SocpProblem", "solve_socp_cvxpy
 _NEWTON_STEPS = 40
 
 
+def _checked(f, G, rho, margin, tol):
+    """socp_types.validate with a fast path: float arrays of the right shapes whose one sum is
+    finite, rho >= 0 and a finite margin and tol pass at once (anything else: the full check)."""
+    if (isinstance(f, np.ndarray) and isinstance(G, np.ndarray) and isinstance(rho, np.ndarray)
+            and f.dtype == G.dtype == rho.dtype == np.float64 and f.ndim == 2 and f.size > 0
+            and G.shape[:2] == f.shape and G.ndim == 3 and G.shape[2] > 0 and rho.shape == f.shape[:1]
+            and math.isfinite(f.sum() + G.sum() + rho.sum()) and rho.min() >= 0.0
+            and math.isfinite(margin) and 0.0 < tol < math.inf):
+        return f, G, rho
+    return _validate(f, G, rho, margin, tol)
+
+
 def _prepare(G, rho):
     """Column layout of the k agents with rho_i G_i != 0: keep (n,), Gc (m, d, k) = rho_i G_i,
-    Qc (m*m, k) = the Q_i (symmetric: lam @ Qc.reshape(m, m*k) gives every Q_i lam). Pulls below
-    1e-30 of the largest (a Gaussian tail far out) are set to exactly 0: they change s by less
-    than the rounding of F, and their squares would be subnormal."""
-    m, Gc = G.shape[1], np.ascontiguousarray(G.transpose(1, 2, 0)) * rho
+    pull (m, k) = |rho_i G_ij|^2, count (k,) targets each agent pulls on. Pulls up to 1e-60 of
+    the largest (a Gaussian tail far out) are set to exactly 0: they change s by less than the
+    rounding of F, and their squares would be subnormal. (The Gram matrices Q_i are formed by
+    _gram only for the agents that need them.)"""
+    Gc = np.multiply(G.transpose(1, 2, 0), rho, order="C")
     pull = np.einsum("jdi,jdi->ji", Gc, Gc)
-    if (tiny := pull < 1e-60 * pull.max()).any():
-        Gc *= ~tiny[:, None, :]
-    Qc = np.einsum("jdi,ldi->jli", Gc, Gc).reshape(m * m, -1)
-    keep = Qc[:: m + 1].sum(axis=0) > 0
-    if not keep.all():
-        Gc, Qc = Gc[:, :, keep], np.ascontiguousarray(Qc[:, keep])
-    return keep, Gc, Qc
+    nz = pull > 1e-60 * pull.max()
+    Gc *= nz[:, None, :]
+    pull *= nz
+    count = nz.sum(axis=0)
+    keep = count > 0
+    if count.min() == 0:
+        Gc, pull, count = Gc[:, :, keep], pull[:, keep], count[keep]
+    return keep, Gc, pull, count
 
+
+def _gram(Gc):
+    """Qc (m*m, k): the Q_i = Gc_i Gc_i^T, symmetric, so lam @ Qc.reshape(m, m*k) gives every Q_i lam."""
+    m = Gc.shape[0]
+    return np.einsum("jdi,ldi->jli", Gc, Gc).reshape(m * m, -1)
 
 
 def _newton_direction(entry, H, active, lam):
@@ -142,31 +163,29 @@ def _better(a, b):
     return b if a is None or (b is not None and b[4] < a[4]) else a
 
 
-def _fold(Gc, Qc, F):
+def _fold(Gc, pull, count, F):
     """Agents that pull on one target only: (F plus their pulls, their unit steps (d, k) (0 for
     the others), indices of the others). Whole-array operations (no gather over agents)."""
-    m = F.shape[0]
-    diag = Qc[:: m + 1]
-    nonzero = diag > 0.0
-    single = nonzero.sum(axis=0) == 1
+    single = count == 1
     if not single.any():
         return F, np.zeros(Gc.shape[1:]), np.arange(Gc.shape[2])
-    root = np.sqrt(diag.sum(axis=0))
-    y = Gc.sum(axis=0) * np.where(single, 1.0 / np.where(single, root, 1.0), 0.0)
-    F = F + np.sqrt(diag) @ single
-    return F, y, np.flatnonzero(~single)
+    sq = np.sqrt(pull)
+    root = sq.sum(axis=0)  # |rho_i G_ij| of a single agent's one target (the others are exact 0)
+    y = Gc.sum(axis=0) * np.divide(1.0, root, out=np.zeros_like(root), where=single)
+    return F + sq @ single, y, np.flatnonzero(~single)
 
 
-def _faces(Gc, Qc, F, gap_tol):
+def _faces(Gc, pull, count, F, gap_tol):
     """Exact solve unless an agent is at a genuine kink: (lam (m,), y (d, k) unit steps,
     iterations), or None (then the interior point decides)."""
     m = F.shape[0]
-    F, y, multi = _fold(Gc, Qc, F)
+    F, y, multi = _fold(Gc, pull, count, F)
     if multi.size == 0:
         lam = np.zeros(m)
         lam[int(np.argmin(F))] = 1.0
         return lam, y, 0
-    Gm, Qm, lam, total = (Gc, Qc, None, 0) if multi.size == Gc.shape[2] else (Gc[:, :, multi], Qc[:, multi], None, 0)
+    Gm = Gc if multi.size == Gc.shape[2] else Gc[:, :, multi]
+    Qm, lam, total = _gram(Gm), None, 0
     for _ in range(m + 1):
         lam, it, off = _newton(Qm, F, gap_tol, lam)
         total += it
@@ -197,9 +216,9 @@ def _settle(Gm, Qm, F, lam, ym, off, gap_tol):
     phi = _dual_value(Qm, F, lam)[3]
     out = lam <= 0.0
     sub_G = np.ascontiguousarray(Gm[out][:, :, off])
-    sub_Q = np.einsum("jdi,ldi->jli", sub_G, sub_G).reshape(-1, sub_G.shape[2])
+    sub_Q, sub_pull = _gram(sub_G), np.einsum("jdi,jdi->ji", sub_G, sub_G)
     sub_F = b[out] - phi
-    solved = _faces(sub_G, sub_Q, sub_F, gap_tol)
+    solved = _faces(sub_G, sub_pull, (sub_pull > 0.0).sum(axis=0), sub_F, gap_tol)
     if solved is None:
         return None
     lam_s, y_s, _ = solved
@@ -216,31 +235,34 @@ def _settle(Gm, Qm, F, lam, ym, off, gap_tol):
     return None if step is None else (step[0], False)
 
 
-def _interior(f, rho, keep, Gc, Qc, F, tol):
+def _interior(n, rho, keep, Gc, F, tol):
     """The interior point from the uniform lam, then a polish: Newton from its lam, else the kink
     clean-up. (dx, s, gap), lam, iterations."""
-    n = f.shape[0]
+    Qc = _gram(Gc)
     lam, y, it = _ipm(Gc, Qc, F, n * tol)
-    (dx, s, gap) = _finish(f, rho, keep, Gc, lam, y)
+    (dx, s, gap) = _finish(F, n, rho, keep, Gc, lam, y)
     start = np.where(lam > 1e-9 * lam.max(), lam, 0.0)
     lam2, _, off = _newton(Qc, F, n * tol, start / start.sum(), patience=1)
     polished = (lam2, None) if lam2 is not None and not off.any() else _kink_polish(Gc, Qc, F, lam, y)
-    out = _finish(f, rho, keep, Gc, *polished) if polished is not None else (0, 0, np.inf)
+    out = _finish(F, n, rho, keep, Gc, *polished) if polished is not None else (0, 0, np.inf)
     if out[2] <= max(tol, gap):
         return out, polished[0], it
     return (dx, s, gap), lam, it
 
 
-def _finish(f, rho, keep, Gc, lam, y=None):
-    """The step and its certificate, recomputed from Gc: (dx (n, d), s, gap), true units.
-    dx_i = rho_i y_i (interior point) or rho_i u_i / |u_i| (Newton; 0 where u_i = 0)."""
-    (n, m), d = f.shape, Gc.shape[1]
-    nrm = np.sqrt(_dot(u := (lam @ Gc.reshape(m, -1)).reshape(d, -1), u))
+def _finish(F, n, rho, keep, Gc, lam, y=None):
+    """The step and its certificate, recomputed from Gc: (dx (n, d), s, gap), true units; F (m,)
+    = sum_i f_i. dx_i = rho_i y_i (interior point) or rho_i u_i / |u_i| (Newton; 0 where u_i = 0)."""
+    (m, d, k), G2 = Gc.shape, Gc.reshape(Gc.shape[0], -1)
+    nrm = np.sqrt(_dot(u := (lam @ G2).reshape(d, k), u))
     y = u * np.divide(1.0, nrm, out=np.zeros_like(nrm), where=nrm > 0) if y is None else y
     y = y / np.maximum(1.0, np.sqrt(_dot(y, y)))  # |y_i| <= 1 also for subnormal gradients
-    dx, F = np.zeros((n, d)), f.sum(axis=0)
-    dx[keep] = (y * rho[keep]).T
-    s = float((F + Gc.reshape(m, -1) @ y.reshape(-1)).min()) / n
+    if k == n:
+        dx = np.ascontiguousarray((y * rho).T)
+    else:
+        dx = np.zeros((n, d))
+        dx[keep] = (y * rho[keep]).T
+    s = float((F + G2 @ y.reshape(-1)).min()) / n
     return dx, s, max(float(F @ lam + nrm.sum()) / n - s, 0.0)
 
 
@@ -249,18 +271,18 @@ def solve_socp_fast(f, G, rho, margin=0.0, enforce=False, tol=1e-9) -> FastSocpR
     G (n, m, d) their gradients w.r.t. agent positions (per length); rho (n,) step radii v_i dt
     (length, >= 0); with enforce, status "infeasible" if the optimum is below margin - tol.
     Bad shapes or non-finite values raise InputError (a ValueError) naming the argument."""
-    f, G, rho = _validate(f, G, rho, margin, tol)
+    f, G, rho = _checked(f, G, rho, margin, tol)
     n, m, _ = G.shape
-    keep, Gc, Qc = _prepare(G, rho)
+    keep, Gc, pull, count = _prepare(G, rho)
     F, lam, it, out = f.sum(axis=0), np.zeros(m), 0, None
-    if m == 1 or not keep.any():
+    if m == 1 or Gc.shape[2] == 0:
         lam[0 if m == 1 else int(np.argmin(F))] = 1.0
-        out = _finish(f, rho, keep, Gc, lam)
-    elif (faced := _faces(Gc, Qc, F, 0.5 * n * tol)) is not None:
+        out = _finish(F, n, rho, keep, Gc, lam)
+    elif (faced := _faces(Gc, pull, count, F, 0.5 * n * tol)) is not None:
         lam, y, it = faced
-        out = _finish(f, rho, keep, Gc, lam, y)
+        out = _finish(F, n, rho, keep, Gc, lam, y)
     if out is None or out[2] > tol:
-        out, lam, it2 = _interior(f, rho, keep, Gc, Qc, F, tol)
+        out, lam, it2 = _interior(n, rho, keep, Gc, F, tol)
         it += it2
     dx, s, gap = out
     status = "infeasible" if enforce and s + gap < margin - tol else "optimal"
