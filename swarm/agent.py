@@ -6,12 +6,15 @@ it with ideal kinematics, ``step_toward(position, waypoint, speed * dt)``, and i
 pose(step k+1) at once. Older steps (duplicates, stale) are dropped. A waypoint for a later
 step (a restarted agent rejoining a run) is applied the same way and resynchronises the step.
 
-REALTIME: the agent integrates at ``rate_hz`` toward its latest waypoint at |u| <= speed and
-publishes its pose each tick with step = last waypoint's step + 1.
+REALTIME: a waypoint is applied the moment it arrives (the motion toward the previous one is
+integrated up to then); every tick (``rate_hz``, default 1/Δt) the agent integrates toward
+its latest waypoint at |u| <= speed and publishes its pose with step = last waypoint's
+step + 1: one pose per Δt, the rate the coordinator plans at.
 
 Both: no new waypoint for ``waypoint_timeout_s`` => hold position (no drift), logged once.
 ``Waypoint.hold`` only marks a planner fallback; its position is still the one to follow.
-Bad bytes are counted by reason and dropped. A Clock with done=True, SIGTERM or SIGINT closes
+Bad bytes are counted by reason and dropped. The world clock is read from a one-slot ring
+each tick (no wake-up per clock message); a Clock with done=True, SIGTERM or SIGINT closes
 the session; exit status 0. A duplicate id exits 3, an unreachable router 1, bad flags 2.
 """
 
@@ -28,6 +31,7 @@ import time
 from typing import Callable, Sequence
 
 import numpy as np
+import zenoh
 
 from swarm import protocol, transport
 from swarm.kinematics import step_toward
@@ -117,69 +121,78 @@ class AgentNode:
 
     def _move(self, new: np.ndarray) -> bool:
         """Take a new position unless it is not finite (then keep the old one)."""
-        if not np.all(np.isfinite(new)):
+        position = tuple(float(x) for x in new)
+        if not all(math.isfinite(x) for x in position):
             self.drop("nonfinite_result", new)
             return False
-        self.position = tuple(float(x) for x in new)
+        self.position = position
         return True
 
 
 class _Bus:
-    """The agent's zenoh side: its pose publisher and an inbox fed by subscriptions."""
+    """The agent's zenoh side: its pose publisher, an inbox of waypoints, the latest clock."""
 
     def __init__(self, session, run: str, agent_id: int, inbox_size: int = 1024) -> None:
-        self.inbox: queue.Queue[tuple[str, bytes]] = queue.Queue(maxsize=inbox_size)
+        self.inbox: queue.Queue[bytes] = queue.Queue(maxsize=inbox_size)
         self.overflow = 0
-        self.clock_key = protocol.clock_key(run)
         self.publisher = session.declare_publisher(protocol.pose_key(run, agent_id))
         self.subscribers = [
             session.declare_subscriber(protocol.waypoint_key(run, agent_id), self._on_sample),
-            session.declare_subscriber(self.clock_key, self._on_sample),
         ]
+        self.clock = session.declare_subscriber(protocol.clock_key(run),
+                                                zenoh.handlers.RingChannel(1))
 
     def _on_sample(self, sample) -> None:  # runs on a zenoh thread
         try:
-            self.inbox.put_nowait((str(sample.key_expr), sample.payload.to_bytes()))
+            self.inbox.put_nowait(sample.payload.to_bytes())
         except queue.Full:
             self.overflow += 1
+
+    def latest_clock(self) -> bytes | None:
+        sample = self.clock.try_recv()
+        return None if sample is None else sample.payload.to_bytes()
 
     def publish(self, pose: AgentPose) -> None:
         self.publisher.put(pose.encode())
 
 
-def _handle(node: AgentNode, bus: _Bus, key: str, data: bytes) -> bool:
-    """Process one inbox item; True when the run is over (a Clock with done=True)."""
-    if key == bus.clock_key:
-        try:
-            clock = protocol.decode(data, Clock)
-        except ProtocolError as exc:
-            node.drop(exc.reason, exc)
-            return False
-        return clock.done
+def _handle(node: AgentNode, bus: _Bus, data: bytes) -> None:
+    """Apply one waypoint; in lockstep the new pose goes out at once."""
     try:
         wp = protocol.decode(data, Waypoint)
     except ProtocolError as exc:
         node.drop(exc.reason, exc)
-        return False
-    if node.on_waypoint(wp, time.monotonic()):
+        return
+    if node.on_waypoint(wp, time.monotonic()) and node.mode == "lockstep":
         bus.publish(node.pose())
-    return False
+
+
+def _done(node: AgentNode, data: bytes | None) -> bool:
+    """True when ``data`` is a Clock that ends the run."""
+    if data is None:
+        return False
+    try:
+        return protocol.decode(data, Clock).done
+    except ProtocolError as exc:
+        node.drop(exc.reason, exc)
+        return False
 
 
 def serve(node: AgentNode, bus: _Bus, stop: threading.Event, period_s: float) -> str:
-    """The loop: handle messages as they come, tick every ``period_s``; why it ended."""
+    """The loop: apply waypoints as they come, tick every ``period_s``; why it ended."""
     bus.publish(node.pose())
     next_tick = time.monotonic() + period_s
     while not stop.is_set():
         try:
-            key, data = bus.inbox.get(timeout=max(next_tick - time.monotonic(), 0.0))
+            data = bus.inbox.get(timeout=max(next_tick - time.monotonic(), 0.0))
         except queue.Empty:
             pass
         else:
-            if _handle(node, bus, key, data):
-                return "done clock"
+            _handle(node, bus, data)
         now = time.monotonic()
         if now >= next_tick:
+            if _done(node, bus.latest_clock()):
+                return "done clock"
             node.advance(now)
             bus.publish(node.pose())
             next_tick = max(next_tick + period_s, now)
@@ -189,16 +202,19 @@ def serve(node: AgentNode, bus: _Bus, stop: threading.Event, period_s: float) ->
 def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
               start_position: Sequence[float] = (0.0, 0.0), speed: float = 1.0,
               dt: float = 0.1, mode: str = "lockstep", waypoint_timeout_s: float = 2.0, *,
-              placement: Placement | None = None, rate_hz: float = 20.0,
+              placement: Placement | None = None, rate_hz: float | None = None,
               heartbeat_s: float = 0.05, stop: threading.Event | None = None) -> AgentNode:
     """Join run ``run`` as agent ``agent_id`` (None: the lowest free id) until done or stop.
 
     ``placement(id) -> (position, speed)`` overrides start_position/speed once the id is
     known (``--scenario`` with ``--id auto``). Raises DuplicateIdError if the id is taken,
-    TransportError if the router cannot be reached. Returns the final node.
+    TransportError if the router cannot be reached. Returns the final node. ``rate_hz``
+    (realtime ticks) defaults to 1/dt.
     """
     stop = stop or threading.Event()
     protocol.run_prefix(run)  # validate everything we can before any I/O
+    if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"rate: expected a finite number > 0 (Hz), got {rate_hz!r}")
     AgentNode(0, (0.0, 0.0) if placement else start_position, 1.0 if placement else speed, dt,
               mode, waypoint_timeout_s)
     with transport.open_session(opts, stop) as session:
@@ -215,7 +231,8 @@ def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
             bus = _Bus(session, run, my_id)
             log.info("agent %d joined run %r at %s (%s, speed %g)", my_id, run,
                      node.position, mode, node.speed)
-            why = serve(node, bus, stop, heartbeat_s if mode == "lockstep" else 1.0 / rate_hz)
+            period = heartbeat_s if mode == "lockstep" else 1.0 / (rate_hz or 1.0 / dt)
+            why = serve(node, bus, stop, period)
             log.info("agent %d leaving (%s) at step %d; dropped %s, inbox overflow %d",
                      my_id, why, node.step, dict(node.dropped), bus.overflow)
     return node
@@ -253,8 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--mode", choices=MODES, default="lockstep")
     parser.add_argument("--waypoint-timeout", type=float, default=2.0, metavar="S",
                         help="hold position when no waypoint came for S seconds (default 2)")
-    parser.add_argument("--rate", type=float, default=20.0, metavar="HZ",
-                        help="realtime integration and publish rate (default 20)")
+    parser.add_argument("--rate", type=float, metavar="HZ",
+                        help="realtime integration and publish rate (default 1/dt: one pose "
+                             "per planning step)")
     parser.add_argument("--log-level", default="INFO",
                         choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     transport.add_transport_arguments(parser)

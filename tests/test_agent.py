@@ -212,6 +212,41 @@ def test_realtime_agent_holds_position_when_waypoints_stop(bus):
         agent.close()
 
 
+def test_realtime_agent_publishes_one_pose_per_dt_and_stops_on_done_clock(bus):
+    endpoint, session = bus
+    coord = Coordinator(session, "a6")
+    agent = Agent(endpoint, "--id", "0", "--run", "a6", "--mode", "realtime", "--speed", "1",
+                  "--dt", "0.2")
+    try:
+        coord.wait_pose(0)
+        while not coord.poses.empty():
+            coord.poses.get()
+        started = time.monotonic()
+        for k in range(10):  # waypoints at 10 Hz, twice the agent's 5 Hz tick
+            coord.waypoint(k, (0.01 * (k + 1), 0.0))
+            time.sleep(0.1)
+        poses = []
+        while not coord.poses.empty():
+            poses.append(coord.poses.get())
+        elapsed = time.monotonic() - started
+        assert elapsed / 0.2 - 2 <= len(poses) <= elapsed / 0.2 + 2, (len(poses), elapsed)
+        assert poses[-1].waypoint_step >= 8  # waypoints are applied as they arrive
+        session.put(protocol.clock_key("a6"), Clock(10, 0, 1, "realtime", done=True).encode())
+        assert agent.wait(10) == 0
+    finally:
+        agent.close()
+
+
+def test_agent_rejects_a_bad_rate(bus):
+    endpoint, _session = bus
+    agent = Agent(endpoint, "--id", "0", "--run", "a7", "--mode", "realtime", "--rate", "-5")
+    try:
+        assert agent.wait(20) == 2
+        assert "rate: expected a finite number > 0" in agent.text()
+    finally:
+        agent.close()
+
+
 def test_agent_exits_0_on_done_clock(bus):
     endpoint, session = bus
     coord = Coordinator(session, "a4")
