@@ -143,14 +143,13 @@ class Blocks:
     def _soc_schur(self, B: np.ndarray) -> np.ndarray:
         """sum over cones of S_k^T B_k S_k, S_k x = dx_i - dx_j (B_k = (W_k^-2)[1:, 1:])."""
         n, d = self.n, self.d
-        H4 = np.zeros((n, n, d, d))
-        if B.shape[0]:
-            np.add.at(H4, (self.soc_i, self.soc_i), B)
-            pair = self.soc_j >= 0
-            i, j, Bp = self.soc_i[pair], self.soc_j[pair], B[pair]
-            np.add.at(H4, (j, j), Bp)
-            np.add.at(H4, (i, j), -Bp)
-            np.add.at(H4, (j, i), -Bp)
+        pair = self.soc_j >= 0
+        i, j = self.soc_i, self.soc_j[pair]
+        ip, Bf, Bp = i[pair], B.reshape(-1, d * d), B[pair].reshape(-1, d * d)
+        idx = np.concatenate([i * (n + 1), j * (n + 1), ip * n + j, j * n + ip])
+        w = np.concatenate([Bf, Bp, -Bp, -Bp])
+        H4 = np.stack([np.bincount(idx, w[:, c], minlength=n * n) for c in range(d * d)], axis=1)
+        H4 = H4.reshape(n, n, d, d)
         return H4.transpose(0, 2, 1, 3).reshape(n * d, n * d)
 
 
@@ -185,8 +184,9 @@ def _vis_schur(lmi: Lmi, P: np.ndarray, n: int):
     m, d = g.shape[1], g.shape[2]
     Paa, Pat, Ptt = P[:n, :n], P[:n, n:], P[n:, n:]
     X = Paa[:, None, :, None] - Pat[:, None, None, :] - Pat.T[None, :, :, None] + Ptt[None, :, None, :]
-    E = X * X
-    H = np.einsum("ajk,ajbl,blq->akbq", g, E, g, optimize=True).reshape(n * d, n * d)
+    E = (X * X).reshape(n, m, n * m)
+    T = np.matmul(g.transpose(0, 2, 1), E).reshape(n, d, n, m).transpose(2, 0, 1, 3).reshape(n, n * d, m)
+    H = np.matmul(T, g).reshape(n, n, d, d).transpose(1, 2, 0, 3).reshape(n * d, n * d)  # [b, a, k, q]
     P2 = P @ P
     p2d = np.diag(P2)
     forms = p2d[:n, None] + p2d[None, n:] - 2.0 * P2[:n, n:]  # beta_aj^T P^2 beta_aj
@@ -205,7 +205,7 @@ def _net_schur(lmi: Lmi, P: np.ndarray, n: int):
     GQ = [g[:, :, k] @ Q for k in range(d)]
     for k in range(d):
         Gk = g[:, :, k]
-        for q in range(d):
+        for q in range(k, d):  # H[:, q, :, k] = H[:, k, :, q]^T
             Gq = g[:, :, q]
             PGq = GP[q].T  # P G_q^T (P symmetric)
             GkPGq = GP[k] @ Gq.T
@@ -213,6 +213,7 @@ def _net_schur(lmi: Lmi, P: np.ndarray, n: int):
                     + GQ[k] @ Gq.T - 2.0 * P * (s[:, k][:, None] * PGq) - 2.0 * P * (s[:, q][None, :] * GP[k])
                     + 2.0 * P * GkPGq + 2.0 * GP[k] * PGq - 2.0 * (P * GP[k]) @ Gq.T - 2.0 * Gk @ (P * PGq))
             H[:, k, :, q] = term
+            H[:, q, :, k] = term.T
     return H.reshape(n * d, n * d), None, 0.0
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg import LinAlgError, cho_factor, cho_solve, eigh
 
 from coordinator.formulation.sdp_blocks import Blocks, _edge_forms, _laplacian_of
 
@@ -173,7 +173,7 @@ class Scaling:
                 steps.append(float(roots.min()))
         for v, x in zip(self.lam_s, u.s):
             isq = 1.0 / np.sqrt(v)
-            low = np.linalg.eigvalsh(x * isq[:, None] * isq[None, :])[0]
+            low = eigh(x * np.outer(isq, isq), eigvals_only=True, subset_by_index=[0, 0], check_finite=False)[0]
             if low < 0:
                 steps.append(-1.0 / low)
         return min(steps)
@@ -243,19 +243,20 @@ def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float 
         pre_x = -rd + _gt(B, W.winv(W.winv_t(bz)))
 
         def direction(q: Cone):
-            """(dx, ds~, dz~) for G^T dz = -rd, G dx + ds = -rp, ds~ + dz~ = q."""
+            """(dx, ds, ds~, dz~) for G^T dz = -rd, G dx + ds = -rp, ds~ + dz~ = q (ds~ = W^-T ds, dz~ = W dz)."""
             dx = cho_solve(chol, pre_x - _gt(B, W.winv(q)), check_finite=False)
-            g = W.winv_t(_comb(_g(B, dx), 1.0, bz, -1.0))
-            return dx, _scale(g, -1.0), _comb(g, 1.0, q, 1.0)
+            ds = _comb(bz, 1.0, _g(B, dx), -1.0)
+            g = W.winv_t(ds)
+            return dx, ds, g, _comb(q, 1.0, g, -1.0)
 
         lam = W.lam
-        dxa, dsa, dza = direction(_scale(lam, -1.0))
+        dxa, _, dsa, dza = direction(_scale(lam, -1.0))
         ta = min(1.0, W.max_step(dsa), W.max_step(dza))
         sigma = min(1.0, max(0.0, 1.0 - ta + ta * ta * _dot(dsa, dza) / gap)) ** 3
         rc = _comb(_comb(e, sigma * mu, _jordan(lam, lam), -1.0), 1.0, _jordan(dsa, dza), -1.0)
-        dx, ds, dz = direction(W.jordan_solve(rc))
-        step = min(1.0, STEP * min(W.max_step(ds), W.max_step(dz)))
+        dx, ds, dst, dzt = direction(W.jordan_solve(rc))
+        step = min(1.0, STEP * min(W.max_step(dst), W.max_step(dzt)))
         x = x + step * dx
-        s = _comb(s, 1.0, W.w_t(ds), step)
-        z = _comb(z, 1.0, W.winv(dz), step)
+        s = _comb(s, 1.0, ds, step)
+        z = _comb(z, 1.0, W.winv(dzt), step)
     return x, "maxiters", maxiters
