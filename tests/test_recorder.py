@@ -20,11 +20,12 @@ import jsonschema
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
 
 from swarm import protocol as P
 from worldsim import foxglove, logtools
 from worldsim.logtools import LogError
-from worldsim.recorder import REPORT_TOPIC, SCENE_TOPIC, Recorder
+from worldsim.recorder import REPORT_TOPIC, SCENE_TOPIC, McapWriter, Recorder
 
 SCHEMA_DIR = Path(__file__).parent / "data" / "foxglove_schemas"
 RUN = "t1"
@@ -212,6 +213,48 @@ def test_report_json_handles_numpy_nan_and_pairs():
     jsonschema.validate(view, foxglove.report_schema())
     assert view["objective"] is None and view["lambda2_visibility"] == 0.25
     assert view["guarantees"] == {"coverage": True} and view["dropped_total"] == 2
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_lean_writer_writes_the_bytes_of_mcaps_writer(seed):
+    """Random schemas, channels, messages, metadata, flushes and chunk sizes: the same file."""
+    import io
+    import random
+
+    rnd = random.Random(seed)
+    chunk_size = rnd.choice([64, 1000, 4096, 32 * 1024])
+    ours, theirs = io.BytesIO(), io.BytesIO()
+    lean = McapWriter(ours, chunk_size)
+    ref = Writer(theirs, chunk_size=chunk_size, compression=CompressionType.NONE)
+    lean.start("", "lib")
+    ref.start(profile="", library="lib")
+    assert lean.register_schema("s", "jsonschema", b"{}") == ref.register_schema(
+        name="s", encoding="jsonschema", data=b"{}")
+    channels = 0
+    for op in range(rnd.randint(1, 600)):
+        r = rnd.random()
+        if r < 0.04 or channels == 0:
+            channels += 1
+            meta = {"key": f"k{channels}"} if r < 0.02 else {}
+            schema = rnd.choice([0, 1])
+            assert lean.register_channel(f"t{channels}", "msgpack", schema, meta) == \
+                ref.register_channel(topic=f"t{channels}", message_encoding="msgpack",
+                                     schema_id=schema, metadata=meta)
+        elif r < 0.1:
+            lean.flush()
+            ref.flush()
+        elif r < 0.11:
+            lean.add_metadata(f"m{op}", {"a": str(op)})
+            ref.add_metadata(f"m{op}", {"a": str(op)})
+        else:
+            channel, t = rnd.randint(1, channels), rnd.randint(0, 10 ** 12)
+            data = rnd.randbytes(rnd.randint(0, 3000 if r > 0.98 else 300))
+            lean.add_message(channel, t, data, op)
+            ref.add_message(channel_id=channel, log_time=t, data=data, publish_time=t,
+                            sequence=op)
+    lean.finish()
+    ref.finish()
+    assert ours.getvalue() == theirs.getvalue()
 
 
 @pytest.mark.parametrize("mode", ["background", "step", "off"])

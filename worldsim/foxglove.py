@@ -1,6 +1,6 @@
 """Foxglove viewer messages: one ``foxglove.SceneUpdate`` per step, and the report schema.
 
-Pure: numpy and the standard library only. The recorder writes what this module builds on
+Pure: numpy, orjson and the standard library. The recorder writes what this module builds on
 the MCAP topics ``/scene`` (schema ``foxglove.SceneUpdate``, JSON) and ``/report`` (schema
 ``swarmtrack.StepReport``, JSON), so a log opens in Foxglove as it is.
 
@@ -24,9 +24,11 @@ from __future__ import annotations
 
 import json
 import math
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
+import orjson
 
 SCENE_SCHEMA_NAME = "foxglove.SceneUpdate"
 REPORT_SCHEMA_NAME = "swarmtrack.StepReport"
@@ -34,7 +36,6 @@ FRAME_ID = "world"
 EDGE_MIN_WEIGHT = 1e-3
 SHADES = 5
 RING_POINTS = 32
-_DECIMALS = 6  # metres: positions are rounded to the micrometre in the JSON
 
 AGENT_COLOR = (0.12, 0.47, 0.71)
 TARGET_COLOR = (0.84, 0.15, 0.16)
@@ -52,9 +53,12 @@ REPORT_PAIRS = ("guarantees", "dropped")  # (name, value) pairs, shown as JSON o
 
 
 # The scene is written straight to JSON text from templates: a SceneUpdate of 100 agents is
-# ~1,500 points, and json.dumps of the equivalent dicts costs several times more. Python
-# floats' repr is what json writes too, so json.loads(scene_json(...)) is plain JSON.
-_POINT = '{"x":%r,"y":%r,"z":%r}'
+# ~1,500 points, and json.dumps of the equivalent dicts costs several times more. One
+# %-format call fills all the points of an array (templates joined once, cached), and
+# coordinates are written with 6 decimals (the micrometre; "%.6f" costs half of repr).
+_POINT2 = '{"x":%.6f,"y":%.6f,"z":0.0}'
+_POINT3 = '{"x":%.6f,"y":%.6f,"z":%.6f}'
+_SIZE = '{"x":%r,"y":%r,"z":%r}'
 _COLOR = '{"r":%r,"g":%r,"b":%r,"a":%r}'
 _ORIGIN = '{"position":{"x":0.0,"y":0.0,"z":0.0},"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}}'
 _SOLID = ('{"pose":{"position":%s,"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}},'
@@ -67,16 +71,24 @@ _ENTITY = ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"' + FRAME_ID + '","id"
 LINE_LOOP, LINE_LIST = 1, 2
 
 
-def _point_list(points: np.ndarray) -> list[str]:
-    """Foxglove points (JSON) from the rows of a (k, 2|3) array (z = 0 for R^2)."""
-    pts = np.round(np.asarray(points, dtype=float), _DECIMALS)
-    if pts.shape[1] == 2:
-        pts = np.hstack([pts, np.zeros((len(pts), 1))])
-    return [_POINT % tuple(p) for p in pts.tolist()]
+def _point_args(points: np.ndarray) -> tuple[str, tuple[float, ...]]:
+    """The point template for the rows' dimension (R^2: z = 0 written as is) and the
+    coordinates flattened row by row."""
+    pts = np.asarray(points, dtype=float)
+    return (_POINT3 if pts.ndim == 2 and pts.shape[1] == 3 else _POINT2), tuple(
+        pts.ravel().tolist())
+
+
+@lru_cache(maxsize=256)
+def _joined(template: str, count: int) -> str:
+    """``count`` copies of ``template`` joined by commas (one %-format fills them all)."""
+    return ",".join([template] * count)
 
 
 def _points(points: np.ndarray) -> str:
-    return "[" + ",".join(_point_list(points)) + "]"
+    """A JSON array of Foxglove points from the rows of ``points``: one format call."""
+    template, coords = _point_args(points)
+    return "[" + _joined(template, len(points)) % coords + "]"
 
 
 def _color(rgb: tuple[float, float, float], a: float = 1.0) -> str:
@@ -85,8 +97,22 @@ def _color(rgb: tuple[float, float, float], a: float = 1.0) -> str:
 
 def _solids(points: np.ndarray, size: float, rgb: tuple[float, float, float]) -> list[str]:
     """Sphere or cube primitives of edge ``size`` metres centred on each row of ``points``."""
-    dims, color = _POINT % (size, size, size), _color(rgb)
-    return [_SOLID % (p, dims, color) for p in _point_list(points)]
+    if len(points) == 0:
+        return []
+    point, coords = _point_args(points)
+    template = _SOLID % (point, _SIZE % (size, size, size), _color(rgb))
+    return [_joined(template, len(points)) % coords]
+
+
+_NUMBERS: list[str] = []  # str(i) for i < len: node indices of the line lists
+
+
+def _int_list(values: np.ndarray) -> str:
+    """Comma-separated non-negative ints, looked up rather than formatted."""
+    flat = values.ravel().tolist()
+    if flat and max(flat) >= len(_NUMBERS):
+        _NUMBERS.extend(map(str, range(len(_NUMBERS), 2 * max(flat) + 64)))
+    return ",".join(map(_NUMBERS.__getitem__, flat))
 
 
 def _edge_lines(nodes: np.ndarray, pairs: np.ndarray, weights: np.ndarray,
@@ -96,11 +122,14 @@ def _edge_lines(nodes: np.ndarray, pairs: np.ndarray, weights: np.ndarray,
         return []
     points = _points(nodes)
     levels = np.minimum((weights * SHADES).astype(int), SHADES - 1)
+    order = np.argsort(levels, kind="stable")
+    levels, pairs = levels[order], pairs[order]
+    cuts = np.flatnonzero(np.diff(levels)) + 1
     lines = []
-    for level in np.unique(levels).tolist():
-        indices = ",".join(map(str, pairs[levels == level].ravel().tolist()))
+    for chunk, level in zip(np.split(pairs, cuts), levels[np.r_[0, cuts]].tolist()):
         alpha = 0.2 + 0.8 * (level + 1) / SHADES
-        lines.append(_LINE % (LINE_LIST, thickness, points, _color(rgb, alpha), indices))
+        lines.append(_LINE % (LINE_LIST, thickness, points, _color(rgb, alpha),
+                              _int_list(chunk)))
     return lines
 
 
@@ -143,14 +172,11 @@ def band_rings(targets: np.ndarray, band: tuple[float, float] | None,
         return []
     o = np.asarray(targets, dtype=float)
     radii = np.array([float(r) for r in band])
-    rings = np.zeros((len(o), len(radii), RING_POINTS, 3))  # target, radius, point, xyz
-    rings[..., :2] = o[:, None, None, :2] + radii[None, :, None, None] * _RING[None, None]
-    if o.shape[1] == 3:
-        rings[..., 2] = o[:, None, None, 2]
-    points = _point_list(rings.reshape(-1, 3))
+    rings = np.repeat(o[:, None, None, :], len(radii), 1).repeat(RING_POINTS, 2)
+    rings[..., :2] += radii[None, :, None, None] * _RING[None, None]  # target, radius, point
     color = _color(BAND_COLOR, 0.6)
-    return [_LINE % (LINE_LOOP, thickness, "[" + ",".join(points[k:k + RING_POINTS]) + "]",
-                     color, "") for k in range(0, len(points), RING_POINTS)]
+    return [_LINE % (LINE_LOOP, thickness, _points(ring), color, "")
+            for ring in rings.reshape(-1, RING_POINTS, o.shape[1])]
 
 
 def _entity(name: str, step: int, t_ns: int, kind: str, primitives: list[str]) -> str:
@@ -259,19 +285,13 @@ def report_view(report: dict[str, Any]) -> dict[str, Any]:
 
 
 def report_json(report: dict[str, Any]) -> bytes:
-    """``report_view`` as compact JSON; numpy values become Python, NaN/inf become null."""
+    """``report_view`` as compact JSON; numpy values become plain JSON, NaN/inf null.
+    orjson writes floats as repr does, ~15x faster than json (waypoints dominate)."""
     view = report_view(report)
     try:
-        text = json.dumps(view, separators=(",", ":"), allow_nan=False, default=_plain)
-    except ValueError:  # a NaN or inf somewhere: the slow, thorough path
-        text = json.dumps(json_ready(view), separators=(",", ":"), allow_nan=False)
-    return text.encode()
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, (np.ndarray, np.generic)):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+        return orjson.dumps(view, option=orjson.OPT_SERIALIZE_NUMPY)
+    except TypeError:  # orjson.JSONEncodeError: a non-str key or an odd type somewhere
+        return json.dumps(json_ready(view), separators=(",", ":"), allow_nan=False).encode()
 
 
 def json_ready(value: Any) -> Any:

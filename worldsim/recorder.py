@@ -24,6 +24,9 @@ does it on a helper thread so a step never waits for the disk, ``"step"`` inside
 
 Thread-safe: zenoh callbacks call ``record_raw`` from their own threads; one lock guards the
 writer. Times are int nanoseconds (``log_time`` = ``publish_time`` = the caller's ``t_ns``).
+
+The file is written by ``McapWriter``, the bytes of mcap's own ``Writer`` (the tests compare
+them) at a fifth of its per-message cost; docs/logs.md has the recording-cost benchmark.
 """
 
 from __future__ import annotations
@@ -31,13 +34,19 @@ from __future__ import annotations
 import json
 import logging
 import os
+import struct
 import threading
+import zlib
+from functools import lru_cache
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata,
+                          MetadataIndex, Schema, Statistics, SummaryOffset)
 
 from swarm import protocol
 from worldsim import foxglove
@@ -51,9 +60,10 @@ REPORT_TOPIC = "/report"
 METADATA_NAME = "swarmtrack"
 FORMAT_VERSION = "1"
 VERSIONED_PACKAGES = ("swarmtrack", "eclipse-zenoh", "cvxpy", "clarabel", "numpy", "mcap",
-                      "msgpack")
+                      "msgpack", "orjson")
 _RESERVED = ("scenario_name", "scenario_text", "run", "format")
 FSYNC_MODES = ("background", "step", "off")
+MAGIC = b"\x89MCAP0\r\n"
 
 
 def package_versions() -> dict[str, str]:
@@ -112,6 +122,174 @@ def _check_metadata(metadata: dict[str, str]) -> dict[str, str]:
     return dict(metadata)
 
 
+_MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
+_CHUNK_HEAD = struct.Struct("<BQQQQII")  # + compression "" (u32 0) then records length u64
+_RECORDS_LEN = struct.Struct("<Q")
+
+
+@lru_cache(maxsize=64)
+def _index_struct(values: int) -> struct.Struct:
+    """A MessageIndex record of ``values // 2`` (log_time, offset) pairs."""
+    return struct.Struct(f"<BQHI{values}Q")
+
+
+def _record(record: Any) -> bytes:
+    """One mcap.records record as bytes."""
+    builder = RecordBuilder()
+    record.write(builder)
+    return builder.end()
+
+
+class McapWriter:
+    """A lean MCAP writer: byte for byte the file mcap's ``Writer`` writes with
+    ``compression=NONE`` and its other defaults (chunks, CRCs, message/chunk/metadata
+    indexes, summary with schemas, channels, statistics and offsets), with the per-message
+    work cut to one ``struct.pack`` (mcap's Writer spends ~10 µs in seven, plus objects).
+    The tests check the bytes against mcap's Writer. Not thread-safe: the caller locks.
+    """
+
+    def __init__(self, stream: BinaryIO, chunk_size: int) -> None:
+        self._stream, self._chunk_size, self._offset = stream, int(chunk_size), 0
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._chunk: list[bytes] = []
+        self._chunk_len = 0
+        self._chunk_times: list[int] = []  # [start, end] of the open chunk's messages
+        self._index: dict[int, list[int]] = {}  # channel -> [log_time, offset, ...]
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._counts: dict[int, int] = {}
+        self._times: list[int] = []  # [start, end] of every message
+        self._messages = self._chunks = self._metadata = 0
+
+    def _write(self, data: bytes) -> None:
+        self._stream.write(data)
+        self._offset += len(data)
+
+    def _to_chunk(self, data: bytes) -> None:
+        self._chunk.append(data)
+        self._chunk_len += len(data)
+        if self._chunk_len > self._chunk_size:
+            self._finish_chunk()
+
+    def start(self, profile: str, library: str) -> None:
+        self._write(MAGIC + _record(Header(profile=profile, library=library)))
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+        self._schemas.append(schema)
+        self._to_chunk(_record(schema))
+        return schema.id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str]) -> int:
+        channel = Channel(id=len(self._channels) + 1, topic=topic, schema_id=schema_id,
+                          message_encoding=message_encoding, metadata=dict(metadata))
+        self._channels.append(channel)
+        self._to_chunk(_record(channel))
+        return channel.id
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, sequence: int) -> None:
+        """A message with publish_time = log_time (the recorder's convention)."""
+        if self._messages:
+            times = self._times
+            if log_time < times[0]:
+                times[0] = log_time
+            if log_time > times[1]:
+                times[1] = log_time
+        else:
+            self._times = [log_time, max(log_time, 0)]
+        self._messages += 1
+        self._counts[channel_id] = self._counts.get(channel_id, 0) + 1
+        if self._chunk_times:
+            times = self._chunk_times
+            if log_time < times[0]:
+                times[0] = log_time
+            if log_time > times[1]:
+                times[1] = log_time
+        else:
+            self._chunk_times = [log_time, log_time]
+        index = self._index.get(channel_id)
+        if index is None:
+            index = self._index[channel_id] = []
+        index += (log_time, self._chunk_len)
+        self._chunk.append(_MESSAGE.pack(5, 22 + len(data), channel_id, sequence, log_time,
+                                         log_time))
+        self._chunk.append(data)
+        self._chunk_len += 31 + len(data)
+        if self._chunk_len > self._chunk_size:
+            self._finish_chunk()
+
+    def _finish_chunk(self) -> None:
+        if not self._chunk_times:
+            return  # no message yet: schemas and channels wait for the next chunk
+        data = b"".join(self._chunk)
+        start, end = self._chunk_times
+        size = len(data)
+        head = _CHUNK_HEAD.pack(6, 40 + size, start, end, size, zlib.crc32(data), 0)
+        chunk_offset = self._offset
+        self._write(head + _RECORDS_LEN.pack(size))
+        self._write(data)
+        offsets, parts, at = {}, [], self._offset
+        for channel, flat in self._index.items():  # one message index per channel
+            offsets[channel] = at
+            parts.append(_index_struct(len(flat)).pack(7, 6 + 8 * len(flat), channel,
+                                                       8 * len(flat), *flat))
+            at += 15 + 8 * len(flat)
+        indexes = b"".join(parts)
+        self._write(indexes)
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
+            chunk_length=len(head) + 8 + size, message_index_offsets=offsets,
+            message_index_length=len(indexes), compression="", compressed_size=size,
+            uncompressed_size=size))
+        self._chunks += 1
+        self._chunk, self._chunk_len, self._chunk_times, self._index = [], 0, [], {}
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        record = _record(Metadata(name=name, metadata=dict(data)))
+        self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(record),
+                                                    name=name))
+        self._metadata += 1
+        self._write(record)
+
+    def flush(self) -> None:
+        """End the open chunk (if it holds a message) and flush the stream."""
+        self._finish_chunk()
+        self._stream.flush()
+
+    def finish(self) -> None:
+        """Write the last chunk, data end, summary, summary offsets, footer and magic."""
+        self._finish_chunk()
+        self._write(_record(DataEnd(data_section_crc=0)))
+        summary_start = self._offset
+        start, end = self._times if self._messages else (0, 0)
+        stats = Statistics(message_count=self._messages, schema_count=len(self._schemas),
+                           channel_count=len(self._channels), attachment_count=0,
+                           metadata_count=self._metadata, chunk_count=self._chunks,
+                           message_start_time=start, message_end_time=end,
+                           channel_message_counts=dict(self._counts))
+        groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
+                  (Opcode.STATISTICS, [stats]), (Opcode.CHUNK_INDEX, self._chunk_indexes),
+                  (Opcode.ATTACHMENT_INDEX, []), (Opcode.METADATA_INDEX,
+                                                  self._metadata_indexes)]
+        summary, offsets = b"", []
+        for opcode, records in groups:
+            group = b"".join(_record(r) for r in records)
+            offsets.append(SummaryOffset(group_opcode=opcode,
+                                         group_start=summary_start + len(summary),
+                                         group_length=len(group)))
+            summary += group
+        offsets_start = summary_start + len(summary)
+        summary += b"".join(_record(o) for o in offsets)
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start),
+                         zlib.crc32(summary))
+        self._write(summary + _record(Footer(summary_start=summary_start,
+                                             summary_offset_start=offsets_start,
+                                             summary_crc=crc)) + MAGIC)
+        self._stream.flush()
+
+
 class Recorder:
     """Writes one run's MCAP log. Lifecycle: ``open()`` (or ``with``), record..., ``flush()``
     after each step, ``close()``. Records made before ``open()`` or after ``close()`` raise
@@ -134,8 +312,9 @@ class Recorder:
         self._marker_size = marker_size
         self._lock = threading.Lock()
         self._file: BinaryIO | None = None
-        self._writer: Writer | None = None
-        self._channels: dict[str, int] = {}
+        self._writer: McapWriter | None = None
+        self._channels: dict[str, int] = {}  # viewer topic -> channel id
+        self._raw: dict[str, int] = {}  # bus key -> channel id
         self._sequence = 0
         self._finished = False
         self.messages = 0
@@ -148,8 +327,7 @@ class Recorder:
                 raise RuntimeError(f"{self.path}: a recorder opens once (already "
                                    f"{'open' if self._writer is not None else 'closed'})")
             self._file = open(self.path, "wb")
-            writer = Writer(self._file, chunk_size=self._chunk_size,
-                            compression=CompressionType.NONE)
+            writer = McapWriter(self._file, chunk_size=self._chunk_size)
             writer.start(profile="", library="swarmtrack worldsim.recorder")
             self._writer = writer
             self._register_viewer_channels(writer)
@@ -161,14 +339,14 @@ class Recorder:
         log.info("recording %s (run %s)", self.path, self._info["run"])
         return self
 
-    def _register_viewer_channels(self, writer: Writer) -> None:
+    def _register_viewer_channels(self, writer: McapWriter) -> None:
         for topic, name, schema in (
                 (SCENE_TOPIC, foxglove.SCENE_SCHEMA_NAME, foxglove.scene_schema()),
                 (REPORT_TOPIC, foxglove.REPORT_SCHEMA_NAME, foxglove.report_schema())):
             schema_id = writer.register_schema(name=name, encoding="jsonschema",
                                                data=json.dumps(schema).encode())
             self._channels[topic] = writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id)
+                topic=topic, message_encoding="json", schema_id=schema_id, metadata={})
 
     def __enter__(self) -> Recorder:
         return self if self._writer is not None else self.open()
@@ -211,17 +389,18 @@ class Recorder:
     # -- records -----------------------------------------------------------------------
     def record_raw(self, key: str, data: bytes, t_ns: int) -> None:
         """One bus message as received: ``data`` (msgpack bytes) on zenoh key ``key``."""
-        if not isinstance(key, str) or not key or key.startswith("/"):
-            raise ValueError(f"key: expected a zenoh key like 'swarm/run/...', got {key!r}")
-        payload = bytes(data)
+        payload = data if type(data) is bytes else bytes(data)
         with self._lock:
             writer, _ = self._require_open()
-            channel = self._channels.get(key)
+            channel = self._raw.get(key)
             if channel is None:
+                if not isinstance(key, str) or not key or key.startswith("/"):
+                    raise ValueError(f"key: expected a zenoh key like 'swarm/run/...', "
+                                     f"got {key!r}")
                 channel = writer.register_channel(
                     topic=key, message_encoding=RAW_ENCODING, schema_id=0,
                     metadata={"key": key, "message_type": _message_type(key)})
-                self._channels[key] = channel
+                self._raw[key] = channel
             self._add(writer, channel, payload, t_ns)
 
     def record_viewer(self, step: int, t_ns: int, agent_positions: Any,
@@ -253,16 +432,15 @@ class Recorder:
             writer, _ = self._require_open()
             self._add(writer, self._channels[topic], payload, t_ns)
 
-    def _add(self, writer: Writer, channel: int, payload: bytes, t_ns: int) -> None:
-        t = int(t_ns)
+    def _add(self, writer: McapWriter, channel: int, payload: bytes, t_ns: int) -> None:
+        t = t_ns if type(t_ns) is int else int(t_ns)
         if t < 0:
             raise ValueError(f"t_ns: expected int nanoseconds >= 0, got {t_ns!r}")
-        writer.add_message(channel_id=channel, log_time=t, data=payload, publish_time=t,
-                           sequence=self._sequence)
+        writer.add_message(channel, t, payload, self._sequence)
         self._sequence = (self._sequence + 1) & 0xFFFFFFFF
         self.messages += 1
 
-    def _require_open(self) -> tuple[Writer, BinaryIO]:
+    def _require_open(self) -> tuple[McapWriter, BinaryIO]:
         if self._writer is None or self._file is None:
             raise RuntimeError(f"{self.path}: recorder is not open")
         return self._writer, self._file
