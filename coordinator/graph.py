@@ -135,11 +135,19 @@ def visibility_reported(config: PlannerConfig, n: int, m: int) -> bool:
     return config.formulation == "sdp" or n + m <= VISIBILITY_EIG_MAX
 
 
+def diagnostics_extra(config: PlannerConfig, n: int, m: int) -> bool:
+    """Whether assess(diagnostics=True) computes more than assess(diagnostics=False) for a team
+    of n agents and m targets (lambda2(L_V) or the smallest distance as a diagnostic only)."""
+    guarantee = config.formulation == "sdp" and config.coverage is None
+    return ((visibility_reported(config, n, m) and not guarantee)
+            or (config.collision is None and 2 <= n <= PAIRWISE_MAX))
+
+
 def target_lambda2s(w_at: np.ndarray, ks: tuple[int, ...]) -> tuple[float, ...]:
     """Per target the lambda2 of its coverage graph at weights w_at (n, m): for k = 1 the star
     of one combination (all agents, weight the mean f_V^t) is a two-node graph: 2 * mean."""
-    two_mean = w_at.sum(axis=0) * (2.0 / w_at.shape[0])
-    return tuple(float(two_mean[j]) if k == 1 else _target_lambda2(w_at[:, j], k) for j, k in enumerate(ks))
+    two_mean = (w_at.sum(axis=0) * (2.0 / w_at.shape[0])).tolist()
+    return tuple(two_mean[j] if k == 1 else _target_lambda2(w_at[:, j], k) for j, k in enumerate(ks))
 
 
 @dataclass(frozen=True)
@@ -186,7 +194,7 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     if config.coverage is not None:
         coverage = bool(np.all(obs >= np.array(ks)))
     elif config.formulation == "socp":
-        coverage = bool(np.all(obs >= 1))
+        coverage = bool(obs.min() >= 1)
     else:
         coverage = lam_v > tol
     lam_n = conn = None

@@ -73,6 +73,7 @@ class Planner:
         self._problems: dict[tuple[int, int], object] = {}
         self._memory: dict[tuple[int, int], _Memory] = {}
         self._speeds: dict[int, np.ndarray] = {}
+        self._last_metric: tuple[object, float] = (None, 0.0)
 
     def problem_for(self, n: int, m: int):
         """The step's program for n agents and m targets, built once per team shape:
@@ -114,13 +115,17 @@ class Planner:
         memory = self._memory_for(n, m)
         self._remember(memory, x, rho_full)  # caps remembered from an earlier step must still apply here
         ladder, outcome = self._descend(x, o, model, values, now, promised, rho_full, memory)
-        dx = outcome.dx if outcome is not None else np.zeros_like(x)
-        self._remember(memory, x + dx, rho_full)
+        held = outcome is None or ladder.judged is None
+        if held:  # the plan is x itself: the assessment at x (with the diagnostics, where they add any)
+            dx = np.zeros_like(x)
+            new_x = x + dx
+            new = graph.assess(self.config, x, o, band=band) if graph.diagnostics_extra(self.config, n, m) else now
+        else:  # the accepted candidate was judged at x + dx: its positions and assessment
+            dx, (new_x, new) = outcome.dx, ladder.judged
+        self._remember(memory, new_x, rho_full)
         extra = {"step_scale": ladder.scale if outcome is not None else 0.0,
                  "capped_links": int(memory.capped.sum()), "solves": ladder.solves, "trust_scale": memory.scale}
-        held = outcome is None or ladder.judged is None
-        new = graph.assess(self.config, x, o, band=band) if held else ladder.judged[1]
-        return self._plan(x, o, dx, model, outcome, ladder, (now.coverage, new), promised, start, extra)
+        return self._plan(x, new_x, dx, model, outcome, ladder, (now.coverage, new), promised, start, extra)
 
     def _memory_for(self, n: int, m: int) -> _Memory:
         """The memory of this team shape (link caps only with the network: P = n(n-1)/2 flags)."""
@@ -196,7 +201,7 @@ class Planner:
             predicted = (outcome.t if outcome.t is not None else base) - base
             if predicted <= STATIONARY * ladder.scale * max(1.0, abs(base)):
                 return "stationary", ""
-            gained = self._metric(self._model(new_x, o, tracking=True, network=False, band=band[0], check=True)) - base
+            gained = self._check_metric(new_x, o, band[0]) - base
             ladder.ratio = gained / predicted
             if ladder.ratio >= self.config.accept_ratio:
                 return "accept", ""
@@ -330,17 +335,28 @@ class Planner:
         c = self.config
         if c.coverage is None and c.formulation == "sdp":
             return graph.lambda2(graph.visibility_laplacian(model.at.f, model.aa.f))
+        if model.obj is model.at:  # the same weights and the same function as _metric
+            return self._metric(model)
         return graph.t_metric(c, model.at.f, None if model.aa is None else model.aa.f)
 
     def _metric(self, model: _Model) -> float:
-        """What the epigraph variable t stands for, exactly, with the objective's weights."""
-        return graph.t_metric(self.config, model.obj.f, None if model.aa is None else model.aa.f)
+        """What the epigraph variable t stands for, exactly, with the objective's weights
+        (remembered for the last model: the step asks for it twice)."""
+        if self._last_metric[0] is not model:
+            self._last_metric = (model, graph.t_metric(self.config, model.obj.f, None if model.aa is None else model.aa.f))
+        return self._last_metric[1]
 
-    def _plan(self, x, o, dx, model, outcome: SolveOutcome | None, ladder: _Ladder, states, promised,
+    def _check_metric(self, new_x: np.ndarray, o: np.ndarray, band: Weights) -> float:
+        """_metric of the model at new_x (tracking, the band weights `band` at new_x given)."""
+        if self.config.formulation == "socp" and self.config.sensing.cutoff:  # that model's weights are the band's
+            return graph.t_metric(self.config, band.f, None)
+        return self._metric(self._model(new_x, o, tracking=True, network=False, band=band, check=True))
+
+    def _plan(self, x, new_x, dx, model, outcome: SolveOutcome | None, ladder: _Ladder, states, promised,
               start, extra) -> Plan:
-        """The plan and its report; states = (tracking, the assessment at the new positions)."""
+        """The plan (waypoints new_x = x + dx) and its report; states = (tracking, the assessment
+        at new_x)."""
         tracking, new = states
-        new_x = x + dx
         lam_v_lin = None
         if model.aa is not None:
             lam_v_lin = graph.lambda2(graph.visibility_laplacian(linearised(model.at, dx), linearised(model.aa, dx, dx)))

@@ -34,6 +34,14 @@ def pair_offsets(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return diff, np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
 
 
+def target_offsets(agents: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """pair_offsets(agents, targets) stored target-major: the offsets (n, m, d) are a view of an
+    (m, d, n) array and the lengths (n, m) of an (m, n) one, so every loop runs over the agents
+    (fast for m << n) and the fast SOCP solver's (m, d, n) layout is a free transpose."""
+    diff = agents.T.copy()[None, :, :] - targets[:, :, None]
+    return diff.transpose(2, 0, 1), np.sqrt((diff * diff).sum(axis=1)).T
+
+
 def in_band(dist: np.ndarray, r: float, eps_l: float, eps_u: float) -> np.ndarray:
     """True where r - eps_l <= d <= r + eps_u (eq. 8): the track is active."""
     return (dist >= r - eps_l) & (dist <= r + eps_u)
@@ -42,11 +50,12 @@ def in_band(dist: np.ndarray, r: float, eps_l: float, eps_u: float) -> np.ndarra
 def gaussian_weights(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float,
                      band: np.ndarray | None, outside: float = 0.0) -> Weights:
     """exp(-gamma^2 (d - r)^2 / 2), scaled by `outside` where not in `band` (None: no band)."""
-    f = np.exp(-0.5 * gamma**2 * (dist - r) ** 2)
+    off = dist - r
+    f = np.exp((-0.5 * gamma**2) * (off * off))
     if band is not None:
-        f = np.where(band, f, outside * f)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tau = np.where(dist > 0.0, -(gamma**2) * (dist - r) / dist * f, 0.0)
+        f = f * band if outside == 0.0 else np.where(band, f, outside * f)
+    tau = np.divide(off * f, dist, out=np.zeros_like(dist), where=dist > 0.0)
+    tau *= -(gamma**2)
     return Weights(f=f, g=tau[..., None] * diff)
 
 
@@ -58,7 +67,7 @@ def target_weights(agents: np.ndarray, targets: np.ndarray, sensing: SensingConf
     tails; None takes the configured model (sensing.cutoff).
     """
     scale = (0.0 if sensing.cutoff else 1.0) if outside is None else outside
-    diff, dist = pair_offsets(agents, targets)
+    diff, dist = target_offsets(agents, targets)
     band = in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high)
     return gaussian_weights(diff, dist, sensing.standoff, sensing.gamma_value, band, scale)
 
@@ -67,17 +76,17 @@ def target_band(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig,
                 gradient: bool = True) -> tuple[Weights, np.ndarray]:
     """The band weights (eq. 9 with the cutoff: what the guarantees count) and the observed
     mask (n, m) bool, from one distance computation; gradient=False: g is None (a check)."""
-    diff, dist = pair_offsets(agents, targets)
+    diff, dist = target_offsets(agents, targets)
     band = in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high)
     if not gradient:
-        return Weights(f=np.where(band, np.exp(-0.5 * sensing.gamma_value**2 * (dist - sensing.standoff) ** 2), 0.0),
-                       g=None), band
+        off = dist - sensing.standoff
+        return Weights(f=np.exp((-0.5 * sensing.gamma_value**2) * (off * off)) * band, g=None), band
     return gaussian_weights(diff, dist, sensing.standoff, sensing.gamma_value, band, 0.0), band
 
 
 def observed(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig) -> np.ndarray:
     """(n, m) bool: agent i observes target j (inside the band of eq. 8)."""
-    _, dist = pair_offsets(agents, targets)
+    _, dist = target_offsets(agents, targets)
     return in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high)
 
 
