@@ -86,9 +86,9 @@ def _joined(template: str, count: int) -> str:
 
 
 def _points(points: np.ndarray) -> str:
-    """A JSON array of Foxglove points from the rows of ``points``: one format call."""
+    """The Foxglove points of the rows of ``points``, comma-separated: one format call."""
     template, coords = _point_args(points)
-    return "[" + _joined(template, len(points)) % coords + "]"
+    return _joined(template, len(points)) % coords
 
 
 def _color(rgb: tuple[float, float, float], a: float = 1.0) -> str:
@@ -104,61 +104,78 @@ def _solids(points: np.ndarray, size: float, rgb: tuple[float, float, float]) ->
     return [_joined(template, len(points)) % coords]
 
 
-_NUMBERS: list[str] = []  # str(i) for i < len: node indices of the line lists
+@lru_cache(maxsize=8)
+def _number_table(size: int) -> np.ndarray:
+    """b"i," padded with spaces to one width, for i < size (JSON allows the spaces)."""
+    width = len(str(size)) + 1
+    return np.array([f"{i},".ljust(width).encode() for i in range(size)], dtype=f"S{width}")
 
 
-def _int_list(values: np.ndarray) -> str:
-    """Comma-separated non-negative ints, looked up rather than formatted."""
-    flat = values.ravel().tolist()
-    if flat and max(flat) >= len(_NUMBERS):
-        _NUMBERS.extend(map(str, range(len(_NUMBERS), 2 * max(flat) + 64)))
-    return ",".join(map(_NUMBERS.__getitem__, flat))
+def _int_list(values: np.ndarray, size: int) -> str:
+    """Comma-separated ints in [0, size): a table look-up in numpy, not a format per int."""
+    table = _number_table(1 << max(6, int(size - 1).bit_length()))
+    return table[values.ravel()].tobytes().decode().rstrip(", ")
 
 
-def _edge_lines(nodes: np.ndarray, pairs: np.ndarray, weights: np.ndarray,
+def _edge_lines(nodes: str, count: int, pairs: np.ndarray, weights: np.ndarray,
                 rgb: tuple[float, float, float], thickness: float) -> list[str]:
-    """LINE_LIST primitives, one per weight shade, indexing into ``nodes``."""
-    if len(pairs) == 0:
-        return []
-    points = _points(nodes)
+    """LINE_LIST primitives, one per weight shade, indexing into the ``count`` points
+    ``nodes`` (``_points`` of them); weights in (EDGE_MIN_WEIGHT, 1]."""
+    points = "[" + nodes + "]"
     levels = np.minimum((weights * SHADES).astype(int), SHADES - 1)
-    order = np.argsort(levels, kind="stable")
-    levels, pairs = levels[order], pairs[order]
-    cuts = np.flatnonzero(np.diff(levels)) + 1
     lines = []
-    for chunk, level in zip(np.split(pairs, cuts), levels[np.r_[0, cuts]].tolist()):
-        alpha = 0.2 + 0.8 * (level + 1) / SHADES
-        lines.append(_LINE % (LINE_LIST, thickness, points, _color(rgb, alpha),
-                              _int_list(chunk)))
+    for level in range(SHADES):
+        chunk = pairs[levels == level]
+        if len(chunk):
+            alpha = 0.2 + 0.8 * (level + 1) / SHADES
+            lines.append(_LINE % (LINE_LIST, thickness, points, _color(rgb, alpha),
+                                  _int_list(chunk, count)))
     return lines
 
 
 def visibility_lines(agents: np.ndarray, targets: np.ndarray, weights: Any,
-                     thickness: float) -> list[str]:
-    """Agent-target edges from an (n, m) weight matrix; node j of targets is n + j."""
+                     thickness: float, nodes: tuple[str, str] | None = None) -> list[str]:
+    """Agent-target edges from an (n, m) weight matrix; node j of targets is n + j.
+    ``nodes``: the agents' and targets' ``_points`` if already made."""
     if weights is None:
         return []
     w = _checked_weights(weights, (len(agents), len(targets)), "visibility_weights")
     i, j = np.nonzero(w > EDGE_MIN_WEIGHT)
-    pairs = np.stack([i, j + len(agents)], axis=1)
-    return _edge_lines(np.vstack([agents, targets]), pairs, w[i, j], VISIBILITY_COLOR,
-                       thickness)
+    if len(i) == 0:
+        return []
+    a, o = nodes or (_points(agents), _points(targets))
+    return _edge_lines(",".join(filter(None, (a, o))), len(agents) + len(targets),
+                       np.stack([i, j + len(agents)], axis=1), np.minimum(w[i, j], 1.0),
+                       VISIBILITY_COLOR, thickness)
 
 
-def network_lines(agents: np.ndarray, weights: Any, thickness: float) -> list[str]:
-    """Agent-agent edges (i < j) from an (n, n) weight matrix."""
+@lru_cache(maxsize=8)
+def _upper(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n, k=1)
+
+
+def network_lines(agents: np.ndarray, weights: Any, thickness: float,
+                  nodes: str | None = None) -> list[str]:
+    """Agent-agent edges (i < j) from an (n, n) weight matrix (``nodes``: as above)."""
     if weights is None:
         return []
     w = _checked_weights(weights, (len(agents), len(agents)), "network_weights")
-    i, j = np.nonzero(np.triu(w > EDGE_MIN_WEIGHT, k=1))
-    return _edge_lines(agents, np.stack([i, j], axis=1), w[i, j], NETWORK_COLOR, thickness)
+    i, j = _upper(len(agents))
+    upper = w[i, j]
+    keep = upper > EDGE_MIN_WEIGHT
+    if not keep.any():
+        return []
+    return _edge_lines(_points(agents) if nodes is None else nodes, len(agents),
+                       np.stack([i[keep], j[keep]], axis=1), np.minimum(upper[keep], 1.0),
+                       NETWORK_COLOR, thickness)
 
 
 def _checked_weights(weights: Any, shape: tuple[int, int], name: str) -> np.ndarray:
+    """The weights as floats of ``shape`` (NaN compares false: no edge; > 1 counts as 1)."""
     w = np.asarray(weights, dtype=float)
     if w.shape != shape:
         raise ValueError(f"{name}: expected shape {shape}, got {w.shape}")
-    return np.clip(np.nan_to_num(w, nan=0.0), 0.0, 1.0)
+    return w
 
 
 _RING = np.array([[math.cos(a), math.sin(a)]
@@ -174,9 +191,10 @@ def band_rings(targets: np.ndarray, band: tuple[float, float] | None,
     radii = np.array([float(r) for r in band])
     rings = np.repeat(o[:, None, None, :], len(radii), 1).repeat(RING_POINTS, 2)
     rings[..., :2] += radii[None, :, None, None] * _RING[None, None]  # target, radius, point
-    color = _color(BAND_COLOR, 0.6)
-    return [_LINE % (LINE_LOOP, thickness, _points(ring), color, "")
-            for ring in rings.reshape(-1, RING_POINTS, o.shape[1])]
+    point, coords = _point_args(rings.reshape(-1, o.shape[1]))
+    ring = _LINE % (LINE_LOOP, thickness, "[" + _joined(point, RING_POINTS) + "]",
+                    _color(BAND_COLOR, 0.6), "")
+    return [_joined(ring, len(o) * len(radii)) % coords]  # one format call for every ring
 
 
 def _entity(name: str, step: int, t_ns: int, kind: str, primitives: list[str]) -> str:
@@ -206,12 +224,14 @@ def scene_json(step: int, t_ns: int, agents: Any, targets: Any, visibility_weigh
     x, o = _finite_rows(agents, "agent_positions"), _finite_rows(targets, "target_positions")
     size = float(marker_size)
     thin = size / 5.0
+    xs, os_ = _points(x), _points(o)  # each node array formatted once
     entities = [
         _entity("agents", step, t_ns, "spheres", _solids(x, size, AGENT_COLOR)),
         _entity("targets", step, t_ns, "cubes", _solids(o, size, TARGET_COLOR)),
         _entity("visibility", step, t_ns, "lines",
-                visibility_lines(x, o, visibility_weights, thin)),
-        _entity("network", step, t_ns, "lines", network_lines(x, network_weights, thin)),
+                visibility_lines(x, o, visibility_weights, thin, (xs, os_))),
+        _entity("network", step, t_ns, "lines",
+                network_lines(x, network_weights, thin, xs)),
         _entity("sensing_band", step, t_ns, "lines", band_rings(o, sensing_band, thin)),
     ]
     return ('{"deletions":[],"entities":[' + ",".join(entities) + "]}").encode()
