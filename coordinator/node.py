@@ -4,6 +4,10 @@ code the in-process simulation runs.
 
 lockstep: step k is planned once every live agent's pose(k) and targets(k) are in.
 realtime: every dt of wall-clock time with the latest data; its age goes in the report.
+  Poses come through one one-slot ring per agent (zenoh.handlers.RingChannel(1)), drained at
+  the tick: an older pose is overwritten inside zenoh and never reaches Python, so a busy
+  coordinator never works through a backlog (each pose decoded in a callback, 100 agents,
+  was 10-25 % of a core and let the data age grow to seconds).
 Membership is by liveliness: a lost agent is reported and planning goes on without it.
 """
 
@@ -17,6 +21,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+import zenoh
 
 from coordinator.stepper import RunPlanner
 from swarm import protocol as P
@@ -42,25 +47,26 @@ class CoordinatorNode:
         self.cond = threading.Condition()
         self.state = _State(poses={})
         self.ever_alive: set[int] = set()
+        self.alive_now: set[int] = set()
         self.last_planned: frozenset[int] = frozenset()
         self.waypoint_pubs = {i: session.declare_publisher(P.waypoint_key(run, i)) for i in range(scenario.n_agents)}
-        self.report_pub = session.declare_publisher(P.report_key(run))
-        self.subs = [session.declare_subscriber(P.all_poses_key(run), self._on_pose),
-                     session.declare_subscriber(P.targets_key(run), self._on_targets)]
+        # BLOCK: the launcher and the recorder count reports; one must never be dropped.
+        self.report_pub = session.declare_publisher(
+            P.report_key(run), congestion_control=zenoh.CongestionControl.BLOCK)
+        self.subs = [session.declare_subscriber(P.targets_key(run), self._on_targets)]
+        self.rings: dict[int, object] = {}
+        if mode == "realtime":
+            self.rings = {i: session.declare_subscriber(P.pose_key(run, i), zenoh.handlers.RingChannel(1))
+                          for i in range(scenario.n_agents)}
+        else:
+            self.subs.append(session.declare_subscriber(P.all_poses_key(run), self._on_pose))
         self.watcher = transport.AliveWatcher(session, run, "agent", on_gone=self._on_gone)
         self.token = transport.declare_alive(session, run, "coordinator", 0)
 
     # -- inputs (zenoh threads) ----------------------------------------------------------
     def _on_pose(self, sample) -> None:
-        msg = self.drops.decode(bytes(sample.payload), P.AgentPose)
+        msg = self._checked_pose(sample)
         if msg is None:
-            return
-        key_id = _key_agent(str(sample.key_expr))
-        if msg.agent_id >= self.sc.n_agents or key_id != msg.agent_id:
-            self.drops.drop("unknown_agent", f"pose of agent {msg.agent_id} on {sample.key_expr}")
-            return
-        if len(msg.position) != self.sc.dim:
-            self.drops.drop("bad_dim", f"agent {msg.agent_id}: {len(msg.position)}-D position")
             return
         with self.cond:
             reason = self._reject(self.state.poses.get(msg.agent_id), msg)
@@ -71,6 +77,32 @@ class CoordinatorNode:
                 return
             self.state.poses[msg.agent_id] = msg
             self.cond.notify_all()
+
+    def _checked_pose(self, sample) -> P.AgentPose | None:
+        """The pose in ``sample`` if it decodes and fits the scenario, else None (counted)."""
+        msg = self.drops.decode(bytes(sample.payload), P.AgentPose)
+        if msg is None:
+            return None
+        key_id = _key_agent(str(sample.key_expr))
+        if msg.agent_id >= self.sc.n_agents or key_id != msg.agent_id:
+            self.drops.drop("unknown_agent", f"pose of agent {msg.agent_id} on {sample.key_expr}")
+            return None
+        if len(msg.position) != self.sc.dim:
+            self.drops.drop("bad_dim", f"agent {msg.agent_id}: {len(msg.position)}-D position")
+            return None
+        return msg
+
+    def _drain_rings(self) -> None:
+        """realtime: take the newest pose of every agent that sent one since the last tick."""
+        fresh = {}
+        for i, ring in self.rings.items():
+            sample = ring.try_recv()
+            if sample is not None and (msg := self._checked_pose(sample)) is not None:
+                fresh[i] = msg
+        with self.cond:
+            for i, msg in fresh.items():
+                if not self._reject(self.state.poses.get(i), msg):
+                    self.state.poses[i] = msg
 
     def _reject(self, old: P.AgentPose | None, new: P.AgentPose) -> str:
         """Why a pose is not taken ('' if it is): an older step, or in lockstep a second,
@@ -135,8 +167,10 @@ class CoordinatorNode:
             return 0 if self.state.targets is None else self.state.targets.step
 
     def snapshot_realtime(self) -> tuple[tuple[int, ...], list[P.AgentPose], P.TargetStates] | None:
+        self._drain_rings()
         with self.cond:
-            ids = tuple(i for i in self.live_agents() if i in self.state.poses)
+            self.alive_now = set(self.live_agents())
+            ids = tuple(i for i in sorted(self.alive_now) if i in self.state.poses)
             if not ids or self.state.targets is None:
                 return None
             return ids, [self.state.poses[i] for i in ids], self.state.targets
@@ -144,7 +178,9 @@ class CoordinatorNode:
     def step(self, k: int, snap) -> P.StepReport:
         ids, poses, targets = snap
         positions = np.array([p.position for p in poses], dtype=float)
-        lost = tuple(sorted(self.ever_alive - set(ids)))
+        # lost: seen alive once, gone now (an agent alive but without a pose yet is not lost)
+        alive = self.alive_now if self.mode == "realtime" else set(ids)
+        lost = tuple(sorted(self.ever_alive - alive))
         age = None
         if self.mode == "realtime":
             age = max(0.0, (time.time_ns() - min(p.t_ns for p in poses)) / 1e6)
@@ -180,7 +216,7 @@ class CoordinatorNode:
         return steps
 
     def close(self) -> None:
-        for sub in self.subs:
+        for sub in (*self.subs, *self.rings.values()):
             sub.undeclare()
         self.watcher.close()
         self.token.undeclare()

@@ -144,9 +144,11 @@ class TargetSpec:
 
 @dataclass(frozen=True)
 class SolverSpec:
-    """The conic solver cvxpy calls, and its options passed through as (key, value) pairs."""
+    """The solver of the step: "auto" (the project's structured methods where they apply —
+    the SOCP's own interior point, the SDP's — else Clarabel through cvxpy), "FAST", or any
+    conic solver cvxpy knows; its options passed through as (key, value) pairs."""
 
-    name: str = "CLARABEL"
+    name: str = "auto"
     options: tuple[tuple[str, object], ...] = ()
 
     def options_dict(self) -> dict[str, object]:
@@ -439,7 +441,7 @@ def _solver(t: Fields | None) -> SolverSpec:
     if not isinstance(opts, dict):
         raise ScenarioError(t.src, t.fld("options"), "a table of solver options", opts)
     options = tuple((k, _option(t.src, f"solver.options.{k}", v)) for k, v in opts.items())
-    return SolverSpec(name=t.string("name", "CLARABEL"), options=options)
+    return SolverSpec(name=t.string("name", SolverSpec.name), options=options)
 
 
 def _option(src: str, fld: str, v: object) -> object:

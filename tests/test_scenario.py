@@ -226,7 +226,7 @@ def test_defaults() -> None:
     assert s.sensing.gamma == "paper" and s.sensing.agent_agent == 0.0 and s.sensing.cutoff is True
     assert s.sensing.agent_standoff == 0.1 and s.sensing.agent_tolerance == 0.04
     assert s.targets[0].motion == "static" and math.isinf(s.targets[0].flee_radius)
-    assert s.solver.name == "CLARABEL" and s.solver.options == ()
+    assert s.solver.name == "auto" and s.solver.options == ()
     assert s.agents.speeds == (0.2,) * 4 and s.description == "" and s.source == "<string>"
 
 

@@ -3,7 +3,9 @@ bus (plus the viewer channels) to MCAP (DESIGN §2, §5).
 
 lockstep: publishes clock(k) and targets(k) (re-sent until the coordinator answers); on
 report(k) advances the targets given the report's waypoints and publishes targets(k+1).
-realtime: advances every dt of wall-clock time given the latest agent poses.
+realtime: advances every dt of wall-clock time given the latest agent poses (one one-slot
+ring per agent, drained at the tick, so poses are not decoded one by one as they come), and
+gives up when the coordinator has been silent for ``--realtime-timeout`` seconds.
 After the last step it publishes a clock with done = True, which ends the agents.
 """
 
@@ -16,6 +18,7 @@ import time
 from typing import Sequence
 
 import numpy as np
+import zenoh
 
 from swarm import protocol as P
 from swarm import transport
@@ -43,8 +46,14 @@ class WorldNode:
         self.poses: dict[int, np.ndarray] = {}
         self.targets_pub = session.declare_publisher(P.targets_key(run))
         self.clock_pub = session.declare_publisher(P.clock_key(run))
-        self.subs = [session.declare_subscriber(P.report_key(run), self._on_report),
-                     session.declare_subscriber(P.all_poses_key(run), self._on_pose)]
+        self.subs = [session.declare_subscriber(P.report_key(run), self._on_report)]
+        self.rings: dict[int, object] = {}
+        self.last_report_s = time.monotonic()
+        if mode == "realtime":
+            self.rings = {i: session.declare_subscriber(P.pose_key(run, i), zenoh.handlers.RingChannel(1))
+                          for i in range(scenario.n_agents)}
+        else:
+            self.subs.append(session.declare_subscriber(P.all_poses_key(run), self._on_pose))
         if recorder is not None:
             self.subs.append(session.declare_subscriber(P.run_prefix_key(run), self._record))
         self.token = transport.declare_alive(session, run, "worldsim", 0)
@@ -58,6 +67,7 @@ class WorldNode:
             return
         with self.cond:
             self.reports.setdefault(msg.step, msg)
+            self.last_report_s = time.monotonic()
             self.cond.notify_all()
 
     def _on_pose(self, sample) -> None:
@@ -65,6 +75,12 @@ class WorldNode:
         if msg is not None and len(msg.position) == self.sc.dim:
             with self.cond:
                 self.poses[msg.agent_id] = np.array(msg.position)
+
+    def _drain_rings(self) -> None:
+        for ring in self.rings.values():
+            sample = ring.try_recv()
+            if sample is not None:
+                self._on_pose(sample)
 
     def publish_state(self, done: bool = False) -> None:
         w = self.world
@@ -106,15 +122,17 @@ class WorldNode:
         return steps
 
     def run_realtime(self, steps: int, timeout_s: float) -> int:
-        """Tick every dt until the coordinator has reported its last step (or the timeout)."""
+        """Tick every dt until the coordinator has reported its last step, or has been
+        silent for ``timeout_s`` (from the start, or from its latest report)."""
         next_tick = time.monotonic()
-        deadline = next_tick + steps * self.sc.dt + timeout_s
+        self.last_report_s = next_tick
         recorded = 0
-        while time.monotonic() < deadline:
+        while time.monotonic() < self.last_report_s + timeout_s:
             self.publish_state()
             next_tick += self.sc.dt
             if self.stop.wait(max(0.0, next_tick - time.monotonic())):
                 break
+            self._drain_rings()
             with self.cond:
                 agents = np.array(list(self.poses.values())) if self.poses else np.zeros((0, self.sc.dim))
                 new = [self.reports[k] for k in sorted(self.reports) if k >= recorded]
@@ -133,7 +151,7 @@ class WorldNode:
             time.sleep(RESEND_S)
 
     def close(self) -> None:
-        for sub in self.subs:
+        for sub in (*self.subs, *self.rings.values()):
             sub.undeclare()
         self.token.undeclare()
 
@@ -142,7 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = role_parser("swarm worldsim", "Run the world-sim process.")
     parser.add_argument("--log", metavar="FILE", help="record the run to this MCAP file")
     parser.add_argument("--realtime-timeout", type=float, default=120.0, metavar="S",
-                        help="realtime: stop this long after steps*dt if the coordinator has not finished")
+                        help="realtime: stop when the coordinator has been silent this long "
+                             "(from the start or its latest report; default 120)")
     transport.add_transport_arguments(parser)
     return parser
 

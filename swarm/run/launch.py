@@ -12,6 +12,7 @@ prints the same summary object as `swarm sim --json`.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import logging
 import os
@@ -51,6 +52,17 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         pass
 
 
+def _preexec(nice: int):
+    """What runs in a child between fork and exec: die with the launcher, lower its priority."""
+    def setup() -> None:
+        if sys.platform == "linux":
+            _die_with_parent()
+        if nice:
+            with contextlib.suppress(OSError):
+                os.nice(nice)
+    return setup
+
+
 class Children:
     """The run's processes; stop() ends them all, SIGTERM then SIGKILL."""
 
@@ -60,13 +72,13 @@ class Children:
         if log_dir:
             os.makedirs(log_dir, exist_ok=True)
 
-    def spawn(self, name: str, args: list[str]) -> None:
+    def spawn(self, name: str, args: list[str], nice: int = 0) -> None:
         cmd = [sys.executable, "-m", "swarm.run.cli", *args]
         out = subprocess.DEVNULL
         if self.log_dir:
             out = open(os.path.join(self.log_dir, f"{name}.log"), "wb")  # noqa: SIM115 - owned by the child
         self.procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out,
-                                            preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+                                            preexec_fn=_preexec(nice))
 
     def dead(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
@@ -145,7 +157,7 @@ def start_run(sc: Scenario, sc_arg: str, ns: argparse.Namespace, children: Child
     for i in range(sc.n_agents):
         agent = ["agent", "--id", str(i), "--scenario", sc_arg, "--run", run, "--mode", ns.mode,
                  "--connect", endpoint, *([] if ns.seed is None else ["--seed", str(ns.seed)])]
-        children.spawn(f"agent-{i}", agent)
+        children.spawn(f"agent-{i}", agent, nice=ns.agent_nice)
     return endpoint, run
 
 
@@ -180,6 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log", metavar="FILE", help="record the run to this MCAP file (by the world-sim)")
     parser.add_argument("--run", help="run name (default: a fresh one)")
     parser.add_argument("--port", type=int, help="router port on 127.0.0.1 (default: a free one)")
+    parser.add_argument("--agent-nice", type=int, default=10, choices=range(0, 20), metavar="N",
+                        help="start the agent processes at this niceness (0-19, default 10): on one "
+                             "machine, 100 agents then leave the coordinator its deadline")
     parser.add_argument("--process-logs", metavar="DIR", help="write each process's output to DIR/NAME.log")
     return parser
 
