@@ -4,6 +4,7 @@ steps; input checks. Pure numpy (coordinator.planner re-exports Plan and PlanRep
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -84,6 +85,6 @@ def _array(name: str, value: object, dim: int) -> np.ndarray:
         raise InputError(f"{name}: expected an array of shape (count, {dim}) of numbers ({exc})") from None
     if arr.ndim != 2 or arr.shape[1] != dim or arr.shape[0] < 1:
         raise InputError(f"{name}: expected shape (count >= 1, {dim}), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not math.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):  # fast path: one sum (overflow: the full check)
         raise InputError(f"{name}: expected finite values, got NaN or inf")
     return arr

@@ -78,6 +78,39 @@ def test_matches_clarabel_on_200_instances():
     assert unique_count >= 40  # the dx comparison covered many fully unique instances
 
 
+def one_target_instance(rng, n, m, d):
+    """Every agent pulls on one target (the planner's usual case with the band cutoff); some
+    agents pull on none, some have rho = 0, one pull is a far Gaussian tail (1e-40)."""
+    own = rng.integers(0, m, n)
+    f = rng.uniform(0.0, 1.0, (n, m)) * (np.arange(m) == own[:, None])
+    G = rng.normal(size=(n, m, d)) * (np.arange(m) == own[:, None])[..., None]
+    G[rng.random(n) < 0.2] = 0.0
+    G[0, own[0]] *= 1e-40
+    rho = rng.uniform(0.0, 0.1, n) * (rng.random(n) > 0.1)
+    return f, G, rho
+
+
+def test_one_target_per_agent_matches_clarabel():
+    """The closed-form path (every agent pulls on one target): value to 1e-6 against Clarabel,
+    each moving agent goes all the way along its pull, gap and feasibility certified."""
+    rng = np.random.default_rng(21)
+    for trial in range(30):
+        n, m, d = int(rng.integers(2, 200)), int(rng.integers(2, 6)), int(rng.integers(2, 4))
+        f, G, rho = one_target_instance(rng, n, m, d)
+        fast = solve_socp_fast(f, G, rho)
+        ref = solve_socp_cvxpy_rebuild(f, G, rho, **TIGHT)
+        assert fast.status == ref.status == "optimal"
+        assert abs(fast.s - ref.s) <= 1e-6 * max(1.0, abs(ref.s)), trial
+        assert abs(primal_value(f, G, fast.dx) - fast.s) <= 1e-9 and fast.gap <= 1e-9
+        assert np.all(np.linalg.norm(fast.dx, axis=1) <= rho + 1e-12)
+        pull = np.linalg.norm(G.sum(axis=1), axis=1) * rho
+        moving = pull > 1e-30
+        expect = rho[moving, None] * G.sum(axis=1)[moving] / np.linalg.norm(G.sum(axis=1)[moving], axis=1)[:, None]
+        np.testing.assert_allclose(fast.dx[moving], expect, atol=1e-12)
+        assert np.all(fast.dx[~moving] == 0.0)
+        assert fast.lam.sum() == 1.0 and fast.lam.max() == 1.0
+
+
 def test_kinked_agents_interior_steps():
     """One agent between opposite pulls (u = 0 at the optimum): it should not move."""
     f = np.array([[0.5, 0.5]])

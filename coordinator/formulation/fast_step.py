@@ -16,6 +16,7 @@ values go to the cvxpy StepProblem of this shape, built on first use, with Clara
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -57,11 +58,12 @@ class FastSocpStep:
         G = values["G_at"] if "G_at" in values else np.stack(
             [values[f"g_at_{k}"] for k in range(self.shape.d)], axis=-1)
         bound = float(values["b_cov"])
+        # the planner's weights come from checked positions (finite) and rho from checked speeds
         res = solve_socp_fast(values["f_at"], G, values["rho"], margin=bound, enforce=bound > 0.5 * OFF,
-                              tol=GAP_TOL)
+                              tol=GAP_TOL, check=False)
         ms = 1e3 * (time.perf_counter() - start)
-        if res.status != "optimal":
-            return SolveOutcome(res.status, None, None, ms, ms)
+        if res.status != "optimal" or not math.isfinite(res.s):  # s is a min over sums with every dx_i
+            return SolveOutcome(res.status if res.status != "optimal" else "failed", None, None, ms, ms)
         if not self._seen_hold(values, res.dx):
             self.fallbacks += 1
             return self._cvxpy().solve(values, cvxpy_solver(solver), options)

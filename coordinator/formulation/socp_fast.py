@@ -250,6 +250,31 @@ def _interior(n, rho, keep, Gc, F, tol):
     return (dx, s, gap), lam, it
 
 
+def _single(F, n, rho, keep, Gc, pull):
+    """_faces and _finish where every agent pulls on one target only: its step is along that
+    pull whatever lam is, Phi is linear and lam the vertex of the smallest F + sum of pulls.
+    ((dx, s, gap) certified as in _finish, lam)."""
+    sq = np.sqrt(pull)
+    root = sq.sum(axis=0)  # |rho_i G_ij| of the agent's one target (the others are exact 0)
+    phi = F + sq.sum(axis=1)
+    j = int(np.argmin(phi))
+    y = Gc.sum(axis=0) / root
+    y /= np.maximum(1.0, np.sqrt(_dot(y, y)))  # |y_i| <= 1 also for subnormal gradients
+    lam = np.zeros(F.shape[0])
+    lam[j] = 1.0
+    s = float((F + Gc.reshape(F.shape[0], -1) @ y.reshape(-1)).min()) / n
+    return (_steps(n, rho, keep, y), s, max(float(phi[j]) / n - s, 0.0)), lam
+
+
+def _steps(n, rho, keep, y):
+    """dx (n, d): rho_i y_i for the kept agents (columns of y), 0 for the others."""
+    if y.shape[1] == n:
+        return np.ascontiguousarray((y * rho).T)
+    dx = np.zeros((n, y.shape[0]))
+    dx[keep] = (y * rho[keep]).T
+    return dx
+
+
 def _finish(F, n, rho, keep, Gc, lam, y=None):
     """The step and its certificate, recomputed from Gc: (dx (n, d), s, gap), true units; F (m,)
     = sum_i f_i. dx_i = rho_i y_i (interior point) or rho_i u_i / |u_i| (Newton; 0 where u_i = 0)."""
@@ -257,27 +282,26 @@ def _finish(F, n, rho, keep, Gc, lam, y=None):
     nrm = np.sqrt(_dot(u := (lam @ G2).reshape(d, k), u))
     y = u * np.divide(1.0, nrm, out=np.zeros_like(nrm), where=nrm > 0) if y is None else y
     y = y / np.maximum(1.0, np.sqrt(_dot(y, y)))  # |y_i| <= 1 also for subnormal gradients
-    if k == n:
-        dx = np.ascontiguousarray((y * rho).T)
-    else:
-        dx = np.zeros((n, d))
-        dx[keep] = (y * rho[keep]).T
     s = float((F + G2 @ y.reshape(-1)).min()) / n
-    return dx, s, max(float(F @ lam + nrm.sum()) / n - s, 0.0)
+    return _steps(n, rho, keep, y), s, max(float(F @ lam + nrm.sum()) / n - s, 0.0)
 
 
-def solve_socp_fast(f, G, rho, margin=0.0, enforce=False, tol=1e-9) -> FastSocpResult:
+def solve_socp_fast(f, G, rho, margin=0.0, enforce=False, tol=1e-9, check=True) -> FastSocpResult:
     """Solve eq. 20 to tol (absolute on s, a certified duality gap). f (n, m) weights in [0, 1];
     G (n, m, d) their gradients w.r.t. agent positions (per length); rho (n,) step radii v_i dt
     (length, >= 0); with enforce, status "infeasible" if the optimum is below margin - tol.
-    Bad shapes or non-finite values raise InputError (a ValueError) naming the argument."""
-    f, G, rho = _checked(f, G, rho, margin, tol)
+    Bad shapes or non-finite values raise InputError (a ValueError) naming the argument.
+    check=False skips that check: for callers whose float arrays are finite by construction."""
+    if check:
+        f, G, rho = _checked(f, G, rho, margin, tol)
     n, m, _ = G.shape
     keep, Gc, pull, count = _prepare(G, rho)
     F, lam, it, out = f.sum(axis=0), np.zeros(m), 0, None
     if m == 1 or Gc.shape[2] == 0:
         lam[0 if m == 1 else int(np.argmin(F))] = 1.0
         out = _finish(F, n, rho, keep, Gc, lam)
+    elif count.max() == 1:  # every agent pulls on one target only
+        out, lam = _single(F, n, rho, keep, Gc, pull)
     elif (faced := _faces(Gc, pull, count, F, 0.5 * n * tol)) is not None:
         lam, y, it = faced
         out = _finish(F, n, rho, keep, Gc, lam, y)
