@@ -4,6 +4,8 @@ One step of a 100-agent, 3-target R^2 run as the world-sim records it: target st
 100 poses, 100 waypoints, clock and report (raw msgpack, encoded beforehand, as the
 recorder receives bytes), the ``/scene`` update (visibility and network edges with realistic
 sparsity, sensing band), the ``/report`` JSON and the per-step flush, for each fsync mode.
+Not timed: the weights themselves (the world-sim's ViewerModel, ~0.03 ms at 100 agents).
+``cpu`` is this thread's CPU time: wall minus cpu is time the machine gave to others.
 The reference step is a real planner step (SOCP, the ``large-socp`` scenario cut to 100
 agents) when the coordinator is importable, and the scenario's Δt either way.
 
@@ -134,13 +136,15 @@ def main() -> None:
         med = {k: statistics.median(v) for k, v in laps[mode].items()}
         parts = " ".join(f"{k}={med[k]:.2f}" for k in ("raw", "viewer", "report", "flush"))
         line = (f"fsync={mode:10s} median ms/step: {parts} | total={med['total']:.2f} "
-                f"(p90 {np.percentile(laps[mode]['total'], 90):.2f}) cpu={med['cpu']:.2f}"
+                f"(p90 {np.percentile(laps[mode]['total'], 90):.2f}) cpu={med['cpu']:.2f} "
+                f"(p90 {np.percentile(laps[mode]['cpu'], 90):.2f})"
                 f" | {100 * med['total'] / ns.dt_ms:.1f} % of dt={ns.dt_ms:g} ms")
         if step_ms is not None:
             line += f", {100 * med['total'] / step_ms:.1f} % of a planner step"
         print(line)
     if step_ms is not None:
         print(f"planner step (SOCP, large-socp cut to {ns.agents} agents): median {step_ms:.1f} ms")
+
 
 if __name__ == "__main__":
     main()
