@@ -20,6 +20,10 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve, eigh
 from coordinator.formulation.sdp_blocks import Blocks, _edge_forms, _laplacian_of
 
 STEP = 0.99  # fraction of the step to the boundary
+# lambda from A = Lz^T Ls: "eigh" of A A^T (half an SVD's time) unless its eigenvalues spread
+# beyond 1 / EIGH_MIN (then lambda_min^2 loses digits), else the SVD of A as CVXOPT does.
+PSD_SCALING = "eigh"
+EIGH_MIN = 1e-10
 
 
 class Cone(NamedTuple):
@@ -93,7 +97,8 @@ def _soc_w(w0, w1, eta, u, inverse=False):
 
 class Scaling:
     """The NT scaling at (s, z): W z = W^-T s = lambda; lam_l (ml,), lam_q (K, d + 1), lam_s
-    the eigenvalues of each PSD block's lambda (diagonal). PSD: W u = r^T u r, W^-1 u = rti u rti^T."""
+    the eigenvalues of each PSD block's lambda (diagonal). PSD: W u = r^T u r, W^-1 u = rti u rti^T,
+    W^-T u = rti^T u rti (rti = r^-T)."""
 
     def __init__(self, s: Cone, z: Cone) -> None:
         self.lw = np.sqrt(s.l / z.l)
@@ -107,23 +112,18 @@ class Scaling:
         self.w0, self.w1 = (sb[:, 0] + zb[:, 0]) / g2, (sb[:, 1:] - zb[:, 1:]) / g2[:, None]
         self.eta = np.sqrt(ns / nz)
         self.lam_q = _soc_w(self.w0, self.w1, self.eta, z.q)
-        self.r, self.rti, self.lam_s = [], [], []
+        self.rti, self.lam_s = [], []
         for S, Z in zip(s.s, z.s):
             ls, lz = np.linalg.cholesky(S), np.linalg.cholesky(Z)
-            U, sv, Vt = np.linalg.svd(lz.T @ ls)
-            isq = 1.0 / np.sqrt(sv)
-            self.r.append((ls @ Vt.T) * isq)
-            self.rti.append((lz @ U) * isq)
+            A = lz.T @ ls  # = U diag(lambda) V^T; rti = lz U lambda^-1/2 (r = rti^-T is not needed)
+            ev, U = np.linalg.eigh(A @ A.T) if PSD_SCALING == "eigh" else (None, None)
+            if ev is None or not ev[0] > EIGH_MIN * ev[-1]:  # squared: too ill-conditioned for eigh
+                U, sv, _ = np.linalg.svd(A)
+            else:
+                sv = np.sqrt(ev)
+            self.rti.append((lz @ U) * (1.0 / np.sqrt(sv)))
             self.lam_s.append(sv)
         self.lam = Cone(self.lam_l, self.lam_q, [np.diag(v) for v in self.lam_s])
-
-    def w(self, u: Cone) -> Cone:
-        return Cone(self.lw * u.l, _soc_w(self.w0, self.w1, self.eta, u.q),
-                    [r.T @ x @ r for r, x in zip(self.r, u.s)])
-
-    def w_t(self, u: Cone) -> Cone:
-        return Cone(self.lw * u.l, _soc_w(self.w0, self.w1, self.eta, u.q),
-                    [r @ x @ r.T for r, x in zip(self.r, u.s)])
 
     def winv(self, u: Cone) -> Cone:
         return Cone(u.l / self.lw, _soc_w(self.w0, self.w1, self.eta, u.q, inverse=True),
@@ -209,7 +209,15 @@ def _factor(H: np.ndarray):
 
 
 def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float = 1e-8, maxiters: int = 60):
-    """(x, status, iterations): status "optimal" or why not (then x is the last iterate or None)."""
+    """(x, status, iterations): status "optimal", or why not ("maxiters", "error": a singular
+    system or an iterate that left the cone); x is then the last iterate or None."""
+    try:
+        return _solve(B, feastol, abstol, reltol, maxiters)
+    except (LinAlgError, ArithmeticError, ValueError):
+        return None, "error", 0
+
+
+def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: int):
     p = B.p
     c = np.zeros(p)
     c[-1] = -1.0
