@@ -147,6 +147,8 @@ def target_lambda2s(w_at: np.ndarray, ks: tuple[int, ...]) -> tuple[float, ...]:
     """Per target the lambda2 of its coverage graph at weights w_at (n, m): for k = 1 the star
     of one combination (all agents, weight the mean f_V^t) is a two-node graph: 2 * mean."""
     two_mean = (w_at.sum(axis=0) * (2.0 / w_at.shape[0])).tolist()
+    if max(ks) == 1:
+        return tuple(two_mean)
     return tuple(two_mean[j] if k == 1 else _target_lambda2(w_at[:, j], k) for j, k in enumerate(ks))
 
 

@@ -124,7 +124,7 @@ class Planner:
             dx, (new_x, new) = outcome.dx, ladder.judged
         self._remember(memory, new_x, rho_full)
         extra = {"step_scale": ladder.scale if outcome is not None else 0.0,
-                 "capped_links": int(memory.capped.sum()), "solves": ladder.solves, "trust_scale": memory.scale}
+                 "capped_links": int(np.count_nonzero(memory.capped)), "solves": ladder.solves, "trust_scale": memory.scale}
         return self._plan(x, new_x, dx, model, outcome, ladder, (now.coverage, new), promised, start, extra)
 
     def _memory_for(self, n: int, m: int) -> _Memory:
