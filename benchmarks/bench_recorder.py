@@ -63,13 +63,16 @@ def step_payload(k: int, agents: np.ndarray, targets: np.ndarray) -> tuple[list,
     return raw, report.to_dict()
 
 
-def time_recording(path: Path, n: int, steps: int, fsync: str) -> dict[str, list[float]]:
+def time_recording(path: Path, n: int, steps: int, fsync: str,
+                   compression: str | None = None) -> dict[str, list[float]]:
     """Per-step wall ms of each part, plus ``total`` and ``cpu`` (this thread's CPU ms)."""
     rng = np.random.default_rng(0)
     targets = np.array([[-0.2, 0.0], [0.2, 0.1], [0.0, -0.25]])
     laps: dict[str, list[float]] = {"raw": [], "viewer": [], "report": [], "flush": [],
                                     "total": [], "cpu": []}
-    with Recorder(path, scenario_text="", scenario_name="bench", run=RUN, fsync=fsync) as rec:
+    extra = {} if compression is None else {"compression": compression}
+    with Recorder(path, scenario_text="", scenario_name="bench", run=RUN, fsync=fsync,
+                  **extra) as rec:
         for k in range(steps):
             agents = rng.normal(0.0, 0.3, size=(n, 2))
             raw, report = step_payload(k, agents, targets)
@@ -119,6 +122,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--dir", default=None, help="where to write the log (default tmp)")
     parser.add_argument("--dt-ms", type=float, default=100.0, help="the run's Δt (ms)")
+    parser.add_argument("--compression", default=None,
+                        help="chunk compression (none, lz4, zstd; default: the recorder's)")
     ns = parser.parse_args()
     modes = ("background", "step", "off")
     laps: dict[str, dict[str, list[float]]] = {m: {} for m in modes}
@@ -126,10 +131,12 @@ def main() -> None:
         for round_ in range(ns.rounds):  # interleaved, so machine load hits every mode
             for mode in modes:
                 path = Path(tmp) / f"bench-{mode}-{round_}.mcap"
-                for name, values in time_recording(path, ns.agents, ns.steps, mode).items():
+                for name, values in time_recording(path, ns.agents, ns.steps, mode,
+                                                    ns.compression).items():
                     laps[mode].setdefault(name, []).extend(values)
                 size_kib = os.path.getsize(path) / ns.steps / 1024
     print(f"{ns.agents} agents, 3 targets, R^2; {ns.rounds} x {ns.steps} steps per mode; "
+          f"compression {ns.compression or 'default'}; "
           f"log {size_kib:.1f} KiB/step; load average {os.getloadavg()[0]:.1f}")
     step_ms = planner_step_ms(ns.agents)
     for mode in modes:

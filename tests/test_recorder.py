@@ -216,7 +216,8 @@ def test_report_json_handles_numpy_nan_and_pairs():
 
 
 @pytest.mark.parametrize("seed", range(6))
-def test_lean_writer_writes_the_bytes_of_mcaps_writer(seed):
+@pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
+def test_lean_writer_writes_the_bytes_of_mcaps_writer(seed, compression):
     """Random schemas, channels, messages, metadata, flushes and chunk sizes: the same file."""
     import io
     import random
@@ -224,8 +225,9 @@ def test_lean_writer_writes_the_bytes_of_mcaps_writer(seed):
     rnd = random.Random(seed)
     chunk_size = rnd.choice([64, 1000, 4096, 32 * 1024])
     ours, theirs = io.BytesIO(), io.BytesIO()
-    lean = McapWriter(ours, chunk_size)
-    ref = Writer(theirs, chunk_size=chunk_size, compression=CompressionType.NONE)
+    lean = McapWriter(ours, chunk_size, compression)
+    ref = Writer(theirs, chunk_size=chunk_size, compression=getattr(CompressionType,
+                                                                    compression.upper()))
     lean.start("", "lib")
     ref.start(profile="", library="lib")
     assert lean.register_schema("s", "jsonschema", b"{}") == ref.register_schema(
@@ -267,6 +269,28 @@ def test_every_fsync_mode_writes_a_valid_log(tmp_path, mode):
     assert len(read_all(path)) == 5
     with pytest.raises(ValueError, match="fsync"):
         Recorder(path, scenario_text="", scenario_name="s", run="r", fsync="always")
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
+def test_every_compression_keeps_the_bytes(tmp_path, compression):
+    path = tmp_path / f"{compression}.mcap"
+    sent = [(P.pose_key("r", i % 3), P.AgentPose(i % 3, i, i, (0.1 * i, 1.0), -1, 1.0).encode(),
+             i) for i in range(60)]
+    with Recorder(path, scenario_text="", scenario_name="s", run="r",
+                  compression=compression, chunk_size=512) as rec:
+        for key, data, t in sent:
+            rec.record_raw(key, data, t)
+            if t % 10 == 9:
+                rec.flush()
+    got = [(ch.topic, msg.data, msg.log_time) for _, ch, msg in read_all(path)]
+    assert got == sent
+    assert [(m.topic, m.data, m.log_time) for m in logtools.iter_messages(path)] == sent
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert chunks and {c.compression for c in chunks} == {"" if compression == "none"
+                                                          else compression}
+    with pytest.raises(ValueError, match="compression"):
+        Recorder(path, scenario_text="", scenario_name="s", run="r", compression="gzip")
 
 
 def test_lifecycle_errors(tmp_path):

@@ -14,7 +14,8 @@ Layout of a swarmtrack log (see DESIGN §5):
 
 Zenoh keys never begin with ``/``, so the viewer topics cannot collide with bus keys.
 
-Durability: chunks of ``chunk_size`` bytes (32 KiB), uncompressed, and ``flush()`` once per
+Durability: chunks of ``chunk_size`` bytes (32 KiB, lz4 by default: a quarter of the size
+for no more CPU, as less is written; "zstd" and "none" too), and ``flush()`` once per
 step ends the open chunk and writes it to the file, so a SIGKILLed recorder loses at most
 the step in progress (written data sits in the kernel's page cache, which outlives the
 process); ``worldsim.logtools.recover`` rewrites such a file into a valid one. Against a
@@ -40,9 +41,11 @@ import zlib
 from functools import lru_cache
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Callable
 
+import lz4.frame
 import numpy as np
+import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata,
@@ -123,8 +126,11 @@ def _check_metadata(metadata: dict[str, str]) -> dict[str, str]:
 
 
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
-_CHUNK_HEAD = struct.Struct("<BQQQQII")  # + compression "" (u32 0) then records length u64
-_RECORDS_LEN = struct.Struct("<Q")
+_CHUNK_HEAD = struct.Struct("<BQQQQII")  # ... crc, compression length; then its name and
+_RECORDS_LEN = struct.Struct("<Q")  # the (compressed) records' length
+# Chunk compressions, with the calls mcap's Writer makes (so the bytes are the same).
+COMPRESSIONS: dict[str, Callable[[bytes], bytes] | None] = {
+    "none": None, "lz4": lz4.frame.compress, "zstd": zstandard.compress}
 
 
 @lru_cache(maxsize=64)
@@ -141,15 +147,20 @@ def _record(record: Any) -> bytes:
 
 
 class McapWriter:
-    """A lean MCAP writer: byte for byte the file mcap's ``Writer`` writes with
-    ``compression=NONE`` and its other defaults (chunks, CRCs, message/chunk/metadata
+    """A lean MCAP writer: byte for byte the file mcap's ``Writer`` writes with the same
+    ``compression`` and its other defaults (chunks, CRCs, message/chunk/metadata
     indexes, summary with schemas, channels, statistics and offsets), with the per-message
     work cut to one ``struct.pack`` (mcap's Writer spends ~10 µs in seven, plus objects).
     The tests check the bytes against mcap's Writer. Not thread-safe: the caller locks.
     """
 
-    def __init__(self, stream: BinaryIO, chunk_size: int) -> None:
+    def __init__(self, stream: BinaryIO, chunk_size: int, compression: str = "none") -> None:
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression: expected one of {tuple(COMPRESSIONS)}, "
+                             f"got {compression!r}")
         self._stream, self._chunk_size, self._offset = stream, int(chunk_size), 0
+        self._compress = COMPRESSIONS[compression]
+        self._compression = "" if compression == "none" else compression
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
         self._chunk: list[bytes] = []
@@ -159,8 +170,8 @@ class McapWriter:
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: dict[int, int] = {}
-        self._times: list[int] = []  # [start, end] of every message
-        self._messages = self._chunks = self._metadata = 0
+        self._times: list[int] = []  # [start, end] of the written chunks' messages
+        self._messages = self._metadata = 0
 
     def _write(self, data: bytes) -> None:
         self._stream.write(data)
@@ -191,24 +202,13 @@ class McapWriter:
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, sequence: int) -> None:
         """A message with publish_time = log_time (the recorder's convention)."""
-        if self._messages:
-            times = self._times
-            if log_time < times[0]:
-                times[0] = log_time
-            if log_time > times[1]:
-                times[1] = log_time
-        else:
-            self._times = [log_time, max(log_time, 0)]
-        self._messages += 1
-        self._counts[channel_id] = self._counts.get(channel_id, 0) + 1
-        if self._chunk_times:
-            times = self._chunk_times
-            if log_time < times[0]:
-                times[0] = log_time
-            if log_time > times[1]:
-                times[1] = log_time
-        else:
+        times = self._chunk_times
+        if not times:
             self._chunk_times = [log_time, log_time]
+        elif log_time < times[0]:
+            times[0] = log_time
+        elif log_time > times[1]:
+            times[1] = log_time
         index = self._index.get(channel_id)
         if index is None:
             index = self._index[channel_id] = []
@@ -221,29 +221,36 @@ class McapWriter:
             self._finish_chunk()
 
     def _finish_chunk(self) -> None:
+        """Write the open chunk and its message indexes; statistics count it."""
         if not self._chunk_times:
             return  # no message yet: schemas and channels wait for the next chunk
         data = b"".join(self._chunk)
         start, end = self._chunk_times
-        size = len(data)
-        head = _CHUNK_HEAD.pack(6, 40 + size, start, end, size, zlib.crc32(data), 0)
+        size, name = len(data), self._compression
+        stored = data if self._compress is None else self._compress(data)
+        head = _CHUNK_HEAD.pack(6, 40 + len(name) + len(stored), start, end, size,
+                                zlib.crc32(data), len(name)) + name.encode() + \
+            _RECORDS_LEN.pack(len(stored))
         chunk_offset = self._offset
-        self._write(head + _RECORDS_LEN.pack(size))
-        self._write(data)
+        self._write(head)
+        self._write(stored)
         offsets, parts, at = {}, [], self._offset
         for channel, flat in self._index.items():  # one message index per channel
             offsets[channel] = at
             parts.append(_index_struct(len(flat)).pack(7, 6 + 8 * len(flat), channel,
                                                        8 * len(flat), *flat))
             at += 15 + 8 * len(flat)
+            self._counts[channel] = self._counts.get(channel, 0) + len(flat) // 2
+            self._messages += len(flat) // 2
         indexes = b"".join(parts)
         self._write(indexes)
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=len(head) + 8 + size, message_index_offsets=offsets,
-            message_index_length=len(indexes), compression="", compressed_size=size,
-            uncompressed_size=size))
-        self._chunks += 1
+            chunk_length=len(head) + len(stored), message_index_offsets=offsets,
+            message_index_length=len(indexes), compression=name,
+            compressed_size=len(stored), uncompressed_size=size))
+        self._times = [min(self._times[0], start), max(self._times[1], end)] \
+            if self._times else [start, end]
         self._chunk, self._chunk_len, self._chunk_times, self._index = [], 0, [], {}
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
@@ -266,7 +273,8 @@ class McapWriter:
         start, end = self._times if self._messages else (0, 0)
         stats = Statistics(message_count=self._messages, schema_count=len(self._schemas),
                            channel_count=len(self._channels), attachment_count=0,
-                           metadata_count=self._metadata, chunk_count=self._chunks,
+                           metadata_count=self._metadata,
+                           chunk_count=len(self._chunk_indexes),
                            message_start_time=start, message_end_time=end,
                            channel_message_counts=dict(self._counts))
         groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
@@ -299,9 +307,13 @@ class Recorder:
     def __init__(self, path: str | os.PathLike, *, scenario_text: str, scenario_name: str,
                  run: str, metadata: dict[str, str] | None = None,
                  chunk_size: int = CHUNK_SIZE, fsync: str = "background",
-                 marker_size: float | None = None) -> None:
+                 compression: str = "lz4", marker_size: float | None = None) -> None:
         if fsync not in FSYNC_MODES:
             raise ValueError(f"fsync: expected one of {FSYNC_MODES}, got {fsync!r}")
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression: expected one of {tuple(COMPRESSIONS)}, "
+                             f"got {compression!r}")
+        self._compression = compression
         self.path = Path(path)
         self._info = {"scenario_name": str(scenario_name), "scenario_text": str(scenario_text),
                       "run": str(run), "format": FORMAT_VERSION}
@@ -327,7 +339,7 @@ class Recorder:
                 raise RuntimeError(f"{self.path}: a recorder opens once (already "
                                    f"{'open' if self._writer is not None else 'closed'})")
             self._file = open(self.path, "wb")
-            writer = McapWriter(self._file, chunk_size=self._chunk_size)
+            writer = McapWriter(self._file, self._chunk_size, self._compression)
             writer.start(profile="", library="swarmtrack worldsim.recorder")
             self._writer = writer
             self._register_viewer_channels(writer)
