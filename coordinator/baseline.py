@@ -42,14 +42,14 @@ def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: s
     t = cp.Variable()
     rho = np.asarray(config.speeds_for(n)) * config.dt
     at = target_weights(x, o, config.sensing)
-    w_at = at.f + sum(cp.multiply(at.g[..., k], cp.reshape(dx[:, k], (n, 1), order="F") @ np.ones((1, m)))
-                      for k in range(d))
     cons = [cp.norm(dx, 2, axis=1) <= rho]
     if config.formulation == "socp" and form == "loop":
         return _socp_loop(x, at, rho, solver, start)
-    if config.formulation == "socp":
-        cons.append(t <= cp.sum(w_at, axis=0) / n)
+    if config.formulation == "socp":  # sum_i (f_ij + g_ij . dx_i) per target, as (m,) expressions
+        cons.append(t <= (at.f.sum(axis=0) + sum(at.g[..., k].T @ dx[:, k] for k in range(d))) / n)
     else:
+        w_at = at.f + sum(cp.multiply(at.g[..., k], cp.reshape(dx[:, k], (n, 1), order="F") @ np.ones((1, m)))
+                          for k in range(d))
         aa = agent_weights(x, config.sensing).f
         top = cp.diag(cp.sum(w_at, axis=1) + aa.sum(axis=1)) - aa
         lap = cp.bmat([[top, -w_at], [-w_at.T, cp.diag(cp.sum(w_at, axis=0))]])

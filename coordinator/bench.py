@@ -43,11 +43,17 @@ def bench_config(ns: argparse.Namespace) -> PlannerConfig:
 
 
 def run_bench(ns: argparse.Namespace) -> dict:
+    """Time ns.steps planner steps (after a first, compiling one) along the planner's own
+    trajectory, then the baselines on the same positions. Each is timed back to back in its
+    steady state; --interleave alternates planner step and baseline instead (then each starts
+    with the caches the other left: measured +40-60 % on a 0.3 ms SOCP step, see performance.md)."""
     config = bench_config(ns)
     planner = Planner(config)
     x, o = instance(ns.agents, ns.targets, ns.dim, ns.seed)
-    times, solver, base, loop = [], [], [], []
+    times, solver, base, loop, seen = [], [], [], [], []
     first = None
+    run_base = ns.baseline and config.coverage is None
+    run_loop = ns.baseline_loop and config.formulation == "socp"
     for step in range(ns.steps + 1):
         t0 = time.perf_counter()
         plan = planner.step(x, o)
@@ -58,16 +64,17 @@ def run_bench(ns: argparse.Namespace) -> dict:
             times.append(ms)
             if plan.report.solver_ms is not None:
                 solver.append(plan.report.solver_ms)
-            if ns.baseline and config.coverage is None:
-                base.append(baseline_step(config, x, o)[1])
-            if ns.baseline_loop and config.formulation == "socp":
-                loop.append(baseline_step(config, x, o, form="loop")[1])
+            seen.append(x)
+            if ns.interleave:
+                _baselines(config, [x], o, run_base, run_loop, base, loop)
         x = plan.waypoints
         _progress(ns, step)
+    if not ns.interleave:
+        _baselines(config, seen, o, run_base, run_loop, base, loop)
     out = {"formulation": ns.formulation, "agents": ns.agents, "targets": ns.targets, "dim": ns.dim,
            "network": config.network is not None, "solver": ns.solver, "steps": len(times),
-           "first_ms": first, "median_ms": statistics.median(times), "p90_ms": _p90(times),
-           "solver_median_ms": statistics.median(solver) if solver else None}
+           "interleaved": bool(ns.interleave), "first_ms": first, "median_ms": statistics.median(times),
+           "p90_ms": _p90(times), "solver_median_ms": statistics.median(solver) if solver else None}
     if base:
         out["baseline_median_ms"] = statistics.median(base)
         out["speedup"] = out["baseline_median_ms"] / out["median_ms"]
@@ -77,6 +84,16 @@ def run_bench(ns: argparse.Namespace) -> dict:
     if config.coverage is not None:
         out.update({"k": ns.k, "method": ns.method})
     return out
+
+
+def _baselines(config: PlannerConfig, positions: list[np.ndarray], o: np.ndarray, run_base: bool,
+               run_loop: bool, base: list[float], loop: list[float]) -> None:
+    """Time the baselines at each of the planner's positions (appends ms to base and loop)."""
+    for x in positions:
+        if run_base:
+            base.append(baseline_step(config, x, o)[1])
+        if run_loop:
+            loop.append(baseline_step(config, x, o, form="loop")[1])
 
 
 def _p90(values: list[float]) -> float:
@@ -106,6 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--baseline", action="store_true", help="also time the plain transcription")
     p.add_argument("--baseline-loop", action="store_true",
                    help="SOCP: also time eq. 20 transcribed constraint by constraint")
+    p.add_argument("--interleave", action="store_true",
+                   help="alternate planner step and baseline (default: each timed back to back)")
     p.add_argument("--json", action="store_true")
     return p
 

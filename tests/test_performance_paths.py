@@ -124,6 +124,28 @@ def test_large_socp_team_report_without_lambda2_visibility():
     assert small.lambda2_visibility is not None and small.min_distance is not None
 
 
+def test_socp_baselines_solve_the_planners_program():
+    """`swarm bench --baseline` times eq. 20 as the planner solves it: the vectorised and the
+    one-by-one transcriptions reach solve_socp_fast's optimum (each agent sees every target
+    here, so the step is unique) to Clarabel's default accuracy."""
+    from coordinator.baseline import baseline_step
+    from coordinator.formulation.socp_fast import solve_socp_fast
+    from coordinator.weights import target_weights
+
+    rng = np.random.default_rng(14)
+    config = socp_config("auto")
+    for n, m, forms in ((9, 2, ("P", "loop")), (40, 3, ("P",))):
+        x, o = overlapping(rng, n, m, 2)
+        w = target_weights(x, o, config.sensing)
+        rho = np.full(n, config.dt * 0.2)
+        fast = solve_socp_fast(w.f, w.g, rho)
+        for form in forms:
+            dx, ms = baseline_step(config, x, o, form=form)
+            value = float((w.f.sum(axis=0) + np.einsum("ijd,id->j", w.g, dx)).min()) / n
+            assert value == pytest.approx(fast.s, abs=1e-6) and ms > 0.0
+            np.testing.assert_allclose(dx, fast.dx, atol=1e-4)
+
+
 SDP_TIGHT = (("tol_gap_abs", 1e-9), ("tol_gap_rel", 1e-9), ("tol_feas", 1e-9))
 
 
