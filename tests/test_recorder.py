@@ -293,6 +293,16 @@ def test_every_compression_keeps_the_bytes(tmp_path, compression):
         Recorder(path, scenario_text="", scenario_name="s", run="r", compression="gzip")
 
 
+def test_scene_log_time_can_follow_the_raw_clock(tmp_path):
+    path = tmp_path / "clock.mcap"
+    agents, targets = synthetic_step(0, 3, 1, 2)
+    with Recorder(path, scenario_text="", scenario_name="s", run="r") as rec:
+        rec.record_viewer(0, 100, agents, targets, log_time_ns=T0_NS)
+    [(_, channel, message)] = read_all(path)
+    assert channel.topic == SCENE_TOPIC and message.log_time == T0_NS
+    assert json.loads(message.data)["entities"][0]["timestamp"] == {"sec": 0, "nsec": 100}
+
+
 def test_lifecycle_errors(tmp_path):
     rec = Recorder(tmp_path / "x.mcap", scenario_text="", scenario_name="s", run="r")
     with pytest.raises(RuntimeError, match="not open"):

@@ -418,9 +418,12 @@ class Recorder:
     def record_viewer(self, step: int, t_ns: int, agent_positions: Any,
                       target_positions: Any, visibility_weights: Any = None,
                       network_weights: Any = None,
-                      sensing_band: tuple[float, float] | None = None) -> None:
+                      sensing_band: tuple[float, float] | None = None, *,
+                      log_time_ns: int | None = None) -> None:
         """One ``foxglove.SceneUpdate`` on ``/scene``: agents (n, d), targets (m, d) in
-        metres, weights (n, m) and (n, n) in [0, 1] or None, band (r_lo, r_hi) or None."""
+        metres, weights (n, m) and (n, n) in [0, 1] or None, band (r_lo, r_hi) or None.
+        ``t_ns`` stamps the entities; the MCAP log time is ``log_time_ns`` (default t_ns):
+        pass the clock the raw messages are logged with, so that one timeline holds both."""
         agents = _rows(agent_positions, "agent_positions")
         targets = _rows(target_positions, "target_positions",
                         dim=agents.shape[1] if len(agents) else None)
@@ -430,11 +433,11 @@ class Recorder:
             self._marker_size = _auto_marker_size(agents, targets, sensing_band)
         self._record_json(SCENE_TOPIC, foxglove.scene_json(
             step, t_ns, agents, targets, visibility_weights, network_weights, sensing_band,
-            self._marker_size), t_ns)
+            self._marker_size), t_ns if log_time_ns is None else log_time_ns)
 
     def record_report_json(self, report_dict: dict[str, Any], t_ns: int) -> None:
-        """A step report (``StepReport.to_dict()``) as JSON on ``/report``; see
-        ``foxglove.report_view`` for the (small) changes of form."""
+        """A step report (``StepReport.to_dict()``) as JSON on ``/report``, logged at
+        ``t_ns``; see ``foxglove.report_view`` for the (small) changes of form."""
         if not isinstance(report_dict, dict):
             raise ValueError(f"report_dict: expected a dict, got {type(report_dict).__name__}")
         self._record_json(REPORT_TOPIC, foxglove.report_json(report_dict), t_ns)
