@@ -179,14 +179,24 @@ def _edge_forms(lmi: Lmi, Z: np.ndarray, n: int) -> np.ndarray:
 
 
 def _vis_schur(lmi: Lmi, P: np.ndarray, n: int):
-    """tr(F_i P F_j P) over the agent-target edges: X[a, j, b, l] = beta_aj^T P beta_bl."""
+    """tr(F_i P F_j P) over the agent-target edges, from the squared forms E_jl[a, b] =
+    (beta_aj^T P beta_bl)^2 = (P_ab - P_a,n+l - P_b,n+j + P_n+j,n+l)^2, one n x n array per
+    pair of targets: H[(a, k), (b, q)] = sum_jl g[a, j, k] E_jl[a, b] g[b, l, q]."""
     g = lmi.g
     m, d = g.shape[1], g.shape[2]
     Paa, Pat, Ptt = P[:n, :n], P[:n, n:], P[n:, n:]
-    X = Paa[:, None, :, None] - Pat[:, None, None, :] - Pat.T[None, :, :, None] + Ptt[None, :, None, :]
-    E = (X * X).reshape(n, m, n * m)
-    T = np.matmul(g.transpose(0, 2, 1), E).reshape(n, d, n, m).transpose(2, 0, 1, 3).reshape(n, n * d, m)
-    H = np.matmul(T, g).reshape(n, n, d, d).transpose(1, 2, 0, 3).reshape(n * d, n * d)  # [b, a, k, q]
+    H = np.zeros((d, d, n, n))  # [k, q, a, b]
+    for j in range(m):
+        base = Paa - Pat[:, j][None, :]
+        M = np.zeros((d, n, n))  # sum_l E_jl g[b, l, q]
+        for l in range(m):
+            E = base - (Pat[:, l] - Ptt[j, l])[:, None]
+            np.square(E, out=E)
+            for q in range(d):
+                M[q] += E * g[:, l, q][None, :]
+        for k in range(d):
+            H[k] += g[:, j, k][None, :, None] * M
+    H = H.transpose(2, 0, 3, 1).reshape(n * d, n * d)
     P2 = P @ P
     p2d = np.diag(P2)
     forms = p2d[:n, None] + p2d[None, n:] - 2.0 * P2[:n, n:]  # beta_aj^T P^2 beta_aj

@@ -2,11 +2,12 @@
 
     minimise c^T x  (c = -e_t)   s.t.   G x + s = h,   s in R+^l x (Q^(d+1))^K x S+^N1 x ...
 
-Infeasible start (CVXOPT's least-squares point shifted into the cone), NT scaling computed
-once per iteration (a PSD block: two Cholesky factors and one SVD) and used for the predictor,
-the corrector and both step lengths (the eigenvalues of the scaled steps against the diagonal
-lambda), Mehrotra's predictor-corrector, and the Schur complement H = G^T (W^T W)^-1 G in the
-p = d n + 1 variables from Blocks.schur with one p x p Cholesky factor. Cone vectors are
+Infeasible start (CVXOPT's least-squares point shifted into the cone, balanced as Mehrotra's),
+NT scaling computed once per iteration (a PSD block: two Cholesky factors and one symmetric
+eigendecomposition) and used for the predictor, the corrector and the step lengths (the
+smallest eigenvalue of each scaled step against the diagonal lambda), Mehrotra's
+predictor-corrector with separate primal and dual step lengths, and the Schur complement
+H = G^T (W^T W)^-1 G in the p = d n + 1 variables from Blocks.schur, one p x p Cholesky factor. Cone vectors are
 `Cone(l (ml,), q (K, d + 1), s (list of symmetric N x N))`; numpy and scipy only.
 """
 
@@ -23,6 +24,7 @@ STEP = 0.99  # fraction of the step to the boundary
 # lambda from A = Lz^T Ls: "eigh" of A A^T (half an SVD's time) unless its eigenvalues spread
 # beyond 1 / EIGH_MIN (then lambda_min^2 loses digits), else the SVD of A as CVXOPT does.
 PSD_SCALING = "eigh"
+SEPARATE = True  # primal (x, s) and dual (z) step lengths of their own
 EIGH_MIN = 1e-10
 
 
@@ -200,6 +202,14 @@ def _shift_into_cone(u: Cone) -> Cone:
     return u
 
 
+def _start(s: Cone, z: Cone):
+    """CVXOPT's shift into the cone, then Mehrotra's balance: both shifted by half the gap over
+    the other's trace (a few iterations fewer on the planner's steps)."""
+    s, z = _shift_into_cone(s), _shift_into_cone(z)
+    e, half = _identity(s), 0.5 * _dot(s, z)
+    return _comb(s, 1.0, e, half / _dot(e, z)), _comb(z, 1.0, e, half / _dot(e, s))
+
+
 def _factor(H: np.ndarray):
     try:
         return cho_factor(H, lower=True, check_finite=False)
@@ -229,8 +239,7 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
     soc_i = np.broadcast_to(np.eye(d), (K, d, d))
     chol0 = _factor(B.schur(ones, soc_i, [np.eye(x.shape[0]) for x in h.s]))
     x = cho_solve(chol0, _gt(B, h), check_finite=False)
-    s = _shift_into_cone(_comb(h, 1.0, _g(B, x), -1.0))
-    z = _shift_into_cone(_g(B, -cho_solve(chol0, c, check_finite=False)))
+    s, z = _start(_comb(h, 1.0, _g(B, x), -1.0), _g(B, -cho_solve(chol0, c, check_finite=False)))
     resx0, resz0 = max(1.0, float(np.linalg.norm(c))), max(1.0, np.sqrt(_dot(h, h)))
     for it in range(maxiters + 1):
         rd = _gt(B, z) + c
@@ -259,12 +268,18 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
 
         lam = W.lam
         dxa, _, dsa, dza = direction(_scale(lam, -1.0))
-        ta = min(1.0, W.max_step(dsa), W.max_step(dza))
-        sigma = min(1.0, max(0.0, 1.0 - ta + ta * ta * _dot(dsa, dza) / gap)) ** 3
+        if SEPARATE:
+            tp, td = min(1.0, W.max_step(dsa)), min(1.0, W.max_step(dza))
+        else:
+            tp = td = min(1.0, W.max_step(dsa), W.max_step(dza))
+        gap_a = gap + tp * _dot(lam, dsa) + td * _dot(lam, dza) + tp * td * _dot(dsa, dza)
+        sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
         rc = _comb(_comb(e, sigma * mu, _jordan(lam, lam), -1.0), 1.0, _jordan(dsa, dza), -1.0)
         dx, ds, dst, dzt = direction(W.jordan_solve(rc))
-        step = min(1.0, STEP * min(W.max_step(dst), W.max_step(dzt)))
-        x = x + step * dx
-        s = _comb(s, 1.0, ds, step)
-        z = _comb(z, 1.0, W.winv(dzt), step)
+        tp, td = min(1.0, STEP * W.max_step(dst)), min(1.0, STEP * W.max_step(dzt))
+        if not SEPARATE:
+            tp = td = min(tp, td)
+        x = x + tp * dx
+        s = _comb(s, 1.0, ds, tp)
+        z = _comb(z, 1.0, W.winv(dzt), td)
     return x, "maxiters", maxiters
