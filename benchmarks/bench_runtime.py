@@ -430,7 +430,7 @@ def stop_launcher(proc: subprocess.Popen, sampler: Sampler) -> list[int]:
 
 
 def run_size(n: int, seconds: float, timeout_s: float, workdir: Path, nice_agents: int = 0,
-             solver: str | None = None) -> dict:
+             solver: str | None = None, agent_nice: int | None = None) -> dict:
     steps = int(round(seconds / DT))
     run = f"benchrt-{n}-{uuid.uuid4().hex[:6]}"
     sc_path = workdir / f"bench-runtime-{n}.toml"
@@ -441,7 +441,8 @@ def run_size(n: int, seconds: float, timeout_s: float, workdir: Path, nice_agent
     port = free_port()
     logs = workdir / f"logs-{n}"
     cmd = [*swarm_command(), "up", str(sc_path), "--mode", "realtime", "--steps", str(steps),
-           "--run", run, "--port", str(port), "--process-logs", str(logs), "--json"]
+           "--run", run, "--port", str(port), "--process-logs", str(logs), "--json",
+           *([] if agent_nice is None else ["--agent-nice", str(agent_nice)])]
     say(f"{n} agents: {' '.join(cmd)}")
     out_path = workdir / f"up-{n}.out"
     load_before = os.getloadavg()
@@ -499,7 +500,8 @@ def run_size(n: int, seconds: float, timeout_s: float, workdir: Path, nice_agent
     shown = " ".join(["swarm", *cmd[len(swarm_command()):]])
     shown = shown.replace(str(sc_path), f"bench-runtime-{n}.toml").replace(str(logs), f"logs-{n}")
     res.update(run=run, command=shown,
-               nice_agents=nice_agents, solver=solver or "(scenario default)", outcome=outcome, leftover_processes=len(left), launcher_rc=proc.returncode,
+               nice_agents=nice_agents, solver=solver or "(scenario default)",
+               agent_nice="(launcher default)" if agent_nice is None else agent_nice, outcome=outcome, leftover_processes=len(left), launcher_rc=proc.returncode,
                load_before=list(load_before), load_after=list(os.getloadavg()),
                wall_s=t_end - t_launch, logs=scan_logs(logs, n, res.get("tick_window_wall")),
                launcher_tail=err_path.read_text(errors="replace")[-600:] if outcome != "completed" else "")
@@ -1000,6 +1002,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nice-agents", type=int, default=0, metavar="NI",
                     help="experiment, off by default: renice every agent thread to NI (a scheduling "
                          "priority below the coordinator's); changes the system under test")
+    ap.add_argument("--agent-nice", type=int, metavar="N",
+                    help="pass --agent-nice N to swarm up (default: the launcher's default)")
     ap.add_argument("--solver", help="write [solver] name = SOLVER into the scenario (default: none, "
                                      "so the scenario default applies)")
     ap.add_argument("--label", default="", help="regenerate the doc section of this label (default: the main one)")
@@ -1024,7 +1028,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     try:
         for n in ns.sizes:
-            results.append(run_size(n, ns.seconds, timeout, workdir, ns.nice_agents, ns.solver))
+            results.append(run_size(n, ns.seconds, timeout, workdir, ns.nice_agents, ns.solver,
+                                    ns.agent_nice))
             time.sleep(2.0)  # let the previous run's processes leave before the next
     finally:
         if ns.keep:

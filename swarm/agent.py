@@ -7,14 +7,17 @@ pose(step k+1) at once. Older steps (duplicates, stale) are dropped. A waypoint 
 step (a restarted agent rejoining a run) is applied the same way and resynchronises the step.
 
 REALTIME: a waypoint is applied the moment it arrives (the motion toward the previous one is
-integrated up to then); every tick (``rate_hz``, default 1/Δt) the agent integrates toward
-its latest waypoint at |u| <= speed and publishes its pose with step = last waypoint's
-step + 1: one pose per Δt, the rate the coordinator plans at.
+integrated up to then) and the agent publishes its pose at once, with step = the waypoint's
+step + 1: one pose per planning step, ready for the coordinator's next tick. Between
+waypoints it integrates toward the latest one at |u| <= speed; a tick (``rate_hz``, default
+1/Δt) publishes the pose only when no pose went out for a whole period (before the first
+waypoint, while holding, when the coordinator falls behind).
 
 Both: no new waypoint for ``waypoint_timeout_s`` => hold position (no drift), logged once.
 ``Waypoint.hold`` only marks a planner fallback; its position is still the one to follow.
-Bad bytes are counted by reason and dropped. The world clock is read from a one-slot ring
-each tick (no wake-up per clock message); a Clock with done=True, SIGTERM or SIGINT closes
+Waypoints are handled on the zenoh thread that delivers them (one wake-up per step, not two),
+under a lock shared with the tick. Bad bytes are counted by reason and dropped. The world
+clock is read from a one-slot ring each tick (no wake-up per clock message); a Clock with done=True, SIGTERM or SIGINT closes
 the session; exit status 0. A duplicate id exits 3, an unreachable router 1, bad flags 2.
 """
 
@@ -24,7 +27,6 @@ import argparse
 import collections
 import logging
 import math
-import queue
 import sys
 import threading
 import time
@@ -130,23 +132,16 @@ class AgentNode:
 
 
 class _Bus:
-    """The agent's zenoh side: its pose publisher, an inbox of waypoints, the latest clock."""
+    """The agent's zenoh side: its pose publisher, its waypoints (to ``on_waypoint``, on a
+    zenoh thread) and the latest world clock."""
 
-    def __init__(self, session, run: str, agent_id: int, inbox_size: int = 1024) -> None:
-        self.inbox: queue.Queue[bytes] = queue.Queue(maxsize=inbox_size)
-        self.overflow = 0
+    def __init__(self, session, run: str, agent_id: int,
+                 on_waypoint: Callable[[bytes], None]) -> None:
         self.publisher = session.declare_publisher(protocol.pose_key(run, agent_id))
-        self.subscribers = [
-            session.declare_subscriber(protocol.waypoint_key(run, agent_id), self._on_sample),
-        ]
+        self.subscribers = [session.declare_subscriber(
+            protocol.waypoint_key(run, agent_id), lambda s: on_waypoint(s.payload.to_bytes()))]
         self.clock = session.declare_subscriber(protocol.clock_key(run),
                                                 zenoh.handlers.RingChannel(1))
-
-    def _on_sample(self, sample) -> None:  # runs on a zenoh thread
-        try:
-            self.inbox.put_nowait(sample.payload.to_bytes())
-        except queue.Full:
-            self.overflow += 1
 
     def latest_clock(self) -> bytes | None:
         sample = self.clock.try_recv()
@@ -156,47 +151,57 @@ class _Bus:
         self.publisher.put(pose.encode())
 
 
-def _handle(node: AgentNode, bus: _Bus, data: bytes) -> None:
-    """Apply one waypoint; in lockstep the new pose goes out at once."""
-    try:
-        wp = protocol.decode(data, Waypoint)
-    except ProtocolError as exc:
-        node.drop(exc.reason, exc)
-        return
-    if node.on_waypoint(wp, time.monotonic()) and node.mode == "lockstep":
-        bus.publish(node.pose())
+class _Runner:
+    """The agent's two threads of control: waypoints as they arrive, and the tick."""
 
+    def __init__(self, node: AgentNode) -> None:
+        self.node = node
+        self.bus: _Bus | None = None
+        self.lock = threading.Lock()
+        self.last_publish_s = -math.inf
 
-def _done(node: AgentNode, data: bytes | None) -> bool:
-    """True when ``data`` is a Clock that ends the run."""
-    if data is None:
-        return False
-    try:
-        return protocol.decode(data, Clock).done
-    except ProtocolError as exc:
-        node.drop(exc.reason, exc)
-        return False
+    def _publish(self, now_s: float) -> None:
+        self.bus.publish(self.node.pose())
+        self.last_publish_s = now_s
 
+    def on_waypoint(self, data: bytes) -> None:  # a zenoh thread
+        with self.lock:
+            try:
+                wp = protocol.decode(data, Waypoint)
+            except ProtocolError as exc:
+                self.node.drop(exc.reason, exc)
+                return
+            now = time.monotonic()
+            if self.node.on_waypoint(wp, now):
+                self._publish(now)
 
-def serve(node: AgentNode, bus: _Bus, stop: threading.Event, period_s: float) -> str:
-    """The loop: apply waypoints as they come, tick every ``period_s``; why it ended."""
-    bus.publish(node.pose())
-    next_tick = time.monotonic() + period_s
-    while not stop.is_set():
+    def done(self, data: bytes | None) -> bool:
+        """True when ``data`` is a Clock that ends the run."""
+        if data is None:
+            return False
         try:
-            data = bus.inbox.get(timeout=max(next_tick - time.monotonic(), 0.0))
-        except queue.Empty:
-            pass
-        else:
-            _handle(node, bus, data)
-        now = time.monotonic()
-        if now >= next_tick:
-            if _done(node, bus.latest_clock()):
+            return protocol.decode(data, Clock).done
+        except ProtocolError as exc:
+            with self.lock:
+                self.node.drop(exc.reason, exc)
+            return False
+
+    def serve(self, stop: threading.Event, period_s: float) -> str:
+        """Tick every ``period_s`` until the done clock or ``stop``; why it ended."""
+        with self.lock:
+            self._publish(time.monotonic())
+        next_tick = time.monotonic() + period_s
+        while not stop.wait(max(next_tick - time.monotonic(), 0.0)):
+            if self.done(self.bus.latest_clock()):
                 return "done clock"
-            node.advance(now)
-            bus.publish(node.pose())
+            now = time.monotonic()
+            with self.lock:
+                self.node.advance(now)
+                # lockstep: a heartbeat every tick; realtime: only when no waypoint made one
+                if self.node.mode == "lockstep" or now - self.last_publish_s >= 0.99 * period_s:
+                    self._publish(now)
             next_tick = max(next_tick + period_s, now)
-    return "signal"
+        return "signal"
 
 
 def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
@@ -228,13 +233,16 @@ def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
                 start_position, speed = placement(my_id)
             node = AgentNode(my_id, start_position, speed, dt, mode, waypoint_timeout_s,
                              now_s=time.monotonic())
-            bus = _Bus(session, run, my_id)
+            runner = _Runner(node)
+            runner.bus = _Bus(session, run, my_id, runner.on_waypoint)
             log.info("agent %d joined run %r at %s (%s, speed %g)", my_id, run,
                      node.position, mode, node.speed)
             period = heartbeat_s if mode == "lockstep" else 1.0 / (rate_hz or 1.0 / dt)
-            why = serve(node, bus, stop, period)
-            log.info("agent %d leaving (%s) at step %d; dropped %s, inbox overflow %d",
-                     my_id, why, node.step, dict(node.dropped), bus.overflow)
+            why = runner.serve(stop, period)
+            for sub in runner.bus.subscribers:  # no waypoint after this line
+                sub.undeclare()
+            log.info("agent %d leaving (%s) at step %d; dropped %s",
+                     my_id, why, node.step, dict(node.dropped))
     return node
 
 

@@ -212,25 +212,28 @@ def test_realtime_agent_holds_position_when_waypoints_stop(bus):
         agent.close()
 
 
-def test_realtime_agent_publishes_one_pose_per_dt_and_stops_on_done_clock(bus):
+def test_realtime_agent_answers_each_waypoint_with_one_pose_and_ticks_only_when_idle(bus):
     endpoint, session = bus
     coord = Coordinator(session, "a6")
     agent = Agent(endpoint, "--id", "0", "--run", "a6", "--mode", "realtime", "--speed", "1",
                   "--dt", "0.2")
     try:
         coord.wait_pose(0)
-        while not coord.poses.empty():
-            coord.poses.get()
-        started = time.monotonic()
-        for k in range(10):  # waypoints at 10 Hz, twice the agent's 5 Hz tick
+        for k in range(8):  # one waypoint per Δt, as the coordinator sends them
             coord.waypoint(k, (0.01 * (k + 1), 0.0))
-            time.sleep(0.1)
-        poses = []
+            answer = coord.wait_pose(k + 1, timeout_s=5.0)
+            assert answer.waypoint_step == k
+            time.sleep(0.2)
+        time.sleep(0.1)
+        during = []
         while not coord.poses.empty():
-            poses.append(coord.poses.get())
-        elapsed = time.monotonic() - started
-        assert elapsed / 0.2 - 2 <= len(poses) <= elapsed / 0.2 + 2, (len(poses), elapsed)
-        assert poses[-1].waypoint_step >= 8  # waypoints are applied as they arrive
+            during.append(coord.poses.get())
+        assert len(during) <= 1, [p.step for p in during]  # no tick pose while waypoints flow
+        time.sleep(1.0)  # waypoints stopped: a pose per tick (5 Hz)
+        idle = []
+        while not coord.poses.empty():
+            idle.append(coord.poses.get())
+        assert 3 <= len(idle) <= 7 and all(p.step == 8 for p in idle), [p.step for p in idle]
         session.put(protocol.clock_key("a6"), Clock(10, 0, 1, "realtime", done=True).encode())
         assert agent.wait(10) == 0
     finally:
