@@ -166,17 +166,19 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("part", choices=("socp", "sdp", "kcoverage", "plot", "tables"))
     p.add_argument("--limit-s", type=float, default=60.0, help="skip runs predicted to take longer per step")
+    p.add_argument("--out", type=Path, default=None, help="folder for the tables and rows (default docs/perf)")
     ns = p.parse_args()
     warnings.filterwarnings("ignore")
-    OUT.mkdir(parents=True, exist_ok=True)
+    out = OUT if ns.out is None else ns.out
+    out.mkdir(parents=True, exist_ok=True)
     if ns.part == "plot":
         print(plot())
         return 0
     if ns.part == "tables":  # rewrite the markdown from the saved rows
         for part in ("socp", "sdp", "kcoverage"):
-            if (path := OUT / f"{part}.json").exists():
+            if (path := out / f"{part}.json").exists():
                 saved = json.loads(path.read_text())
-                (OUT / f"{part}.md").write_text(f"{saved['note']}\n\n{table(part, saved['rows'])}")
+                (out / f"{part}.md").write_text(f"{saved['note']}\n\n{table(part, saved['rows'])}")
         return 0
     t0, load = time.perf_counter(), os.getloadavg()
 
@@ -184,8 +186,8 @@ def main() -> int:
         note = (f"machine: {os.cpu_count()} cpus, load average at start {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, "
                 f"now {os.getloadavg()[0]:.2f}; {'took' if done else 'partial after'} {time.perf_counter() - t0:.0f} s")
         text = f"{note}\n\n{table(ns.part, rows)}"
-        (OUT / f"{ns.part}.md").write_text(text)
-        (OUT / f"{ns.part}.json").write_text(json.dumps({"note": note, "rows": rows}, indent=1))
+        (out / f"{ns.part}.md").write_text(text)
+        (out / f"{ns.part}.json").write_text(json.dumps({"note": note, "rows": rows}, indent=1))
         return text
 
     rows = (sweep_kcoverage(1e3 * ns.limit_s, save) if ns.part == "kcoverage"

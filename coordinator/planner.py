@@ -190,7 +190,8 @@ class Planner:
         band = target_band(new_x, o, self.config.sensing, gradient=False)
         new = graph.assess(self.config, new_x, o, band=band)
         ladder.judged = (new_x, new)
-        broken = [k for k in promised if not new.guarantees().get(k, False)]
+        holds = new.guarantees()
+        broken = [k for k in promised if not holds.get(k, False)]
         if not now.coverage and np.any((np.asarray(now.observers) > 0) & (np.asarray(new.observers) == 0)):
             broken.append("seen")
         if broken:
@@ -301,7 +302,8 @@ class Planner:
                 band: Weights) -> dict:
         c, d = self.config, x.shape[1]
         vals: dict[str, object] = {"f_at": model.at.f, "G_at": model.at.g}
-        vals.update({f"g_at_{k}": model.at.g[..., k] for k in range(d)})
+        if not self.fast:  # FastSocpStep reads G_at (and adds the columns for its cvxpy fallback)
+            vals.update({f"g_at_{k}": model.at.g[..., k] for k in range(d)})
         if self._split():
             vals["f_obj"] = model.obj.f
             vals.update({f"g_obj_{k}": model.obj.g[..., k] for k in range(d)})

@@ -91,6 +91,19 @@ def test_acquisition_with_seen_rows_matches_cvxpy():
         assert a.report.observers[:2] == b.report.observers[:2] and min(a.report.observers[:2]) >= 1
 
 
+def test_seen_row_violated_at_the_fast_optimum_goes_to_cvxpy():
+    """One agent at the outer edge of target 0's band, target 1 unseen beyond it: the max-min
+    optimum without the seen row walks out of target 0's band, so the fast path hands the step
+    (the gradient columns included) to cvxpy, and the plan is Clarabel's."""
+    x, o = np.array([[0.2951, -0.0224]]), np.array([[0.0, 0.0], [0.6609, 0.0]])
+    fast, ref = Planner(socp_config("auto")), Planner(socp_config("CLARABEL", TIGHT))
+    a, b = fast.step(x, o), ref.step(x, o)
+    assert fast.problem_for(1, 2).fallbacks == 1
+    assert a.report.mode == b.report.mode == "acquire" and a.report.status == b.report.status
+    np.testing.assert_allclose(a.waypoints, b.waypoints, atol=1e-6)
+    assert a.report.observers[0] >= 1
+
+
 def test_forced_solver_choice_is_honoured():
     x, o = overlapping(np.random.default_rng(1), 8, 2, 2)
     auto, clarabel, fast = (Planner(socp_config(name)) for name in ("auto", "CLARABEL", "FAST"))

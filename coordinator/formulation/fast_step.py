@@ -66,7 +66,8 @@ class FastSocpStep:
             return SolveOutcome(res.status if res.status != "optimal" else "failed", None, None, ms, ms)
         if not self._seen_hold(values, res.dx):
             self.fallbacks += 1
-            return self._cvxpy().solve(values, cvxpy_solver(solver), options)
+            columns = {f"g_at_{k}": G[..., k] for k in range(G.shape[-1])}
+            return self._cvxpy().solve({**columns, **values}, cvxpy_solver(solver), options)
         return SolveOutcome("optimal", res.dx, res.s, ms, ms)
 
     def _seen_hold(self, values: dict, dx: np.ndarray) -> bool:

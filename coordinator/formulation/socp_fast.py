@@ -255,10 +255,10 @@ def _single(F, n, rho, keep, Gc, pull):
     pull whatever lam is, Phi is linear and lam the vertex of the smallest F + sum of pulls.
     ((dx, s, gap) certified as in _finish, lam)."""
     sq = np.sqrt(pull)
-    root = sq.sum(axis=0)  # |rho_i G_ij| of the agent's one target (the others are exact 0)
-    phi = F + sq.sum(axis=1)
-    j = int(np.argmin(phi))
-    y = Gc.sum(axis=0) / root
+    root = np.add.reduce(sq, axis=0)  # |rho_i G_ij| of the agent's one target (the others are exact 0)
+    phi = F + np.add.reduce(sq, axis=1)
+    j = int(phi.argmin())
+    y = np.add.reduce(Gc, axis=0) / root
     y /= np.maximum(1.0, np.sqrt(_dot(y, y)))  # |y_i| <= 1 also for subnormal gradients
     lam = np.zeros(F.shape[0])
     lam[j] = 1.0
