@@ -152,9 +152,10 @@ class Scaling:
         return Cone(r.l / self.lam_l, np.concatenate([u0[:, None], u1], axis=1),
                     [2.0 * x / (v[:, None] + v[None, :]) for v, x in zip(self.lam_s, r.s)])
 
-    def max_step(self, u: Cone) -> float:
-        """Largest a with lambda + a u in the cone (inf if none)."""
-        steps = [np.inf]
+    def max_step(self, u: Cone, cap: float = np.inf) -> float:
+        """min(cap, largest a with lambda + a u in the cone). A PSD block where lambda + cap u is
+        positive definite (one Cholesky factor) needs no eigenvalue."""
+        steps = [cap]
         neg = u.l < 0
         if neg.any():
             steps.append(float(np.min(-self.lam_l[neg] / u.l[neg])))
@@ -170,12 +171,18 @@ class Scaling:
             with np.errstate(divide="ignore", invalid="ignore"):
                 roots = np.concatenate([np.where(real, qq / a, np.inf), np.where(real, c / qq, np.inf)])
             roots = roots[np.isfinite(roots) & (roots > 0)]
-            # leaving through the apex's other nappe is excluded: f > 0 and u0 < 0 at large a
-            if roots.size:
+            if roots.size:  # the first zero of f is where the path leaves the cone
                 steps.append(float(roots.min()))
         for v, x in zip(self.lam_s, u.s):
             isq = 1.0 / np.sqrt(v)
-            low = eigh(x * np.outer(isq, isq), eigvals_only=True, subset_by_index=[0, 0], check_finite=False)[0]
+            M = x * np.outer(isq, isq)
+            if np.isfinite(cap):
+                try:
+                    np.linalg.cholesky(np.eye(M.shape[0]) + cap * M)
+                    continue
+                except np.linalg.LinAlgError:
+                    pass
+            low = eigh(M, eigvals_only=True, subset_by_index=[0, 0], check_finite=False)[0]
             if low < 0:
                 steps.append(-1.0 / low)
         return min(steps)
@@ -269,14 +276,14 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
         lam = W.lam
         dxa, _, dsa, dza = direction(_scale(lam, -1.0))
         if SEPARATE:
-            tp, td = min(1.0, W.max_step(dsa)), min(1.0, W.max_step(dza))
+            tp, td = W.max_step(dsa, 1.0), W.max_step(dza, 1.0)
         else:
-            tp = td = min(1.0, W.max_step(dsa), W.max_step(dza))
+            tp = td = min(W.max_step(dsa, 1.0), W.max_step(dza, 1.0))
         gap_a = gap + tp * _dot(lam, dsa) + td * _dot(lam, dza) + tp * td * _dot(dsa, dza)
         sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
         rc = _comb(_comb(e, sigma * mu, _jordan(lam, lam), -1.0), 1.0, _jordan(dsa, dza), -1.0)
         dx, ds, dst, dzt = direction(W.jordan_solve(rc))
-        tp, td = min(1.0, STEP * W.max_step(dst)), min(1.0, STEP * W.max_step(dzt))
+        tp, td = min(1.0, STEP * W.max_step(dst, 1.0 / STEP)), min(1.0, STEP * W.max_step(dzt, 1.0 / STEP))
         if not SEPARATE:
             tp = td = min(tp, td)
         x = x + tp * dx
