@@ -27,7 +27,7 @@ Thread-safe: zenoh callbacks call ``record_raw`` from their own threads; one loc
 writer. Times are int nanoseconds (``log_time`` = ``publish_time`` = the caller's ``t_ns``).
 
 The file is written by ``McapWriter``, the bytes of mcap's own ``Writer`` (the tests compare
-them) at a fifth of its per-message cost; docs/logs.md has the recording-cost benchmark.
+them) at a quarter of its cost; docs/logs.md has the recording-cost benchmark.
 """
 
 from __future__ import annotations
