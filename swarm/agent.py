@@ -10,8 +10,10 @@ REALTIME: a waypoint is applied the moment it arrives (the motion toward the pre
 integrated up to then) and the agent publishes its pose at once, with step = the waypoint's
 step + 1: one pose per planning step, ready for the coordinator's next tick. Between
 waypoints it integrates toward the latest one at |u| <= speed; a tick (``rate_hz``, default
-1/Δt) publishes the pose only when no pose went out for a whole period (before the first
-waypoint, while holding, when the coordinator falls behind).
+min(1/Δt, 2 Hz)) publishes the pose only when no pose went out for a whole period (before
+the first waypoint, while holding, when the coordinator falls behind). The tick is slow on
+purpose: on a VM a bare wake-up of a Python thread costs ~0.1 ms of CPU, and 100 agents
+ticking at 10 Hz for nothing cost a tenth of a core.
 
 Both: no new waypoint for ``waypoint_timeout_s`` => hold position (no drift), logged once.
 ``Waypoint.hold`` only marks a planner fallback; its position is still the one to follow.
@@ -214,7 +216,7 @@ def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
     ``placement(id) -> (position, speed)`` overrides start_position/speed once the id is
     known (``--scenario`` with ``--id auto``). Raises DuplicateIdError if the id is taken,
     TransportError if the router cannot be reached. Returns the final node. ``rate_hz``
-    (realtime ticks) defaults to 1/dt.
+    (realtime ticks) defaults to min(1/dt, 2 Hz).
     """
     stop = stop or threading.Event()
     protocol.run_prefix(run)  # validate everything we can before any I/O
@@ -237,7 +239,7 @@ def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
             runner.bus = _Bus(session, run, my_id, runner.on_waypoint)
             log.info("agent %d joined run %r at %s (%s, speed %g)", my_id, run,
                      node.position, mode, node.speed)
-            period = heartbeat_s if mode == "lockstep" else 1.0 / (rate_hz or 1.0 / dt)
+            period = heartbeat_s if mode == "lockstep" else 1.0 / (rate_hz or min(1.0 / dt, 2.0))
             why = runner.serve(stop, period)
             for sub in runner.bus.subscribers:  # no waypoint after this line
                 sub.undeclare()
@@ -279,8 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--waypoint-timeout", type=float, default=2.0, metavar="S",
                         help="hold position when no waypoint came for S seconds (default 2)")
     parser.add_argument("--rate", type=float, metavar="HZ",
-                        help="realtime integration and publish rate (default 1/dt: one pose "
-                             "per planning step)")
+                        help="realtime: the pose rate while no waypoints come (every waypoint "
+                             "is answered with a pose at once); default min(1/dt, 2)")
     parser.add_argument("--log-level", default="INFO",
                         choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     transport.add_transport_arguments(parser)

@@ -229,11 +229,11 @@ def test_realtime_agent_answers_each_waypoint_with_one_pose_and_ticks_only_when_
         while not coord.poses.empty():
             during.append(coord.poses.get())
         assert len(during) <= 1, [p.step for p in during]  # no tick pose while waypoints flow
-        time.sleep(1.0)  # waypoints stopped: a pose per tick (5 Hz)
+        time.sleep(1.5)  # waypoints stopped: a pose per tick (default min(1/Δt, 2 Hz) = 2 Hz)
         idle = []
         while not coord.poses.empty():
             idle.append(coord.poses.get())
-        assert 3 <= len(idle) <= 7 and all(p.step == 8 for p in idle), [p.step for p in idle]
+        assert 2 <= len(idle) <= 4 and all(p.step == 8 for p in idle), [p.step for p in idle]
         session.put(protocol.clock_key("a6"), Clock(10, 0, 1, "realtime", done=True).encode())
         assert agent.wait(10) == 0
     finally:
