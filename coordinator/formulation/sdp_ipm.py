@@ -16,7 +16,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_factor, cho_solve, eigh
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dsyevr
 
 from coordinator.formulation.sdp_blocks import Blocks, _edge_forms, _laplacian_of
 
@@ -41,6 +42,14 @@ def _dot(a: Cone, b: Cone) -> float:
 def _comb(a: Cone, ca: float, b: Cone, cb: float) -> Cone:
     """ca a + cb b."""
     return Cone(ca * a.l + cb * b.l, ca * a.q + cb * b.q, [ca * x + cb * y for x, y in zip(a.s, b.s)])
+
+
+def _cholesky(a: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor (LAPACK directly: the wrappers cost more than the factor at N ~ 50)."""
+    c, info = dpotrf(a, lower=1, clean=1)
+    if info != 0:
+        raise ArithmeticError("iterate left the cone")
+    return c
 
 
 def _scale(a: Cone, ca: float) -> Cone:
@@ -116,7 +125,7 @@ class Scaling:
         self.lam_q = _soc_w(self.w0, self.w1, self.eta, z.q)
         self.rti, self.lam_s = [], []
         for S, Z in zip(s.s, z.s):
-            ls, lz = np.linalg.cholesky(S), np.linalg.cholesky(Z)
+            ls, lz = _cholesky(S), _cholesky(Z)
             A = lz.T @ ls  # = U diag(lambda) V^T; rti = lz U lambda^-1/2 (r = rti^-T is not needed)
             ev, U = np.linalg.eigh(A @ A.T) if PSD_SCALING == "eigh" else (None, None)
             if ev is None or not ev[0] > EIGH_MIN * ev[-1]:  # squared: too ill-conditioned for eigh
@@ -177,12 +186,14 @@ class Scaling:
             isq = 1.0 / np.sqrt(v)
             M = x * np.outer(isq, isq)
             if np.isfinite(cap):
-                try:
-                    np.linalg.cholesky(np.eye(M.shape[0]) + cap * M)
+                C = cap * M
+                C.flat[:: C.shape[0] + 1] += 1.0
+                if dpotrf(C, lower=1, clean=0, overwrite_a=1)[1] == 0:
                     continue
-                except np.linalg.LinAlgError:
-                    pass
-            low = eigh(M, eigvals_only=True, subset_by_index=[0, 0], check_finite=False)[0]
+            w, _, _, _, info = dsyevr(M, compute_v=0, range="I", il=1, iu=1)
+            if info != 0:
+                raise ArithmeticError("dsyevr failed")
+            low = w[0]
             if low < 0:
                 steps.append(-1.0 / low)
         return min(steps)
