@@ -117,7 +117,7 @@ class Planner:
         ladder, outcome = self._descend(x, o, model, values, now, promised, rho_full, memory)
         held = outcome is None or ladder.judged is None
         if held:  # the plan is x itself: the assessment at x (with the diagnostics, where they add any)
-            dx = np.zeros_like(x)
+            dx = np.zeros(x.shape)
             new_x = x + dx
             new = graph.assess(self.config, x, o, band=band) if graph.diagnostics_extra(self.config, n, m) else now
         else:  # the accepted candidate was judged at x + dx: its positions and assessment
