@@ -62,12 +62,12 @@ def step_messages(step: int, agents: np.ndarray, targets: np.ndarray
     return out
 
 
-def write_synthetic_log(path: Path, n: int = 3, m: int = 2, steps: int = 20, dim: int = 2
-                        ) -> list[tuple[str, bytes, int]]:
+def write_synthetic_log(path: Path, n: int = 3, m: int = 2, steps: int = 20, dim: int = 2,
+                        compression: str = "lz4") -> list[tuple[str, bytes, int]]:
     """Record ``steps`` steps (raw + viewer + report JSON, flush per step); return raw."""
     recorded: list[tuple[str, bytes, int]] = []
     with Recorder(path, scenario_text="[run]\nname = 'synthetic'\n", scenario_name="synthetic",
-                  run=RUN, metadata={"seed": "7"}) as rec:
+                  run=RUN, metadata={"seed": "7"}, compression=compression) as rec:
         for k in range(steps):
             agents, targets = synthetic_step(k, n, m, dim)
             raw = step_messages(k, agents, targets)
@@ -416,15 +416,22 @@ def test_recover_on_every_truncation_point_yields_a_valid_prefix(tmp_path, log2d
     assert logtools.recover(log2d[0], tmp_path / "whole.mcap").stopped == ""
 
 
-def test_corrupted_chunk_stops_recovery_there(tmp_path, log2d):
-    data = bytearray(log2d[0].read_bytes())
-    middle = len(data) // 2
-    data[middle:middle + 16] = b"\xff" * 16
-    bad = tmp_path / "bad.mcap"
-    bad.write_bytes(bytes(data))
-    result = logtools.recover(bad, tmp_path / "out.mcap")
-    assert 0 < result.messages < 200 and result.stopped
-    assert len(read_all(tmp_path / "out.mcap")) == result.messages
+@pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
+def test_corrupted_chunk_stops_recovery_there(tmp_path, compression):
+    whole = tmp_path / "whole.mcap"
+    write_synthetic_log(whole, compression=compression)
+    for eighth in range(2, 7):  # bytes overwritten inside some chunk of the data section
+        data = bytearray(whole.read_bytes())
+        at = len(data) * eighth // 8
+        data[at:at + 16] = b"\xff" * 16
+        bad = tmp_path / "bad.mcap"
+        bad.write_bytes(bytes(data))
+        result = logtools.recover(bad, tmp_path / "out.mcap")
+        assert 0 < result.messages < 200 and result.stopped, (eighth, result)
+        assert len(read_all(tmp_path / "out.mcap")) == result.messages
+        with pytest.raises(LogError, match="corrupt"):
+            list(logtools.iter_messages(bad))
+        assert not logtools.log_info(bad)["complete"]
 
 
 @pytest.mark.parametrize("content, problem", [

@@ -12,7 +12,8 @@ One scene update holds five entities, each replaced every step (same ``id``):
   node positions with ``indices``; edges are bucketed into ``SHADES`` weight levels, one
   primitive per non-empty level whose colour alpha grows with the weight;
 - ``sensing_band``: per target two LINE_LOOP rings (radius r_lo and r_hi) in the plane
-  z = target z (for R^3 runs too: the ring is the band's equator).
+  z = target z (for R^3 runs too: the ring is the band's equator); the ring's points are
+  around the origin and its pose is at the target.
 
 Positions are metres; R^2 runs are drawn at z = 0. ``scene_schema()`` is the part of the
 upstream Foxglove JSON schema these messages use (same structure and types, descriptions
@@ -65,6 +66,9 @@ _SOLID = ('{"pose":{"position":%s,"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0
           '"size":%s,"color":%s}')
 _LINE = ('{"type":%d,"pose":' + _ORIGIN + ',"thickness":%r,"scale_invariant":false,'
          '"points":%s,"color":%s,"indices":[%s]}')
+_POSED_LINE = ('{"type":%d,"pose":{"position":%s,"orientation":{"x":0.0,"y":0.0,"z":0.0,'
+               '"w":1.0}},"thickness":%r,"scale_invariant":false,"points":%s,"color":%s,'
+               '"indices":[]}')
 _ENTITY = ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"' + FRAME_ID + '","id":"%s",'
            '"lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
            '"metadata":[{"key":"step","value":"%d"}],"%s":[%s]}')
@@ -182,19 +186,26 @@ _RING = np.array([[math.cos(a), math.sin(a)]
                   for a in np.linspace(0.0, 2 * math.pi, RING_POINTS, endpoint=False)])
 
 
+@lru_cache(maxsize=32)
+def _rings_template(radii: tuple[float, ...], thickness: float, dim: int) -> str:
+    """The LINE_LOOP rings of one target, points fixed around the origin and the pose's
+    position left as a point placeholder (the target): only that changes from step to
+    step."""
+    point = _POINT3 if dim == 3 else _POINT2
+    color = _color(BAND_COLOR, 0.6)
+    return ",".join(_POSED_LINE % (LINE_LOOP, point, thickness, "[" + _points(r * _RING) + "]",
+                                   color) for r in radii)
+
+
 def band_rings(targets: np.ndarray, band: tuple[float, float] | None,
                thickness: float) -> list[str]:
-    """Two LINE_LOOP rings per target at the band's radii (metres)."""
+    """Two LINE_LOOP rings per target at the band's radii (metres), posed at the target."""
     if band is None or len(targets) == 0:
         return []
     o = np.asarray(targets, dtype=float)
-    radii = np.array([float(r) for r in band])
-    rings = np.repeat(o[:, None, None, :], len(radii), 1).repeat(RING_POINTS, 2)
-    rings[..., :2] += radii[None, :, None, None] * _RING[None, None]  # target, radius, point
-    point, coords = _point_args(rings.reshape(-1, o.shape[1]))
-    ring = _LINE % (LINE_LOOP, thickness, "[" + _joined(point, RING_POINTS) + "]",
-                    _color(BAND_COLOR, 0.6), "")
-    return [_joined(ring, len(o) * len(radii)) % coords]  # one format call for every ring
+    radii = tuple(float(r) for r in band)
+    template = _rings_template(radii, float(thickness), o.shape[1])
+    return [_joined(template, len(o)) % tuple(np.repeat(o, len(radii), axis=0).ravel().tolist())]
 
 
 def _entity(name: str, step: int, t_ns: int, kind: str, primitives: list[str]) -> str:

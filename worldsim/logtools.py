@@ -26,6 +26,7 @@ from struct import error as StructError
 from typing import IO, Any, Iterator
 
 import msgpack
+import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -101,6 +102,12 @@ def _open(path: str | os.PathLike) -> IO[bytes]:
     return stream
 
 
+# What reading a cut or corrupt record raises: mcap's and struct's errors, bad text, and a
+# compressed chunk that does not decompress (lz4 raises RuntimeError, zstandard ZstdError).
+_BAD_RECORD = (McapError, ValueError, StructError, UnicodeDecodeError, RuntimeError,
+               zstandard.ZstdError)
+
+
 class _Scan:
     """Records of one file in order, chunks broken up; stops at the first bad record and
     keeps the reason in ``stopped`` ("" when the footer was reached)."""
@@ -119,7 +126,7 @@ class _Scan:
                                   record_size_limit=size)
             try:
                 yield from self._expand(reader)
-            except (McapError, ValueError, StructError, UnicodeDecodeError) as exc:
+            except _BAD_RECORD as exc:
                 self.stopped = f"{type(exc).__name__} {exc}".strip()
                 return
         if not self._footer_seen:
