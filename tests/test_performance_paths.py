@@ -177,10 +177,9 @@ def sdp_config(solver: str, options=(), network=True, **kw) -> PlannerConfig:
 
 @pytest.mark.parametrize("network", [True, False])
 def test_structured_sdp_matches_clarabel(monkeypatch, network):
-    """The SDP through CVXOPT with the structured Schur complement (solver auto) against
+    """The SDP through the structured interior point (solver auto, sdp_ipm) against
     Clarabel: same status, objective (the linearised lambda2 bound t) within 1e-6 relative, and
     every promise kept; 8 random teams of 2-12 agents, R^2 and R^3, two steps each."""
-    pytest.importorskip("cvxopt")
     from coordinator.formulation import sdp_fast
 
     monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
@@ -203,7 +202,6 @@ def test_structured_sdp_matches_clarabel(monkeypatch, network):
 
 
 def test_structured_sdp_hands_zero_speeds_to_clarabel(monkeypatch):
-    pytest.importorskip("cvxopt")
     from coordinator.formulation import sdp_fast
 
     monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
@@ -227,13 +225,9 @@ def test_fast_paths_on_hard_instances(monkeypatch):
     net = NetworkConfig(q_min=0.05, q_max=0.3)
     configs = [PlannerConfig(sensing=sens, formulation="socp", solver=SolverConfig("auto")),
                PlannerConfig(dim=3, sensing=sens, formulation="socp", solver=SolverConfig("auto"),
-                             objective="max_min_coverage")]
-    try:
-        import cvxopt  # noqa: F401
-        configs += [PlannerConfig(sensing=sens, network=net, solver=SolverConfig("auto")),
-                    PlannerConfig(dim=3, sensing=sens, solver=SolverConfig("auto"))]
-    except ImportError:
-        pass
+                             objective="max_min_coverage"),
+               PlannerConfig(sensing=sens, network=net, solver=SolverConfig("auto")),
+               PlannerConfig(dim=3, sensing=sens, solver=SolverConfig("auto"))]
     planners = [Planner(cfg) for cfg in configs]
     rng = np.random.default_rng(2025)
     for trial in range(120):

@@ -174,3 +174,14 @@ def test_a_program_without_a_solution_is_not_reported_optimal(monkeypatch):
     out = step.solve(values, "auto", {})
     ref = StepProblem(shape).solve(values, "CLARABEL", CLARABEL_TIGHT)
     assert step.fallbacks == 1 and out.status == ref.status and "infeasible" in ref.status
+
+
+def test_the_cvxopt_method_gives_the_same_step(monkeypatch):
+    """method="cvxopt" (CVXOPT's cone LP with the same Schur complement, kept for comparison)."""
+    pytest.importorskip("cvxopt")
+    rng = np.random.default_rng(8)
+    x, o = team(rng, 10, 3, 2)
+    shape, values = recorded_values(monkeypatch, config(), x, o, steps=1)[0]
+    a = sdp_fast.SdpStep(shape).solve(values, "auto", {})
+    b = sdp_fast.SdpStep(shape, method="cvxopt").solve(values, "auto", {})
+    assert a.status == b.status == "optimal" and a.t == pytest.approx(b.t, rel=1e-6)

@@ -1,5 +1,7 @@
-"""The SDP step (eq. 14, shift form) with a structured interior point: CVXOPT's cone-LP driver
-(NT scaling, Mehrotra) with a KKT solver of our own that works in the p = d n + 1 variables.
+"""The SDP step (eq. 14, shift form) with a structured interior point of our own
+(sdp_ipm.py: NT scaling, Mehrotra, the Schur complement in the p = d n + 1 variables), numpy and
+scipy only; method "cvxopt" runs CVXOPT's cone-LP driver with the same Schur complement as
+its KKT solver instead (the previous path, kept for comparison; needs cvxopt).
 
 Program (what StepProblem builds for the SDP without k-coverage, collision or agent-agent
 potential, objective max_lambda2_visibility; rows switched off by their OFF bound are left out,
@@ -15,7 +17,9 @@ Every LMI basis matrix is a weighted Laplacian of the edges at one agent: F_(a,k
 g_e,k beta_e beta_e^T. With the scaling W (P = rti rti^T per LMI) the Schur complement
 H_ij = tr(F_i P F_j P) is then built from sums of squared quadratic forms beta^T P beta' —
 O(n^2 m^2 d) for L_V, a dozen n x n products per pair of coordinates for L_N — instead of
-forming W^-T G (p N^3). Imports cvxopt on first use; `available()` says whether it can.
+forming W^-T G (p N^3). Whatever the interior point does not solve to optimality (a speed
+of 0, no interior, iteration limit, a singular system) goes to Clarabel through the cvxpy
+StepProblem with the same values.
 """
 
 from __future__ import annotations
@@ -28,12 +32,16 @@ from coordinator.formulation import sdp_ipm
 from coordinator.formulation.base import OFF, SolveOutcome
 from coordinator.formulation.sdp_blocks import Blocks, blocks_from_values
 
-# Below this many agents Clarabel is faster (measured: 5 agents 10 vs 65 ms, 10 agents 52 vs
-# 79 ms; 25 agents 4.7 s vs 0.38 s, under load).
-MIN_AGENTS = 16
+# Below this many agents Clarabel is faster (docs/performance.md, "SDP (eq. 14)").
+MIN_AGENTS = 12
 
 
 def available() -> bool:
+    """The structured SDP path needs numpy and scipy only."""
+    return True
+
+
+def cvxopt_available() -> bool:
     try:
         import cvxopt  # noqa: F401
     except ImportError:
@@ -48,7 +56,8 @@ def eligible(formulation: str, objective: str, kcoverage: bool, collision: bool,
 
 class SdpStep:
     """The SDP step of one team shape (interface of StepProblem); Clarabel through the cvxpy
-    StepProblem when CVXOPT cannot finish (status other than optimal) or a step bound is 0."""
+    StepProblem when the interior point does not finish (status other than optimal) or a step
+    bound is 0. `iterations` and `fallbacks` count what happened."""
 
     def __init__(self, shape, options: dict | None = None, method: str = "ipm") -> None:
         self.shape = shape
