@@ -61,6 +61,8 @@ def _fail(mt: str, field: str, expected: str, value: object) -> NoReturn:
 
 
 def _is_int(v: object) -> bool:
+    if type(v) is int:  # the common case first: every pose and waypoint carries several
+        return True
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
@@ -73,6 +75,8 @@ def _int(lo: int = _INT64[0]) -> Check:
 
 
 def _real(mt: str, field: str, v: Any, lo: float | None = None, strict: bool = False) -> float:
+    if type(v) is float and math.isfinite(v) and (lo is None or (v > lo if strict else v >= lo)):
+        return v  # the common case, no conversions
     x = float(v) if isinstance(v, (float, np.floating)) else None
     if _is_int(v) and abs(int(v)) < 2**1023:  # ints are accepted as floats
         x = float(v)
@@ -103,6 +107,8 @@ def _floats(mt: str, field: str, v: Any, dims: tuple[int, ...] | None = None) ->
     items = _seq(mt, field, v)
     if dims is not None and len(items) not in dims:
         _fail(mt, field, f"{' or '.join(map(str, dims))} coordinates", v)
+    if all(type(x) is float for x in items) and all(map(math.isfinite, items)):
+        return items  # plain finite floats: nothing to convert (the per-item path names the bad one)
     return tuple(_real(mt, f"{field}[{i}]", x) for i, x in enumerate(items))
 
 
