@@ -205,7 +205,8 @@ def band_rings(targets: np.ndarray, band: tuple[float, float] | None,
     o = np.asarray(targets, dtype=float)
     radii = tuple(float(r) for r in band)
     template = _rings_template(radii, float(thickness), o.shape[1])
-    return [_joined(template, len(o)) % tuple(np.repeat(o, len(radii), axis=0).ravel().tolist())]
+    poses = np.repeat(o, len(radii), axis=0)  # each target once per ring
+    return [_joined(template, len(o)) % tuple(poses.ravel().tolist())]
 
 
 def _entity(name: str, step: int, t_ns: int, kind: str, primitives: list[str]) -> str:
