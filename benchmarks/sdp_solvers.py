@@ -7,6 +7,13 @@ planner's DPP problem (shift form, built once) with Clarabel and CVXOPT.
 
 Prints each cell as it is measured, then one markdown table (medians, ms); a cell whose single solve took longer than --limit-s
 is not repeated at larger sizes (marked "skipped"). Progress on stderr.
+
+    python benchmarks/sdp_solvers.py --structured [--sizes 25 50 100 150] [--steps 3] [--clarabel-max 50]
+
+times the structured SDP step (coordinator/formulation/sdp_fast.SdpStep) on the values the
+planner hands it for the bench instances: our interior point (sdp_ipm), CVXOPT's cone LP with
+the same Schur complement, and Clarabel through the cvxpy DPP problem (up to --clarabel-max
+agents); solve medians in ms, iterations, and the largest relative difference in t.
 """
 
 from __future__ import annotations
@@ -51,14 +58,78 @@ def time_cell(kind: str, form: str, solver: str, n: int, steps: int) -> float:
     return statistics.median(times)
 
 
+def recorded_values(n: int, steps: int) -> list:
+    """(shape, values) of the planner's SDP solves over `steps` bench steps (after the first)."""
+    from coordinator.formulation import sdp_fast
+
+    config = bench_config(build_parser().parse_args(["--formulation", "sdp", "--agents", str(n)]))
+    seen, solve = [], sdp_fast.SdpStep.solve
+
+    def spy(self, values, solver, options):
+        seen.append((self.shape, dict(values)))
+        return solve(self, values, solver, options)
+
+    sdp_fast.SdpStep.solve, min_agents, sdp_fast.MIN_AGENTS = spy, sdp_fast.MIN_AGENTS, 1
+    try:
+        planner = Planner(config)
+        x, o = instance(n, 3, 2, 0)
+        for _ in range(steps + 1):
+            x = planner.step(x, o).waypoints
+    finally:
+        sdp_fast.SdpStep.solve, sdp_fast.MIN_AGENTS = solve, min_agents
+    return seen[1:]
+
+
+def structured(sizes: list, steps: int, clarabel_max: int) -> None:
+    from coordinator.formulation import sdp_fast
+    from coordinator.formulation.problem import StepProblem
+
+    methods = ["ipm"] + (["cvxopt"] if sdp_fast.cvxopt_available() else [])
+    print("| n | solves | ipm ms | ipm iterations | " + "".join(f"{m} ms | " for m in methods[1:])
+          + "CLARABEL ms | max rel diff t |\n|---:|---:|---:|---:|" + "---:|" * len(methods[1:]) + "---:|---:|",
+          flush=True)
+    for n in sizes:
+        rows = recorded_values(n, steps)
+        ms = {m: [] for m in methods + ["CLARABEL"]}
+        its, ts, refs = {m: [] for m in methods}, [], {}
+        for shape, values in rows:
+            t_row = []
+            for m in methods:
+                step = sdp_fast.SdpStep(shape, method=m)
+                out = step.solve(values, "auto", {})
+                ms[m].append(out.solve_ms)
+                its[m].append(step.iterations)
+                t_row.append(out.t)
+            if n <= clarabel_max:
+                if shape not in refs:  # built and compiled once, as the planner does
+                    refs[shape] = StepProblem(shape)
+                    refs[shape].solve(values, "CLARABEL", {})
+                out = refs[shape].solve(values, "CLARABEL", {})
+                ms["CLARABEL"].append(out.solve_ms)
+                t_row.append(out.t)
+            ts.append(max(abs(t - t_row[0]) / max(abs(t_row[0]), 1e-12) for t in t_row))
+        cells = [f"{statistics.median(ms['ipm']):.1f} | {statistics.median(its['ipm']):.0f}"]
+        cells += [f"{statistics.median(ms[m]):.1f}" for m in methods[1:]]
+        clar = f"{statistics.median(ms['CLARABEL']):.0f}" if ms["CLARABEL"] else "not run"
+        print(f"| {n} | {len(rows)} | " + " | ".join(cells) + f" | {clar} | {max(ts):.1e} |", flush=True)
+    load = os.getloadavg()
+    print(f"\nmachine: {os.cpu_count()} cpus, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, "
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
+
+
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--sizes", type=int, nargs="+", default=[10, 25, 50])
     p.add_argument("--steps", type=int, default=2)
     p.add_argument("--limit-s", type=float, default=60.0)
     p.add_argument("--solvers", nargs="+", default=["CLARABEL", "SCS", "CVXOPT"])
+    p.add_argument("--structured", action="store_true", help="time SdpStep's methods on the planner's values")
+    p.add_argument("--clarabel-max", type=int, default=50)
     ns = p.parse_args()
     warnings.filterwarnings("ignore")
+    if ns.structured:
+        structured(ns.sizes, ns.steps, ns.clarabel_max)
+        return 0
     cells = [c for c in CELLS if c[2] in cp.installed_solvers() and c[2] in ns.solvers]
     print("| n | cell | median ms |\n|---:|---|---:|", flush=True)
     slow: set = set()
