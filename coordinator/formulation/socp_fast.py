@@ -93,11 +93,12 @@ def _newton_direction(entry, H, active, lam):
     return d, active
 
 
-def _phi_search(Qc, F, lam, d, slope, phi):
-    """Armijo backtracking on Phi along d in the simplex; (lam, v, q, r, phi) or None.
-    A step reaching the boundary sets the blocking weight to exactly 0 (it leaves the face)."""
+def _phi_search(Qc, F, lam, d, slope, phi, t0=1.0):
+    """Armijo backtracking on Phi along d in the simplex from the step t0 (<= 1); (lam, v, q, r,
+    phi) or None. A step reaching the boundary sets the blocking weight to exactly 0 (it leaves
+    the face)."""
     ratios = [-lj / dj if dj < 0 else np.inf for lj, dj in zip(lam.tolist(), d.tolist())]
-    t = min(1.0, tmax := ratios[block := int(np.argmin(ratios))])
+    t = min(t0, tmax := ratios[block := int(np.argmin(ratios))])
     if not t > 0.0:  # the step leaves the simplex at once: no progress along d
         return None
     for _ in range(20):
@@ -143,19 +144,24 @@ def _newton(Qc, F, gap_tol, lam=None, patience=3):
             ok = np.isfinite(d).all() and np.abs(d).max() > 1e-12  # else: stalled at a kink
             step = _phi_search(Qc, F, lam, d, float(entry @ d), phi) if ok else None
             if step is None or phi - step[4] < 0.1 * (phi - entry.min()):  # Newton makes little progress
-                step = _better(step, _frank_wolfe(Qc, F, lam, entry, phi))
+                step = _better(step, _frank_wolfe(Qc, F, lam, entry, phi, H))
         if step is None:
             return None, it, off
         (lam, v, q, r, phi), active = step, step[0] > 0
     return None, _NEWTON_STEPS, off
 
 
-def _frank_wolfe(Qc, F, lam, entry, phi):
+def _frank_wolfe(Qc, F, lam, entry, phi, H):
     """A line search toward the vertex of the smallest one-sided gradient: the step that makes
-    progress where Newton cannot (a flat face: targets no agent can move are linear in lam)."""
+    progress where Newton cannot (a flat face: targets no agent can move are linear in lam).
+    It starts at the minimiser of the quadratic model (Hessian H; the full step where H has no
+    curvature along d): near the optimum the FW step is short, and halving from 1 took ~10
+    evaluations of Phi."""
     d, j = -lam, int(np.argmin(entry))
     d[j] += 1.0
-    return _phi_search(Qc, F, lam, d, float(entry[j] - phi), phi)
+    slope, curve = float(entry[j] - phi), float(d @ H @ d)
+    t0 = min(1.0, -slope / curve) if curve > 0.0 and np.isfinite(curve) and slope < 0.0 else 1.0
+    return _phi_search(Qc, F, lam, d, slope, phi, t0)
 
 
 def _better(a, b):

@@ -21,8 +21,9 @@ def _kkt_inverse(M, pinv=False):
     """(K^-1, h) for K = [[M, -h 1], [h 1^T, 0]], h = mean diag M: [d; y] = K^-1 [b; 0] solves
     M d - nu 1 = b, 1^T d = 0, nu = h y. pinv (rcond 1e-10) on request or when singular gives
     least-norm steps along flat directions (e.g. duplicated targets)."""
-    k, h = M.shape[0], max(float(np.trace(M)) / M.shape[0], 1e-300)
-    K = np.block([[M, np.full((k, 1), -h)], [np.full((1, k), h), np.zeros((1, 1))]])
+    k, h = M.shape[0], max(float(M.trace()) / M.shape[0], 1e-300)
+    K = np.zeros((k + 1, k + 1))
+    K[:k, :k], K[:k, k], K[k, :k] = M, -h, h
     try:
         return (np.linalg.pinv(K, rcond=1e-10) if pinv else np.linalg.inv(K)), h
     except np.linalg.LinAlgError:
