@@ -145,7 +145,7 @@ class Planner:
         base = self._metric(model) if tested else None
         while True:
             self._cap_values(values, x, o, rho_full, memory, ladder)
-            values["rho"] = rho_full * ladder.scale
+            values["rho"] = rho_full if ladder.scale == 1.0 else rho_full * ladder.scale
             outcome = problem.solve(values, self._solver, self._options)
             ladder.solves += 1
             verdict, detail = self._judge(x, o, model, outcome, now, promised, base, memory, ladder)

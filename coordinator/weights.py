@@ -54,7 +54,10 @@ def gaussian_weights(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float,
     f = np.exp((-0.5 * gamma**2) * (off * off))
     if band is not None:
         f = f * band if outside == 0.0 else np.where(band, f, outside * f)
-    tau = np.divide(off * f, dist, out=np.zeros_like(dist), where=dist > 0.0)
+    if dist.min() > 0.0:
+        tau = (off * f) / dist
+    else:  # where d = 0 the direction is undefined and the gradient 0
+        tau = np.divide(off * f, dist, out=np.zeros_like(dist), where=dist > 0.0)
     tau *= -(gamma**2)
     return Weights(f=f, g=tau[..., None] * diff)
 

@@ -302,8 +302,9 @@ def solve_socp_fast(f, G, rho, margin=0.0, enforce=False, tol=1e-9, check=True) 
         f, G, rho = _checked(f, G, rho, margin, tol)
     n, m, _ = G.shape
     keep, Gc, pull, count = _prepare(G, rho)
-    F, lam, it, out = f.sum(axis=0), np.zeros(m), 0, None
+    F, lam, it, out = np.add.reduce(f, axis=0), None, 0, None
     if m == 1 or Gc.shape[2] == 0:
+        lam = np.zeros(m)
         lam[0 if m == 1 else int(np.argmin(F))] = 1.0
         out = _finish(F, n, rho, keep, Gc, lam)
     elif count.max() == 1:  # every agent pulls on one target only
