@@ -1,8 +1,10 @@
 """Logs of real runs: `swarm sim --log` and `swarm up --log` hold every pose, waypoint,
 target and report message of every step, in the same layout; `swarm plot` draws them."""
 
+import signal
 import subprocess
 import sys
+import time
 import uuid
 from collections import defaultdict
 
@@ -62,3 +64,22 @@ def test_plot_of_an_r3_run(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert image.imread(out).shape[:2] == (600, 800)
+
+
+def test_sim_stopped_by_sigterm_leaves_a_complete_log(tmp_path):
+    log = tmp_path / "sim.mcap"
+    proc = subprocess.Popen([*CLI, "sim", "fig6", "--steps", "100000", "--log", str(log)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 20000):
+            time.sleep(0.2)
+        assert log.exists() and log.stat().st_size >= 20000, "the run never got going"
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(60) == 128 + signal.SIGTERM
+    finally:
+        proc.kill()
+        proc.wait()
+    info = log_info(log)
+    assert info["complete"], info["stopped"]
+    assert max(per_step(log)) >= 1  # the steps it ran are in it

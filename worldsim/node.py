@@ -102,11 +102,15 @@ class WorldNode:
         return None
 
     def after_report(self, report: P.StepReport, targets_before: np.ndarray) -> None:
+        """Record the step's viewer messages. They are logged on the clock of the raw
+        messages (wall-clock receive time), while the scene's entities keep the step time."""
         if self.recorder is not None and report.waypoints:
+            now = time.time_ns()
             agents = np.array(report.waypoints, dtype=float)
             vis, net = self.viewer.weights(agents, targets_before)
-            self.recorder.record_viewer(report.step, report.t_ns, agents, targets_before, vis, net, self.viewer.band)
-            self.recorder.record_report_json(report.to_dict(), report.t_ns)
+            self.recorder.record_viewer(report.step, report.t_ns, agents, targets_before, vis, net,
+                                        self.viewer.band, log_time_ns=now)
+            self.recorder.record_report_json(report.to_dict(), now)
             self.recorder.flush()
 
     def run_lockstep(self, steps: int) -> int:
@@ -117,8 +121,8 @@ class WorldNode:
             before = self.world.targets()
             agents = np.array(report.waypoints, dtype=float) if report.waypoints else np.zeros((0, self.sc.dim))
             self.world.advance(agents)
+            self.publish_state()  # step k+1 may start; recording step k is off its path
             self.after_report(report, before)
-            self.publish_state()
         return steps
 
     def run_realtime(self, steps: int, timeout_s: float) -> int:

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
+import threading
 from typing import Callable, Sequence
 
 USER_ERROR = 2
@@ -23,6 +25,8 @@ def _sim(ns: argparse.Namespace) -> int:
 
     sc = load_scenario(ns.scenario or "fig8-ring").with_overrides(steps=ns.steps, seed=ns.seed)
     recorder = _open_log(ns.log, sc, "sim") if ns.log else None
+    if recorder is not None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _exit_on_sigterm)  # so `finally` closes the log
     try:
         result = run_sim(sc, sink=recorder.sink if recorder else None,
                          on_step=recorder.on_step if recorder else None, progress=None if not ns.json else False)
@@ -32,6 +36,10 @@ def _sim(ns: argparse.Namespace) -> int:
     summary = summarize(sc, result.reports, result.agent_positions, result.target_positions)
     print_summary(summary, ns.json)
     return 0
+
+
+def _exit_on_sigterm(signum: int, _frame) -> None:
+    raise SystemExit(128 + signum)
 
 
 def _open_log(path: str, sc, run: str):
