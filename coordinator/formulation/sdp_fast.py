@@ -24,6 +24,7 @@ StepProblem with the same values.
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import numpy as np
@@ -34,6 +35,11 @@ from coordinator.formulation.sdp_blocks import Blocks, blocks_from_values
 
 # Below this many agents Clarabel is faster (docs/performance.md, "SDP (eq. 14)").
 MIN_AGENTS = 12
+# BLAS threads while our interior point runs (threadpoolctl, when installed; None: leave them).
+# Its matrices are at most a few hundred wide: on this 2-core machine OpenBLAS's default two
+# threads made the 50-agent step 4x slower (605 vs 140 ms), the 150-agent step 3x.
+BLAS_THREADS: int | None = 1
+_controller = None
 
 
 def available() -> bool:
@@ -47,6 +53,24 @@ def cvxopt_available() -> bool:
     except ImportError:
         return False
     return True
+
+
+def blas_threads(limit: int | None):
+    """Context limiting the BLAS libraries (numpy's and scipy's) to `limit` threads; a no-op
+    without threadpoolctl or for limit None."""
+    global _controller
+    if limit is None:
+        return contextlib.nullcontext()
+    if _controller is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:
+            _controller = False
+        else:
+            import scipy.linalg  # noqa: F401  (scipy's own OpenBLAS is loaded by then)
+
+            _controller = ThreadpoolController()
+    return _controller.limit(limits=limit, user_api="blas") if _controller else contextlib.nullcontext()
 
 
 def eligible(formulation: str, objective: str, kcoverage: bool, collision: bool, agent_agent) -> bool:
@@ -79,7 +103,8 @@ class SdpStep:
             if self.method == "cvxopt":
                 x, status = _conelp(blocks, self.options)
             else:
-                x, status, self.iterations = sdp_ipm.solve(blocks, **self.ipm_options)
+                with blas_threads(BLAS_THREADS):
+                    x, status, self.iterations = sdp_ipm.solve(blocks, **self.ipm_options)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError):
             x, status = None, "error"
         ms = 1e3 * (time.perf_counter() - start)
