@@ -50,6 +50,7 @@ def test_log_holds_every_message_of_every_step(tmp_path, command):
     info = log_info(log)
     topics = {c["topic"] for c in info["channels"]} if isinstance(info["channels"], list) else set(info["channels"])
     assert "/scene" in topics and "/report" in topics
+    assert 0 < info["duration_s"] < 300  # one clock for every channel (the run took seconds)
     out = tmp_path / "fig.png"
     res = subprocess.run([*CLI, "plot", str(log), "-o", str(out)], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
