@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from coordinator.formulation.fast_step import cvxpy_solver
 from coordinator.from_scenario import planner_config
 from coordinator.planner import Planner, PlanReport
 from swarm.kinematics import step_toward_all
@@ -50,9 +51,11 @@ class RunPlanner:
 
 
 def with_time_limit(config, time_limit_s: float | None):
-    """Add Clarabel's time_limit (s) to the solver options, unless the scenario set one."""
+    """Add Clarabel's time_limit (s) to the solver options, unless the scenario set one.
+    With "auto"/"FAST" the options go to the Clarabel fallback, so they get it too."""
     solver = config.solver
-    if time_limit_s is None or solver.name.upper() != "CLARABEL" or "time_limit" in solver.options_dict():
+    if (time_limit_s is None or cvxpy_solver(solver.name).upper() != "CLARABEL"
+            or "time_limit" in solver.options_dict()):
         return config
     return replace(config, solver=replace(solver, options=(*solver.options, ("time_limit", float(time_limit_s)))))
 
