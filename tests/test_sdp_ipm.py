@@ -100,6 +100,7 @@ def test_nt_scaling_maps_s_and_z_to_one_lambda():
     np.testing.assert_allclose(flat(W.winv(W.lam)), flat(z), atol=1e-10)  # W^-1 lambda = z
     u = interior(rng, h)
     np.testing.assert_allclose(flat(sdp_ipm._jordan(W.lam, W.jordan_solve(u))), flat(u), atol=1e-10)
+    np.testing.assert_allclose(flat(W.lam_squared()), flat(sdp_ipm._jordan(W.lam, W.lam)), atol=1e-12)
     a = W.max_step(sdp_ipm._scale(W.lam, -2.0))  # lambda - a 2 lambda stays inside for a < 1/2
     assert a == pytest.approx(0.5)
 

@@ -153,6 +153,12 @@ class Scaling:
         soc_b = np.einsum("kab,kbc->kac", winv, winv)[:, 1:, 1:]
         return 1.0 / self.lw**2, soc_b, [r @ r.T for r in self.rti]
 
+    def lam_squared(self) -> Cone:
+        """lambda o lambda (diagonal on the PSD blocks: no products)."""
+        q = self.lam_q
+        q2 = np.concatenate([np.sum(q * q, axis=1)[:, None], 2.0 * q[:, :1] * q[:, 1:]], axis=1)
+        return Cone(self.lam_l**2, q2, [np.diag(v * v) for v in self.lam_s])
+
     def jordan_solve(self, r: Cone) -> Cone:
         """u with lambda o u = r."""
         a0, a1, b0, b1 = self.lam_q[:, 0], self.lam_q[:, 1:], r.q[:, 0], r.q[:, 1:]
@@ -292,7 +298,7 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
             tp = td = min(W.max_step(dsa, 1.0), W.max_step(dza, 1.0))
         gap_a = gap + tp * _dot(lam, dsa) + td * _dot(lam, dza) + tp * td * _dot(dsa, dza)
         sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
-        rc = _comb(_comb(e, sigma * mu, _jordan(lam, lam), -1.0), 1.0, _jordan(dsa, dza), -1.0)
+        rc = _comb(_comb(e, sigma * mu, W.lam_squared(), -1.0), 1.0, _jordan(dsa, dza), -1.0)
         dx, ds, dst, dzt = direction(W.jordan_solve(rc))
         tp, td = min(1.0, STEP * W.max_step(dst, 1.0 / STEP)), min(1.0, STEP * W.max_step(dzt, 1.0 / STEP))
         if not SEPARATE:
