@@ -163,14 +163,14 @@ def test_speed_zero_goes_to_clarabel(monkeypatch):
 
 
 def test_a_program_without_a_solution_is_not_reported_optimal(monkeypatch):
-    """A network bound no step can reach: the interior point does not claim an optimum, the
-    step goes to Clarabel and reports Clarabel's status (infeasible)."""
+    """A network bound no step can reach: the interior point finds the certificate (not an
+    optimum), the step goes to Clarabel and reports Clarabel's status (infeasible)."""
     rng = np.random.default_rng(7)
     x, o = team(rng, 8, 2, 2)
     shape, values = recorded_values(monkeypatch, config(), x, o, steps=1)[0]
     values = dict(values, b_net=np.array(50.0))
-    x_ipm, status, _ = sdp_ipm.solve(blocks_from_values(shape, values), maxiters=40)
-    assert status != "optimal"
+    x_ipm, status, iterations = sdp_ipm.solve(blocks_from_values(shape, values))
+    assert status == "infeasible" and iterations < 30  # a Farkas certificate, not the iteration limit
     step = sdp_fast.SdpStep(shape)
     out = step.solve(values, "auto", {})
     ref = StepProblem(shape).solve(values, "CLARABEL", CLARABEL_TIGHT)

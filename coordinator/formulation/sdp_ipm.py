@@ -243,8 +243,9 @@ def _factor(H: np.ndarray):
 
 
 def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float = 1e-8, maxiters: int = 60):
-    """(x, status, iterations): status "optimal", or why not ("maxiters", "error": a singular
-    system or an iterate that left the cone); x is then the last iterate or None."""
+    """(x, status, iterations): status "optimal", or why not ("infeasible": G^T z ~ 0 with
+    h^T z < 0, "maxiters", "error": a singular system or an iterate that left the cone); x is
+    then the last iterate or None."""
     try:
         return _solve(B, feastol, abstol, reltol, maxiters)
     except (LinAlgError, ArithmeticError, ValueError):
@@ -275,6 +276,9 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
             return x, "error", it
         if pres <= feastol and dres <= feastol and (gap <= abstol or relgap <= reltol):
             return x, "optimal", it
+        if dcost > 0 and float(np.linalg.norm(rd - c)) <= feastol * dcost:
+            # z / (-h^T z) is a Farkas certificate to feastol: a feasible x would need |x| >= 1 / feastol
+            return x, "infeasible", it
         if it == maxiters:
             break
         W = Scaling(s, z)
