@@ -201,14 +201,15 @@ def test_structured_sdp_matches_clarabel(monkeypatch, network):
             x = b.waypoints
 
 
-def test_structured_sdp_hands_zero_speeds_to_clarabel(monkeypatch):
+def test_structured_sdp_holds_zero_speed_agents(monkeypatch):
+    """An agent with speed 0 stays where it is; the others' step is the interior point's own."""
     from coordinator.formulation import sdp_fast
 
     monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
     x, o = separate(np.random.default_rng(3), 5, 2, 2)
     planner = Planner(sdp_config("auto"))
     plan = planner.step(0.1 * x, 0.1 * o, speeds=np.array([0.2, 0.0, 0.2, 0.2, 0.2]))
-    assert planner.problem_for(5, 2).fallbacks >= 1
+    assert planner.problem_for(5, 2).fallbacks == 0
     np.testing.assert_array_equal(plan.waypoints[1], 0.1 * x[1])
 
 

@@ -88,6 +88,18 @@ def test_schur_complement_is_the_dense_one_and_gt_is_the_adjoint():
     np.testing.assert_allclose(B.schur(*W.schur_data()), G.T @ M, rtol=1e-10, atol=1e-10)
     z = interior(rng, h)
     np.testing.assert_allclose(sdp_ipm._gt(B, z), G.T @ flat(z), rtol=1e-12, atol=1e-12)
+    from coordinator.formulation.sdp_blocks import fix_agents
+
+    fixed = np.zeros(B.n, dtype=bool)
+    fixed[[0, 4]] = True  # held agents: zero columns, identity in H
+    F = fix_agents(B, fixed)
+    hf = sdp_ipm._h(F)
+    W = sdp_ipm.Scaling(interior(rng, hf), interior(rng, hf))
+    cols = [sdp_ipm._g(F, e) for e in np.eye(F.p)]
+    G = np.stack([flat(c) for c in cols], axis=1)
+    M = np.stack([flat(W.winv(W.winv_t(c))) for c in cols], axis=1)
+    eye = np.diag(np.r_[np.repeat(fixed, B.d), False].astype(float))
+    np.testing.assert_allclose(F.schur(*W.schur_data()), G.T @ M + eye, rtol=1e-10, atol=1e-10)
 
 
 def test_nt_scaling_maps_s_and_z_to_one_lambda():
@@ -148,18 +160,46 @@ def test_the_planner_keeps_its_promises_with_the_interior_point(monkeypatch):
         assert fast.problem_for(n, m).fallbacks == 0
 
 
-def test_speed_zero_goes_to_clarabel(monkeypatch):
-    rng = np.random.default_rng(6)
-    x, o = team(rng, 8, 2, 2)
-    speeds = np.full(8, 0.2)
-    speeds[3] = 0.0
-    shape, values = recorded_values(monkeypatch, config(), x, o, steps=1, speeds=speeds)[0]
-    step = sdp_fast.SdpStep(shape)
-    out = step.solve(values, "auto", {})
-    ref = StepProblem(shape).solve(values, "CLARABEL", CLARABEL_TIGHT)
-    assert step.fallbacks == 1 and out.status == ref.status
-    assert np.linalg.norm(out.dx[3]) <= 1e-9
-    assert out.t == pytest.approx(ref.t, rel=1e-6)
+@pytest.mark.parametrize("d,network", [(2, True), (3, False)])
+def test_agents_with_speed_zero_are_held_without_clarabel(monkeypatch, d, network):
+    """Speed 0 leaves no interior to the agent's step cone: the interior point holds those
+    agents (dx = 0 exactly) and solves for the others, with Clarabel's status and t."""
+    rng = np.random.default_rng(6 + d)
+    x, o = team(rng, 9, 2, d)
+    speeds = np.full(9, 0.2)
+    speeds[[3, 7]] = 0.0
+    for shape, values in recorded_values(monkeypatch, config(d, network), x, o, steps=2, speeds=speeds):
+        step = sdp_fast.SdpStep(shape)
+        out = step.solve(values, "auto", {})
+        ref = StepProblem(shape).solve(values, "CLARABEL", CLARABEL_TIGHT)
+        assert step.fallbacks == 0 and out.status == ref.status.replace("optimal_inaccurate", "optimal")
+        assert np.all(out.dx[[3, 7]] == 0.0)
+        assert out.t == pytest.approx(ref.t, rel=1e-6, abs=1e-8)
+
+
+def test_fixed_agents_keep_the_cones_of_their_partners():
+    """fix_agents: a pair cone with one held agent holds the other alone (sign and offset),
+    a violated constant cone makes the program infeasible (None)."""
+    from coordinator.formulation.sdp_blocks import fix_agents
+
+    rng = np.random.default_rng(9)
+    B = random_blocks(rng)
+    fixed = np.zeros(B.n, dtype=bool)
+    fixed[[1, 2]] = True
+    F = fix_agents(B, fixed)
+    dx = rng.normal(size=(B.n, B.d))
+    dx[fixed] = 0.0
+    x = np.r_[dx.reshape(-1), 0.7]
+    full, held = sdp_ipm._g(B, x), sdp_ipm._g(F, x)
+    kept = ~fixed[B.soc_i] | (B.soc_j >= 0) & ~fixed[np.maximum(B.soc_j, 0)]
+    sf, sh = sdp_ipm._h(B).q - full.q, sdp_ipm._h(F).q - held.q  # s = h - G x per cone
+    np.testing.assert_allclose(sh[:, 0], sf[kept, 0])  # same radii, same distances to the cone
+    np.testing.assert_allclose(np.linalg.norm(sh[:, 1:], axis=1), np.linalg.norm(sf[kept, 1:], axis=1))
+    for a, b in zip(full.s, held.s):
+        np.testing.assert_allclose(a, b)
+    B2 = Blocks(B.n, B.m, B.d, B.lin_g, B.lin_h, np.r_[B.soc_i, 1], np.r_[B.soc_j, 2], np.r_[B.soc_r, 0.5],
+                np.vstack([B.soc_o, [[3.0, 0.0]]]), lmis=B.lmis)  # a cone of two held agents, violated
+    assert fix_agents(B2, fixed) is None
 
 
 def test_a_program_without_a_solution_is_not_reported_optimal(monkeypatch):

@@ -36,6 +36,7 @@ class Blocks:
     soc_r: np.ndarray  # (K,) radius
     soc_o: np.ndarray  # (K, d) offset
     lmis: list = field(default_factory=list)
+    fixed: np.ndarray | None = None  # (n,) agents held at dx = 0 (their G columns are zero)
 
     @property
     def p(self) -> int:
@@ -131,6 +132,9 @@ class Blocks:
         soc_b (K, d, d) the vector parts of W_k^-2 per cone, P the PSD scalings (u -> P u P)."""
         H = (self.lin_g.T * lin_w) @ self.lin_g
         H[:-1, :-1] += self._soc_schur(soc_b)
+        if self.fixed is not None:  # zero columns: H = I there, so their dx stays 0
+            cols = np.flatnonzero(np.repeat(self.fixed, self.d))
+            H[cols, cols] += 1.0
         for lmi, Pk in zip(self.lmis, P):
             hx, ht, htt = (_vis_schur if lmi.kind == "vis" else _net_schur)(lmi, Pk, self.n)
             H[:-1, :-1] += hx
@@ -252,6 +256,32 @@ def blocks_from_values(shape, values: dict) -> Blocks:
     soc = _cones(values, n, m, d, lin_g, lin_h)
     G = np.array(lin_g).reshape(-1, p)
     return Blocks(n, m, d, G, np.array(lin_h, dtype=float), *soc, lmis=lmis)
+
+
+def fix_agents(B: Blocks, fixed: np.ndarray) -> Blocks | None:
+    """The program with dx_a = 0 for the agents in `fixed` ((n,) bool, e.g. speed 0: their step
+    cone has no interior): their gradients and linear-row columns become 0, a pair cone with one
+    fixed agent holds the other one alone, a cone of fixed agents only is a constant (left out;
+    None when it is violated: then no step is feasible)."""
+    lin_g = B.lin_g.copy()
+    lin_g[:, :-1][:, np.repeat(fixed, B.d)] = 0.0
+    i, j, r, o = B.soc_i, B.soc_j, B.soc_r, B.soc_o
+    fi = fixed[i]
+    fj = np.where(j >= 0, fixed[np.maximum(j, 0)], True)  # no second agent counts as fixed
+    const = fi & fj
+    if np.any(np.linalg.norm(o[const], axis=1) > r[const]):
+        return None
+    swap = fi & ~fj  # ||o + 0 - dx_j|| = ||-o + dx_j||
+    i2, o2 = np.where(swap, j, i), np.where(swap[:, None], -o, o)
+    j2 = np.where(fi | fj, -1, j)
+    keep = ~const
+    lmis = []
+    for lmi in B.lmis:
+        g = lmi.g.copy()
+        g[fixed] = 0.0
+        lmis.append(Lmi(lmi.kind, g, lmi.c0, lmi.has_t))
+    return Blocks(B.n, B.m, B.d, lin_g, B.lin_h, i2[keep], j2[keep], r[keep], o2[keep], lmis=lmis,
+                  fixed=np.asarray(fixed, dtype=bool))
 
 
 def _stack(values: dict, prefix: str, d: int) -> np.ndarray:

@@ -17,9 +17,9 @@ Every LMI basis matrix is a weighted Laplacian of the edges at one agent: F_(a,k
 g_e,k beta_e beta_e^T. With the scaling W (P = rti rti^T per LMI) the Schur complement
 H_ij = tr(F_i P F_j P) is then built from sums of squared quadratic forms beta^T P beta' —
 O(n^2 m^2 d) for L_V, a dozen n x n products per pair of coordinates for L_N — instead of
-forming W^-T G (p N^3). Whatever the interior point does not solve to optimality (a speed
-of 0, no interior, iteration limit, a singular system) goes to Clarabel through the cvxpy
-StepProblem with the same values.
+forming W^-T G (p N^3). Agents with speed 0 keep dx = 0 (their columns leave the program);
+whatever the interior point does not solve to optimality (no interior, infeasible, iteration
+limit, a singular system) goes to Clarabel through the cvxpy StepProblem with the same values.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import numpy as np
 
 from coordinator.formulation import sdp_ipm
 from coordinator.formulation.base import OFF, SolveOutcome
-from coordinator.formulation.sdp_blocks import Blocks, blocks_from_values
+from coordinator.formulation.sdp_blocks import Blocks, blocks_from_values, fix_agents
 
 # Below this many agents Clarabel is faster (docs/performance.md, "SDP (eq. 14)").
 MIN_AGENTS = 12
@@ -79,9 +79,9 @@ def eligible(formulation: str, objective: str, kcoverage: bool, collision: bool,
 
 
 class SdpStep:
-    """The SDP step of one team shape (interface of StepProblem); Clarabel through the cvxpy
-    StepProblem when the interior point does not finish (status other than optimal) or a step
-    bound is 0. `iterations` and `fallbacks` count what happened."""
+    """The SDP step of one team shape (interface of StepProblem); agents with a step bound of 0
+    are held (sdp_blocks.fix_agents); Clarabel through the cvxpy StepProblem when the interior
+    point does not finish (status other than optimal). `iterations` and `fallbacks` count."""
 
     def __init__(self, shape, options: dict | None = None, method: str = "ipm") -> None:
         self.shape = shape
@@ -96,9 +96,12 @@ class SdpStep:
     def solve(self, values: dict, solver: str, options: dict) -> SolveOutcome:
         start = time.perf_counter()
         rho = np.asarray(values["rho"], dtype=float)
-        if np.any(rho <= 1e-12):  # dx_i = 0 is then the whole cone: no interior, hand it to Clarabel
-            return self._clarabel(values, options)
         blocks = blocks_from_values(self.shape, values)
+        fixed = rho <= 1e-12  # dx_i = 0 is the whole cone (no interior): solve without dx_i
+        if np.any(fixed):
+            blocks = fix_agents(blocks, fixed)
+            if blocks is None:
+                return self._clarabel(values, options)
         try:
             if self.method == "cvxopt":
                 x, status = _conelp(blocks, self.options)
