@@ -295,7 +295,7 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
             return dx, ds, g, _comb(q, 1.0, g, -1.0)
 
         lam = W.lam
-        dxa, _, dsa, dza = direction(_scale(lam, -1.0))
+        _, _, dsa, dza = direction(_scale(lam, -1.0))
         if SEPARATE:
             tp, td = W.max_step(dsa, 1.0), W.max_step(dza, 1.0)
         else:
