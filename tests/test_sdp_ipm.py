@@ -226,3 +226,15 @@ def test_the_cvxopt_method_gives_the_same_step(monkeypatch):
     a = sdp_fast.SdpStep(shape).solve(values, "auto", {})
     b = sdp_fast.SdpStep(shape, method="cvxopt").solve(values, "auto", {})
     assert a.status == b.status == "optimal" and a.t == pytest.approx(b.t, rel=1e-6)
+
+
+def test_a_time_limit_stops_the_interior_point(monkeypatch):
+    """The realtime budget (solver option time_limit, s) ends our interior point as it ends
+    Clarabel: no step, status time_limit, no Clarabel solve after it."""
+    rng = np.random.default_rng(10)
+    x, o = team(rng, 12, 2, 2)
+    shape, values = recorded_values(monkeypatch, config(), x, o, steps=1)[0]
+    step = sdp_fast.SdpStep(shape)
+    out = step.solve(values, "auto", {"time_limit": 1e-9})
+    assert out.status == "time_limit" and out.dx is None and step.fallbacks == 0
+    assert step.solve(values, "auto", {"time_limit": 60.0}).status == "optimal"

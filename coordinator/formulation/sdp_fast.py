@@ -106,11 +106,15 @@ class SdpStep:
             if self.method == "cvxopt":
                 x, status = _conelp(blocks, self.options)
             else:
+                limit = options.get("time_limit")  # the realtime budget (s), as Clarabel's
+                deadline = None if limit is None else start + float(limit)
                 with blas_threads(BLAS_THREADS):
-                    x, status, self.iterations = sdp_ipm.solve(blocks, **self.ipm_options)
+                    x, status, self.iterations = sdp_ipm.solve(blocks, **self.ipm_options, deadline=deadline)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError):
             x, status = None, "error"
         ms = 1e3 * (time.perf_counter() - start)
+        if status == "time_limit":  # no time left for Clarabel either
+            return SolveOutcome(status, None, None, ms, ms)
         if x is None or status != "optimal" or not np.all(np.isfinite(x)):
             return self._clarabel(values, options)
         n, d = self.shape.n, self.shape.d

@@ -13,6 +13,7 @@ H = G^T (W^T W)^-1 G in the p = d n + 1 variables from Blocks.schur, one p x p C
 
 from __future__ import annotations
 
+import time
 from typing import NamedTuple
 
 import numpy as np
@@ -242,17 +243,18 @@ def _factor(H: np.ndarray):
         return cho_factor(H + reg * np.eye(H.shape[0]), lower=True, check_finite=False)
 
 
-def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float = 1e-8, maxiters: int = 60):
+def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float = 1e-8, maxiters: int = 60,
+          deadline: float | None = None):
     """(x, status, iterations): status "optimal", or why not ("infeasible": G^T z ~ 0 with
-    h^T z < 0, "maxiters", "error": a singular system or an iterate that left the cone); x is
-    then the last iterate or None."""
+    h^T z < 0, "maxiters", "time_limit": time.perf_counter() passed `deadline`, "error": a
+    singular system or an iterate that left the cone); x is then the last iterate or None."""
     try:
-        return _solve(B, feastol, abstol, reltol, maxiters)
+        return _solve(B, feastol, abstol, reltol, maxiters, deadline)
     except (LinAlgError, ArithmeticError, ValueError):
         return None, "error", 0
 
 
-def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: int):
+def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: int, deadline: float | None):
     p = B.p
     c = np.zeros(p)
     c[-1] = -1.0
@@ -281,6 +283,8 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
             return x, "infeasible", it
         if it == maxiters:
             break
+        if deadline is not None and time.perf_counter() > deadline:
+            return x, "time_limit", it
         W = Scaling(s, z)
         chol = _factor(B.schur(*W.schur_data()))
         mu = gap / nu
