@@ -78,7 +78,7 @@ class Planner:
     def problem_for(self, n: int, m: int):
         """The step's program for n agents and m targets, built once per team shape:
         solve_socp_fast's (solver FAST, or AUTO where it applies), the structured SDP interior
-        point (AUTO, CVXOPT installed, from sdp_fast.MIN_AGENTS agents), else the cvxpy DPP problem."""
+        point of our own (AUTO, from sdp_fast.MIN_AGENTS agents), else the cvxpy DPP problem."""
         key = (n, m)
         if key not in self._problems:
             shape = self._shape(n, m)
