@@ -18,9 +18,10 @@ ticking at 10 Hz for nothing cost a tenth of a core.
 Both: no new waypoint for ``waypoint_timeout_s`` => hold position (no drift), logged once.
 ``Waypoint.hold`` only marks a planner fallback; its position is still the one to follow.
 Waypoints are handled on the zenoh thread that delivers them (one wake-up per step, not two),
-under a lock shared with the tick. Bad bytes are counted by reason and dropped. The world
-clock is read from a one-slot ring each tick (no wake-up per clock message); a Clock with done=True, SIGTERM or SIGINT closes
-the session; exit status 0. A duplicate id exits 3, an unreachable router 1, bad flags 2.
+under a lock shared with the tick. Bad bytes are counted by reason and dropped. The end of
+the run is the world-sim's run-ended liveliness token (protocol.run_done_key), watched with
+history, so no message per step is spent on it (the clock, 10 Hz into every agent, cost
+~0.1 % of a core per agent); it, SIGTERM or SIGINT closes the session; exit status 0. A duplicate id exits 3, an unreachable router 1, bad flags 2.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ import zenoh
 
 from swarm import protocol, transport
 from swarm.kinematics import step_toward
-from swarm.protocol import AgentPose, Clock, ProtocolError, Waypoint
+from swarm.protocol import AgentPose, ProtocolError, Waypoint
 
 log = logging.getLogger(__name__)
 
@@ -135,19 +136,22 @@ class AgentNode:
 
 class _Bus:
     """The agent's zenoh side: its pose publisher, its waypoints (to ``on_waypoint``, on a
-    zenoh thread) and the latest world clock."""
+    zenoh thread) and the run-ended token."""
 
     def __init__(self, session, run: str, agent_id: int,
-                 on_waypoint: Callable[[bytes], None]) -> None:
+                 on_waypoint: Callable[[bytes], None], wake: threading.Event) -> None:
         self.publisher = session.declare_publisher(protocol.pose_key(run, agent_id))
-        self.subscribers = [session.declare_subscriber(
-            protocol.waypoint_key(run, agent_id), lambda s: on_waypoint(s.payload.to_bytes()))]
-        self.clock = session.declare_subscriber(protocol.clock_key(run),
-                                                zenoh.handlers.RingChannel(1))
+        self.ended, self.wake = threading.Event(), wake
+        self.subscribers = [
+            session.declare_subscriber(protocol.waypoint_key(run, agent_id),
+                                       lambda s: on_waypoint(s.payload.to_bytes())),
+            session.liveliness().declare_subscriber(protocol.run_done_key(run), self._on_done,
+                                                    history=True)]
 
-    def latest_clock(self) -> bytes | None:
-        sample = self.clock.try_recv()
-        return None if sample is None else sample.payload.to_bytes()
+    def _on_done(self, sample) -> None:  # a zenoh thread
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.ended.set()
+            self.wake.set()
 
     def publish(self, pose: AgentPose) -> None:
         self.publisher.put(pose.encode())
@@ -177,25 +181,17 @@ class _Runner:
             if self.node.on_waypoint(wp, now):
                 self._publish(now)
 
-    def done(self, data: bytes | None) -> bool:
-        """True when ``data`` is a Clock that ends the run."""
-        if data is None:
-            return False
-        try:
-            return protocol.decode(data, Clock).done
-        except ProtocolError as exc:
-            with self.lock:
-                self.node.drop(exc.reason, exc)
-            return False
-
     def serve(self, stop: threading.Event, period_s: float) -> str:
-        """Tick every ``period_s`` until the done clock or ``stop``; why it ended."""
+        """Tick every ``period_s`` until the run ends or ``stop``; why it ended."""
         with self.lock:
             self._publish(time.monotonic())
         next_tick = time.monotonic() + period_s
-        while not stop.wait(max(next_tick - time.monotonic(), 0.0)):
-            if self.done(self.bus.latest_clock()):
-                return "done clock"
+        while True:
+            stopped = stop.wait(max(next_tick - time.monotonic(), 0.0))
+            if self.bus.ended.is_set():
+                return "run ended"
+            if stopped:
+                return "signal"
             now = time.monotonic()
             with self.lock:
                 self.node.advance(now)
@@ -203,7 +199,6 @@ class _Runner:
                 if self.node.mode == "lockstep" or now - self.last_publish_s >= 0.99 * period_s:
                     self._publish(now)
             next_tick = max(next_tick + period_s, now)
-        return "signal"
 
 
 def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
@@ -236,7 +231,7 @@ def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
             node = AgentNode(my_id, start_position, speed, dt, mode, waypoint_timeout_s,
                              now_s=time.monotonic())
             runner = _Runner(node)
-            runner.bus = _Bus(session, run, my_id, runner.on_waypoint)
+            runner.bus = _Bus(session, run, my_id, runner.on_waypoint, stop)
             log.info("agent %d joined run %r at %s (%s, speed %g)", my_id, run,
                      node.position, mode, node.speed)
             period = heartbeat_s if mode == "lockstep" else 1.0 / (rate_hz or min(1.0 / dt, 2.0))

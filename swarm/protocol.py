@@ -424,6 +424,13 @@ def alive_key(run: str, role: str, member_id: int | str) -> str:
     return f"{run_prefix(run)}/alive/{_name('role', role)}/{_member(member_id)}"
 
 
+def run_done_key(run: str) -> str:
+    """The run-ended marker: a liveliness token the world-sim declares once the last step is
+    done, ``swarm/{run}/alive/worldsim/done`` (under its own liveliness names, so the ACL
+    needs no new rule). Agents watch it instead of decoding the clock every step."""
+    return alive_key(run, "worldsim", "done")
+
+
 def alive_prefix(run: str, role: str) -> str:
     """Every liveliness token of ``role``: ``swarm/{run}/alive/{role}/*``."""
     return f"{run_prefix(run)}/alive/{_name('role', role)}/*"

@@ -235,7 +235,11 @@ def test_realtime_agent_answers_each_waypoint_with_one_pose_and_ticks_only_when_
             idle.append(coord.poses.get())
         assert 2 <= len(idle) <= 4 and all(p.step == 8 for p in idle), [p.step for p in idle]
         session.put(protocol.clock_key("a6"), Clock(10, 0, 1, "realtime", done=True).encode())
+        time.sleep(1.0)
+        assert agent.proc.poll() is None  # a clock is not what ends an agent any more
+        ended = session.liveliness().declare_token(protocol.run_done_key("a6"))
         assert agent.wait(10) == 0
+        ended.undeclare()
     finally:
         agent.close()
 
@@ -250,16 +254,18 @@ def test_agent_rejects_a_bad_rate(bus):
         agent.close()
 
 
-def test_agent_exits_0_on_done_clock(bus):
+def test_agent_exits_0_when_the_run_ends(bus):
     endpoint, session = bus
-    coord = Coordinator(session, "a4")
+    ended = session.liveliness().declare_token(protocol.run_done_key("a4"))  # before it joins
     agent = Agent(endpoint, "--id", "0", "--run", "a4")
     try:
-        coord.wait_pose(0)
-        session.put(protocol.clock_key("a4"), Clock(3, 0, 1, "lockstep", done=True).encode())
-        assert agent.wait(10) == 0
+        started = time.monotonic()
+        assert agent.wait(30) == 0  # the marker is seen with history, at once
+        assert time.monotonic() - started < 25
+        assert "run ended" in agent.text()
         assert transport.alive_members(session, "a4", "agent") == set()
     finally:
+        ended.undeclare()
         agent.close()
 
 

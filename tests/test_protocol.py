@@ -186,6 +186,7 @@ def test_keys():
     assert protocol.targets_key("r1") == "swarm/r1/world/targets"
     assert protocol.clock_key("r1") == "swarm/r1/world/clock"
     assert protocol.report_key("r1") == "swarm/r1/coordinator/report"
+    assert protocol.run_done_key("r1") == "swarm/r1/alive/worldsim/done"
     assert protocol.alive_key("r1", "agent", 4) == "swarm/r1/alive/agent/4"
     assert protocol.alive_key("r1", "coordinator", "main") == "swarm/r1/alive/coordinator/main"
     assert protocol.alive_prefix("r1", "agent") == "swarm/r1/alive/agent/*"

@@ -6,7 +6,8 @@ report(k) advances the targets given the report's waypoints and publishes target
 realtime: advances every dt of wall-clock time given the latest agent poses (one one-slot
 ring per agent, drained at the tick, so poses are not decoded one by one as they come), and
 gives up when the coordinator has been silent for ``--realtime-timeout`` seconds.
-After the last step it publishes a clock with done = True, which ends the agents.
+After the last step it declares the run-ended token (protocol.run_done_key), which ends
+the agents, and publishes a clock with done = True.
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ class WorldNode:
         if recorder is not None:
             self.subs.append(session.declare_subscriber(P.run_prefix_key(run), self._record))
         self.token = transport.declare_alive(session, run, "worldsim", 0)
+        self.done_token = None
 
     def _record(self, sample) -> None:
         self.recorder.record_raw(str(sample.key_expr), bytes(sample.payload), time.time_ns())
@@ -150,7 +152,10 @@ class WorldNode:
         return recorded
 
     def finish(self) -> None:
-        for _ in range(5):  # a few times: a late subscriber still hears it
+        """The run is over: the run-ended token (what agents watch), and a done clock a few
+        times (a late subscriber still hears it)."""
+        self.done_token = self.session.liveliness().declare_token(P.run_done_key(self.run))
+        for _ in range(5):
             self.publish_state(done=True)
             time.sleep(RESEND_S)
 
@@ -158,6 +163,8 @@ class WorldNode:
         for sub in (*self.subs, *self.rings.values()):
             sub.undeclare()
         self.token.undeclare()
+        if self.done_token is not None:
+            self.done_token.undeclare()
 
 
 def build_parser() -> argparse.ArgumentParser:
