@@ -188,9 +188,8 @@ class CoordinatorNode:
         res = self.planner.plan(k, t_ns, ids, positions, np.array(targets.positions, dtype=float),
                                 lost=lost, data_age_ms=age, dropped=self.drops.snapshot())
         hold = res.plan.status.startswith("hold")
-        for i, wp in zip(ids, res.waypoints):
-            msg = P.Waypoint(agent_id=i, step=k, t_ns=t_ns, position=tuple(float(v) for v in wp), hold=hold)
-            self.waypoint_pubs[i].put(msg.encode())
+        for i, data in zip(ids, P.encode_waypoints(k, t_ns, list(ids), res.waypoints, hold)):
+            self.waypoint_pubs[i].put(data)
         self.report_pub.put(res.report.encode())
         self.last_planned = frozenset(ids)
         return res.report

@@ -15,7 +15,7 @@ import dataclasses
 import math
 import re
 import reprlib
-from typing import Any, Callable, ClassVar, NoReturn
+from typing import Any, Callable, ClassVar, NoReturn, Sequence
 
 import msgpack
 import numpy as np
@@ -362,6 +362,26 @@ def from_dict(obj: Any, expected: type | None = None) -> Message:
         if key not in fields:
             _fail(cls.__name__, key, "a value", "missing")
     return cls(**fields)
+
+
+def encode_waypoints(step: int, t_ns: int, agent_ids: Sequence[int], positions: Any,
+                     hold: bool = False) -> list[bytes]:
+    """The bytes of ``Waypoint(i, step, t_ns, row, hold).encode()`` for every agent id and row
+    of ``positions`` (n, d), with the checks done once for the whole array (the
+    coordinator's fan-out, every step). Raises ProtocolError like the one-by-one path."""
+    name = "Waypoint"
+    step, t_ns, hold = _STEP(name, "step", step), _T_NS(name, "t_ns", t_ns), _bool(name, "hold", hold)
+    ids = _id_list(name, "agent_id", agent_ids)
+    rows = np.asarray(positions, dtype=float)
+    if rows.ndim != 2 or rows.shape[0] != len(ids) or rows.shape[1] not in (2, 3):
+        _fail(name, "position", f"{len(ids)} rows of 2 or 3 coordinates", rows.shape)
+    if not np.all(np.isfinite(rows)):
+        bad = int(np.argwhere(~np.isfinite(rows))[0][0])
+        _fail(name, "position", "finite floats", tuple(rows[bad].tolist()))
+    head = {"v": PROTOCOL_VERSION, "type": name}
+    return [msgpack.packb({**head, "agent_id": i, "step": step, "t_ns": t_ns,
+                           "position": tuple(row), "hold": hold}, use_bin_type=True)
+            for i, row in zip(ids, rows.tolist())]
 
 
 # --------------------------------------------------------------------------- keys

@@ -9,6 +9,7 @@ import random
 import struct
 
 import msgpack
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -426,3 +427,21 @@ def test_protocol_imports_no_zenoh_and_nothing_else_of_ours():
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=python_env(),
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
+
+
+def test_encode_waypoints_gives_the_bytes_of_one_by_one_encoding():
+    rng = np.random.default_rng(5)
+    for d in (2, 3):
+        rows = rng.normal(size=(40, d)) * rng.choice([1e-9, 1.0, 1e6], size=(40, 1))
+        ids = list(range(3, 43))
+        fast = protocol.encode_waypoints(7, 123456789, ids, rows, hold=True)
+        one = [Waypoint(agent_id=i, step=7, t_ns=123456789, position=tuple(float(v) for v in r),
+                        hold=True).encode() for i, r in zip(ids, rows)]
+        assert fast == one
+    rows[5, 1] = np.nan
+    with pytest.raises(ProtocolError, match="Waypoint.position"):
+        protocol.encode_waypoints(0, 0, ids, rows)
+    with pytest.raises(ProtocolError, match="Waypoint.position"):
+        protocol.encode_waypoints(0, 0, ids[:-1], rows)
+    with pytest.raises(ProtocolError, match="Waypoint.agent_id"):
+        protocol.encode_waypoints(0, 0, [-1] * len(rows), np.zeros_like(rows))
