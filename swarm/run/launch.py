@@ -192,9 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log", metavar="FILE", help="record the run to this MCAP file (by the world-sim)")
     parser.add_argument("--run", help="run name (default: a fresh one)")
     parser.add_argument("--port", type=int, help="router port on 127.0.0.1 (default: a free one)")
-    parser.add_argument("--agent-nice", type=int, default=10, choices=range(0, 20), metavar="N",
-                        help="start the agent processes at this niceness (0-19, default 10): on one "
-                             "machine, 100 agents then leave the coordinator its deadline")
+    parser.add_argument("--agent-nice", type=int, default=19, choices=range(0, 20), metavar="N",
+                        help="start the agent processes at this niceness (0-19, default 19): on one "
+                             "machine, 100 waking agents then leave the router and the coordinator "
+                             "their deadline (docs/runtime.md)")
     parser.add_argument("--process-logs", metavar="DIR", help="write each process's output to DIR/NAME.log")
     return parser
 
