@@ -29,7 +29,7 @@ regenerated; text outside them is kept).
 Variants, each written to its own labelled section of the doc: ``--solver auto`` (a
 ``[solver]`` table in the scenario), ``--nice-agents 10`` (an experiment: the benchmark
 renices every agent thread, which changes the system under test), ``--costs`` (one agent's
-CPU at --rate 20/10/5 with a run's traffic, and the coordinator's 100-waypoint fan-out, in
+CPU at --rate 10/5/2 (2 = the default at Δt = 0.1 s) with a run's traffic, and the coordinator's 100-waypoint fan-out, in
 isolation).
 
 Bounded: each run is stopped after ``--timeout`` seconds (default 150 + 2·seconds) by
@@ -59,6 +59,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
 from swarm import protocol as P  # noqa: E402
 from swarm import transport  # noqa: E402
 
@@ -888,7 +889,7 @@ def write_doc(path: Path, body: str, label: str = "") -> None:
 
 
 # --------------------------------------------------------------------------- --costs
-def measure_costs(seconds: float = 20.0, rates: tuple[float, ...] = (20.0, 10.0, 5.0)) -> dict:
+def measure_costs(seconds: float = 20.0, rates: tuple[float, ...] = (10.0, 5.0, 2.0)) -> dict:
     """What one agent process costs, and what the coordinator's per-step fan-out costs, in
     isolation: a router, one agent per rate (``swarm agent --mode realtime --rate R``), fed
     like a run feeds it (a waypoint and a clock every Δt from this process), CPU from
@@ -937,7 +938,7 @@ def measure_costs(seconds: float = 20.0, rates: tuple[float, ...] = (20.0, 10.0,
         th.start()
         time.sleep(8.0)  # imports and the id claim are not what we measure
         watched = [("router", router), ("idle zenoh session (Python, connected, no traffic)", idle),
-                   *((f"agent --rate {r:g} (10 Hz waypoint + clock in)", a) for r, a in zip(rates, agents))]
+                   *((f"agent --rate {r:g} (10 Hz waypoint + clock on the bus)", a) for r, a in zip(rates, agents))]
         t0 = {name: read_stat(p.pid) for name, p in watched}
         w0 = time.monotonic()
         time.sleep(seconds)
@@ -957,8 +958,9 @@ def measure_costs(seconds: float = 20.0, rates: tuple[float, ...] = (20.0, 10.0,
         for k in range(200):
             t = time.time_ns()
             c0 = time.perf_counter()
-            for i, pub in enumerate(fan):
-                pub.put(P.Waypoint(agent_id=1000 + i, step=k, t_ns=t, position=(0.1 * i, 0.2), hold=False).encode())
+            rows = np.column_stack([0.1 * np.arange(100), np.full(100, 0.2)])
+            for pub, data in zip(fan, P.encode_waypoints(k, t, list(range(1000, 1100)), rows)):
+                pub.put(data)
             laps.append((time.perf_counter() - c0) * 1e3)
             time.sleep(0.005)
         out["fanout_100_ms_p50"], out["fanout_100_ms_p99"] = pct(laps, 50), pct(laps, 99)
@@ -985,7 +987,7 @@ def costs_markdown(c: dict, started: str) -> str:
     for name, v in c.get("cpu_pct", {}).items():
         lines.append(f"| {name} | {v:.2f} |")
     lines += ["", f"Threads per agent process: {c.get('threads_per_agent')}. The coordinator's fan-out of one step "
-              f"(100 `Waypoint` built, encoded and put, as coordinator/node.py does): p50 "
+              f"(100 waypoints checked and encoded by protocol.encode_waypoints and put, as coordinator/node.py does): p50 "
               f"{f(c.get('fanout_100_ms_p50'), 2)} ms, p99 {f(c.get('fanout_100_ms_p99'), 2)} ms.", "", end]
     return "\n".join(lines)
 
@@ -1009,7 +1011,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--label", default="", help="regenerate the doc section of this label (default: the main one)")
     ap.add_argument("--keep", action="store_true", help="keep the temporary directory (scenarios, process logs)")
     ap.add_argument("--costs", action="store_true",
-                    help="instead: one agent's CPU at --rate 20/10/5 with a run's traffic, and the "
+                    help="instead: one agent's CPU at --rate 10/5/2 (2 = the default at Δt = 0.1 s) with a run's traffic, and the "
                          "coordinator's 100-waypoint fan-out, in isolation (about 40 s)")
     ns = ap.parse_args(argv)
     if ns.costs:
