@@ -24,6 +24,7 @@ import numpy as np
 import zenoh
 
 from coordinator.stepper import RunPlanner
+from swarm.kinematics import step_toward_all
 from swarm import protocol as P
 from swarm import transport
 from swarm.inbox import DropCounter
@@ -48,6 +49,10 @@ class CoordinatorNode:
         self.state = _State(poses={})
         self.ever_alive: set[int] = set()
         self.alive_now: set[int] = set()
+        self.sent: dict[int, tuple[int, np.ndarray]] = {}  # realtime: last waypoint per agent
+        cov = self.planner.config.coverage  # k-coverage cannot be planned for fewer than k agents
+        self.min_team = max(cov.k_per_target(scenario.n_targets)) if cov is not None else 1
+        self._waiting_logged = False
         self.last_planned: frozenset[int] = frozenset()
         self.waypoint_pubs = {i: session.declare_publisher(P.waypoint_key(run, i)) for i in range(scenario.n_agents)}
         # BLOCK: the launcher and the recorder count reports; one must never be dropped.
@@ -149,10 +154,22 @@ class CoordinatorNode:
                 ids = self.live_agents()
                 t = self.state.targets
                 poses = [self.state.poses.get(i) for i in ids]
-                if ids and t is not None and t.step == k and all(self._ready(i, p, k) for i, p in zip(ids, poses)):
+                if (self._team_ok(ids) and t is not None and t.step == k
+                        and all(self._ready(i, p, k) for i, p in zip(ids, poses))):
                     return ids, poses, t
                 self.cond.wait(0.05)
         return None
+
+    def _team_ok(self, ids: tuple[int, ...]) -> bool:
+        """Enough agents to plan for: one, or k for k-coverage (else wait, said once)."""
+        if len(ids) >= self.min_team:
+            self._waiting_logged = False
+            return True
+        if ids and not self._waiting_logged:
+            log.warning("%d live agent(s) with a pose, k-coverage needs %d: waiting for more",
+                        len(ids), self.min_team)
+            self._waiting_logged = True
+        return False
 
     def _ready(self, agent_id: int, pose: P.AgentPose | None, k: int) -> bool:
         """pose(k) is in; an agent that (re)joined since the last step counts with any pose."""
@@ -171,13 +188,34 @@ class CoordinatorNode:
         with self.cond:
             self.alive_now = set(self.live_agents())
             ids = tuple(i for i in sorted(self.alive_now) if i in self.state.poses)
-            if not ids or self.state.targets is None:
+            if not self._team_ok(ids) or self.state.targets is None:
                 return None
             return ids, [self.state.poses[i] for i in ids], self.state.targets
 
+    def predicted(self, poses: list[P.AgentPose], now_ns: int) -> np.ndarray:
+        """realtime: where each agent is at ``now_ns``, from its last pose and the waypoint it
+        was heading to then (the agent's own kinematics: straight at full speed, stopping on
+        it), i.e. latency compensation. A pose whose waypoint is not the last one sent to that
+        agent (none yet, holding, a restart) is taken as it is."""
+        positions = np.array([p.position for p in poses], dtype=float)
+        rows, goals, reach = [], [], []
+        for row, p in enumerate(poses):
+            sent = self.sent.get(p.agent_id)
+            if sent is not None and sent[0] == p.waypoint_step:
+                elapsed = min(max(now_ns - p.t_ns, 0) / 1e9, 2.0 * self.sc.dt)
+                rows.append(row)
+                goals.append(sent[1])
+                reach.append(p.speed * elapsed)
+        if rows:
+            positions[rows] = step_toward_all(positions[rows], np.array(goals), np.array(reach))
+        return positions
+
     def step(self, k: int, snap) -> P.StepReport:
         ids, poses, targets = snap
-        positions = np.array([p.position for p in poses], dtype=float)
+        if self.mode == "realtime":
+            positions = self.predicted(poses, time.time_ns())
+        else:
+            positions = np.array([p.position for p in poses], dtype=float)
         # lost: seen alive once, gone now (an agent alive but without a pose yet is not lost)
         alive = self.alive_now if self.mode == "realtime" else set(ids)
         lost = tuple(sorted(self.ever_alive - alive))
@@ -190,6 +228,8 @@ class CoordinatorNode:
         hold = res.plan.status.startswith("hold")
         for i, data in zip(ids, P.encode_waypoints(k, t_ns, list(ids), res.waypoints, hold)):
             self.waypoint_pubs[i].put(data)
+        if self.mode == "realtime":
+            self.sent.update((i, (k, wp)) for i, wp in zip(ids, res.waypoints))
         self.report_pub.put(res.report.encode())
         self.last_planned = frozenset(ids)
         return res.report

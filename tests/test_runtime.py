@@ -12,6 +12,8 @@ import uuid
 import numpy as np
 import pytest
 
+from swarm import protocol as P
+from swarm import transport
 from swarm.run.launch import free_port
 from swarm.run.sim import run_sim
 from swarm.run.summary import summarize
@@ -151,7 +153,7 @@ def test_roles_started_by_hand_form_a_run(tmp_path):
         assert coord.wait(180) == 0
         assert procs[1].wait(30) == 0  # the world-sim ends after the last report
         for p in procs[3:]:
-            assert p.wait(30) == 0  # agents end on the done clock
+            assert p.wait(30) == 0  # agents end with the run (the world-sim's run-ended token)
     finally:
         for p in procs:
             if p.poll() is None:
@@ -160,3 +162,57 @@ def test_roles_started_by_hand_form_a_run(tmp_path):
     from worldsim.logtools import log_info
     info = log_info(log)
     assert info["messages"] > 0
+
+
+def test_realtime_kcoverage_waits_for_k_agents_instead_of_failing():
+    """fig6 asks 2-coverage: with one agent up the coordinator waits (no report, still
+    running); a second agent lets the run go on and finish."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    run = f"t{uuid.uuid4().hex[:8]}"
+    procs = [subprocess.Popen([*CLI, "router", "--listen", endpoint])]
+    reports = []
+    try:
+        time.sleep(1.0)
+        common = ["--run", run, "--connect", endpoint, "--mode", "realtime", "--steps", "10"]
+        opts = transport.TransportOptions(connect=(endpoint,), open_timeout_s=10)
+        with transport.open_session(opts) as session:
+            sub = session.declare_subscriber(P.report_key(run), lambda s: reports.append(s))
+            procs.append(subprocess.Popen([*CLI, "worldsim", "fig6", *common]))
+            coord = subprocess.Popen([*CLI, "coordinator", "fig6", "--team-timeout", "1", *common])
+            procs.append(coord)
+            procs.append(subprocess.Popen([*CLI, "agent", "--id", "0", "--scenario", "fig6",
+                                           "--run", run, "--connect", endpoint, "--mode", "realtime"]))
+            time.sleep(8.0)
+            assert coord.poll() is None, "the coordinator gave up with one agent"
+            assert reports == []
+            procs.append(subprocess.Popen([*CLI, "agent", "--id", "1", "--scenario", "fig6",
+                                           "--run", run, "--connect", endpoint, "--mode", "realtime"]))
+            assert coord.wait(120) == 0
+            assert len(reports) >= 10
+            sub.undeclare()
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+def test_realtime_latency_compensation_moves_a_pose_along_its_waypoint():
+    """CoordinatorNode.predicted: an agent's pose taken at t, heading at speed v to the last
+    waypoint sent to it, is where the agent's own kinematics put it at the tick."""
+    from types import SimpleNamespace
+
+    from coordinator.node import CoordinatorNode
+
+    node = SimpleNamespace(sent={0: (4, np.array([1.0, 0.0])), 1: (4, np.array([0.0, 0.02]))},
+                           sc=SimpleNamespace(dt=0.1))
+    t0 = 10**18
+    poses = [P.AgentPose(0, 5, t0, (0.0, 0.0), 4, 0.5),   # far waypoint: 0.5 m/s for 60 ms
+             P.AgentPose(1, 5, t0, (0.0, 0.0), 4, 0.5),   # within reach: lands on it
+             P.AgentPose(2, 5, t0, (0.3, 0.3), 4, 0.5),   # nothing sent to it: as is
+             P.AgentPose(0, 5, t0, (0.0, 0.0), 3, 0.5)]   # an older waypoint: as is
+    got = CoordinatorNode.predicted(node, poses, t0 + 60_000_000)
+    assert np.allclose(got, [[0.03, 0.0], [0.0, 0.02], [0.3, 0.3], [0.0, 0.0]])
+    late = CoordinatorNode.predicted(node, poses[:1], t0 + 10**9)  # capped at 2 dt of motion
+    assert np.allclose(late, [[0.1, 0.0]])
