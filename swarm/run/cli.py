@@ -25,21 +25,23 @@ def _sim(ns: argparse.Namespace) -> int:
 
     sc = load_scenario(ns.scenario or "fig8-ring").with_overrides(steps=ns.steps, seed=ns.seed)
     recorder = _open_log(ns.log, sc, "sim") if ns.log else None
-    if recorder is not None and threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _exit_on_sigterm)  # so `finally` closes the log
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())  # ends between two steps
     try:
         result = run_sim(sc, sink=recorder.sink if recorder else None,
-                         on_step=recorder.on_step if recorder else None, progress=None if not ns.json else False)
+                         on_step=recorder.on_step if recorder else None,
+                         progress=None if not ns.json else False, stop=stop)
     finally:
         if recorder is not None:
             recorder.close()
+    if stop.is_set():
+        print(f"swarm sim: stopped by SIGTERM after {len(result.reports)} steps"
+              + (f"; the log {ns.log} is complete" if ns.log else ""), file=sys.stderr)
+        return 128 + signal.SIGTERM
     summary = summarize(sc, result.reports, result.agent_positions, result.target_positions)
     print_summary(summary, ns.json)
     return 0
-
-
-def _exit_on_sigterm(signum: int, _frame) -> None:
-    raise SystemExit(128 + signum)
 
 
 def _open_log(path: str, sc, run: str):

@@ -9,6 +9,8 @@ targets(k+1). The bus messages of every step can be handed to a `sink` (the reco
 
 from __future__ import annotations
 
+import threading
+
 from dataclasses import dataclass
 from typing import Callable
 
@@ -32,7 +34,9 @@ class SimResult:
 
 
 def run_sim(sc: Scenario, *, run: str = "sim", sink: Sink | None = None, on_step: Callable | None = None,
-            progress: bool | None = None) -> SimResult:
+            progress: bool | None = None, stop: threading.Event | None = None) -> SimResult:
+    """Run the scenario in one process; ``stop`` (set from a signal handler, say) ends it
+    between two steps, so a log being written stays whole."""
     world = World(sc)
     planner = RunPlanner(sc)
     ids = tuple(range(sc.n_agents))
@@ -41,6 +45,8 @@ def run_sim(sc: Scenario, *, run: str = "sim", sink: Sink | None = None, on_step
     reports: list[P.StepReport] = []
     bar = Progress(sc.steps, sc.name, enabled=progress)
     for k in range(sc.steps):
+        if stop is not None and stop.is_set():
+            break
         targets, t_ns = world.targets(), world.time_ns
         if sink is not None:
             _emit_inputs(sink, run, k, t_ns, world.dt_ns, ids, x, speeds, targets)
