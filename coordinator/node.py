@@ -24,10 +24,10 @@ import numpy as np
 import zenoh
 
 from coordinator.stepper import RunPlanner
-from swarm.kinematics import step_toward_all
 from swarm import protocol as P
 from swarm import transport
 from swarm.inbox import DropCounter
+from swarm.kinematics import step_toward_all
 from swarm.roles import role_parser, role_setup
 from swarm.scenario import Scenario
 
