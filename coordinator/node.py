@@ -226,7 +226,7 @@ class CoordinatorNode:
         res = self.planner.plan(k, t_ns, ids, positions, np.array(targets.positions, dtype=float),
                                 lost=lost, data_age_ms=age, dropped=self.drops.snapshot())
         hold = res.plan.status.startswith("hold")
-        for i, data in zip(ids, P.encode_waypoints(k, t_ns, list(ids), res.waypoints, hold)):
+        for i, data in zip(ids, P.encode_waypoints(k, t_ns, ids, res.waypoints, hold)):
             self.waypoint_pubs[i].put(data)
         if self.mode == "realtime":
             self.sent.update((i, (k, wp)) for i, wp in zip(ids, res.waypoints))

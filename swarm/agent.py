@@ -134,40 +134,34 @@ class AgentNode:
         return True
 
 
-class _Bus:
-    """The agent's zenoh side: its pose publisher, its waypoints (to ``on_waypoint``, on a
-    zenoh thread) and the run-ended token."""
+class _Runner:
+    """The agent's zenoh side and its two threads of control: waypoints as they arrive (on a
+    zenoh thread) and the tick. Everything a callback touches exists before the subscriptions
+    are declared (a rejoining agent can get a waypoint at once)."""
 
-    def __init__(self, session, run: str, agent_id: int,
-                 on_waypoint: Callable[[bytes], None], wake: threading.Event) -> None:
-        self.publisher = session.declare_publisher(protocol.pose_key(run, agent_id))
+    def __init__(self, node: AgentNode, session, run: str, wake: threading.Event) -> None:
+        self.node = node
+        self.lock = threading.Lock()
+        self.last_publish_s = -math.inf
         self.ended, self.wake = threading.Event(), wake
+        self.publisher = session.declare_publisher(protocol.pose_key(run, node.agent_id))
         self.subscribers = [
-            session.declare_subscriber(protocol.waypoint_key(run, agent_id),
-                                       lambda s: on_waypoint(s.payload.to_bytes())),
+            session.declare_subscriber(protocol.waypoint_key(run, node.agent_id),
+                                       lambda s: self.on_waypoint(s.payload.to_bytes())),
             session.liveliness().declare_subscriber(protocol.run_done_key(run), self._on_done,
                                                     history=True)]
+
+    def close(self) -> None:
+        for sub in self.subscribers:  # no waypoint after this
+            sub.undeclare()
 
     def _on_done(self, sample) -> None:  # a zenoh thread
         if sample.kind == zenoh.SampleKind.PUT:
             self.ended.set()
             self.wake.set()
 
-    def publish(self, pose: AgentPose) -> None:
-        self.publisher.put(pose.encode())
-
-
-class _Runner:
-    """The agent's two threads of control: waypoints as they arrive, and the tick."""
-
-    def __init__(self, node: AgentNode) -> None:
-        self.node = node
-        self.bus: _Bus | None = None
-        self.lock = threading.Lock()
-        self.last_publish_s = -math.inf
-
     def _publish(self, now_s: float) -> None:
-        self.bus.publish(self.node.pose())
+        self.publisher.put(self.node.pose().encode())
         self.last_publish_s = now_s
 
     def on_waypoint(self, data: bytes) -> None:  # a zenoh thread
@@ -188,7 +182,7 @@ class _Runner:
         next_tick = time.monotonic() + period_s
         while True:
             stopped = stop.wait(max(next_tick - time.monotonic(), 0.0))
-            if self.bus.ended.is_set():
+            if self.ended.is_set():
                 return "run ended"
             if stopped:
                 return "signal"
@@ -230,14 +224,12 @@ def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
                 start_position, speed = placement(my_id)
             node = AgentNode(my_id, start_position, speed, dt, mode, waypoint_timeout_s,
                              now_s=time.monotonic())
-            runner = _Runner(node)
-            runner.bus = _Bus(session, run, my_id, runner.on_waypoint, stop)
+            runner = _Runner(node, session, run, stop)
             log.info("agent %d joined run %r at %s (%s, speed %g)", my_id, run,
                      node.position, mode, node.speed)
             period = heartbeat_s if mode == "lockstep" else 1.0 / (rate_hz or min(1.0 / dt, 2.0))
             why = runner.serve(stop, period)
-            for sub in runner.bus.subscribers:  # no waypoint after this line
-                sub.undeclare()
+            runner.close()
             log.info("agent %d leaving (%s) at step %d; dropped %s",
                      my_id, why, node.step, dict(node.dropped))
     return node
