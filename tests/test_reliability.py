@@ -2,7 +2,6 @@
 lost and hung agents, a killed coordinator or recorder. The run keeps going, the result is
 unchanged where it should be, and nothing is lost."""
 
-import json
 import os
 import signal
 import subprocess
@@ -14,7 +13,6 @@ import uuid
 import msgpack
 import numpy as np
 import pytest
-import zenoh
 
 from swarm import protocol as P
 from swarm import transport
