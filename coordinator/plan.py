@@ -29,7 +29,7 @@ class PlanReport:
     observers: tuple[int, ...]
     min_distance: float | None
     solve_ms: float
-    solver_ms: float | None
+    solver_ms: float | None  # the solver's own time summed over this step's solves (None: no solve timed)
     backtracks: int
     promised: dict[str, bool] = field(default_factory=dict)
     guarantees: dict[str, bool] = field(default_factory=dict)
@@ -73,6 +73,7 @@ class _Ladder:
     failures: int = 0
     cap_rounds: int = 0
     solves: int = 0
+    solver_ms: float | None = None  # the solver's own time, summed over the solves
     status: str = "hold"
     ratio: float = 1.0  # exact / predicted gain of the last judged candidate
     judged: tuple | None = None  # (new positions, their assessment) of the last judged candidate

@@ -148,6 +148,8 @@ class Planner:
             values["rho"] = rho_full if ladder.scale == 1.0 else rho_full * ladder.scale
             outcome = problem.solve(values, self._solver, self._options)
             ladder.solves += 1
+            if outcome.solver_ms is not None:  # a rejected candidate's solve counts too
+                ladder.solver_ms = (ladder.solver_ms or 0.0) + outcome.solver_ms
             verdict, detail = self._judge(x, o, model, outcome, now, promised, base, memory, ladder)
             if verdict == "accept":
                 ladder.status = outcome.status if ladder.solves == 1 else f"{outcome.status}:backtracked"
@@ -372,7 +374,7 @@ class Planner:
             lambda2_network=new.lambda2_network, lambda2_network_linear=lam_n_lin,
             lambda2_targets=new.lambda2_targets, observers=new.observers, min_distance=new.min_distance,
             solve_ms=1e3 * (time.perf_counter() - start),
-            solver_ms=None if outcome is None else outcome.solver_ms, backtracks=ladder.backtracks,
+            solver_ms=ladder.solver_ms, backtracks=ladder.backtracks,
             promised=promised, guarantees=new.guarantees(), **extra)
         return Plan(waypoints=new_x, report=report)
 

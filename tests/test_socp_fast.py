@@ -189,3 +189,35 @@ def test_dpp_problem_reused_across_data():
         res = prob.solve(f, G, rho, **TIGHT)
         assert isinstance(res, FastSocpResult) and res.status == "optimal"
         assert abs(res.s - solve_socp_fast(f, G, rho).s) <= 1e-6
+
+
+def test_stalled_newton_hands_over_early():
+    """Three steps of a 100-agent run (tests/data/socp_stalls.npz, recorded from the runtime
+    benchmark's scenario in lockstep) where the active-set Newton reaches a vertex next to a
+    near-kink optimum and crawls: it must give up within _STALL_STEPS of its best gap instead of
+    running to _NEWTON_STEPS (it ran the full 40 steps twice per solve, ~60 ms), and the
+    interior point it hands over to must still reach Clarabel's optimum."""
+    import pathlib
+
+    from coordinator.formulation import socp_fast
+
+    data = np.load(pathlib.Path(__file__).parent / "data" / "socp_stalls.npz")
+    steps = []
+    newton = socp_fast._newton
+
+    def counted(*args, **kwargs):
+        out = newton(*args, **kwargs)
+        steps.append(out[1])
+        return out
+
+    socp_fast._newton = counted
+    try:
+        for j, margin in enumerate(data["margin"]):
+            f, G, rho = data[f"f_{j}"], data[f"G_{j}"], data[f"rho_{j}"]
+            steps.clear()
+            fast = solve_socp_fast(f, G, rho, margin=float(margin), enforce=True)
+            assert steps and max(steps) < socp_fast._NEWTON_STEPS, (j, steps)
+            ref = solve_socp_cvxpy_rebuild(f, G, rho, margin=float(margin), enforce=True, **TIGHT)
+            check_against_reference(f, G, rho, fast, ref)
+    finally:
+        socp_fast._newton = newton

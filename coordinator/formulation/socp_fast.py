@@ -29,6 +29,11 @@ __all__ = ["FastSocpResult", "solve_socp_fast", "SocpProblem", "solve_socp_cvxpy
            "solve_socp_cvxpy_rebuild"]
 
 _NEWTON_STEPS = 40
+# Newton gives up (the interior point decides) when the gap has not halved for this many
+# steps: on the planner's steps a converging run never went 4 steps without halving it, and
+# a stalled one (an iterate at a vertex next to a near-kink optimum) crawled on for 30 more
+# steps of ~0.7 ms each (several line searches per step).
+_STALL_STEPS = 5
 
 
 def _checked(f, G, rho, margin, tol):
@@ -120,12 +125,13 @@ def _newton(Qc, F, gap_tol, lam=None, patience=3):
     F + sum_i v_i / r_i, Hessian sum_i Q_i / r_i - v_i v_i^T / r_i^3 over the agents on the face
     (u_i != 0); an agent off the face (it sees no target with lam > 0) adds its one-sided pull
     |rho_i G_ij| to the entry gradient of target j. (lam, iterations, off (k,) bool); lam None if
-    an on-face agent is at a kink (r_i -> 0) from step `patience`, steps stall, or
-    _NEWTON_STEPS pass. With agents off the face, convergence is only certified by _settle."""
+    an on-face agent is at a kink (r_i -> 0) from step `patience`, steps stall, the gap has
+    not halved in _STALL_STEPS steps, or _NEWTON_STEPS pass. With agents off the face, convergence is only certified by _settle."""
     m = F.shape[0]
     diag = Qc[:: m + 1]
     root, trQ, lam = np.sqrt(diag), diag.sum(axis=0), np.full(m, 1.0 / m) if lam is None else lam
     active, (v, q, r, phi) = lam > 0, _dual_value(Qc, F, lam)
+    best, since = math.inf, 0
     for it in range(1, _NEWTON_STEPS + 1):
         scale = (lam * lam) @ diag
         off = scale <= 0.0
@@ -134,8 +140,11 @@ def _newton(Qc, F, gap_tol, lam=None, patience=3):
         gam = np.where(off, 0.0, 1.0 / np.sqrt(np.maximum(q, 1e-16 * trQ)))
         sigma = F + v @ gam
         entry = np.where(active, sigma, sigma + root @ off)
-        if phi - entry.min() <= gap_tol and not kink.any():
+        if (gap := phi - entry.min()) <= gap_tol and not kink.any():
             return lam, it, off
+        best, since = (gap, 0) if gap < 0.5 * best else (best, since + 1)
+        if since >= _STALL_STEPS:
+            return None, it, off
         with np.errstate(all="ignore"):
             H = (Qc @ gam).reshape(m, m) - (v * gam**3) @ v.T
             if not np.isfinite(H).all():  # LAPACK may not return on non-finite input
