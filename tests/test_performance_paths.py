@@ -246,3 +246,36 @@ def test_fast_paths_on_hard_instances(monkeypatch):
         assert np.all(np.linalg.norm(plan.waypoints - x, axis=1) <= bound * (1 + 1e-6) + 1e-9), trial
         for name in plan.report.promised:
             assert plan.report.guarantees[name], (trial, plan.report)
+
+
+def test_scenario_bench_replays_the_lockstep_run():
+    """`swarm bench --scenario` times the steps of a lockstep run: the inputs it records are the
+    run's own (a fresh planner given them makes the plans swarm sim made, step by step), and
+    the command reports them as one JSON object (real process)."""
+    import json
+    import subprocess
+    import sys
+
+    from coordinator.bench import scenario_inputs
+    from coordinator.from_scenario import planner_config
+    from swarm.run.sim import run_sim
+    from swarm.scenario import load_scenario
+
+    sc = load_scenario("fig7").with_overrides(steps=12)
+    inputs = scenario_inputs(sc, progress=False)
+    reports = run_sim(sc, progress=False).reports
+    assert len(inputs) == len(reports) == 12
+    np.testing.assert_array_equal(inputs[0][0], sc.initial_agent_positions())
+    assert not np.array_equal(inputs[0][1], inputs[-1][1])  # the targets moved
+    planner = Planner(planner_config(sc))
+    speeds = np.asarray(sc.agent_speeds(), dtype=float)
+    for (x, o), rep in zip(inputs, reports):
+        got = planner.step(x, o, speeds=speeds).report
+        assert (got.status, got.objective) == (rep.status, rep.objective)
+    res = subprocess.run([sys.executable, "-m", "swarm.run.cli", "bench", "--scenario", "fig7", "--steps", "5",
+                          "--baseline", "--json"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["scenario"] == "fig7" and out["steps"] == 4 and out["agents"] == 3
+    assert out["p99_ms"] >= out["median_ms"] > 0 and out["baseline_median_ms"] > 0
+    assert out["solver_median_ms"] is not None and out["overhead_total"] is not None
