@@ -69,3 +69,15 @@ def test_every_role_has_help(role):
 
 def test_free_port_is_loopback():
     assert 0 < free_port() < 65536
+
+
+def test_closed_pipe_ends_quietly():
+    """`swarm sim --json | head`: the reader leaves after a few bytes; the command ends with
+    status 141 (as a shell reports SIGPIPE) and no traceback."""
+    proc = subprocess.Popen([*CLI, "sim", "large-socp", "--steps", "40", "--json"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    assert proc.stdout.read(10).startswith(b"{")
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert "Traceback" not in err

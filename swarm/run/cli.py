@@ -104,11 +104,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _sim(ns)
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # the reader went away (`swarm sim --json | head`): nothing left to say
+        _quiet_stdout()
+        return 141
     except Exception as exc:  # the one boundary where a user mistake becomes one line
         if not _is_user_error(exc):
             raise
         print(f"swarm {command}: error: {exc}", file=sys.stderr)
         return USER_ERROR
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush does not fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 def _is_user_error(exc: Exception) -> bool:

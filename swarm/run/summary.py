@@ -84,4 +84,6 @@ def print_summary(summary: dict, as_json: bool) -> None:
 
 
 def _fmt(v: float | None) -> str:
-    return "-" if v is None else f"{v:.4f}"
+    if v is None:
+        return "-"
+    return f"{v:.4f}".replace("-0.0000", "0.0000")  # a rounding residue (-1e-17) reads as zero
