@@ -61,7 +61,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 from swarm import protocol as P  # noqa: E402
-from swarm import transport  # noqa: E402
+from swarm import membership, transport  # noqa: E402
 
 DT = 0.1
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -379,7 +379,7 @@ class Listener:
             session.declare_subscriber(P.all_poses_key(run),
                                        lambda s: self.poses.append((time.time_ns(), s.payload.to_bytes()))),
         ]
-        self.watcher = transport.AliveWatcher(session, run, "agent", on_alive=self._on_alive,
+        self.watcher = membership.AliveWatcher(session, run, "agent", on_alive=self._on_alive,
                                               on_gone=lambda m: self.gone.append((time.monotonic(), m)))
 
     def _on_report(self, sample) -> None:

@@ -5,8 +5,9 @@ ratio. Medians; the first (compiling) step is reported apart as `first_ms`.
 Instances follow the paper's timing runs (section 8.2): agents scattered around the targets
 at about the standoff, f_V^a = 1 (so lambda2_V > 0 is "every target seen"), R^2 or R^3.
 Each agent starts near one target, so with the band cutoff most agents see one target only
-(for the SOCP its closed form). `--scenario NAME|FILE` times the steps of a lockstep run of a
-scenario instead (moving targets, agents that see several: the planner's working case).
+(for the SOCP its closed form). `swarm bench --scenario NAME|FILE` (swarm/run/bench.py) times
+the steps of a lockstep run of a scenario instead (moving targets, agents that see several:
+the planner's working case).
 """
 
 from __future__ import annotations
@@ -89,55 +90,6 @@ def run_bench(ns: argparse.Namespace) -> dict:
     return out
 
 
-def scenario_inputs(sc, progress: bool | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Each step's planner input (agent positions, target positions) of a lockstep run of sc
-    (swarm.run.sim: ideal agents reach their waypoints, the world moves the targets)."""
-    from swarm.run.sim import run_sim
-
-    inputs, last = [], [sc.initial_agent_positions()]
-
-    def record(k, res, x_after, targets):
-        inputs.append((np.array(last[0], dtype=float), np.array(targets, dtype=float)))
-        last[0] = x_after
-
-    run_sim(sc, on_step=record, progress=progress)
-    return inputs
-
-
-def run_scenario_bench(ns: argparse.Namespace) -> dict:
-    """The steps of a lockstep run of ns.scenario (--steps: how many, default the scenario's):
-    the run records each step's input, then a fresh planner plans them back to back (the run's
-    own plans: the planner is deterministic), then the baseline at the same inputs."""
-    from coordinator.from_scenario import planner_config
-    from swarm.scenario import load_scenario
-
-    sc = load_scenario(ns.scenario).with_overrides(steps=ns.steps if ns.steps_given else None)
-    config = planner_config(sc)
-    speeds = np.asarray(sc.agent_speeds(), dtype=float)
-    inputs = scenario_inputs(sc, progress=False if ns.json else None)
-    planner = Planner(config)
-    times, solver = [], []
-    for x, o in inputs:
-        t0 = time.perf_counter()
-        plan = planner.step(x, o, speeds=speeds)
-        times.append(1e3 * (time.perf_counter() - t0))
-        if plan.report.solver_ms is not None:
-            solver.append(plan.report.solver_ms)
-    first, times = times[0], times[1:] or times
-    out = {"scenario": sc.name, "formulation": config.formulation, "agents": sc.n_agents,
-           "targets": len(inputs[0][1]), "dim": config.dim, "network": config.network is not None,
-           "solver": config.solver.name, "steps": len(times), "interleaved": False, "first_ms": first,
-           "median_ms": statistics.median(times), "p90_ms": _p90(times),
-           "p99_ms": float(np.percentile(times, 99)), "max_ms": max(times),
-           "solver_median_ms": statistics.median(solver) if solver else None,
-           "overhead_total": (sum(times) - sum(solver)) / sum(solver) if solver else None}
-    if ns.baseline and config.coverage is None:
-        base = [baseline_step(config, x, o)[1] for x, o in inputs[1:] or inputs]
-        out["baseline_median_ms"] = statistics.median(base)
-        out["speedup"] = out["baseline_median_ms"] / out["median_ms"]
-    return out
-
-
 def _baselines(config: PlannerConfig, positions: list[np.ndarray], o: np.ndarray, run_base: bool,
                run_loop: bool, base: list[float], loop: list[float]) -> None:
     """Time the baselines at each of the planner's positions (appends ms to base and loop)."""
@@ -170,11 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("combinations", "sum_smallest"), default="combinations")
     p.add_argument("--solver", default="auto",
                    help="auto (solve_socp_fast where it applies, else Clarabel), FAST, or a cvxpy solver name")
-    p.add_argument("--steps", type=int, default=None,
-                   help="timed steps after the first (default 5; with --scenario: the run's steps, "
-                        "default the scenario's)")
-    p.add_argument("--scenario", help="time the steps of a lockstep run of this scenario (a shipped name "
-                                      "or a file) instead of random instances")
+    p.add_argument("--steps", type=int, default=5, help="timed steps after the first")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--baseline", action="store_true", help="also time the plain transcription")
     p.add_argument("--baseline-loop", action="store_true",
@@ -187,11 +135,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ns = build_parser().parse_args(argv)
-    ns.steps_given = ns.steps is not None
-    ns.steps = 5 if ns.steps is None else ns.steps
+    return print_result(ns, run_bench(checked(ns)))
+
+
+def checked(ns: argparse.Namespace) -> argparse.Namespace:
+    """ns with its counts checked (a ValueError names the flag)."""
     if ns.agents < 1 or ns.targets < 1 or ns.steps < 1:
         raise ValueError("--agents, --targets and --steps: expected positive integers")
-    out = run_scenario_bench(ns) if ns.scenario else run_bench(ns)
+    return ns
+
+
+def print_result(ns: argparse.Namespace, out: dict) -> int:
+    """One JSON object (--json) or one line per field."""
     if sys.stderr.isatty() and not ns.json:
         sys.stderr.write("\n")
     if ns.json:

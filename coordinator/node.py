@@ -25,7 +25,7 @@ import zenoh
 
 from coordinator.stepper import RunPlanner
 from swarm import protocol as P
-from swarm import transport
+from swarm import membership, transport
 from swarm.inbox import DropCounter
 from swarm.kinematics import step_toward_all
 from swarm.roles import role_parser, role_setup
@@ -65,8 +65,8 @@ class CoordinatorNode:
                           for i in range(scenario.n_agents)}
         else:
             self.subs.append(session.declare_subscriber(P.all_poses_key(run), self._on_pose))
-        self.watcher = transport.AliveWatcher(session, run, "agent", on_gone=self._on_gone)
-        self.token = transport.declare_alive(session, run, "coordinator", 0)
+        self.watcher = membership.AliveWatcher(session, run, "agent", on_gone=self._on_gone)
+        self.token = membership.declare_alive(session, run, "coordinator", 0)
 
     # -- inputs (zenoh threads) ----------------------------------------------------------
     def _on_pose(self, sample) -> None:

@@ -115,7 +115,7 @@ def _role_rules(ident: Identity, prefix: str) -> list[dict]:
         _rule(f"{n}: subscribe", ["declare_subscriber"], "ingress", reads),
         _rule(f"{n}: receive", ["put"], "egress", reads),
         # liveliness tokens under its own identity only: alive/{role}/{id} and the
-        # id-claim tokens swarm.transport.claim_id declares first
+        # id-claim tokens swarm.membership.claim_id declares first
         _rule(f"{n}: token", ["liveliness_token"], "ingress", tokens),
     ]
 

@@ -38,7 +38,7 @@ from typing import Callable, Sequence
 import numpy as np
 import zenoh
 
-from swarm import protocol, transport
+from swarm import membership, protocol, transport
 from swarm.kinematics import step_toward
 from swarm.protocol import AgentPose, ProtocolError, Waypoint
 
@@ -215,9 +215,9 @@ def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
               mode, waypoint_timeout_s)
     with transport.open_session(opts, stop) as session:
         if agent_id is None:
-            claim = transport.claim_agent_id(session, run)
+            claim = membership.claim_agent_id(session, run)
         else:
-            claim = transport.claim_id(session, run, "agent", agent_id)
+            claim = membership.claim_id(session, run, "agent", agent_id)
         with claim:
             my_id = int(claim.member_id)
             if placement is not None:

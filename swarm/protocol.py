@@ -321,7 +321,7 @@ def alive_prefix(run: str, role: str) -> str:
 
 
 def claim_key(run: str, role: str, member_id: int | str, stamp: str) -> str:
-    """An id-claim token (transport.claim_id): ``swarm/{run}/claim/{role}/{id}/{stamp}``."""
+    """An id-claim token (membership.claim_id): ``swarm/{run}/claim/{role}/{id}/{stamp}``."""
     role, stamp = _name("role", role), _name("stamp", stamp)
     return f"{run_prefix(run)}/claim/{role}/{_member(member_id)}/{stamp}"
 

@@ -18,22 +18,15 @@ from pathlib import Path
 import numpy as np
 
 from swarm.errors import (MISSING, Fields, ScenarioError, check_choice, check_integer, check_number,
-                          check_points, check_vector, toml_error)
+                          check_points, toml_error)
+# the [[targets]] part lives in swarm.scenario_targets; its public names are re-exported here
+from swarm.scenario_targets import MOTION_PARAMS, MOTIONS, Point, TargetSpec, parse_targets  # noqa: F401
 
 DIMS = (2, 3)
 FORMULATIONS = ("sdp", "socp")
 OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion")
 COVERAGE_METHODS = ("combinations", "sum_smallest")
 GAMMA_RULES = ("paper", "scale_free")
-MOTION_PARAMS: dict[str, tuple[str, ...]] = {  # motion model -> its own keys in [[targets]]
-    "static": (),
-    "constant_velocity": ("velocity",),
-    "waypoints": ("waypoints", "speed", "loop"),
-    "diverging": ("velocity", "speed"),
-    "evasive": ("speed", "flee_radius"),
-    "random_walk": ("sigma",),
-}
-MOTIONS = tuple(MOTION_PARAMS)
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 _TOP_KEYS = ("name", "description", "dim", "dt", "steps", "seed", "formulation", "objective",
@@ -42,7 +35,6 @@ _TOP_KEYS = ("name", "description", "dim", "dt", "steps", "seed", "formulation",
 _SENSING_KEYS = ("standoff", "tolerance", "tolerance_low", "tolerance_high", "gamma",
                  "agent_agent", "agent_standoff", "agent_tolerance", "cutoff", "acquire_tails",
                  "track_tails")
-Point = tuple[float, ...]
 
 
 @dataclass(frozen=True)
@@ -118,28 +110,6 @@ class AgentsSpec:
         if self.random is None:
             return self
         return replace(self, initial_positions=self.random.draw(seed))
-
-
-@dataclass(frozen=True)
-class TargetSpec:
-    """One target: initial position, motion model name and that model's parameters.
-
-    velocity (length/s): constant_velocity and diverging (for diverging given `speed`, the
-    resolved velocity pointing away from the targets' initial centroid); speed (length/s):
-    waypoints, evasive, diverging; waypoints and loop: waypoints; flee_radius (length, inf =
-    always flee): evasive; sigma (length/sqrt(s)): random_walk; bounds ((lo...), (hi...)):
-    any model, the target reflects at the box.
-    """
-
-    position: Point
-    motion: str = "static"
-    velocity: Point | None = None
-    speed: float | None = None
-    waypoints: tuple[Point, ...] | None = None
-    loop: bool = False
-    flee_radius: float = math.inf
-    sigma: float | None = None
-    bounds: tuple[Point, Point] | None = None
 
 
 @dataclass(frozen=True)
@@ -268,7 +238,7 @@ def _build(top: Fields, text: str) -> Scenario:
     network = _network(top.table("network", ("q_min", "q_max")))
     collision = _collision(top.table("collision", ("d_min",)))
     agents = _agents(top.table("agents", ("speed", "positions", "random"), required=True), dim, seed)
-    targets = _targets(top, dim)
+    targets = parse_targets(top, dim)
     coverage = _coverage(top.table("coverage", ("k", "method")), len(agents.speeds), len(targets))
     return Scenario(name=name, description=description, dim=dim, dt=dt, steps=steps, seed=seed,
                     formulation=formulation, objective=objective, margin=margin,
@@ -363,75 +333,6 @@ def _per_agent_speeds(t: Fields, n: int) -> tuple[float, ...]:
     if len(speed) != n:
         raise ScenarioError(t.src, t.fld("speed"), f"a number > 0 or a list of {n} (one per agent)", speed)
     return tuple(check_number(t.src, f"agents.speed[{i}]", s, positive=True) for i, s in enumerate(speed))
-
-
-def _targets(top: Fields, dim: int) -> tuple[TargetSpec, ...]:
-    raw = top.data.get("targets", MISSING)
-    if not isinstance(raw, list) or not raw or not all(isinstance(d, dict) for d in raw):
-        raise ScenarioError(top.src, "targets", "one or more [[targets]] tables", raw)
-    specs = [_target(Fields(top.src, f"targets[{j}]", d), dim) for j, d in enumerate(raw)]
-    centroid = np.mean([s.position for s in specs], axis=0)
-    return tuple(_resolve_diverging(top.src, j, s, centroid) for j, s in enumerate(specs))
-
-
-def _target(t: Fields, dim: int) -> TargetSpec:
-    motion = t.choice("motion", MOTIONS, "static")
-    t.only(("position", "motion", "bounds") + MOTION_PARAMS[motion])
-    position, bounds = t.vec("position", dim), _bounds(t, dim)
-    kw: dict[str, object] = {}
-    if motion == "constant_velocity":
-        kw["velocity"] = t.vec("velocity", dim)
-    elif motion == "diverging":
-        if ("velocity" in t) == ("speed" in t):
-            raise ScenarioError(t.src, t.fld("velocity"), "exactly one of velocity or speed (diverging)",
-                                t.data.get("velocity", MISSING))
-        if "velocity" in t:
-            kw["velocity"] = t.vec("velocity", dim)
-        else:
-            kw["speed"] = t.num("speed", positive=True)
-    elif motion in ("waypoints", "evasive"):
-        kw["speed"] = t.num("speed", positive=True)
-    if motion == "waypoints":
-        kw["waypoints"] = check_points(t.src, t.fld("waypoints"), t.data.get("waypoints", MISSING), dim)
-        kw["loop"] = t.boolean("loop", False)
-    if motion == "evasive" and "flee_radius" in t:
-        kw["flee_radius"] = t.num("flee_radius", positive=True)
-    if motion == "random_walk":
-        kw["sigma"] = t.num("sigma", positive=True)
-    if bounds is not None:
-        _inside(t, "position", position, bounds)
-        for i, w in enumerate(kw.get("waypoints", ())):
-            _inside(t, f"waypoints[{i}]", w, bounds)
-    return TargetSpec(position=position, motion=motion, bounds=bounds, **kw)
-
-
-def _inside(t: Fields, key: str, p: Point, bounds: tuple[Point, Point]) -> None:
-    if any(not lo <= x <= hi for x, lo, hi in zip(p, *bounds)):
-        raise ScenarioError(t.src, t.fld(key), f"a point inside {t.fld('bounds')}", list(p))
-
-
-def _bounds(t: Fields, dim: int) -> tuple[Point, Point] | None:
-    if "bounds" not in t:
-        return None
-    v = t.data["bounds"]
-    if not isinstance(v, list) or len(v) != 2:
-        raise ScenarioError(t.src, t.fld("bounds"), f"[[lo...], [hi...]] (two lists of {dim} numbers)", v)
-    lo, hi = (check_vector(t.src, f"{t.fld('bounds')}[{i}]", p, dim) for i, p in enumerate(v))
-    if any(a >= b for a, b in zip(lo, hi)):
-        raise ScenarioError(t.src, t.fld("bounds"), "lo < hi in every coordinate", v)
-    return lo, hi
-
-
-def _resolve_diverging(src: str, j: int, spec: TargetSpec, centroid: np.ndarray) -> TargetSpec:
-    """A diverging target given only a speed moves away from the targets' initial centroid."""
-    if spec.motion != "diverging" or spec.velocity is not None:
-        return spec
-    away = np.asarray(spec.position) - centroid
-    norm = float(np.linalg.norm(away))
-    if norm <= 1e-12 * max(1.0, float(np.abs(centroid).max())):
-        want = "a diverging target away from the targets' centroid (else give velocity)"
-        raise ScenarioError(src, f"targets[{j}].speed", want, spec.speed)
-    return replace(spec, velocity=tuple(float(x) for x in away * (spec.speed / norm)))
 
 
 def _solver(t: Fields | None) -> SolverSpec:

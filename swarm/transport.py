@@ -1,9 +1,10 @@
-"""The only shared zenoh code: configuration from flags, sessions, the router, liveliness.
+"""The shared zenoh code: configuration from flags, sessions, the router (membership by
+liveliness tokens: swarm.membership).
 
 Topology (DESIGN §2): one router and every other process a client with explicit
-``tcp/HOST:PORT`` endpoints; multicast and gossip scouting off. Membership is by liveliness
-tokens ``swarm/{run}/alive/{role}/{id}``: a SIGKILLed process's token vanishes as soon as the
-router sees its TCP link close, a hung one's after the lease (``lease_ms``, default 2 s).
+``tcp/HOST:PORT`` endpoints; multicast and gossip scouting off. A SIGKILLed process's
+liveliness token vanishes as soon as the router sees its TCP link close, a hung one's after
+the lease (``lease_ms``, default 2 s).
 
 No session is opened at import time. ``python -m swarm.transport --listen tcp/HOST:PORT``
 runs an embedded router (zenoh's router mode from the Python package; no zenohd needed).
@@ -21,11 +22,10 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import zenoh
 
-from swarm import protocol
 
 log = logging.getLogger(__name__)
 
@@ -236,168 +236,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         log.error("%s", exc)
         return 1
     return 0
-
-
-# --------------------------------------------------------------------------- liveliness
-def _member_of(key: str) -> int | str:
-    last = key.rsplit("/", 1)[-1]
-    return int(last) if last.isascii() and last.isdigit() else last
-
-
-def declare_alive(session: zenoh.Session, run: str, role: str,
-                  member_id: int | str) -> zenoh.LivelinessToken:
-    """Declare ``swarm/{run}/alive/{role}/{id}``; undeclare (or close the session) to leave."""
-    return session.liveliness().declare_token(protocol.alive_key(run, role, member_id))
-
-
-def _query_keys(session: zenoh.Session, key_expr: str, timeout_s: float) -> list[str]:
-    replies = session.liveliness().get(key_expr, timeout=timeout_s)
-    return [str(r.ok.key_expr) for r in replies if r.ok is not None]
-
-
-def alive_members(session: zenoh.Session, run: str, role: str,
-                  timeout_s: float = 1.0) -> set[int | str]:
-    """The ids of ``role`` whose liveliness token is present now (a liveliness query)."""
-    return {_member_of(k) for k in _query_keys(session, protocol.alive_prefix(run, role),
-                                                timeout_s)}
-
-
-class AliveWatcher:
-    """Tracks which ids of ``role`` are alive (liveliness subscriber with history).
-
-    ``on_alive(id)`` / ``on_gone(id)`` run on a zenoh thread; keep them short.
-    """
-
-    def __init__(self, session: zenoh.Session, run: str, role: str,
-                 on_alive: Callable[[int | str], None] | None = None,
-                 on_gone: Callable[[int | str], None] | None = None) -> None:
-        self._cond = threading.Condition()
-        self._alive: set[int | str] = set()
-        self._on_alive, self._on_gone = on_alive, on_gone
-        self._sub = session.liveliness().declare_subscriber(
-            protocol.alive_prefix(run, role), self._on_sample, history=True)
-
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        member = _member_of(str(sample.key_expr))
-        alive = sample.kind == zenoh.SampleKind.PUT
-        with self._cond:
-            changed = (member in self._alive) != alive
-            (self._alive.add if alive else self._alive.discard)(member)
-            self._cond.notify_all()
-        callback = self._on_alive if alive else self._on_gone
-        if changed and callback is not None:
-            try:
-                callback(member)
-            except Exception:  # noqa: BLE001 - never let a callback kill zenoh's thread
-                log.exception("liveliness callback for %r failed", member)
-
-    def alive(self) -> frozenset[int | str]:
-        with self._cond:
-            return frozenset(self._alive)
-
-    def wait_for(self, predicate: Callable[[frozenset], bool], timeout_s: float) -> bool:
-        """Block until ``predicate(alive set)`` holds; False on timeout."""
-        with self._cond:
-            return self._cond.wait_for(lambda: predicate(frozenset(self._alive)), timeout_s)
-
-    def close(self) -> None:
-        with contextlib.suppress(zenoh.ZError):
-            self._sub.undeclare()
-
-    def __enter__(self) -> AliveWatcher:
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self.close()
-
-
-# --------------------------------------------------------------------------- id claims
-# Race: two processes asking for the same id at once both see it free. Each therefore
-# declares a claim token swarm/{run}/claim/{role}/{id}/{t_ns}-{zid}, waits ``settle_s``
-# (longer than a token takes to reach the router and back), and lists the claims on that
-# id: the earliest (t_ns, zid) wins, everyone else withdraws. A claimant that declared after
-# the winner's check finds the winner's earlier claim, so two winners need clock skew larger
-# than settle_s. The winner keeps its claim and declares alive/{role}/{id}.
-
-
-@dataclasses.dataclass
-class IdClaim:
-    """A won id; holds the claim and alive tokens until closed (or the session ends)."""
-
-    member_id: int | str
-    tokens: tuple[zenoh.LivelinessToken, ...]
-
-    def close(self) -> None:
-        for token in self.tokens:
-            with contextlib.suppress(zenoh.ZError):
-                token.undeclare()
-
-    def __enter__(self) -> IdClaim:
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self.close()
-
-
-def _stamp_order(key: str) -> tuple[int, str]:
-    t_ns, _, zid = key.rsplit("/", 1)[-1].partition("-")
-    return (int(t_ns) if t_ns.isdigit() else 0, zid)
-
-
-def claim_id(session: zenoh.Session, run: str, role: str, member_id: int | str,
-             *, settle_s: float = 0.25, timeout_s: float = 1.0) -> IdClaim:
-    """Take ``member_id`` for ``role`` or raise DuplicateIdError if another process holds it."""
-    stamp = f"{time.time_ns()}-{session.zid()}"
-    mine = protocol.claim_key(run, role, member_id, stamp)
-    token = session.liveliness().declare_token(mine)
-    time.sleep(settle_s)
-    claims = sorted(_query_keys(session, mine.rsplit("/", 1)[0] + "/*", timeout_s),
-                    key=_stamp_order)
-    holders = alive_members_of(session, run, role, member_id, timeout_s)
-    if holders or (claims and claims[0] != mine):
-        token.undeclare()
-        rank = claims.index(mine) if mine in claims else len(claims)
-        raise DuplicateIdError(f"{role} id {member_id} is already taken in run {run!r} "
-                               "(another live process holds it)", rank=rank)
-    return IdClaim(member_id, (token, declare_alive(session, run, role, member_id)))
-
-
-def alive_members_of(session: zenoh.Session, run: str, role: str, member_id: int | str,
-                     timeout_s: float = 1.0) -> list[str]:
-    """The alive tokens present for exactly this id (empty if it is free)."""
-    return _query_keys(session, protocol.alive_key(run, role, member_id), timeout_s)
-
-
-def _held_agent_ids(session: zenoh.Session, run: str) -> set[int | str]:
-    """Agent ids alive now or being claimed now."""
-    held = alive_members(session, run, "agent")
-    held |= {_member_of(k.rsplit("/", 1)[0])
-             for k in _query_keys(session, protocol.claim_prefix(run, "agent"), 1.0)}
-    return held
-
-
-def claim_agent_id(session: zenoh.Session, run: str, *, settle_s: float = 0.25,
-                   attempts: int = 50) -> IdClaim:
-    """``--id auto``: take the lowest agent id that no live process holds or claims."""
-    rank = 0
-    for _ in range(attempts):
-        taken = _held_agent_ids(session, run)
-        free = (i for i in range(1 << 31) if i not in taken)
-        candidate = next(i for n, i in enumerate(free) if n >= max(rank - 1, 0))
-        try:
-            won = claim_id(session, run, "agent", candidate, settle_s=settle_s)
-        except DuplicateIdError as exc:
-            rank = exc.rank  # losers of one tie spread over the next free ids
-            continue
-        # Spreading over the next ids can overshoot when views differ (two losers skip
-        # past the same free id); a winner that sees a lower id still free gives its id
-        # back and tries again, so --id auto fills 0..n-1 without gaps.
-        held = _held_agent_ids(session, run)
-        if all(i in held for i in range(candidate)):
-            return won
-        won.close()
-        rank = 0
-    raise TransportError(f"could not claim an agent id in run {run!r} after {attempts} tries")
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO, free_port, python_env, stop_process
-from swarm import protocol, transport
+from swarm import membership, protocol, transport
 from swarm.agent import AgentNode
 from swarm.kinematics import step_toward
 from swarm.protocol import AgentPose, Clock, Waypoint
@@ -263,7 +263,7 @@ def test_agent_exits_0_when_the_run_ends(bus):
         assert agent.wait(30) == 0  # the marker is seen with history, at once
         assert time.monotonic() - started < 25
         assert "run ended" in agent.text()
-        assert transport.alive_members(session, "a4", "agent") == set()
+        assert membership.alive_members(session, "a4", "agent") == set()
     finally:
         ended.undeclare()
         agent.close()
@@ -312,7 +312,7 @@ def test_auto_ids_are_distinct_and_scenario_places_the_agent(bus):
             assert pose.agent_id == i
             assert pose.position == scenario.agents.initial_positions[i]
             assert pose.speed == scenario.agents.speeds[i]
-        assert transport.alive_members(session, "a7", "agent") == {0, 1}
+        assert membership.alive_members(session, "a7", "agent") == {0, 1}
     finally:
         for agent in agents:
             agent.close()

@@ -6,10 +6,11 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LEAVES = ["swarm/protocol.py", "swarm/scenario.py", "swarm/kinematics.py", "swarm/transport.py",
-          "swarm/errors.py", "swarm/inbox.py", "swarm/roles.py"]
+LEAVES = ["swarm/protocol.py", "swarm/scenario.py", "swarm/scenario_targets.py", "swarm/kinematics.py",
+          "swarm/transport.py", "swarm/membership.py", "swarm/errors.py", "swarm/inbox.py", "swarm/roles.py"]
 PURE = ["coordinator/weights.py", "coordinator/graph.py", "coordinator/config.py", "coordinator/objectives.py",
-        "swarm/protocol.py", "swarm/scenario.py", "swarm/kinematics.py", "worldsim/motion.py", "worldsim/world.py"]
+        "swarm/protocol.py", "swarm/scenario.py", "swarm/scenario_targets.py", "swarm/kinematics.py",
+        "worldsim/motion.py", "worldsim/world.py"]
 
 
 def imports(path: Path) -> set[str]:

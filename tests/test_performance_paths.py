@@ -256,7 +256,7 @@ def test_scenario_bench_replays_the_lockstep_run():
     import subprocess
     import sys
 
-    from coordinator.bench import scenario_inputs
+    from swarm.run.bench import scenario_inputs
     from coordinator.from_scenario import planner_config
     from swarm.run.sim import run_sim
     from swarm.scenario import load_scenario

@@ -318,8 +318,9 @@ def imported_modules(path: Path) -> set[str]:
 def test_scenario_kinematics_errors_are_pure_leaves() -> None:
     root = Path(__file__).resolve().parents[1]
     allowed = {"__future__", "math", "re", "tomllib", "dataclasses", "pathlib", "numpy", "swarm.errors"}
-    for name in ("swarm/scenario.py", "swarm/kinematics.py", "swarm/errors.py"):
+    for name in ("swarm/scenario_targets.py", "swarm/kinematics.py", "swarm/errors.py"):
         assert imported_modules(root / name) <= allowed, name
+    assert imported_modules(root / "swarm/scenario.py") <= allowed | {"swarm.scenario_targets"}
     for name in ("worldsim/motion.py", "worldsim/world.py"):
         mods = imported_modules(root / name)
         assert not {m.split(".")[0] for m in mods} & {"zenoh", "cvxpy", "coordinator"}, name

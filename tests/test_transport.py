@@ -15,15 +15,15 @@ import time
 import pytest
 
 from conftest import REPO, free_port, python_env, spawn_router, stop_process
-from swarm import protocol, transport
+from swarm import membership, protocol, transport
 from swarm.protocol import AgentPose
 
 HOLDER = """
 import sys, time
-from swarm import transport
+from swarm import membership, transport
 opts = transport.TransportOptions(connect=(sys.argv[1],), open_timeout_s=10)
 with transport.open_session(opts) as session:
-    token = transport.declare_alive(session, sys.argv[2], "agent", int(sys.argv[3]))
+    token = membership.declare_alive(session, sys.argv[2], "agent", int(sys.argv[3]))
     print("ready", flush=True)
     time.sleep(60)
 """
@@ -95,7 +95,7 @@ def test_two_clients_exchange_a_message(router):
 def test_watcher_sees_a_sigkilled_process_vanish_within_1s(router):
     gone_at: dict[int, float] = {}
     with transport.open_session(_opts(router)) as session:
-        watcher = transport.AliveWatcher(session, "t2", "agent",
+        watcher = membership.AliveWatcher(session, "t2", "agent",
                                          on_gone=lambda i: gone_at.setdefault(i, time.monotonic()))
         proc = _holder(router, "t2", 4)
         try:
@@ -111,7 +111,7 @@ def test_watcher_sees_a_sigkilled_process_vanish_within_1s(router):
 
 def test_watcher_sees_a_hung_process_go_after_the_lease(router):
     with transport.open_session(_opts(router)) as session:
-        watcher = transport.AliveWatcher(session, "t3", "agent")
+        watcher = membership.AliveWatcher(session, "t3", "agent")
         proc = _holder(router, "t3", 2)
         try:
             assert watcher.wait_for(lambda ids: 2 in ids, 5.0)
@@ -128,13 +128,13 @@ def test_watcher_sees_a_hung_process_go_after_the_lease(router):
 
 def test_duplicate_id_refused(router):
     with transport.open_session(_opts(router)) as a, transport.open_session(_opts(router)) as b:
-        with transport.claim_id(a, "t4", "agent", 5) as claim:
+        with membership.claim_id(a, "t4", "agent", 5) as claim:
             assert claim.member_id == 5
             with pytest.raises(transport.DuplicateIdError, match="agent id 5 is already taken"):
-                transport.claim_id(b, "t4", "agent", 5)
-            assert transport.alive_members(b, "t4", "agent") == {5}
+                membership.claim_id(b, "t4", "agent", 5)
+            assert membership.alive_members(b, "t4", "agent") == {5}
         time.sleep(0.2)
-        with transport.claim_id(b, "t4", "agent", 5):  # free again once released
+        with membership.claim_id(b, "t4", "agent", 5):  # free again once released
             pass
 
 
@@ -143,8 +143,8 @@ def test_duplicate_id_held_by_another_process_refused(router):
     try:
         with transport.open_session(_opts(router)) as session:
             with pytest.raises(transport.DuplicateIdError):
-                transport.claim_id(session, "t5", "agent", 1)
-            with transport.claim_agent_id(session, "t5") as claim:
+                membership.claim_id(session, "t5", "agent", 1)
+            with membership.claim_agent_id(session, "t5") as claim:
                 assert claim.member_id == 0
     finally:
         stop_process(proc)
@@ -152,11 +152,11 @@ def test_duplicate_id_held_by_another_process_refused(router):
 
 def test_concurrent_auto_claims_get_distinct_ids(router):
     sessions = [transport.connect(_opts(router)) for _ in range(6)]
-    claims: list[transport.IdClaim] = []
+    claims: list[membership.IdClaim] = []
     lock = threading.Lock()
 
     def claim(session):
-        got = transport.claim_agent_id(session, "t6")
+        got = membership.claim_agent_id(session, "t6")
         with lock:
             claims.append(got)
 
@@ -167,7 +167,7 @@ def test_concurrent_auto_claims_get_distinct_ids(router):
         for t in threads:
             t.join(30)
         assert sorted(c.member_id for c in claims) == list(range(6))
-        assert transport.alive_members(sessions[0], "t6", "agent") == set(range(6))
+        assert membership.alive_members(sessions[0], "t6", "agent") == set(range(6))
     finally:
         for s in sessions:
             s.close()

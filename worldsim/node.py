@@ -22,7 +22,7 @@ import numpy as np
 import zenoh
 
 from swarm import protocol as P
-from swarm import transport
+from swarm import membership, transport
 from swarm.inbox import DropCounter
 from swarm.roles import role_parser, role_setup
 from swarm.scenario import Scenario
@@ -57,7 +57,7 @@ class WorldNode:
             self.subs.append(session.declare_subscriber(P.all_poses_key(run), self._on_pose))
         if recorder is not None:
             self.subs.append(session.declare_subscriber(P.run_prefix_key(run), self._record))
-        self.token = transport.declare_alive(session, run, "worldsim", 0)
+        self.token = membership.declare_alive(session, run, "worldsim", 0)
         self.done_token = None
 
     def _record(self, sample) -> None:

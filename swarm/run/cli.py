@@ -70,7 +70,7 @@ ROLES: dict[str, tuple[str, str]] = {
     "replay": ("worldsim.replay:main", "re-publish an MCAP log over zenoh with its recorded timing"),
     "plot": ("worldsim.plots:main", "plot a run's log to a PNG"),
     "log": ("worldsim.logtools:main", "inspect (info) or repair (recover) an MCAP log"),
-    "bench": ("coordinator.bench:main", "time the planner step against the plain transcription"),
+    "bench": ("swarm.run.bench:main", "time the planner step against the plain transcription"),
 }
 
 
