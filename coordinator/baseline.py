@@ -34,7 +34,9 @@ def _lmi(lap: cp.Expression, size: int, bound, form: str = "P") -> cp.Constraint
 def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: str = "CLARABEL",
                   form: str = "P") -> tuple[np.ndarray, float]:
     """One step of eq. 14 (SDP, LMIs in `form`) or eq. 20 (SOCP; form "loop": one constraint
-    per agent and per target, as eq. 20 is written), built anew; returns (dx, ms)."""
+    per agent and per target, as eq. 20 is written), built anew; returns (dx, ms). A solve the
+    solver gives up on (SolverError: the plain program can be infeasible where the planner
+    switches a bound off) returns dx = 0 and the time it took."""
     start = time.perf_counter()
     n, d = x.shape
     m = o.shape[0]
@@ -61,7 +63,10 @@ def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: s
                 col = cp.reshape(dx[:, k], (n, 1), order="F") @ np.ones((1, n))
                 w = w + cp.multiply(net.g[..., k], col - col.T)
             cons.append(_lmi(cp.diag(cp.sum(w, axis=1)) - w, n, config.margin, form))
-    cp.Problem(cp.Maximize(t), cons).solve(solver=solver)
+    try:
+        cp.Problem(cp.Maximize(t), cons).solve(solver=solver)
+    except cp.error.SolverError:  # e.g. a network bound no step can reach: timed all the same
+        pass
     value = np.zeros((n, d)) if dx.value is None else dx.value
     return value, 1e3 * (time.perf_counter() - start)
 

@@ -279,3 +279,21 @@ def test_scenario_bench_replays_the_lockstep_run():
     assert out["scenario"] == "fig7" and out["steps"] == 4 and out["agents"] == 3
     assert out["p99_ms"] >= out["median_ms"] > 0 and out["baseline_median_ms"] > 0
     assert out["solver_median_ms"] is not None and out["overhead_total"] is not None
+
+
+def test_baseline_times_a_failed_solve(monkeypatch):
+    """The plain transcription can be a program Clarabel gives up on (a fig8-ring step did:
+    SolverError); the baseline then returns dx = 0 and the time spent, and `swarm bench`
+    goes on instead of ending in a traceback."""
+    import cvxpy as cp
+
+    from coordinator.baseline import baseline_step
+
+    def give_up(self, *args, **kwargs):
+        raise cp.error.SolverError("Solver 'CLARABEL' failed.")
+
+    monkeypatch.setattr(cp.Problem, "solve", give_up)
+    rng = np.random.default_rng(3)
+    x, o = separate(rng, 6, 2, 2)
+    dx, ms = baseline_step(sdp_config("auto"), 0.1 * x, 0.1 * o)
+    assert dx.shape == (6, 2) and not dx.any() and ms > 0.0
