@@ -1,15 +1,23 @@
 """Benchmark: solve_socp_fast vs the cvxpy/Clarabel SOCP (eq. 20), DPP re-solve and rebuilt per call.
 
     python benchmarks/bench_socp_fast.py            # m = 3 targets, d = 2, n in 10 ... 10000
+    python benchmarks/bench_socp_fast.py --scenario large-socp --steps 600
 
 Prints markdown tables of medians (wall clock, ms) with ratios, on random instances (f ~ U[0, 1],
 G ~ N(0, 1), rho ~ U[0, 0.1]) and on a degenerate family where every agent sits at a kink (two
 targets pulling each agent in opposite directions: the interior-point fallback path). Runs in
 well under two minutes; the machine load is printed because the numbers depend on it.
+--scenario: the solves of a lockstep run of a scenario (swarm sim, SOCP with solver auto),
+recorded as the planner made them (backtracked re-solves included), then each timed alone:
+solve_socp_fast and Clarabel through the cvxpy DPP problem, percentiles over the solves, and
+how many went to the interior-point fallback.
 """
 
 from __future__ import annotations
 
+import argparse
+import contextlib
+import io
 import os
 import statistics
 import sys
@@ -98,7 +106,75 @@ def table(title, rows):
               f"{dpp_ratio} | {_ratio(r['rebuild'], r['fast'])} | {comp} | {r['ds']:.1e} |")
 
 
+def scenario_solves(name, steps):
+    """Every solve_socp_fast call (f, G, rho, keywords) of a lockstep run of the scenario."""
+    from coordinator.formulation import fast_step
+    from swarm.run.cli import main as swarm
+
+    calls, real = [], fast_step.solve_socp_fast
+
+    def record(f, G, rho, **kw):
+        calls.append((f.copy(), G.copy(), rho.copy(), kw))
+        return real(f, G, rho, **kw)
+
+    fast_step.solve_socp_fast = record
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            swarm(["sim", name, "--json"] + (["--steps", str(steps)] if steps else []))
+    finally:
+        fast_step.solve_socp_fast = real
+    return calls
+
+
+def scenario_table(name, steps):
+    from coordinator.formulation import socp_fast
+
+    calls = scenario_solves(name, steps)
+    if not calls:
+        raise SystemExit(f"{name}: no solve went through solve_socp_fast (an SOCP scenario, solver auto)")
+    interior, real = [0], socp_fast._interior
+
+    def counted(*args):
+        interior[0] += 1
+        return real(*args)
+
+    socp_fast._interior = counted
+    fast, dpp, ds, problems = [], [], 0.0, {}
+    try:
+        for f, G, rho, kw in calls:
+            kw = {k: v for k, v in kw.items() if k != "check"}
+            t0 = time.perf_counter()
+            res = solve_socp_fast(f, G, rho, **kw)
+            fast.append(1e3 * (time.perf_counter() - t0))
+            prob = problems.setdefault(G.shape, SocpProblem(*G.shape))
+            t0 = time.perf_counter()
+            ref = prob.solve(f, G, rho, kw.get("margin", 0.0), kw.get("enforce", False))
+            dpp.append(1e3 * (time.perf_counter() - t0))
+            if res.status == ref.status == "optimal":
+                ds = max(ds, abs(res.s - ref.s))
+    finally:
+        socp_fast._interior = real
+    dpp = dpp[1:] if len(dpp) > 1 else dpp  # the first DPP solve compiles the problem
+    print(f"\n### {name}: {len(calls)} solves (n = {calls[0][1].shape[0]}), "
+          f"{interior[0]} through the interior-point fallback\n")
+    print("| | p50 (ms) | p90 | p99 | max | total (ms) |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for label, t in (("solve_socp_fast", fast), ("cvxpy DPP + Clarabel", dpp)):
+        q = np.percentile(t, [50, 90, 99])
+        print(f"| {label} | {q[0]:.3f} | {q[1]:.3f} | {q[2]:.2f} | {max(t):.2f} | {sum(t):.0f} |")
+    print(f"\nmedian ratio {statistics.median(dpp) / statistics.median(fast):.1f}x; "
+          f"max abs(s_fast - s_clarabel) {ds:.1e} (Clarabel defaults)")
+
+
 def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", help="time the solves of a lockstep run of this SOCP scenario")
+    ap.add_argument("--steps", type=int, help="with --scenario: the run's steps (default the scenario's)")
+    ns = ap.parse_args()
+    if ns.scenario:
+        load = os.getloadavg()
+        print(f"machine: {os.cpu_count()} cpus, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+        return scenario_table(ns.scenario, ns.steps)
     t0 = time.perf_counter()
     rng = np.random.default_rng(0)
     load = os.getloadavg()
