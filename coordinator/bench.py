@@ -78,7 +78,7 @@ def run_bench(ns: argparse.Namespace) -> dict:
     out = {"formulation": ns.formulation, "agents": ns.agents, "targets": ns.targets, "dim": ns.dim,
            "network": config.network is not None, "solver": ns.solver, "steps": len(times),
            "interleaved": bool(ns.interleave), "first_ms": first, "median_ms": statistics.median(times),
-           "p90_ms": _p90(times), "solver_median_ms": statistics.median(solver) if solver else None}
+           "p90_ms": p90(times), "solver_median_ms": statistics.median(solver) if solver else None}
     if base:
         out["baseline_median_ms"] = statistics.median(base)
         out["speedup"] = out["baseline_median_ms"] / out["median_ms"]
@@ -100,7 +100,7 @@ def _baselines(config: PlannerConfig, positions: list[np.ndarray], o: np.ndarray
             loop.append(baseline_step(config, x, o, form="loop")[1])
 
 
-def _p90(values: list[float]) -> float:
+def p90(values: list[float]) -> float:
     return float(np.percentile(values, 90)) if values else float("nan")
 
 

@@ -126,7 +126,8 @@ def _newton(Qc, F, gap_tol, lam=None, patience=3):
     (u_i != 0); an agent off the face (it sees no target with lam > 0) adds its one-sided pull
     |rho_i G_ij| to the entry gradient of target j. (lam, iterations, off (k,) bool); lam None if
     an on-face agent is at a kink (r_i -> 0) from step `patience`, steps stall, the gap has
-    not halved in _STALL_STEPS steps, or _NEWTON_STEPS pass. With agents off the face, convergence is only certified by _settle."""
+    not halved in _STALL_STEPS steps, or _NEWTON_STEPS pass. With agents off the face,
+    convergence is only certified by _settle."""
     m = F.shape[0]
     diag = Qc[:: m + 1]
     root, trQ, lam = np.sqrt(diag), diag.sum(axis=0), np.full(m, 1.0 / m) if lam is None else lam

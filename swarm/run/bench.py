@@ -15,7 +15,7 @@ from typing import Sequence
 import numpy as np
 
 from coordinator.baseline import baseline_step
-from coordinator.bench import _p90, build_parser, checked, print_result, run_bench
+from coordinator.bench import build_parser, checked, p90, print_result, run_bench
 from coordinator.from_scenario import planner_config
 from coordinator.planner import Planner
 from swarm.run.sim import run_sim
@@ -25,11 +25,12 @@ from swarm.scenario import load_scenario
 def scenario_inputs(sc, progress: bool | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
     """Each step's planner input (agent positions, target positions) of a lockstep run of sc
     (swarm.run.sim: ideal agents reach their waypoints, the world moves the targets)."""
-    inputs, last = [], [sc.initial_agent_positions()]
+    inputs, x = [], sc.initial_agent_positions()
 
     def record(k, res, x_after, targets):
-        inputs.append((np.array(last[0], dtype=float), np.array(targets, dtype=float)))
-        last[0] = x_after
+        nonlocal x
+        inputs.append((np.array(x, dtype=float), np.array(targets, dtype=float)))
+        x = x_after
 
     run_sim(sc, on_step=record, progress=progress)
     return inputs
@@ -55,7 +56,7 @@ def run_scenario_bench(ns: argparse.Namespace) -> dict:
     out = {"scenario": sc.name, "formulation": config.formulation, "agents": sc.n_agents,
            "targets": len(inputs[0][1]), "dim": config.dim, "network": config.network is not None,
            "solver": config.solver.name, "steps": len(times), "interleaved": False, "first_ms": first,
-           "median_ms": statistics.median(times), "p90_ms": _p90(times),
+           "median_ms": statistics.median(times), "p90_ms": p90(times),
            "p99_ms": float(np.percentile(times, 99)), "max_ms": max(times),
            "solver_median_ms": statistics.median(solver) if solver else None,
            "overhead_total": (sum(times) - sum(solver)) / sum(solver) if solver else None}
