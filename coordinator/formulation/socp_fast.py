@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from coordinator.formulation.socp_ipm import _dot, _dual_value, _ipm, _kink_polish, _kkt_inverse
+from coordinator.formulation.socp_ipm import _dot, _dual_value, _ipm, _kink_polish
 from coordinator.formulation.socp_reference import SocpProblem, solve_socp_cvxpy, solve_socp_cvxpy_rebuild
 from coordinator.formulation.socp_types import FastSocpResult, validate as _validate
 
@@ -72,6 +72,22 @@ def _gram(Gc):
     return np.einsum("jdi,ldi->jli", Gc, Gc).reshape(m * m, -1)
 
 
+def _kkt_solve(M, b, least=False):
+    """(sol, h): sol = K^-1 [b; 0] for socp_ipm._kkt_inverse's K = [[M, -h 1], [h 1^T, 0]], h =
+    mean diag M, by one LAPACK solve; least (or K singular): the least-norm least-squares
+    solution, which is pinv(K, rcond 1e-10) [b; 0] at half the cost of the pseudo-inverse."""
+    k, h = M.shape[0], max(float(M.trace()) / M.shape[0], 1e-300)
+    K = np.zeros((k + 1, k + 1))
+    K[:k, :k], K[:k, k], K[k, :k] = M, -h, h
+    rhs = np.append(b, 0.0)
+    if not least:
+        try:
+            return np.linalg.solve(K, rhs), h
+        except np.linalg.LinAlgError:
+            pass
+    return np.linalg.lstsq(K, rhs, rcond=1e-10)[0], h
+
+
 def _newton_direction(entry, H, active, lam):
     """Newton step on the simplex face of `active`, first letting in the target whose one-sided
     gradient `entry` is below the face's multiplier; a target at lam = 0 whose step would be
@@ -80,9 +96,9 @@ def _newton_direction(entry, H, active, lam):
     while True:
         idx = np.flatnonzero(active)
         Hs = H[np.ix_(idx, idx)] if idx.size < active.size else H
-        for pinv in (False, True):  # pinv when the plain solve is huge (flat directions)
-            Kinv, h = _kkt_inverse(Hs, pinv)
-            if np.all(np.abs(sol := Kinv[:, : idx.size] @ (-entry[idx]))[:-1] <= 10.0):
+        for least in (False, True):  # least norm when the plain solve is huge (flat directions)
+            sol, h = _kkt_solve(Hs, -entry[idx], least)
+            if np.abs(sol[:-1]).max() <= 10.0:
                 break
         if (wrong := (lam[idx] <= 0.0) & (sol[:-1] < 0.0)).any() and idx.size > 1:
             active, out = active.copy(), out.copy()
@@ -102,8 +118,9 @@ def _phi_search(Qc, F, lam, d, slope, phi, t0=1.0):
     """Armijo backtracking on Phi along d in the simplex from the step t0 (<= 1); (lam, v, q, r,
     phi) or None. A step reaching the boundary sets the blocking weight to exactly 0 (it leaves
     the face)."""
-    ratios = [-lj / dj if dj < 0 else np.inf for lj, dj in zip(lam.tolist(), d.tolist())]
-    t = min(t0, tmax := ratios[block := int(np.argmin(ratios))])
+    ratios = [-lj / dj if dj < 0 else math.inf for lj, dj in zip(lam.tolist(), d.tolist())]
+    tmax = min(ratios)  # plain Python: m is small, and np.argmin of a list costs ~10 us
+    block, t = ratios.index(tmax), min(t0, tmax)
     if not t > 0.0:  # the step leaves the simplex at once: no progress along d
         return None
     for _ in range(20):
@@ -132,32 +149,35 @@ def _newton(Qc, F, gap_tol, lam=None, patience=3):
     diag = Qc[:: m + 1]
     root, trQ, lam = np.sqrt(diag), diag.sum(axis=0), np.full(m, 1.0 / m) if lam is None else lam
     active, (v, q, r, phi) = lam > 0, _dual_value(Qc, F, lam)
-    best, since = math.inf, 0
-    for it in range(1, _NEWTON_STEPS + 1):
-        scale = (lam * lam) @ diag
-        off = scale <= 0.0
-        if (kink := (q <= 1e-10 * scale) & ~off).any() and it >= patience:
-            return None, it, off
-        gam = np.where(off, 0.0, 1.0 / np.sqrt(np.maximum(q, 1e-16 * trQ)))
-        sigma = F + v @ gam
-        entry = np.where(active, sigma, sigma + root @ off)
-        if (gap := phi - entry.min()) <= gap_tol and not kink.any():
-            return lam, it, off
-        best, since = (gap, 0) if gap < 0.5 * best else (best, since + 1)
-        if since >= _STALL_STEPS:
-            return None, it, off
-        with np.errstate(all="ignore"):
+    best, since, last = math.inf, 0, math.inf
+    with np.errstate(all="ignore"):  # non-finite values are checked where they matter (H, d)
+        for it in range(1, _NEWTON_STEPS + 1):
+            scale = (lam * lam) @ diag
+            off = scale <= 0.0
+            if (kink := (q <= 1e-10 * scale) & ~off).any() and it >= patience:
+                return None, it, off
+            gam = np.where(off, 0.0, 1.0 / np.sqrt(np.maximum(q, 1e-16 * trQ)))
+            sigma = F + v @ gam
+            entry = np.where(active, sigma, sigma + root @ off)
+            if (gap := phi - entry.min()) <= gap_tol and not kink.any():
+                return lam, it, off
+            best, since = (gap, 0) if gap < 0.5 * best else (best, since + 1)
+            if since >= _STALL_STEPS:
+                return None, it, off
+            slow, last = gap > 0.5 * last, gap  # the last step did not halve the gap
             H = (Qc @ gam).reshape(m, m) - (v * gam**3) @ v.T
             if not np.isfinite(H).all():  # LAPACK may not return on non-finite input
                 return None, it, off
             d, active = _newton_direction(entry, H, active, lam)
             ok = np.isfinite(d).all() and np.abs(d).max() > 1e-12  # else: stalled at a kink
             step = _phi_search(Qc, F, lam, d, float(entry @ d), phi) if ok else None
-            if step is None or phi - step[4] < 0.1 * (phi - entry.min()):  # Newton makes little progress
+            # Frank-Wolfe as well where Newton makes little progress, once a step has failed to
+            # halve the gap (while Newton converges its decrease is far below the FW gap)
+            if step is None or (slow and phi - step[4] < 0.1 * gap):
                 step = _better(step, _frank_wolfe(Qc, F, lam, entry, phi, H))
-        if step is None:
-            return None, it, off
-        (lam, v, q, r, phi), active = step, step[0] > 0
+            if step is None:
+                return None, it, off
+            (lam, v, q, r, phi), active = step, step[0] > 0
     return None, _NEWTON_STEPS, off
 
 
