@@ -564,19 +564,24 @@ def scan_logs(logs: Path, n_agents: int, window: tuple[float, float] | None) -> 
 
 
 # --------------------------------------------------------------------------- analysis
+def _decoded(raw, cls, bad: list[int]):
+    """(arrival, message) for each raw (arrival, payload) that decodes as cls; bad[0] counts
+    the others."""
+    for arr, data in raw:
+        try:
+            yield arr, P.decode(data, cls)
+        except P.ProtocolError:
+            bad[0] += 1
+
+
 def analyse(n: int, steps: int, lis: Listener | None, smp: Sampler, t_launch: float,
             t_connected: float, launcher_steps: set[int] | None = None) -> dict:
     res: dict = {"agents": n, "steps_expected": steps, "dt_s": DT}
     if lis is None:
         return res
     reports: dict[int, tuple[int, P.StepReport]] = {}
-    bad = 0
-    for arr, data in lis.reports:
-        try:
-            r = P.decode(data, P.StepReport)
-        except P.ProtocolError:
-            bad += 1
-            continue
+    bad = [0]
+    for arr, r in _decoded(lis.reports, P.StepReport, bad):
         reports.setdefault(r.step, (arr, r))
     ks = sorted(k for k in reports if k < steps)
     if ks:
@@ -588,7 +593,6 @@ def analyse(n: int, steps: int, lis: Listener | None, smp: Sampler, t_launch: fl
     res["steps_missed"] = steps - len(seen)
     res["steps_launcher_saw"] = None if launcher_steps is None else len({k for k in launcher_steps if 0 <= k < steps})
     res["reports_lost_to_bench"] = len(seen) - len(ks)
-    res["bad_messages"] = bad
     dt_ns = DT * 1e9
     ticks = [reports[k][1].t_ns for k in ks]
     intervals = [(ticks[i] - ticks[i - 1]) / 1e6 for i in range(1, len(ticks))]
@@ -616,12 +620,7 @@ def analyse(n: int, steps: int, lis: Listener | None, smp: Sampler, t_launch: fl
     # waypoints
     per_step: dict[int, list[int]] = {}
     wps: list[tuple[int, int, int, int]] = []  # (agent, step, t_ns, arrival)
-    for arr, data in lis.waypoints:
-        try:
-            w = P.decode(data, P.Waypoint)
-        except P.ProtocolError:
-            res["bad_messages"] += 1
-            continue
+    for arr, w in _decoded(lis.waypoints, P.Waypoint, bad):
         wps.append((w.agent_id, w.step, w.t_ns, arr))
         per_step.setdefault(w.step, []).append(arr - w.t_ns)
     deliver = [d / 1e6 for _, _, t, a in wps for d in (a - t,)]
@@ -640,15 +639,11 @@ def analyse(n: int, steps: int, lis: Listener | None, smp: Sampler, t_launch: fl
     pose_t: dict[int, list[int]] = {}
     pose_first_ack: dict[tuple[int, int], int] = {}
     transit = []
-    for arr, data in lis.poses:
-        try:
-            p = P.decode(data, P.AgentPose)
-        except P.ProtocolError:
-            res["bad_messages"] += 1
-            continue
+    for arr, p in _decoded(lis.poses, P.AgentPose, bad):
         pose_t.setdefault(p.agent_id, []).append(p.t_ns)
         transit.append((arr - p.t_ns) / 1e6)
         pose_first_ack.setdefault((p.agent_id, p.waypoint_step), arr)
+    res["bad_messages"] = bad[0]  # reports, waypoints and poses that did not decode
     for v in pose_t.values():
         v.sort()
     res["pose_transit_ms_p50"], res["pose_transit_ms_p99"] = pct(transit, 50), pct(transit, 99)
