@@ -9,8 +9,9 @@ Under the policy (zenoh 1.x ``access_control``, ``default_permission: deny``), w
 run prefix ``swarm/RUN``:
 
 - agent ``i`` (username ``agent-i``, or TLS certificate CN ``agent-i``) may put only on
-  ``P/agent/i/pose`` and may subscribe only to ``P/agent/i/waypoint`` and
-  ``P/world/clock``; the router forwards it nothing else;
+  ``P/agent/i/pose`` and may subscribe only to ``P/agent/i/waypoint``; the router forwards
+  it nothing else (not even the world clock: an agent follows its waypoints and ends on
+  the run-ended liveliness token, so it has no use for it);
 - only ``coordinator`` may put ``P/agent/*/waypoint`` (and ``P/coordinator/report``);
 - only ``worldsim`` may put ``P/world/targets`` and ``P/world/clock``; it (the recorder)
   and the coordinator may subscribe to everything under ``P``;
@@ -96,7 +97,7 @@ def _role_rules(ident: Identity, prefix: str) -> list[dict]:
     if ident.role == "agent":
         i = ident.agent_id
         puts_in = [f"{prefix}/agent/{i}/pose"]
-        reads = [f"{prefix}/agent/{i}/waypoint", f"{prefix}/world/clock"]
+        reads = [f"{prefix}/agent/{i}/waypoint"]
         tokens = [f"{prefix}/alive/agent/{i}", f"{prefix}/claim/agent/{i}/*"]
     elif ident.role == "coordinator":
         puts_in = [f"{prefix}/agent/*/waypoint", f"{prefix}/coordinator/report"]

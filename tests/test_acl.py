@@ -183,10 +183,11 @@ def test_authorised_run_flows(bus):
     world.put(f"{P}/world/clock", "clock-1")
     coord.put(f"{P}/coordinator/report", "report-1")
     assert at_a0.wait_for("wp-from-coordinator"), "coordinator's waypoint did not reach agent 0"
-    assert at_a0.wait_for("clock-1"), "worldsim's clock did not reach agent 0"
     assert at_coord.wait_for("pose-of-agent-0"), "agent 0's pose did not reach the coordinator"
     for p in ("wp-from-coordinator", "pose-of-agent-0", "clock-1", "report-1"):
         assert recorded.wait_for(p), f"the recorder (worldsim on {P}/**) missed {p}"
+    time.sleep(GRACE_S)  # the clock reached the recorder; an agent has no use for it (least privilege)
+    assert at_a0.payloads() == {"wp-from-coordinator"}, "agent 0 got more than its waypoint"
 
 
 def test_only_the_coordinator_gets_a_waypoint_to_an_agent(bus):
@@ -237,19 +238,17 @@ def test_an_agent_reads_only_its_own_waypoint(bus):
 def test_only_worldsim_publishes_world_state(bus):
     world, a0, a1, coord = bus("worldsim"), bus("agent-0"), bus("agent-1"), bus("coordinator")
     watcher = bus("coordinator")  # a second session: a session's own puts reach its own
-    at_a0, at_coord = Inbox(), Inbox()  # subscribers locally, without the router
-    a0.declare_subscriber(f"{P}/world/clock", at_a0)
+    at_coord = Inbox()  # subscribers locally, without the router
     watcher.declare_subscriber(f"{P}/world/*", at_coord)
     _settle()
-    for s, who in ((a1, "agent-1"), (coord, "coordinator")):
+    for s, who in ((a0, "agent-0"), (a1, "agent-1"), (coord, "coordinator")):
         s.put(f"{P}/world/clock", f"clock-by-{who}")
         s.put(f"{P}/world/targets", f"targets-by-{who}")
     time.sleep(0.1)
     world.put(f"{P}/world/clock", "clock-genuine")
     world.put(f"{P}/world/targets", "targets-genuine")
-    assert at_a0.wait_for("clock-genuine") and at_coord.wait_for("targets-genuine")
+    assert at_coord.wait_for("clock-genuine") and at_coord.wait_for("targets-genuine")
     time.sleep(GRACE_S)
-    assert at_a0.payloads() == {"clock-genuine"}
     assert at_coord.payloads() == {"clock-genuine", "targets-genuine"}
 
 
