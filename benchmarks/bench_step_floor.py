@@ -50,7 +50,7 @@ def trajectory(n: int, steps: int = 30):
 
 
 def floor_step(x, o, sensing, rho):
-    """The exact checks and the solve of one step, nothing else: (new x, metric gain)."""
+    """The exact checks and the solve of one step, nothing else: (new x, covered there, metric gain)."""
     band, seen = target_band(x, o, sensing)
     covered = seen.sum(axis=0).min() >= 1
     t0 = float(band.f.sum(axis=0).min()) / x.shape[0]
@@ -58,7 +58,7 @@ def floor_step(x, o, sensing, rho):
     new_x = x + res.dx
     new_band, new_seen = target_band(new_x, o, sensing, gradient=False)
     covered = covered and new_seen.sum(axis=0).min() >= 1
-    return new_x, float(new_band.f.sum(axis=0).min()) / x.shape[0] - t0
+    return new_x, covered, float(new_band.f.sum(axis=0).min()) / x.shape[0] - t0
 
 
 def measure(n: int, rounds: int) -> dict:
