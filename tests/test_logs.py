@@ -42,6 +42,7 @@ def test_log_holds_every_message_of_every_step(tmp_path, command):
     res = subprocess.run([*CLI, command, "fig6", "--steps", "12", "--log", str(log), *extra],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.splitlines()[-1] == f"  log: {log}", res.stdout  # the summary says where the run went
     seen = per_step(log)
     for k in range(12):
         assert seen[k]["pose"] == {0, 1, 2, 3}, (k, seen[k])

@@ -76,6 +76,15 @@ def test_sim_json_is_deterministic_and_complete():
     assert ja["guarantees"]["coverage"]["of"] == 8
 
 
+def test_human_summary_says_whether_the_run_was_recorded():
+    res = swarm("sim", "fig7", "--steps", "2")
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[0].startswith("fig7: 3 agents, 3 targets")
+    assert "held on 2/2 steps" in res.stdout
+    assert lines[-1].startswith("  log: none") and "--log FILE" in lines[-1]
+
+
 def test_seed_changes_random_starts():
     a = run_sim(load_scenario("fig8-ring").with_overrides(steps=1, seed=1), progress=False)
     b = run_sim(load_scenario("fig8-ring").with_overrides(steps=1, seed=2), progress=False)

@@ -40,7 +40,7 @@ def _sim(ns: argparse.Namespace) -> int:
               + (f"; the log {ns.log} is complete" if ns.log else ""), file=sys.stderr)
         return 128 + signal.SIGTERM
     summary = summarize(sc, result.reports, result.agent_positions, result.target_positions)
-    print_summary(summary, ns.json)
+    print_summary(summary, ns.json, ns.log)
     return 0
 
 

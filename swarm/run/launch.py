@@ -217,8 +217,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             summary = _summary(sc, follower, ns.mode)
     finally:
         children.stop()
+    recorded = bool(ns.log) and os.path.exists(ns.log)
+    if ns.log and not recorded:
+        print(f"swarm up: the world-sim wrote no log at {ns.log} (--process-logs DIR keeps its output)", file=sys.stderr)
     if summary is not None:
-        print_summary(summary, ns.json)
+        print_summary(summary, ns.json, ns.log if recorded else None)
     if outcome != "completed":
         print(f"swarm up: run {outcome}", file=sys.stderr)
         return 130 if outcome == "interrupted" else 1

@@ -68,8 +68,9 @@ def strip_timing(summary: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def print_summary(summary: dict, as_json: bool) -> None:
-    """The summary on stdout: one JSON object, or a few human lines."""
+def print_summary(summary: dict, as_json: bool, log: str | None = None) -> None:
+    """The summary on stdout: one JSON object, or a few human lines ending with where the run
+    was recorded (`log`: the MCAP file, None: not recorded)."""
     if as_json:
         json.dump(summary, sys.stdout, indent=None, separators=(",", ":"))
         sys.stdout.write("\n")
@@ -81,6 +82,10 @@ def print_summary(summary: dict, as_json: bool) -> None:
           f"lambda2_N {_fmt(final['lambda2_network'])}")
     for name, c in summary["guarantees"].items():
         print(f"  {name}: held on {c['held']}/{c['of']} steps")
+    if log is None:
+        print("  log: none (--log FILE records the run for swarm replay and swarm plot)")
+    else:
+        print(f"  log: {log}")
 
 
 def _fmt(v: float | None) -> str:
