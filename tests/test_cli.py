@@ -23,6 +23,7 @@ def swarm(*args, timeout=120):
     (("replay", "missing.mcap"), "missing.mcap"),
     (("bench", "--agents", "0"), "--agents"),
     (("bench", "--scenario", "no-such-scenario"), "no-such-scenario"),
+    (("up", "fig7", "--steps", "1", "--log", "no-such-dir/run.mcap"), "no-such-dir"),
     (("coordinator", "fig6", "--connect", "tcp/127.0.0.1:1", "--connect-timeout", "1"), "cannot reach router"),
     (("worldsim", "fig6", "--connect", "tcp/127.0.0.1:1", "--connect-timeout", "1"), "cannot reach router"),
     (("agent", "--id", "0", "--run", "x", "--connect", "tcp/127.0.0.1:1", "--connect-timeout", "1"),

@@ -200,9 +200,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def check_log_path(path: str) -> None:
+    """--log must name a file in a writable directory: checked before any process starts (the
+    world-sim would fail on it only after the router and the agents are up)."""
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise FileNotFoundError(f"--log {path}: expected a file in an existing directory, no directory {parent}")
+    if not os.access(parent, os.W_OK):
+        raise PermissionError(f"--log {path}: expected a file in a writable directory, {parent} is not")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ns = build_parser().parse_args(argv)
     sc = load_scenario(ns.scenario).with_overrides(steps=ns.steps, seed=ns.seed)
+    if ns.log:
+        check_log_path(ns.log)
     stop = threading.Event()
     transport.install_stop_signals(stop)
     children = Children(ns.process_logs)
