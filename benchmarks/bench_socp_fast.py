@@ -2,6 +2,7 @@
 
     python benchmarks/bench_socp_fast.py            # m = 3 targets, d = 2, n in 10 ... 10000
     python benchmarks/bench_socp_fast.py --scenario large-socp --steps 600
+    python benchmarks/bench_socp_fast.py --solvers   # the rebuilt SOCP by solver
 
 Prints markdown tables of medians (wall clock, ms) with ratios, on random instances (f ~ U[0, 1],
 G ~ N(0, 1), rho ~ U[0, 0.1]) and on a degenerate family where every agent sits at a kink (two
@@ -11,6 +12,9 @@ well under two minutes; the machine load is printed because the numbers depend o
 recorded as the planner made them (backtracked re-solves included), then each timed alone:
 solve_socp_fast and Clarabel through the cvxpy DPP problem, percentiles over the solves, and
 how many went to the interior-point fallback.
+--solvers: the rebuilt cvxpy problem with each installed conic solver (Clarabel, ECOS, SCS,
+CVXOPT; ECOS is `pip install ecos`, for this comparison only) on one random instance per size,
+against solve_socp_fast: medians and each solver's distance from the fast optimum (defaults).
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from coordinator.formulation.socp_fast import (  # noqa: E402
 )
 
 SIZES = (10, 50, 150, 1000, 10000)
+SOLVERS = ("CLARABEL", "ECOS", "SCS", "CVXOPT")
 M, D = 3, 2
 DPP_MAX = 1000
 
@@ -166,11 +171,40 @@ def scenario_table(name, steps):
           f"max abs(s_fast - s_clarabel) {ds:.1e} (Clarabel defaults)")
 
 
+def solver_table(sizes=(150, 1000, 10000)):
+    """The rebuilt SOCP with each installed solver against solve_socp_fast, one instance per size."""
+    import cvxpy as cp
+
+    solvers = [name for name in SOLVERS if name in cp.installed_solvers()]
+    rng, slow = np.random.default_rng(1), set()
+    print("\n### The rebuilt SOCP by solver (solver defaults)\n")
+    print("| n | solver | rebuilt (ms) | rebuilt / fast | abs(s - s_fast) |\n|---:|---|---:|---:|---:|")
+    for n in sizes:
+        f, G, rho = instance(rng, n)
+        t_fast, res = timed(lambda: solve_socp_fast(f, G, rho), 50)
+        print(f"| {n} | solve_socp_fast | {t_fast:.3f} | 1x | 0 |", flush=True)
+        for name in solvers:
+            if name in slow:  # over 0.3 s a solve at the smaller size (it grows like n^2 - n^3)
+                print(f"| {n} | {name} | skipped | - | - |", flush=True)
+                continue
+            t, ref = timed(lambda: solve_socp_cvxpy_rebuild(f, G, rho, solver=name), 1)
+            if t < 1e3:  # a median of three where one solve is quick
+                t, ref = timed(lambda: solve_socp_cvxpy_rebuild(f, G, rho, solver=name), 3)
+            if t > 300.0:
+                slow.add(name)
+            print(f"| {n} | {name} | {t:.1f} | {_ratio(t, t_fast)} | {abs(ref.s - res.s):.1e} |", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", help="time the solves of a lockstep run of this SOCP scenario")
     ap.add_argument("--steps", type=int, help="with --scenario: the run's steps (default the scenario's)")
+    ap.add_argument("--solvers", action="store_true", help="the rebuilt SOCP by solver instead")
     ns = ap.parse_args()
+    if ns.solvers:
+        load = os.getloadavg()
+        print(f"machine: {os.cpu_count()} cpus, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+        return solver_table()
     if ns.scenario:
         load = os.getloadavg()
         print(f"machine: {os.cpu_count()} cpus, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")

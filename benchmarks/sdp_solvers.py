@@ -1,12 +1,19 @@
 """Measure the SDP step (eq. 14, network LMI, R^2, 3 targets, f_V^a = 1, `swarm bench`'s
 instances) by formulation and solver: the plain transcription rebuilt per step with the P form
-(the paper's) or the shift form, with Clarabel, SCS and CVXOPT (where installed), and the
-planner's DPP problem (shift form, built once) with Clarabel and CVXOPT.
+(the paper's) or the shift form, with Clarabel, SCS, CVXOPT and SDPA (where installed: SDPA is
+`pip install sdpa-python`, for this comparison only), and the planner's DPP problem (shift
+form, built once) with Clarabel and CVXOPT.
 
     python benchmarks/sdp_solvers.py [--sizes 10 25 50] [--steps 2] [--limit-s 60] [--solvers CLARABEL CVXOPT]
 
-Prints each cell as it is measured, then one markdown table (medians, ms); a cell whose single solve took longer than --limit-s
-is not repeated at larger sizes (marked "skipped"). Progress on stderr.
+Prints each cell as it is measured, then two markdown tables: medians in ms, and for the
+rebuilt cells what their step is worth: t(dx) = lambda2 of the linearised visibility
+Laplacian at the returned step (what the SDP maximises), as (t - t_ref) / t_ref against the
+rebuilt P form with Clarabel,
+the largest speed excess max_i |dx_i| - rho_i and the smallest network slack lambda2 of the
+linearised network Laplacian - margin (negative: the step breaks a constraint). A cell whose
+single solve took longer than --limit-s is not repeated at larger sizes (marked "skipped").
+Progress on stderr.
 
     python benchmarks/sdp_solvers.py --structured [--sizes 25 50 100 150] [--steps 3] [--clarabel-max 50]
 
@@ -27,25 +34,49 @@ import warnings
 from pathlib import Path
 
 import cvxpy as cp
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from coordinator import graph  # noqa: E402
 from coordinator.baseline import baseline_step  # noqa: E402
 from coordinator.bench import bench_config, build_parser, instance  # noqa: E402
 from coordinator.config import SolverConfig  # noqa: E402
 from coordinator.planner import Planner  # noqa: E402
+from coordinator.weights import agent_weights, linearised, network_weights, target_weights  # noqa: E402
 
 CELLS = [("rebuild", "P", "CLARABEL"), ("rebuild", "shift", "CLARABEL"), ("rebuild", "P", "SCS"),
          ("rebuild", "shift", "SCS"), ("rebuild", "P", "CVXOPT"), ("rebuild", "shift", "CVXOPT"),
+         ("rebuild", "P", "SDPA"), ("rebuild", "shift", "SDPA"),
          ("planner DPP", "shift", "CLARABEL"), ("planner DPP", "shift", "CVXOPT")]
+REFERENCE = ("rebuild", "P", "CLARABEL")
 
 
-def time_cell(kind: str, form: str, solver: str, n: int, steps: int) -> float:
-    """Median ms of `steps` steps (after one untimed first step for the planner's compile)."""
+def _config_instance(n: int):
     config = bench_config(build_parser().parse_args(["--formulation", "sdp", "--agents", str(n)]))
-    x, o = instance(n, 3, 2, 0)
+    return config, *instance(n, 3, 2, 0)
+
+
+def step_quality(n: int, dx: np.ndarray) -> tuple[float, float, float]:
+    """(t(dx), speed excess, network slack) of a step dx (n, d) of the bench instance: what the
+    step is worth under the program's own linearised model."""
+    config, x, o = _config_instance(n)
+    at, aa = target_weights(x, o, config.sensing), agent_weights(x, config.sensing)
+    t = graph.lambda2(graph.visibility_laplacian(linearised(at, dx), linearised(aa, dx, dx)))
+    rho = np.asarray(config.speeds_for(n)) * config.dt
+    excess = float((np.linalg.norm(dx, axis=1) - rho).max())
+    net = network_weights(x, config.network)
+    slack = graph.lambda2(graph.laplacian(linearised(net, dx, dx))) - config.margin
+    return t, excess, slack
+
+
+def time_cell(kind: str, form: str, solver: str, n: int, steps: int) -> tuple[float, np.ndarray | None]:
+    """(median ms of `steps` steps, the last step's dx for a rebuilt cell); the planner's cells
+    after one untimed first step (its compile)."""
+    config, x, o = _config_instance(n)
     if kind == "rebuild":
-        return statistics.median(baseline_step(config, x, o, solver, form)[1] for _ in range(steps))
+        runs = [baseline_step(config, x, o, solver, form) for _ in range(steps)]
+        return statistics.median(ms for _, ms in runs), runs[-1][0]
     from dataclasses import replace
 
     planner = Planner(replace(config, solver=SolverConfig(solver)))
@@ -55,7 +86,7 @@ def time_cell(kind: str, form: str, solver: str, n: int, steps: int) -> float:
         t0 = time.perf_counter()
         planner.step(x, o)
         times.append(1e3 * (time.perf_counter() - t0))
-    return statistics.median(times)
+    return statistics.median(times), None
 
 
 def recorded_values(n: int, steps: int) -> list:
@@ -133,15 +164,17 @@ def main() -> int:
     cells = [c for c in CELLS if c[2] in cp.installed_solvers() and c[2] in ns.solvers]
     print("| n | cell | median ms |\n|---:|---|---:|", flush=True)
     slow: set = set()
-    rows = {}
+    rows, quality = {}, {}
     for n in ns.sizes:
         for cell in cells:
             if cell in slow:
                 rows[(n, cell)] = None
                 continue
             print(f"sdp n={n} {' '.join(cell)}", file=sys.stderr, flush=True)
-            ms = time_cell(*cell, n, ns.steps)
+            ms, dx = time_cell(*cell, n, ns.steps)
             rows[(n, cell)] = ms
+            if dx is not None:
+                quality[(n, cell)] = step_quality(n, dx)
             print(f"| {n} | {' '.join(cell)} | {ms:.0f} |", flush=True)
             if ms > 1e3 * ns.limit_s / 2:
                 slow.add(cell)
@@ -152,7 +185,21 @@ def main() -> int:
     for n in ns.sizes:
         vals = [rows[(n, c)] for c in cells]
         print(f"| {n} | " + " | ".join("skipped" if v is None else f"{v:.0f}" for v in vals) + " |")
+    _quality_table(ns.sizes, [c for c in cells if c[0] == "rebuild"], quality)
     return 0
+
+
+def _quality_table(sizes: list, cells: list, quality: dict) -> None:
+    """t(dx) against the reference, speed excess, network slack per rebuilt cell (see the docstring)."""
+    print("\n| n | cell | t rel. to P CLARABEL | speed excess | network slack |\n|---:|---|---:|---:|---:|")
+    for n in sizes:
+        ref = quality.get((n, REFERENCE))
+        for cell in cells:
+            if (n, cell) not in quality:
+                continue
+            t, excess, slack = quality[(n, cell)]
+            ratio = f"{(t - ref[0]) / abs(ref[0]):+.1e}" if ref and ref[0] else "-"
+            print(f"| {n} | {' '.join(cell[1:])} | {ratio} | {excess:.1e} | {slack:.1e} |")
 
 
 if __name__ == "__main__":
