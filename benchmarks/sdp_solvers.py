@@ -1,10 +1,12 @@
 """Measure the SDP step (eq. 14, network LMI, R^2, 3 targets, f_V^a = 1, `swarm bench`'s
 instances) by formulation and solver: the plain transcription rebuilt per step with the P form
-(the paper's) or the shift form, with Clarabel, SCS, CVXOPT and SDPA (where installed: SDPA is
-`pip install sdpa-python`, for this comparison only), and the planner's DPP problem (shift
-form, built once) with Clarabel and CVXOPT.
+(the paper's), the shift form or the sparse difference basis (coordinator.baseline._lmi), with
+Clarabel, SCS, CVXOPT and SDPA (where installed: SDPA is `pip install sdpa-python`, for this
+comparison only), and the planner's DPP problem (shift form, built once) with Clarabel and
+CVXOPT.
 
-    python benchmarks/sdp_solvers.py [--sizes 10 25 50] [--steps 2] [--limit-s 60] [--solvers CLARABEL CVXOPT]
+    python benchmarks/sdp_solvers.py [--sizes 10 25 50] [--steps 2] [--limit-s 60]
+                                     [--solvers CLARABEL CVXOPT] [--forms P shift sparse]
 
 Prints each cell as it is measured, then two markdown tables: medians in ms, and for the
 rebuilt cells what their step is worth: t(dx) = lambda2 of the linearised visibility
@@ -48,6 +50,8 @@ from coordinator.weights import agent_weights, linearised, network_weights, targ
 CELLS = [("rebuild", "P", "CLARABEL"), ("rebuild", "shift", "CLARABEL"), ("rebuild", "P", "SCS"),
          ("rebuild", "shift", "SCS"), ("rebuild", "P", "CVXOPT"), ("rebuild", "shift", "CVXOPT"),
          ("rebuild", "P", "SDPA"), ("rebuild", "shift", "SDPA"),
+         ("rebuild", "sparse", "CLARABEL"), ("rebuild", "sparse", "SCS"), ("rebuild", "sparse", "CVXOPT"),
+         ("rebuild", "sparse", "SDPA"),
          ("planner DPP", "shift", "CLARABEL"), ("planner DPP", "shift", "CVXOPT")]
 REFERENCE = ("rebuild", "P", "CLARABEL")
 
@@ -154,6 +158,8 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=2)
     p.add_argument("--limit-s", type=float, default=60.0)
     p.add_argument("--solvers", nargs="+", default=["CLARABEL", "SCS", "CVXOPT"])
+    p.add_argument("--forms", nargs="+", default=["P", "shift", "sparse"],
+                   help="LMI forms (coordinator.baseline._lmi) of the cells to run")
     p.add_argument("--structured", action="store_true", help="time SdpStep's methods on the planner's values")
     p.add_argument("--clarabel-max", type=int, default=50)
     ns = p.parse_args()
@@ -161,7 +167,7 @@ def main() -> int:
     if ns.structured:
         structured(ns.sizes, ns.steps, ns.clarabel_max)
         return 0
-    cells = [c for c in CELLS if c[2] in cp.installed_solvers() and c[2] in ns.solvers]
+    cells = [c for c in CELLS if c[2] in cp.installed_solvers() and c[2] in ns.solvers and c[1] in ns.forms]
     print("| n | cell | median ms |\n|---:|---|---:|", flush=True)
     slow: set = set()
     rows, quality = {}, {}
@@ -178,6 +184,8 @@ def main() -> int:
             print(f"| {n} | {' '.join(cell)} | {ms:.0f} |", flush=True)
             if ms > 1e3 * ns.limit_s / 2:
                 slow.add(cell)
+        if (n, REFERENCE) not in quality:  # the quality table's reference, solved once untimed
+            quality[(n, REFERENCE)] = step_quality(n, time_cell(*REFERENCE, n, 1)[1])
     load = os.getloadavg()
     print(f"machine: {os.cpu_count()} cpus, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}\n")
     print("| n | " + " | ".join(f"{k} {f} {s}" for k, f, s in cells) + " |")

@@ -10,6 +10,7 @@ import time
 import cvxpy as cp
 import numpy as np
 import scipy.linalg
+import scipy.sparse
 
 from coordinator.config import PlannerConfig
 from coordinator.weights import agent_weights, network_weights, target_weights
@@ -20,12 +21,28 @@ def _basis(size: int) -> np.ndarray:
     return scipy.linalg.null_space(np.ones((1, size)))
 
 
+def _difference_basis(size: int) -> scipy.sparse.csc_matrix:
+    """The sparse basis D (size, size-1) of the complement of 1 with columns e_k - e_(k+1)."""
+    k = np.arange(size - 1)
+    return scipy.sparse.csc_matrix((np.r_[np.ones(size - 1), -np.ones(size - 1)], (np.r_[k, k + 1], np.r_[k, k])),
+                                   shape=(size, size - 1))
+
+
 def _lmi(lap: cp.Expression, size: int, bound, form: str = "P") -> cp.Constraint:
-    """lambda2(lap) >= bound: P^T L P >= bound I (form "P", eq. 5) or L + 2 11^T - bound I >= 0
-    (form "shift", DESIGN section 4; beta = 2 size as in formulation.base.shift_lmi)."""
+    """lambda2(lap) >= bound in one of three forms:
+    - "P" (the paper's, eq. 5): P^T L P >= bound I with an orthonormal (dense) basis P;
+    - "sparse": D^T L D >= bound D^T D with the difference basis D (any basis B of the complement
+      of 1 gives lambda2 >= bound as B^T (L - bound I) B >= 0; D's entries of D^T L D involve
+      four entries of L each where P's involve all of them);
+    - "shift" (DESIGN section 4): L + 2 11^T - bound I >= 0 (beta = 2 size as in
+      formulation.base.shift_lmi)."""
     if form == "shift":
         sym = 0.5 * (lap + lap.T)
         return sym + 2.0 * np.ones((size, size)) - bound * np.eye(size) >> 0
+    if form == "sparse":
+        d = _difference_basis(size)
+        inner = d.T @ lap @ d
+        return 0.5 * (inner + inner.T) - bound * (d.T @ d).toarray() >> 0
     p = _basis(size)
     inner = p.T @ lap @ p
     return 0.5 * (inner + inner.T) - bound * np.eye(size - 1) >> 0
