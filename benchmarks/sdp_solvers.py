@@ -10,12 +10,11 @@ CVXOPT.
 
 Prints each cell as it is measured, then two markdown tables: medians in ms, and for the
 rebuilt cells what their step is worth: t(dx) = lambda2 of the linearised visibility
-Laplacian at the returned step (what the SDP maximises), as (t - t_ref) / t_ref against the
-rebuilt P form with Clarabel,
-the largest speed excess max_i |dx_i| - rho_i and the smallest network slack lambda2 of the
-linearised network Laplacian - margin (negative: the step breaks a constraint). A cell whose
-single solve took longer than --limit-s is not repeated at larger sizes (marked "skipped").
-Progress on stderr.
+Laplacian at the returned step (what the SDP maximises) as (t - t_ref) / t_ref against the
+rebuilt P form with Clarabel, the largest speed excess max_i |dx_i| - rho_i, and the smallest
+network slack, lambda2 of the linearised network Laplacian - margin (negative: the step breaks
+a constraint). A cell whose single solve took longer than --limit-s is not repeated at larger
+sizes (marked "skipped"). Progress on stderr.
 
     python benchmarks/sdp_solvers.py --structured [--sizes 25 50 100 150] [--steps 3] [--clarabel-max 50]
 
