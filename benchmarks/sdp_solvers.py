@@ -39,12 +39,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from coordinator import graph  # noqa: E402
-from coordinator.baseline import baseline_step  # noqa: E402
+from coordinator.baseline import baseline_step, step_quality as baseline_quality  # noqa: E402
 from coordinator.bench import bench_config, build_parser, instance  # noqa: E402
 from coordinator.config import SolverConfig  # noqa: E402
 from coordinator.planner import Planner  # noqa: E402
-from coordinator.weights import agent_weights, linearised, network_weights, target_weights  # noqa: E402
 
 CELLS = [("rebuild", "P", "CLARABEL"), ("rebuild", "shift", "CLARABEL"), ("rebuild", "P", "SCS"),
          ("rebuild", "shift", "SCS"), ("rebuild", "P", "CVXOPT"), ("rebuild", "shift", "CVXOPT"),
@@ -61,16 +59,8 @@ def _config_instance(n: int):
 
 
 def step_quality(n: int, dx: np.ndarray) -> tuple[float, float, float]:
-    """(t(dx), speed excess, network slack) of a step dx (n, d) of the bench instance: what the
-    step is worth under the program's own linearised model."""
-    config, x, o = _config_instance(n)
-    at, aa = target_weights(x, o, config.sensing), agent_weights(x, config.sensing)
-    t = graph.lambda2(graph.visibility_laplacian(linearised(at, dx), linearised(aa, dx, dx)))
-    rho = np.asarray(config.speeds_for(n)) * config.dt
-    excess = float((np.linalg.norm(dx, axis=1) - rho).max())
-    net = network_weights(x, config.network)
-    slack = graph.lambda2(graph.laplacian(linearised(net, dx, dx))) - config.margin
-    return t, excess, slack
+    """baseline.step_quality of a step dx (n, d) of the n-agent bench instance."""
+    return baseline_quality(*_config_instance(n), dx)
 
 
 def time_cell(kind: str, form: str, solver: str, n: int, steps: int) -> tuple[float, np.ndarray | None]:

@@ -12,8 +12,9 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
+from coordinator import graph
 from coordinator.config import PlannerConfig
-from coordinator.weights import agent_weights, network_weights, target_weights
+from coordinator.weights import agent_weights, linearised, network_weights, target_weights
 
 
 def _basis(size: int) -> np.ndarray:
@@ -86,6 +87,22 @@ def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: s
         pass
     value = np.zeros((n, d)) if dx.value is None else dx.value
     return value, 1e3 * (time.perf_counter() - start)
+
+
+def step_quality(config: PlannerConfig, x: np.ndarray, o: np.ndarray, dx: np.ndarray) -> tuple[float, float, float]:
+    """What an SDP step dx (n, d) at (x, o) is worth under the program's own linearised model:
+    (t = lambda2 of the linearised visibility Laplacian, the objective; the largest speed excess
+    max_i |dx_i| - rho_i; the network slack lambda2 of the linearised network Laplacian - margin,
+    None without the network). A negative excess or slack is a constraint the step keeps."""
+    at, aa = target_weights(x, o, config.sensing), agent_weights(x, config.sensing)
+    t = graph.lambda2(graph.visibility_laplacian(linearised(at, dx), linearised(aa, dx, dx)))
+    rho = np.asarray(config.speeds_for(x.shape[0])) * config.dt
+    excess = float((np.linalg.norm(dx, axis=1) - rho).max())
+    slack = None
+    if config.network is not None:
+        net = network_weights(x, config.network)
+        slack = graph.lambda2(graph.laplacian(linearised(net, dx, dx))) - config.margin
+    return t, excess, slack
 
 
 def _socp_loop(x: np.ndarray, at, rho: np.ndarray, solver: str, start: float) -> tuple[np.ndarray, float]:

@@ -304,20 +304,16 @@ def test_sdp_baseline_forms_reach_the_same_optimum(dim):
     """The three LMI forms of the plain transcription (the paper's orthonormal P, the shift form,
     the sparse difference basis D^T L D >= t D^T D) state the same lambda2 bounds: the same
     optimum t, read off each returned step with the exact linearised lambda2."""
-    from coordinator import graph
-    from coordinator.baseline import baseline_step
+    from coordinator.baseline import baseline_step, step_quality
     from coordinator.bench import bench_config, build_parser, instance
-    from coordinator.weights import agent_weights, linearised, network_weights, target_weights
 
     config = bench_config(build_parser().parse_args(["--formulation", "sdp", "--agents", "7", "--dim", str(dim)]))
     x, o = instance(7, 3, dim, seed=5)
-    at, aa, net = target_weights(x, o, config.sensing), agent_weights(x, config.sensing), network_weights(x, config.network)
-    rho = np.asarray(config.speeds_for(7)) * config.dt
+    rho = float(config.speeds_for(7)[0]) * config.dt
     ts = {}
     for form in ("P", "shift", "sparse"):
         dx, _ = baseline_step(config, x, o, form=form)
-        assert np.all(np.linalg.norm(dx, axis=1) <= rho * (1 + 1e-6))
-        assert graph.lambda2(graph.laplacian(linearised(net, dx, dx))) >= config.margin - 1e-7
-        ts[form] = graph.lambda2(graph.visibility_laplacian(linearised(at, dx), linearised(aa, dx, dx)))
+        ts[form], excess, slack = step_quality(config, x, o, dx)
+        assert excess <= 1e-6 * rho and slack >= -1e-7
     assert ts["sparse"] == pytest.approx(ts["P"], rel=1e-6) and ts["shift"] == pytest.approx(ts["P"], rel=1e-6)
-    assert ts["P"] > graph.lambda2(graph.visibility_laplacian(at.f, aa.f))  # the step improves lambda2
+    assert ts["P"] > step_quality(config, x, o, np.zeros_like(x))[0]  # the step improves lambda2
