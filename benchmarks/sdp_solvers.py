@@ -58,7 +58,7 @@ def _config_instance(n: int):
     return config, *instance(n, 3, 2, 0)
 
 
-def step_quality(n: int, dx: np.ndarray) -> tuple[float, float, float]:
+def step_quality(n: int, dx: np.ndarray) -> tuple[float, float, float | None]:
     """baseline.step_quality of a step dx (n, d) of the n-agent bench instance."""
     return baseline_quality(*_config_instance(n), dx)
 

@@ -89,7 +89,7 @@ def baseline_step(config: PlannerConfig, x: np.ndarray, o: np.ndarray, solver: s
     return value, 1e3 * (time.perf_counter() - start)
 
 
-def step_quality(config: PlannerConfig, x: np.ndarray, o: np.ndarray, dx: np.ndarray) -> tuple[float, float, float]:
+def step_quality(config: PlannerConfig, x: np.ndarray, o: np.ndarray, dx: np.ndarray) -> tuple[float, float, float | None]:
     """What an SDP step dx (n, d) at (x, o) is worth under the program's own linearised model:
     (t = lambda2 of the linearised visibility Laplacian, the objective; the largest speed excess
     max_i |dx_i| - rho_i; the network slack lambda2 of the linearised network Laplacian - margin,
