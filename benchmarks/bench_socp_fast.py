@@ -32,9 +32,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from coordinator.formulation.socp_fast import (  # noqa: E402
-    SocpProblem,
-    solve_socp_cvxpy_rebuild,
+from coordinator.formulation.socp_reference import SocpProblem, solve_socp_cvxpy_rebuild  # noqa: E402
+from coordinator.solvers.socp_fast import (  # noqa: E402
     solve_socp_fast,
 )
 
@@ -113,7 +112,7 @@ def table(title, rows):
 
 def scenario_solves(name, steps):
     """Every solve_socp_fast call (f, G, rho, keywords) of a lockstep run of the scenario."""
-    from coordinator.formulation import fast_step
+    from coordinator.solvers import fast_step
     from swarm.run.cli import main as swarm
 
     calls, real = [], fast_step.solve_socp_fast
@@ -132,7 +131,7 @@ def scenario_solves(name, steps):
 
 
 def scenario_table(name, steps):
-    from coordinator.formulation import socp_fast
+    from coordinator.solvers import socp_fast
 
     calls = scenario_solves(name, steps)
     if not calls:

@@ -30,7 +30,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from coordinator.bench import bench_config, instance  # noqa: E402
-from coordinator.formulation.socp_fast import solve_socp_fast  # noqa: E402
+from coordinator.solvers.socp_fast import solve_socp_fast  # noqa: E402
 from coordinator.planner import Planner  # noqa: E402
 from coordinator.weights import target_band  # noqa: E402
 

@@ -14,6 +14,7 @@ from coordinator.errors import ConfigError
 FORMULATIONS = ("sdp", "socp")
 COVERAGE_METHODS = ("combinations", "sum_smallest")
 GAMMA_RULES = ("paper", "scale_free")
+NETWORK_METHODS = ("lmi", "spanning_tree")
 
 
 @dataclass(frozen=True)
@@ -90,13 +91,21 @@ def resolve_gamma(gamma: str | float, eps: float) -> float:
 
 @dataclass(frozen=True)
 class NetworkConfig:
-    """Radio link quality f_N (eq. 10): 1 below q_min, exponential decay to q_max, 0 beyond."""
+    """Radio link quality f_N (eq. 10): 1 below q_min, exponential decay to q_max, 0 beyond.
+
+    method  "lmi": lambda2(L_N) >= margin as an LMI (eq. 7); "spanning_tree": every link of a
+            maximum spanning tree of f_N stays within q_max (a second-order cone per link at
+            risk: connected by construction, O(n)).
+    """
 
     q_min: float
     q_max: float
+    method: str = "lmi"
 
     def __post_init__(self) -> None:
         _positive("network.q_min", self.q_min)
+        if self.method not in NETWORK_METHODS:
+            raise ConfigError(f"network.method: expected one of {NETWORK_METHODS}, got {self.method!r}")
         if not self.q_max > self.q_min:
             raise ConfigError(f"network.q_max: expected a number > q_min = {self.q_min}, got {self.q_max!r}")
 

@@ -13,7 +13,7 @@ def planner_config(sc: Scenario) -> PlannerConfig:
                             gamma=s.gamma, agent_agent=s.agent_agent, agent_standoff=s.agent_standoff,
                             agent_tolerance=s.agent_tolerance, cutoff=s.cutoff,
                             acquire_tails=s.acquire_tails, track_tails=s.track_tails)
-    network = NetworkConfig(sc.network.q_min, sc.network.q_max) if sc.network else None
+    network = NetworkConfig(sc.network.q_min, sc.network.q_max, sc.network.method) if sc.network else None
     coverage = CoverageConfig(k=tuple(sc.coverage.k), method=sc.coverage.method) if sc.coverage else None
     collision = CollisionConfig(sc.collision.d_min) if sc.collision else None
     return PlannerConfig(dim=sc.dim, dt=sc.dt, speeds=tuple(sc.agent_speeds()), formulation=sc.formulation,

@@ -12,6 +12,7 @@ import numpy as np
 
 from coordinator.config import PlannerConfig
 from coordinator.objectives import OBJECTIVES
+from coordinator.step_rows import connected
 from coordinator.weights import Weights, agent_weights, network_weights, pair_offsets, target_band
 
 # Above this many combinations per target the exact k-coverage graph is not materialised.
@@ -25,6 +26,9 @@ VISIBILITY_EIG_MAX = 32
 # is computed only where it is a guarantee (collision avoidance): 0.23 ms at 150 agents, 18 ms
 # at 10,000 (measured), more than the rest of a large SOCP step.
 PAIRWISE_MAX = 64
+# With the spanning-tree method lambda2(L_N) is computed (a dense eigensolve, a diagnostic:
+# the guarantee is certified by the tree or the links' components) up to this many agents.
+NETWORK_EIG_MAX = 64
 
 
 def laplacian(w: np.ndarray) -> np.ndarray:
@@ -164,6 +168,7 @@ class Assessment:
     coverage: bool
     connectivity: bool | None
     separation: bool | None
+    network_certificate: str | None = None  # what showed lambda2(L_N) > 0 (or not): lambda2, spanning_tree, components
 
     def guarantees(self) -> dict[str, bool]:
         out = {"coverage": self.coverage}
@@ -175,7 +180,8 @@ class Assessment:
 
 
 def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: float = 1e-9,
-           band: tuple[Weights, np.ndarray] | None = None, diagnostics: bool = True) -> Assessment:
+           band: tuple[Weights, np.ndarray] | None = None, diagnostics: bool = True,
+           net: Weights | None = None, tree=None) -> Assessment:
     """Evaluate every guarantee exactly at (agents, targets) with the band weights (`band`:
     weights.target_band at these positions when the caller has it).
 
@@ -184,6 +190,9 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     For a large SOCP team the assessment is O(n m): lambda2(L_V) is left out (None, see
     visibility_reported) and so is the smallest distance unless collision avoidance asks for it.
     diagnostics=False: lambda2(L_V) and the distance only where they are guarantees.
+    net: network_weights at these positions when the caller has them; tree: the spanning tree
+    the planner keeps (network.method "spanning_tree"), whose links within q_max certify
+    connectivity (else the components of the links do, exactly).
     """
     n, m = agents.shape[0], targets.shape[0]
     at, seen = target_band(agents, targets, config.sensing) if band is None else band
@@ -199,13 +208,26 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
         coverage = bool(obs.min() >= 1)
     else:
         coverage = lam_v > tol
-    lam_n = conn = None
-    if config.network is not None:
-        lam_n = lambda2(laplacian(network_weights(agents, config.network).f))
-        conn = lam_n > tol
+    lam_n, conn, cert = _network(config, agents, tol, net, tree)
     dmin = min_distance(agents) if config.collision is not None or (diagnostics and n <= PAIRWISE_MAX) else None
     sep = None if config.collision is None else (dmin is None or dmin >= config.collision.d_min * (1 - 1e-9))
-    return Assessment(lam_v, lam_n, target_lambda2s(at.f, ks), tuple(obs.tolist()), dmin, coverage, conn, sep)
+    return Assessment(lam_v, lam_n, target_lambda2s(at.f, ks), tuple(obs.tolist()), dmin, coverage, conn, sep, cert)
+
+
+def _network(config: PlannerConfig, agents: np.ndarray, tol: float, net: Weights | None, tree):
+    """(lambda2(L_N) or None, connected, certificate) at agents (None, None, None: no network)."""
+    c = config.network
+    if c is None:
+        return None, None, None
+    n = agents.shape[0]
+    lam = None
+    if c.method == "lmi" or n <= NETWORK_EIG_MAX:
+        lam = lambda2(laplacian((net if net is not None else network_weights(agents, c)).f))
+    if c.method == "lmi":
+        return lam, lam > tol, "lambda2"
+    if tree is not None and tree.n == n and tree.holds(agents, c.q_max):
+        return lam, True, "spanning_tree"
+    return lam, n < 2 or connected(agents, c.q_max), "components"
 
 
 def _target_lambda2(w_col: np.ndarray, k: int) -> float:

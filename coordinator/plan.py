@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coordinator.errors import InputError
+from coordinator.step_rows import NO_PAIRS
 from coordinator.weights import Weights
 
 
@@ -37,6 +38,7 @@ class PlanReport:
     capped_links: int = 0  # radio links held within q_max by a cap in the returned step
     solves: int = 0  # convex solves this step
     trust_scale: float = 1.0  # the step fraction remembered for the next step (trust region)
+    network_certificate: str | None = None  # what showed connectivity: lambda2, spanning_tree, components
 
 
 @dataclass(frozen=True)
@@ -60,7 +62,9 @@ class _Memory:
     """What the planner carries between steps for one team shape."""
 
     scale: float = 1.0  # trust-region fraction of the full step bound
-    capped: np.ndarray | None = None  # (P,) bool over pairs i < j: links capped at q_max
+    # links (i, j), i < j, capped at q_max (the network LMI's caps at its cliff)
+    capped: tuple[np.ndarray, np.ndarray] = NO_PAIRS
+    tree: object | None = None  # step_rows.Tree: the spanning tree kept (network.method "spanning_tree")
 
 
 @dataclass

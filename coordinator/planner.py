@@ -30,16 +30,16 @@ import time
 
 import numpy as np
 
-from coordinator import graph
+from coordinator import graph, step_rows
 from coordinator.config import PlannerConfig
 from coordinator.errors import ConfigError, InputError
-from coordinator.formulation import fast_step, sdp_fast
-from coordinator.formulation.base import OFF, SolveOutcome
-from coordinator.formulation.collision import collision_values
-from coordinator.formulation.caps import at_risk, band_values, link_values, lost_links
-from coordinator.formulation.problem import ProblemShape, StepProblem
+from coordinator.formulation import sdp_fast
 from coordinator.objectives import OBJECTIVES
 from coordinator.plan import Plan, PlanReport, _Ladder, _Memory, _Model, _array
+from coordinator.shape import ProblemShape
+from coordinator.solvers import fast_step, socp_step
+from coordinator.solvers.data import Linear, NetworkLmi, PairLinear, StepData
+from coordinator.solvers.outcome import OFF, SolveOutcome
 from coordinator.weights import (Weights, agent_weights, linearised, network_weights, observed, target_band,
                                  target_weights)
 
@@ -58,16 +58,18 @@ class Planner:
     def __init__(self, config: PlannerConfig) -> None:
         self.config = config
         c = config
+        name = c.solver.name.upper()
         self.fast = fast_step.eligible(c.formulation, c.network is not None, c.collision is not None,
                                        c.coverage is not None, c.objective)
-        name = c.solver.name.upper()
         if name == fast_step.FAST and not self.fast:
             raise ConfigError("solver.name: FAST solves the SOCP without network, collision and k-coverage, "
                               f"with objective max_lambda2_visibility or max_min_coverage; got {c.formulation!r}")
         self.fast = self.fast and name in (fast_step.FAST, fast_step.AUTO)
-        self.sdp_fast = (name == fast_step.AUTO and sdp_fast.available()
+        self.auto = name == fast_step.AUTO
+        self.sdp_fast = (self.auto and sdp_fast.available()
                          and sdp_fast.eligible(c.formulation, c.objective, c.coverage is not None,
                                                c.collision is not None, c.sensing.agent_agent))
+        self.tree_method = c.network is not None and c.network.method == "spanning_tree"
         self._solver = fast_step.cvxpy_solver(c.solver.name)
         self._options = c.solver.options_dict()
         self._problems: dict[tuple[int, int], object] = {}
@@ -76,17 +78,22 @@ class Planner:
         self._last_metric: tuple[object, float] = (None, 0.0)
 
     def problem_for(self, n: int, m: int):
-        """The step's program for n agents and m targets, built once per team shape:
-        solve_socp_fast's (solver FAST, or AUTO where it applies), the structured SDP interior
-        point of our own (AUTO, from sdp_fast.MIN_AGENTS agents), else the cvxpy DPP problem."""
+        """The step's backend for n agents and m targets, built once per team shape:
+        solve_socp_fast (solver FAST, or AUTO where it applies), the structured SDP interior
+        point (AUTO, from sdp_fast.MIN_AGENTS agents), the sparse cone program for Clarabel's
+        own API (AUTO, every program without an LMI), else the cvxpy DPP problem."""
         key = (n, m)
         if key not in self._problems:
             shape = self._shape(n, m)
             if self.fast:
                 self._problems[key] = fast_step.FastSocpStep(shape)
             elif self.sdp_fast and n >= sdp_fast.MIN_AGENTS:
-                self._problems[key] = sdp_fast.SdpStep(shape)
+                self._problems[key] = _ValuesStep(sdp_fast.SdpStep(shape))
+            elif self.auto and socp_step.eligible(shape):
+                self._problems[key] = socp_step.ConicStep(shape)
             else:
+                from coordinator.formulation.problem import StepProblem  # cvxpy: only where no fast path applies
+
                 self._problems[key] = StepProblem(shape)
         return self._problems[key]
 
@@ -94,10 +101,10 @@ class Planner:
         c = self.config
         ks = c.coverage.k_per_target(m) if c.coverage else None
         return ProblemShape(n=n, m=m, d=c.dim, formulation=c.formulation, objective=c.objective,
-                            agent_agent=c.sensing.agent_agent, network=c.network is not None,
+                            agent_agent=c.sensing.agent_agent, network=c.network is not None and not self.tree_method,
                             coverage_ks=ks, coverage_method=c.coverage.method if c.coverage else "combinations",
                             collision=c.collision is not None, objective_tails=self._split(),
-                            band_caps=c.formulation == "sdp")
+                            band_caps=c.formulation == "sdp", link_cones=c.network is not None)
 
     def step(self, agent_positions: np.ndarray, target_positions: np.ndarray,
              speeds: np.ndarray | None = None) -> Plan:
@@ -107,36 +114,47 @@ class Planner:
         x, o = self._check(agent_positions, target_positions)
         n, m = x.shape[0], o.shape[0]
         rho_full = self._rho(n, speeds)
-        band = target_band(x, o, self.config.sensing)
-        now = graph.assess(self.config, x, o, band=band, diagnostics=False)
-        promised = {k: v for k, v in now.guarantees().items() if v}
-        model = self._model(x, o, tracking=now.coverage, band=band[0])
-        values = self._values(x, o, model, now, rho_full, band[0])
         memory = self._memory_for(n, m)
+        net = self._net_weights(x)
+        if self.tree_method:
+            memory.tree = step_rows.keep_tree(memory.tree, x, rho_full, self.config.network.q_min,
+                                              self.config.network.q_max)
+        band = target_band(x, o, self.config.sensing)
+        now = graph.assess(self.config, x, o, band=band, diagnostics=False, net=net, tree=memory.tree)
+        promised = {k: v for k, v in now.guarantees().items() if v}
+        model = self._model(x, o, tracking=now.coverage, band=band[0], net=net)
         self._remember(memory, x, rho_full)  # caps remembered from an earlier step must still apply here
-        ladder, outcome = self._descend(x, o, model, values, now, promised, rho_full, memory)
+        ladder, outcome = self._descend(x, o, model, now, promised, rho_full, memory, band[0])
         held = outcome is None or ladder.judged is None
         if held:  # the plan is x itself: the assessment at x (with the diagnostics, where they add any)
             dx = np.zeros(x.shape)
             new_x = x + dx
-            new = graph.assess(self.config, x, o, band=band) if graph.diagnostics_extra(self.config, n, m) else now
+            new = (graph.assess(self.config, x, o, band=band, net=net, tree=memory.tree)
+                   if graph.diagnostics_extra(self.config, n, m) else now)
         else:  # the accepted candidate was judged at x + dx: its positions and assessment
             dx, (new_x, new) = outcome.dx, ladder.judged
         self._remember(memory, new_x, rho_full)
         extra = {"step_scale": ladder.scale if outcome is not None else 0.0,
-                 "capped_links": int(np.count_nonzero(memory.capped)), "solves": ladder.solves, "trust_scale": memory.scale}
+                 "capped_links": int(memory.capped[0].size), "solves": ladder.solves, "trust_scale": memory.scale,
+                 "network_certificate": new.network_certificate}
         return self._plan(x, new_x, dx, model, outcome, ladder, (now.coverage, new), promised, start, extra)
 
+    def _net_weights(self, x: np.ndarray) -> Weights | None:
+        """f_N at x, dense, where the network LMI (or its lambda2 diagnostic) needs it."""
+        c = self.config.network
+        if c is None or (self.tree_method and x.shape[0] > graph.NETWORK_EIG_MAX):
+            return None
+        return network_weights(x, c)
+
     def _memory_for(self, n: int, m: int) -> _Memory:
-        """The memory of this team shape (link caps only with the network: P = n(n-1)/2 flags)."""
+        """The memory of this team shape."""
         if (n, m) not in self._memory:
-            pairs = n * (n - 1) // 2 if self.config.network is not None else 0
-            self._memory[(n, m)] = _Memory(capped=np.zeros(pairs, dtype=bool))
+            self._memory[(n, m)] = _Memory()
         return self._memory[(n, m)]
 
     # -- the fallback ladder ------------------------------------------------------------------
 
-    def _descend(self, x, o, model, values, now, promised, rho_full, memory) -> tuple[_Ladder, SolveOutcome | None]:
+    def _descend(self, x, o, model, now, promised, rho_full, memory, band) -> tuple[_Ladder, SolveOutcome | None]:
         """Solve, judge, and climb down the ladder until a step is accepted or the planner holds."""
         c = self.config
         problem = self.problem_for(x.shape[0], o.shape[0])
@@ -144,9 +162,9 @@ class Planner:
         ladder = _Ladder(scale=memory.scale if tested else 1.0, tracks=np.zeros((x.shape[0], o.shape[0]), dtype=bool))
         base = self._metric(model) if tested else None
         while True:
-            self._cap_values(values, x, o, rho_full, memory, ladder)
-            values["rho"] = rho_full if ladder.scale == 1.0 else rho_full * ladder.scale
-            outcome = problem.solve(values, self._solver, self._options)
+            rho = rho_full if ladder.scale == 1.0 else rho_full * ladder.scale
+            data = self._data(x, o, model, now, rho, rho_full, band, memory, ladder)
+            outcome = problem.solve(data, self._solver, self._options)
             ladder.solves += 1
             if outcome.solver_ms is not None:  # a rejected candidate's solve counts too
                 ladder.solver_ms = (ladder.solver_ms or 0.0) + outcome.solver_ms
@@ -159,7 +177,7 @@ class Planner:
             if verdict == "stationary":
                 ladder.status = "converged"
                 return ladder, None
-            if not self._retry(ladder, verdict, detail, memory, tested):
+            if outcome.status == "stopped" or not self._retry(ladder, verdict, detail, memory, tested):
                 return ladder, None
 
     def _retry(self, ladder: _Ladder, verdict: str, detail: str, memory: _Memory, tested: bool) -> bool:
@@ -172,7 +190,7 @@ class Planner:
         if verdict == "failed":  # caps are feasible at dx = 0, but drop them for the retry all the same
             ladder.failures += 1
             ok = ladder.failures <= 1
-            memory.capped[:] = False
+            memory.capped = step_rows.NO_PAIRS
             ladder.tracks[:] = False
         else:
             ladder.backtracks += 1
@@ -190,7 +208,8 @@ class Planner:
             return "failed", outcome.status
         new_x = x + outcome.dx
         band = target_band(new_x, o, self.config.sensing, gradient=False)
-        new = graph.assess(self.config, new_x, o, band=band)
+        net = self._net_weights(new_x)
+        new = graph.assess(self.config, new_x, o, band=band, net=net, tree=memory.tree)
         ladder.judged = (new_x, new)
         holds = new.guarantees()
         broken = [k for k in promised if not holds.get(k, False)]
@@ -209,33 +228,28 @@ class Planner:
             if ladder.ratio >= self.config.accept_ratio:
                 return "accept", ""
             verdict, detail = "no_progress", "no_progress"
-        if self._cap_losses(x, o, new_x, model, promised, detail, memory, ladder):
+        if self._cap_losses(x, o, new_x, model, net, promised, detail, memory, ladder):
             return "cap", detail
         return verdict, detail
 
-    def _cap_losses(self, x, o, new_x, model, promised, detail, memory, ladder) -> bool:
-        """Cap the radio links and (while coverage is promised) the tracks the rejected
-        candidate lost at a cliff; True if any new cap was added."""
+    def _cap_losses(self, x, o, new_x, model, net_new, promised, detail, memory, ladder) -> bool:
+        """Cap the radio links (network LMI) and (while coverage is promised, SDP) the tracks the
+        rejected candidate lost at a cliff; True if any new cap was added."""
         added = False
-        if model.net is not None and x.shape[0] > 1:
-            lost = lost_links(model.net.f, network_weights(new_x, self.config.network).f) & ~memory.capped
-            memory.capped |= lost
-            added = bool(lost.any())
+        if model.net is not None and net_new is not None and not self.tree_method and x.shape[0] > 1:
+            i, j = step_rows.lost_links(model.net.f, net_new.f)
+            old = set(zip(memory.capped[0].tolist(), memory.capped[1].tolist()))
+            new = [(a, b) for a, b in zip(i.tolist(), j.tolist()) if (a, b) not in old]
+            if new:
+                ni, nj = np.array(new, dtype=np.int64).T
+                memory.capped = (np.concatenate([memory.capped[0], ni]), np.concatenate([memory.capped[1], nj]))
+                added = True
         if self.config.formulation == "sdp" and ("coverage" in promised or "seen" in detail):
             s = self.config.sensing
             lost_t = observed(x, o, s) & ~observed(new_x, o, s) & ~ladder.tracks
             ladder.tracks |= lost_t
             added = added or bool(lost_t.any())
         return added
-
-    def _cap_values(self, values, x, o, rho_full, memory, ladder) -> None:
-        """The caps' parameter values for this solve (links: remembered; tracks: this step)."""
-        s = self.config.sensing
-        if self.config.formulation == "sdp":
-            values.update(band_values(x, o, rho_full, ladder.tracks, s.standoff - s.tolerance_low,
-                                      s.standoff + s.tolerance_high))
-        if self.config.network is not None and x.shape[0] > 1:
-            values.update(link_values(x, rho_full, memory.capped, self.config.network.q_max))
 
     def _trust_tested(self, now: graph.Assessment) -> bool:
         """The trust region applies while tracking (coverage and separation held) an ascent objective."""
@@ -245,8 +259,8 @@ class Planner:
 
     def _remember(self, memory: _Memory, new_x: np.ndarray, rho_full: np.ndarray) -> None:
         """Keep only the caps on links that can still pass q_max within one step."""
-        if self.config.network is not None and new_x.shape[0] > 1:
-            memory.capped &= at_risk(new_x, rho_full, self.config.network.q_max)
+        if self.config.network is not None and new_x.shape[0] > 1 and memory.capped[0].size:
+            memory.capped = step_rows.at_risk(new_x, rho_full, self.config.network.q_max, memory.capped)
 
     # -- pieces -------------------------------------------------------------------------------
 
@@ -281,10 +295,11 @@ class Planner:
                 and (c.sensing.track_tails > 0.0 or not c.sensing.cutoff))
 
     def _model(self, x: np.ndarray, o: np.ndarray, tracking: bool, network: bool = True,
-               band: Weights | None = None, check: bool = False) -> _Model:
+               band: Weights | None = None, check: bool = False, net: Weights | None = None) -> _Model:
         """The weights to linearise at x (n, d), o (m, d): the guarantee's and the objective's
         (band: the band weights at x, reused where the model asks for exactly those; check:
-        only the weights are read, band may have no gradient)."""
+        only the weights are read, band may have no gradient; net: f_N at x, where the caller
+        has it; the spanning-tree method linearises no network weights)."""
         s = self.config.sensing
         configured = 0.0 if s.cutoff else 1.0
         tails = max(s.track_tails if tracking else s.acquire_tails, configured)
@@ -294,45 +309,53 @@ class Planner:
             obj = target_weights(x, o, s, outside=tails)
         else:
             at = obj = band if band is not None and outside == 0.0 else target_weights(x, o, s, outside=outside)
-        net = network_weights(x, self.config.network) if self.config.network and network else None
+        if not network or self.tree_method:
+            net = None
+        elif net is None and self.config.network is not None:
+            net = network_weights(x, self.config.network)
         aa = None
         if self.config.formulation == "sdp" or (not check and graph.visibility_reported(self.config, *x.shape[:1], o.shape[0])):
             aa = agent_weights(x, s, outside=None if tracking else max(s.acquire_tails, configured))
         return _Model(at=at, obj=obj, aa=aa, net=net)
 
-    def _values(self, x: np.ndarray, o: np.ndarray, model: _Model, now: graph.Assessment, rho: np.ndarray,
-                band: Weights) -> dict:
-        c, d = self.config, x.shape[1]
-        vals: dict[str, object] = {"f_at": model.at.f, "G_at": model.at.g}
-        if not self.fast:  # FastSocpStep reads G_at (and adds the columns for its cvxpy fallback)
-            vals.update({f"g_at_{k}": model.at.g[..., k] for k in range(d)})
-        if self._split():
-            vals["f_obj"] = model.obj.f
-            vals.update({f"g_obj_{k}": model.obj.g[..., k] for k in range(d)})
-        if isinstance(c.sensing.agent_agent, str) and model.aa is not None:
-            vals["aa_f"] = model.aa.f
-            vals.update({f"aa_g_{k}": model.aa.g[..., k] for k in range(d)})
-        vals["b_cov"] = min(c.margin, 0.5 * self._coverage_value(model)) if now.coverage else OFF
-        vals.update(self._seen_values(band, now))
-        if model.net is not None:
-            vals["net_f"] = model.net.f
-            vals.update({f"net_g_{k}": model.net.g[..., k] for k in range(d)})
-            vals["b_net"] = min(c.margin, 0.5 * now.lambda2_network) if now.connectivity else OFF
-        if c.collision is not None:
-            vals.update(collision_values(x, rho, c.collision.d_min, push=now.separation is False))
-        vals["w_obj"], vals["w_acq"] = (1.0, 0.0) if now.coverage else (0.0, 1.0)
-        return vals
+    def _data(self, x, o, model: _Model, now: graph.Assessment, rho, rho_full, band: Weights,
+              memory: _Memory, ladder: _Ladder) -> StepData:
+        """The typed record of one solve (coordinator.solvers.data): the model's weights, the
+        guarantees' bounds, and the sparse pair parts (collision rows for the pairs that can meet,
+        link caps and spanning-tree links at risk, band caps on this step's capped tracks)."""
+        c = self.config
+        network = None
+        if model.net is not None and not self.tree_method:
+            bound = min(c.margin, 0.5 * now.lambda2_network) if now.connectivity else OFF
+            network = NetworkLmi(PairLinear(model.net.f, model.net.g), bound)
+        links = None
+        if c.network is not None and x.shape[0] > 1:
+            links = step_rows.link_caps(x, memory.capped, c.network.q_max)
+            if self.tree_method:
+                links = step_rows.join_cones(links, step_rows.tree_cones(memory.tree, x, rho_full, c.network.q_max))
+        collision = None
+        if c.collision is not None and x.shape[0] > 1:
+            collision = step_rows.collision_rows(x, rho_full, c.collision.d_min, push=now.separation is False)
+        bands = None
+        if c.formulation == "sdp" and ladder.tracks.any():
+            s = c.sensing
+            bands = step_rows.band_caps(x, o, ladder.tracks, s.standoff - s.tolerance_low, s.standoff + s.tolerance_high)
+        seen, b_seen = self._seen(band, now)
+        aa = model.aa if isinstance(c.sensing.agent_agent, str) and model.aa is not None else None
+        return StepData(rho=rho, at=Linear(model.at.f, model.at.g),
+                        b_cov=min(c.margin, 0.5 * self._coverage_value(model)) if now.coverage else OFF,
+                        acquire=not now.coverage, obj=Linear(model.obj.f, model.obj.g) if self._split() else None,
+                        aa=None if aa is None else PairLinear(aa.f, aa.g), seen=seen, b_seen=b_seen,
+                        network=network, links=links, collision=collision, band=bands)
 
-    def _seen_values(self, band: Weights, now: graph.Assessment) -> dict:
+    def _seen(self, band: Weights, now: graph.Assessment) -> tuple[Linear | None, np.ndarray | None]:
         """While coverage is acquired, every target seen now stays seen: sum_i f_band(i, j) >=
-        b_seen_j on the linearised band weights (OFF for unseen targets and while tracking)."""
-        if now.coverage:  # tracking: no seen rows (the problem's neutral values switch them off)
-            return {}
+        b_seen_j on the linearised band weights (OFF for unseen targets; none while tracking)."""
+        if now.coverage:
+            return None, None
         total = band.f.sum(axis=0)
         keep = (np.asarray(now.observers) > 0) & (total > 0.0)
-        out = {"f_seen": band.f, "b_seen": np.where(keep, np.minimum(self.config.margin, 0.5 * total), OFF)}
-        out.update({f"g_seen_{k}": band.g[..., k] for k in range(band.g.shape[-1])})
-        return out
+        return Linear(band.f, band.g), np.where(keep, np.minimum(self.config.margin, 0.5 * total), OFF)
 
     def _coverage_value(self, model: _Model) -> float:
         """The coverage guarantee's value at dx = 0 under the model weights (what b_cov bounds)."""
@@ -386,3 +409,19 @@ class Planner:
         if c.coverage is not None or c.formulation == "socp" or OBJECTIVES[c.objective].metric == "coverage":
             return float(min(new.lambda2_targets)) / (1.0 if c.coverage is not None else 2.0)
         return new.lambda2_visibility
+
+
+class _ValuesStep:
+    """A backend that still reads the cvxpy Parameter values (the SDP interior point until it
+    reads StepData)."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.shape = inner, inner.shape
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def solve(self, data: StepData, solver: str, options: dict) -> SolveOutcome:
+        from coordinator.formulation.values import parameter_values
+
+        return self.inner.solve(parameter_values(data, self.shape), solver, options)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from coordinator.formulation.fast_step import cvxpy_solver
+from coordinator.solvers.fast_step import cvxpy_solver
 from coordinator.from_scenario import planner_config
 from coordinator.planner import Planner, PlanReport
 from swarm.kinematics import step_toward_all

@@ -26,6 +26,7 @@ DIMS = (2, 3)
 FORMULATIONS = ("sdp", "socp")
 OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion")
 COVERAGE_METHODS = ("combinations", "sum_smallest")
+NETWORK_METHODS = ("lmi", "spanning_tree")
 GAMMA_RULES = ("paper", "scale_free")
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
@@ -61,10 +62,16 @@ class SensingSpec:
 
 @dataclass(frozen=True)
 class NetworkSpec:
-    """f_N (eq. 10): link quality 1 below q_min, decaying to 0 at q_max (lengths)."""
+    """f_N (eq. 10): link quality 1 below q_min, decaying to 0 at q_max (lengths).
+
+    method: how connectivity is kept: "lmi" (lambda2(L_N) >= margin, eq. 7: the SDP's default)
+    or "spanning_tree" (every link of a maximum spanning tree stays within q_max, a cone per
+    link: the SOCP's default, O(n)).
+    """
 
     q_min: float
     q_max: float
+    method: str = "lmi"
 
 
 @dataclass(frozen=True)
@@ -235,7 +242,7 @@ def _build(top: Fields, text: str) -> Scenario:
     objective = top.choice("objective", OBJECTIVES, "max_lambda2_visibility")
     margin, max_backtracks = top.num("margin", 1e-4, positive=True), top.integer("max_backtracks", 0, 3)
     sensing = _sensing(top.table("sensing", _SENSING_KEYS, required=True))
-    network = _network(top.table("network", ("q_min", "q_max")))
+    network = _network(top.table("network", ("q_min", "q_max", "method")), formulation)
     collision = _collision(top.table("collision", ("d_min",)))
     agents = _agents(top.table("agents", ("speed", "positions", "random"), required=True), dim, seed)
     targets = parse_targets(top, dim)
@@ -279,13 +286,14 @@ def _sensing(t: Fields) -> SensingSpec:
                        track_tails=t.num("track_tails", 0.01, lo=0.0, hi=1.0))
 
 
-def _network(t: Fields | None) -> NetworkSpec | None:
+def _network(t: Fields | None, formulation: str) -> NetworkSpec | None:
     if t is None:
         return None
     q_min, q_max = t.num("q_min", positive=True), t.num("q_max", positive=True)
     if not q_max > q_min:
         raise ScenarioError(t.src, t.fld("q_max"), f"a number > network.q_min = {q_min}", t.data["q_max"])
-    return NetworkSpec(q_min, q_max)
+    method = t.choice("method", NETWORK_METHODS, "lmi" if formulation == "sdp" else "spanning_tree")
+    return NetworkSpec(q_min, q_max, method)
 
 
 def _coverage(t: Fields | None, n: int, m: int) -> CoverageSpec | None:

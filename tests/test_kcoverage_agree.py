@@ -20,7 +20,7 @@ def test_least_motion_to_k_coverage_agrees(k):
         for method in ("combinations", "sum_smallest"):
             shape = ProblemShape(n, 2, 2, "sdp", "min_motion", 0.0, False, (k, k), method, False)
             problem = problems.setdefault(shape, StepProblem(shape))
-            out = problem.solve(dict(vals), "CLARABEL", {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10})
+            out = problem.solve_values(dict(vals), "CLARABEL", {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10})
             motion.append(None if not out.ok else float(np.linalg.norm(out.dx, axis=1).sum()))
         assert (motion[0] is None) == (motion[1] is None), (trial, motion)
         if motion[0] is not None:

@@ -10,7 +10,7 @@ import pytest
 
 from coordinator.config import PlannerConfig, SensingConfig, SolverConfig
 from coordinator.errors import ConfigError
-from coordinator.formulation.fast_step import FastSocpStep
+from coordinator.solvers.fast_step import FastSocpStep
 from coordinator.formulation.problem import StepProblem
 from coordinator.planner import Planner
 from coordinator.stepper import to_message
@@ -142,7 +142,7 @@ def test_socp_baselines_solve_the_planners_program():
     one-by-one transcriptions reach solve_socp_fast's optimum (each agent sees every target
     here, so the step is unique) to Clarabel's default accuracy."""
     from coordinator.baseline import baseline_step
-    from coordinator.formulation.socp_fast import solve_socp_fast
+    from coordinator.solvers.socp_fast import solve_socp_fast
     from coordinator.weights import target_weights
 
     rng = np.random.default_rng(14)

@@ -193,7 +193,7 @@ def test_kcoverage_methods_agree(k):
             if shape not in problems:
                 problems[shape] = StepProblem(shape)
             problem = problems[shape]
-            outcomes.append(problem.solve(dict(vals), "CLARABEL", {}))
+            outcomes.append(problem.solve_values(dict(vals), "CLARABEL", {}))
         a, b = outcomes
         assert a.ok == b.ok, (trial, a.status, b.status)
         feasible.add(a.ok)

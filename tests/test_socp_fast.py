@@ -5,11 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coordinator.formulation.socp_fast import (
+from coordinator.formulation.socp_reference import SocpProblem, solve_socp_cvxpy, solve_socp_cvxpy_rebuild
+from coordinator.solvers.socp_fast import (
     FastSocpResult,
-    SocpProblem,
-    solve_socp_cvxpy,
-    solve_socp_cvxpy_rebuild,
     solve_socp_fast,
 )
 
@@ -199,7 +197,7 @@ def test_stalled_newton_hands_over_early():
     interior point it hands over to must still reach Clarabel's optimum."""
     import pathlib
 
-    from coordinator.formulation import socp_fast
+    from coordinator.solvers import socp_fast
 
     data = np.load(pathlib.Path(__file__).parent / "data" / "socp_stalls.npz")
     steps = []

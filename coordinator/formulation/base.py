@@ -12,8 +12,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-# Bound used to switch a guarantee constraint off through its Parameter (a vacuous LMI).
-OFF = -1.0e3
+from coordinator.solvers.outcome import OFF, SolveOutcome  # noqa: F401  (re-exported)
 
 
 @dataclass
@@ -61,19 +60,6 @@ def shift_lmi(lap: cp.Expression, size: int, bound: cp.Expression) -> cp.Constra
 def laplacian_expr(w: cp.Expression, size: int) -> cp.Expression:
     """diag(W 1) - W for a symmetric (size, size) weight expression with zero diagonal."""
     return cp.diag(cp.sum(w, axis=1)) - w
-
-
-@dataclass(frozen=True)
-class SolveOutcome:
-    status: str  # "optimal", "optimal_inaccurate", "infeasible", "solver_error", ...
-    dx: np.ndarray | None
-    t: float | None
-    solve_ms: float
-    solver_ms: float | None
-
-    @property
-    def ok(self) -> bool:
-        return self.dx is not None
 
 
 def solve(problem: cp.Problem, dx: cp.Variable, t: cp.Variable, solver: str, options: dict) -> SolveOutcome:

@@ -19,37 +19,21 @@ being acquired); w_obj / w_acq switch between the scenario's objective and "maxi
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import cvxpy as cp
 import numpy as np
 
 from coordinator.formulation import caps, collision, kcoverage, sdp, socp
 from coordinator.formulation.base import OFF, Context, SolveOutcome, solve, target_weights_expr
+from coordinator.formulation.values import parameter_values
+from coordinator.shape import ProblemShape  # noqa: F401  (re-exported: the shape of a StepProblem)
 from coordinator.objectives import OBJECTIVES
-
-
-@dataclass(frozen=True)
-class ProblemShape:
-    """Everything that fixes the structure of the program (a new shape means a new build)."""
-
-    n: int
-    m: int
-    d: int
-    formulation: str  # "sdp" | "socp"
-    objective: str
-    agent_agent: str | float
-    network: bool
-    coverage_ks: tuple[int, ...] | None
-    coverage_method: str
-    collision: bool
-    band_caps: bool = True  # rows that can keep chosen agent-target pairs inside the band
-    # (the planner builds them for the SDP only: n m cones triple the SOCP's solve time at n = 150)
-    objective_tails: bool = False  # SDP, visibility metric: t bounds a second LMI on f_obj, g_obj
+from coordinator.solvers.data import StepData
 
 
 class StepProblem:
-    """The convex program of one team shape, built once; `solve(values)` re-solves it."""
+    """The convex program of one team shape, built once; `solve(data)` re-solves it."""
 
     def __init__(self, shape: ProblemShape) -> None:
         self.shape = shape
@@ -63,6 +47,7 @@ class StepProblem:
         ctx.constraints.append(seen >= ctx.param("b_seen", (shape.m,), neutral=OFF))
         if shape.network:
             sdp.add_network(ctx)
+        if shape.link_cones:
             caps.add_link_caps(ctx)
         if shape.band_caps:
             caps.add_band_caps(ctx)
@@ -105,7 +90,11 @@ class StepProblem:
     def is_dpp(self) -> bool:
         return self.problem.is_dpp()
 
-    def solve(self, values: dict[str, np.ndarray | float], solver: str, options: dict) -> SolveOutcome:
+    def solve(self, data: StepData, solver: str, options: dict) -> SolveOutcome:
+        """Solve the step's program for `data` (densified into the Parameters)."""
+        return self.solve_values(parameter_values(data, self.shape), solver, options)
+
+    def solve_values(self, values: dict[str, np.ndarray | float], solver: str, options: dict) -> SolveOutcome:
         """Set every Parameter from `values` (optional rows fall back to their neutral value)
         and solve; a missing required value is a KeyError naming it."""
         for name, param in self.ctx.params.items():

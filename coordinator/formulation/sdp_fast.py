@@ -129,7 +129,7 @@ class SdpStep:
             from coordinator.formulation.problem import StepProblem
 
             self._fallback = StepProblem(self.shape)
-        return self._fallback.solve(values, "CLARABEL", options)
+        return self._fallback.solve_values(values, "CLARABEL", options)
 
 
 def _conelp(blocks: Blocks, options: dict):

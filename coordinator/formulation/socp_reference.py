@@ -9,7 +9,7 @@ import functools
 
 import numpy as np
 
-from coordinator.formulation.socp_types import FastSocpResult, validate as _validate
+from coordinator.solvers.socp_types import FastSocpResult, validate as _validate
 
 
 def _cvxpy_problem(cp, F, Gd, rho, margin, enforce):

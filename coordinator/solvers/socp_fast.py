@@ -21,12 +21,10 @@ import math
 
 import numpy as np
 
-from coordinator.formulation.socp_ipm import _dot, _dual_value, _ipm, _kink_polish
-from coordinator.formulation.socp_reference import SocpProblem, solve_socp_cvxpy, solve_socp_cvxpy_rebuild
-from coordinator.formulation.socp_types import FastSocpResult, validate as _validate
+from coordinator.solvers.socp_ipm import _dot, _dual_value, _ipm, _kink_polish
+from coordinator.solvers.socp_types import FastSocpResult, validate as _validate
 
-__all__ = ["FastSocpResult", "solve_socp_fast", "SocpProblem", "solve_socp_cvxpy",
-           "solve_socp_cvxpy_rebuild"]
+__all__ = ["FastSocpResult", "solve_socp_fast"]
 
 _NEWTON_STEPS = 40
 # Newton gives up (the interior point decides) when the gap has not halved for this many

@@ -11,7 +11,7 @@ k-coverage and with an objective that maximises t (`eligible`):
 The first three are solve_socp_fast's problem exactly (b_cov = OFF: no bound). The seen rows
 are checked at its optimum: if they hold there, it is optimal for the whole program too (a
 constraint that holds at the optimum of a relaxation changes nothing); if one fails, the same
-values go to the cvxpy StepProblem of this shape, built on first use, with Clarabel.
+data go to the sparse cone program (socp_step.ConicStep, Clarabel's own API).
 """
 
 from __future__ import annotations
@@ -21,8 +21,10 @@ import time
 
 import numpy as np
 
-from coordinator.formulation.base import OFF, SolveOutcome
-from coordinator.formulation.socp_fast import solve_socp_fast
+from coordinator.solvers.data import StepData
+from coordinator.solvers.outcome import SolveOutcome
+from coordinator.solvers.socp_fast import solve_socp_fast
+from coordinator.solvers.socp_step import ConicStep
 
 # Names that select a solver: FAST (this module; an error where it does not apply), AUTO (this
 # module where it applies, Clarabel through cvxpy elsewhere); any other name goes to cvxpy.
@@ -45,44 +47,34 @@ def cvxpy_solver(name: str) -> str:
 
 
 class FastSocpStep:
-    """The SOCP step of one team shape, solved by solve_socp_fast; cvxpy only for seen rows that
-    fail at the fast optimum. `shape` is the ProblemShape the cvxpy fallback is built from."""
+    """The SOCP step of one team shape, solved by solve_socp_fast; the sparse cone program
+    (socp_step.ConicStep, Clarabel) only for seen rows that fail at the fast optimum."""
 
     def __init__(self, shape) -> None:
         self.shape = shape
         self._fallback = None
-        self.fallbacks = 0  # solves handed to cvxpy (seen rows violated at the fast optimum)
+        self.fallbacks = 0  # solves handed to the cone program (seen rows violated at the fast optimum)
 
-    def solve(self, values: dict, solver: str, options: dict) -> SolveOutcome:
+    def solve(self, data: StepData, solver: str, options: dict) -> SolveOutcome:
         start = time.perf_counter()
-        G = values["G_at"] if "G_at" in values else np.stack(
-            [values[f"g_at_{k}"] for k in range(self.shape.d)], axis=-1)
-        bound = float(values["b_cov"])
         # the planner's weights come from checked positions (finite) and rho from checked speeds
-        res = solve_socp_fast(values["f_at"], G, values["rho"], margin=bound, enforce=bound > 0.5 * OFF,
+        res = solve_socp_fast(data.at.f, data.at.g, data.rho, margin=float(data.b_cov), enforce=data.coverage_on,
                               tol=GAP_TOL, check=False)
         ms = 1e3 * (time.perf_counter() - start)
         if res.status != "optimal" or not math.isfinite(res.s):  # s is a min over sums with every dx_i
             return SolveOutcome(res.status if res.status != "optimal" else "failed", None, None, ms, ms)
-        if not self._seen_hold(values, res.dx):
+        if not seen_hold(data, res.dx):
             self.fallbacks += 1
-            columns = {f"g_at_{k}": G[..., k] for k in range(G.shape[-1])}
-            return self._cvxpy().solve({**columns, **values}, cvxpy_solver(solver), options)
+            if self._fallback is None:
+                self._fallback = ConicStep(self.shape)
+            return self._fallback.solve(data, solver, options)
         return SolveOutcome("optimal", res.dx, res.s, ms, ms)
 
-    def _seen_hold(self, values: dict, dx: np.ndarray) -> bool:
-        """The rows sum_i f_seen(k+1)_ij >= b_seen_j (OFF: no row) at the step dx (n, d)."""
-        bound = values.get("b_seen")
-        if bound is None or not np.any(on := np.asarray(bound) > 0.5 * OFF):
-            return True
-        total = values["f_seen"].sum(axis=0)
-        for k in range(dx.shape[1]):
-            total = total + dx[:, k] @ values[f"g_seen_{k}"]
-        return bool(np.all(total[on] >= np.asarray(bound)[on] - SEEN_SLACK))
 
-    def _cvxpy(self):
-        if self._fallback is None:
-            from coordinator.formulation.problem import StepProblem
-
-            self._fallback = StepProblem(self.shape)
-        return self._fallback
+def seen_hold(data: StepData, dx: np.ndarray) -> bool:
+    """The rows sum_i (seen.f + seen.g . dx_i)_j >= b_seen_j (where on) at the step dx (n, d)."""
+    on = data.seen_rows()
+    if on.size == 0:
+        return True
+    total = data.seen.f[:, on].sum(axis=0) + np.einsum("ijk,ik->j", data.seen.g[:, on, :], dx)
+    return bool(np.all(total >= np.asarray(data.b_seen)[on] - SEEN_SLACK))

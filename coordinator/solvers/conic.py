@@ -1,0 +1,126 @@
+"""A sparse conic program assembled from vectorised blocks and solved by Clarabel's own API
+(no cvxpy): minimise q . x subject to A x + s = b, s in K, with K a product of nonnegative
+orthants and second-order cones, in the order the blocks were added.
+
+Blocks are given as COO triplets over (block row, variable column) and are stacked as they
+come; a block of second-order cones of size k holds k consecutive rows per cone
+(s_0 >= ||s_1..k-1||). Building costs O(nonzeros); nothing here is n x n.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+# A stop flag the run sets on SIGTERM / Ctrl-C: Clarabel checks it every iteration (its
+# termination callback) so a long solve ends at once, as "CallbackTerminated".
+STOP = threading.Event()
+
+_OK = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}
+_STATUS = {"PrimalInfeasible": "infeasible", "AlmostPrimalInfeasible": "infeasible_inaccurate",
+           "DualInfeasible": "unbounded", "AlmostDualInfeasible": "unbounded_inaccurate",
+           "MaxIterations": "max_iterations", "MaxTime": "time_limit", "NumericalError": "solver_error",
+           "InsufficientProgress": "insufficient_progress", "CallbackTerminated": "stopped",
+           "Unsolved": "solver_error"}
+# Clarabel options a scenario may set (the rest of DefaultSettings is left at its default).
+OPTIONS = ("max_iter", "time_limit", "tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio",
+           "equilibrate_enable", "presolve_enable", "static_regularization_constant", "verbose",
+           "max_threads", "direct_solve_method")
+
+
+@dataclass
+class Program:
+    """The program under construction: `var(k)` reserves k columns; `nonneg(...)` and
+    `soc(...)` add rows; `solve()` hands it to Clarabel."""
+
+    size: int = 0
+    q: list = field(default_factory=list)  # (column, cost) pairs
+    rows: list = field(default_factory=list)
+    cols: list = field(default_factory=list)
+    vals: list = field(default_factory=list)
+    b: list = field(default_factory=list)
+    cones: list = field(default_factory=list)  # ("l", rows) or ("q", cone size, count)
+    height: int = 0
+
+    def var(self, k: int) -> int:
+        """Reserve k columns; the first one's index."""
+        start = self.size
+        self.size += int(k)
+        return start
+
+    def cost(self, cols: np.ndarray, values: np.ndarray | float) -> None:
+        cols = np.atleast_1d(np.asarray(cols, dtype=np.int64))
+        self.q.append((cols, np.broadcast_to(np.asarray(values, dtype=float), cols.shape)))
+
+    def nonneg(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray) -> None:
+        """len(b) rows b - A x >= 0; (rows, cols, vals) the COO entries of A (rows 0-based in
+        this block)."""
+        if len(b) == 0:
+            return
+        self._block(rows, cols, vals, b)
+        if self.cones and self.cones[-1][0] == "l":
+            self.cones[-1] = ("l", self.cones[-1][1] + len(b))
+        else:
+            self.cones.append(("l", len(b)))
+
+    def soc(self, size: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray) -> None:
+        """len(b) / size second-order cones of `size` consecutive rows each (b - A x in Q)."""
+        if len(b) == 0:
+            return
+        self._block(rows, cols, vals, b)
+        self.cones.append(("q", size, len(b) // size))
+
+    def _block(self, rows, cols, vals, b) -> None:
+        self.rows.append(np.asarray(rows, dtype=np.int64) + self.height)
+        self.cols.append(np.asarray(cols, dtype=np.int64))
+        self.vals.append(np.asarray(vals, dtype=float))
+        self.b.append(np.asarray(b, dtype=float))
+        self.height += len(b)
+
+    def solve(self, options: dict | None = None) -> tuple[str, np.ndarray | None, float]:
+        """(status, x or None, solver seconds); statuses as cvxpy names them."""
+        import clarabel
+
+        A = sp.csc_matrix((np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
+                          shape=(self.height, self.size))
+        q = np.zeros(self.size)
+        for cols, values in self.q:
+            np.add.at(q, cols, values)
+        P = sp.csc_matrix((self.size, self.size))
+        settings = _settings(clarabel, options or {})
+        start = time.perf_counter()
+        solver = clarabel.DefaultSolver(P, q, A, np.concatenate(self.b), _cones(clarabel, self.cones), settings)
+        solver.set_termination_callback(lambda _info: STOP.is_set())
+        sol = solver.solve()
+        seconds = time.perf_counter() - start
+        name = str(sol.status)
+        if name in _OK:
+            x = np.asarray(sol.x, dtype=float)
+            if np.all(np.isfinite(x)):
+                return _OK[name], x, seconds
+            return "solver_error", None, seconds
+        return _STATUS.get(name, name.lower()), None, seconds
+
+
+def _cones(clarabel, spec) -> list:
+    out = []
+    for kind, *rest in spec:
+        if kind == "l":
+            out.append(clarabel.NonnegativeConeT(rest[0]))
+        else:
+            size, count = rest
+            out.extend(clarabel.SecondOrderConeT(size) for _ in range(count))
+    return out
+
+
+def _settings(clarabel, options: dict):
+    s = clarabel.DefaultSettings()
+    s.verbose = False
+    for name, value in options.items():
+        if name in OPTIONS:
+            setattr(s, name, value)
+    return s

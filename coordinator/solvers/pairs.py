@@ -1,0 +1,61 @@
+"""Agent pairs found with a spatial index (scipy.spatial.cKDTree), never an n x n array: the
+pairs that can meet within one step (collision rows), the radio links and a maximum spanning
+tree of them (connectivity without an LMI, DESIGN §4). Memory O(n + pairs).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+from scipy.spatial import cKDTree
+
+
+def pairs_within(x: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(i, j, dist) of the pairs i < j with ||x_i - x_j|| <= radius (in no particular order)."""
+    n = x.shape[0]
+    if n < 2 or not radius > 0.0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0)
+    found = cKDTree(x).query_pairs(radius, output_type="ndarray")
+    if found.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0)
+    i, j = found[:, 0].astype(np.int64), found[:, 1].astype(np.int64)  # cKDTree gives i < j
+    diff = x[i] - x[j]
+    return i, j, np.sqrt(np.einsum("ij,ij->i", diff, diff))
+
+
+def meeting_pairs(x: np.ndarray, rho: np.ndarray, d_min: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs that can come within d_min in one step: dist <= d_min + rho_i + rho_j."""
+    reach = 2.0 * float(np.max(rho)) if rho.size else 0.0
+    i, j, dist = pairs_within(x, d_min + reach)
+    keep = dist <= d_min + rho[i] + rho[j]
+    return i[keep], j[keep], dist[keep]
+
+
+def link_quality(dist: np.ndarray, q_min: float, q_max: float) -> np.ndarray:
+    """f_N (eq. 10) of link lengths: 1 up to q_min, exp(-5 (d - q_min) / (q_max - q_min)) to q_max, 0 beyond."""
+    decay = np.exp(-5.0 * (dist - q_min) / (q_max - q_min))
+    return np.where(dist <= q_min, 1.0, np.where(dist <= q_max, decay, 0.0))
+
+
+def components(n: int, i: np.ndarray, j: np.ndarray) -> int:
+    """Number of connected components of the graph on n nodes with edges (i, j)."""
+    if n == 0:
+        return 0
+    graph = coo_matrix((np.ones(i.shape[0]), (i, j)), shape=(n, n))
+    return int(connected_components(graph, directed=False)[0])
+
+
+def spanning_tree(n: int, i: np.ndarray, j: np.ndarray, quality: np.ndarray) -> np.ndarray:
+    """Indices into the links (i, j), i < j, of a maximum spanning tree (a forest where the links do
+    not connect every agent) of the link qualities: the minimum spanning tree of 2 - quality
+    (> 0, so csgraph keeps every link)."""
+    if i.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    weight = 2.0 - quality
+    graph = coo_matrix((weight, (i, j)), shape=(n, n)).tocsr()
+    tree = minimum_spanning_tree(graph).tocoo()
+    ti, tj = np.minimum(tree.row, tree.col), np.maximum(tree.row, tree.col)
+    keys = i.astype(np.int64) * n + j
+    order = np.argsort(keys)
+    return order[np.searchsorted(keys[order], ti.astype(np.int64) * n + tj)]

@@ -1,0 +1,246 @@
+"""The step as a sparse cone program for Clarabel's own API (coordinator.solvers.conic): every
+combination without an LMI — the SOCP (eq. 20), and the SDP with k-coverage by sum_smallest
+and no network LMI — with collision rows, pair cones (link caps, spanning-tree links), band
+caps and seen rows (the program of coordinator.solvers.data, the same as StepProblem's).
+
+Only agents that can matter get columns: those with a step bound > 0 and a gradient, or a
+pair row or cone. The others keep dx = 0, which is an optimum of theirs (nothing in the
+program pulls them). The size is O(n m + pairs); nothing is n x n.
+
+k-coverage (sum_smallest): sum_smallest(v, s) = max_mu s mu - sum_i max(0, mu - v_i), so
+t s <= s mu_j - c_j w_j - sum_{i in S_j} z_ij, z_ij >= 0, z_ij >= mu_j - v_ij(dx), w_j >= 0,
+w_j >= mu_j, where S_j are the agents whose weight for target j is not identically 0 and the
+c_j others (weight 0) share one w_j.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from coordinator.solvers.conic import Program
+from coordinator.solvers.data import StepData
+from coordinator.solvers.outcome import OFF, SolveOutcome
+
+OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion")
+
+
+def eligible(shape) -> bool:
+    """Whether the step of this ProblemShape is a cone program without PSD blocks this
+    module builds (no network LMI, no visibility LMI, no combination stars)."""
+    if shape.network or shape.objective not in OBJECTIVES:
+        return False
+    if shape.coverage_ks is not None:
+        return shape.coverage_method == "sum_smallest"
+    return shape.formulation == "socp"
+
+
+class ConicStep:
+    """The step of one team shape solved by Clarabel on a sparse program built every solve."""
+
+    def __init__(self, shape) -> None:
+        self.shape = shape
+
+    def solve(self, data: StepData, solver: str, options: dict) -> SolveOutcome:
+        start = time.perf_counter()
+        layout = _Layout(data)
+        prog = layout.program
+        t = prog.var(1)
+        _objective(prog, layout, data, self.shape, t)
+        _coverage(prog, layout, data, self.shape, t)
+        _pairs(prog, layout, data)
+        _steps(prog, layout, data)
+        status, x, seconds = prog.solve(options)
+        ms = 1e3 * (time.perf_counter() - start)
+        if x is None:
+            return SolveOutcome(status, None, None, ms, 1e3 * seconds)
+        return SolveOutcome(status, layout.steps(x, data.rho), float(x[t]), ms, 1e3 * seconds)
+
+
+class _Layout:
+    """Which agents have columns, and where: col[i] = the first of agent i's d columns, -1
+    for an agent held at dx = 0."""
+
+    def __init__(self, data: StepData) -> None:
+        n, d = data.n, data.d
+        pulled = np.any(data.at.g != 0.0, axis=(1, 2))
+        if data.obj is not None:
+            pulled |= np.any(data.obj.g != 0.0, axis=(1, 2))
+        if data.seen is not None and data.seen_rows().size:
+            pulled |= np.any(data.seen.g[:, data.seen_rows()] != 0.0, axis=(1, 2))
+        for part in (data.links, data.collision):
+            if part is not None and part.size:
+                pulled[part.i] = True
+                pulled[part.j] = True
+        if data.band is not None and data.band.size:
+            pulled[data.band.agent] = True
+        moving = pulled & (np.asarray(data.rho) > 0.0)
+        self.agents = np.flatnonzero(moving)
+        self.program = Program()
+        base = self.program.var(self.agents.size * d)
+        self.col = np.full(n, -1, dtype=np.int64)
+        self.col[self.agents] = base + d * np.arange(self.agents.size)
+        self.d = d
+
+    def terms(self, agents: np.ndarray, coef: np.ndarray, rows: np.ndarray):
+        """COO entries coef[r] . dx_{agents[r]} in rows[r] (coef (R, d)), for moving agents."""
+        c = self.col[agents]
+        on = c >= 0
+        cols = (c[on, None] + np.arange(self.d)).reshape(-1)
+        return np.repeat(rows[on], self.d), cols, coef[on].reshape(-1)
+
+    def steps(self, x: np.ndarray, rho: np.ndarray) -> np.ndarray:
+        """dx (n, d) from the solution, scaled back onto the step cones (solver tolerance)."""
+        dx = np.zeros((self.col.shape[0], self.d))
+        dx[self.agents] = x[self.col[self.agents, None] + np.arange(self.d)]
+        norm = np.linalg.norm(dx, axis=1)
+        scale = np.minimum(1.0, np.asarray(rho) / np.maximum(norm, 1e-300))
+        return dx * scale[:, None]
+
+
+def _objective(prog: Program, layout: _Layout, data: StepData, shape, t: int) -> None:
+    """Cost: -t (maximise t), or sum_i ||dx_i|| (min_motion: epigraph cones)."""
+    if data.acquire or shape.objective != "min_motion":
+        prog.cost(t, -1.0)
+        return
+    k, d = layout.agents.size, layout.d
+    s = prog.var(k)
+    prog.cost(np.arange(s, s + k), 1.0)
+    rows = np.arange(k) * (d + 1)
+    cols = layout.col[layout.agents, None] + np.arange(d)
+    r = np.concatenate([rows, (rows[:, None] + 1 + np.arange(d)).reshape(-1)])
+    c = np.concatenate([s + np.arange(k), cols.reshape(-1)])
+    prog.soc(d + 1, r, c, -np.ones(r.size), np.zeros(k * (d + 1)))
+
+
+def _weights_rows(layout: _Layout, f: np.ndarray, g: np.ndarray, targets: np.ndarray, scale: float):
+    """COO of -scale * sum_i g_ij . dx_i in row r for target targets[r], and b = scale sum_i f_ij."""
+    n = f.shape[0]
+    rows = np.repeat(np.arange(targets.size), n)
+    agents = np.tile(np.arange(n), targets.size)
+    coef = -scale * g[:, targets, :].transpose(1, 0, 2).reshape(-1, g.shape[2])
+    keep = np.any(coef != 0.0, axis=1)
+    r, c, v = layout.terms(agents[keep], coef[keep], rows[keep])
+    return r, c, v, scale * f[:, targets].sum(axis=0)
+
+
+def _coverage(prog: Program, layout: _Layout, data: StepData, shape, t: int) -> None:
+    """t <= the metric; t >= b_cov when the guarantee is promised; seen rows."""
+    m = data.m
+    if shape.coverage_ks is not None:
+        _sum_smallest(prog, layout, data, shape.coverage_ks, t)
+    else:  # t <= (1/n) sum_i (f + g . dx_i)_j: b - A x >= 0 with A = [-g/n, +1 at t]
+        r, c, v, b = _weights_rows(layout, data.at.f, data.at.g, np.arange(m), 1.0 / data.n)
+        prog.nonneg(np.concatenate([r, np.arange(m)]), np.concatenate([c, np.full(m, t)]),
+                    np.concatenate([v, np.ones(m)]), b)
+    if data.coverage_on:
+        prog.nonneg(np.zeros(1), np.full(1, t), -np.ones(1), np.array([-float(data.b_cov)]))
+    seen = data.seen_rows()
+    if seen.size:
+        r, c, v, b = _weights_rows(layout, data.seen.f, data.seen.g, seen, 1.0)
+        prog.nonneg(r, c, v, b - np.asarray(data.b_seen)[seen])
+
+
+def _sum_smallest(prog: Program, layout: _Layout, data: StepData, ks, t: int) -> None:
+    """t (n - k_j + 1) <= sum_smallest(w_j(dx), n - k_j + 1) per target (module docstring)."""
+    f, g, n = data.at.f, data.at.g, data.n
+    for j, k in enumerate(ks):
+        active = np.flatnonzero((f[:, j] != 0.0) | np.any(g[:, j, :] != 0.0, axis=1))
+        if int(k) == 2:
+            _all_but_largest(prog, layout, f[active, j], g[active, j, :], active, n, t)
+        else:
+            _smallest(prog, layout, f[active, j], g[active, j, :], active, n - int(k) + 1, n, t)
+
+
+def _all_but_largest(prog: Program, layout: _Layout, f, g, active, n: int, t: int) -> None:
+    """k = 2 without one auxiliary per agent: the n - 1 smallest are the sum less the largest,
+    so (n - 1) t <= sum_i v_i - L with L >= v_i (and L >= 0, the zero weights, when any)."""
+    a = active.size
+    L = prog.var(1)
+    rows = np.arange(a)
+    r, c, v = layout.terms(active, -g, np.zeros(a, dtype=np.int64))  # -sum_i g_i . dx_i
+    prog.nonneg(np.concatenate([[0, 0], r]), np.concatenate([[t, L], c]),
+                np.concatenate([[n - 1.0, 1.0], v]), np.array([f.sum()]))
+    r, c, v = layout.terms(active, g, rows)  # g_i . dx_i - L <= -f_i
+    extra = 1 if a < n else 0
+    prog.nonneg(np.concatenate([r, rows, np.arange(a, a + extra)]), np.concatenate([c, np.full(a + extra, L)]),
+                np.concatenate([v, -np.ones(a + extra)]), np.concatenate([-f, np.zeros(extra)]))
+
+
+def _smallest(prog: Program, layout: _Layout, f, g, active, size: int, n: int, t: int) -> None:
+    """size t <= sum_smallest(v, size) by its dual (module docstring): mu, w, z per agent."""
+    a, c_zero = active.size, n - active.size
+    mu, w = prog.var(1), prog.var(1)
+    za = prog.var(a) + np.arange(a)
+    # size t - size mu + c w + sum z <= 0
+    prog.nonneg(np.zeros(a + 3), np.concatenate([[t, mu, w], za]),
+                np.concatenate([[size, -size, c_zero], np.ones(a)]), np.zeros(1))
+    # mu - z_i - g_i . dx_i <= f_i ; -z_i <= 0 ; mu - w <= 0 ; -w <= 0
+    rows = np.arange(a)
+    r, c, v = layout.terms(active, -g, rows)
+    prog.nonneg(np.concatenate([rows, rows, r]), np.concatenate([np.full(a, mu), za, c]),
+                np.concatenate([np.ones(a), -np.ones(a), v]), f)
+    prog.nonneg(np.concatenate([rows, [a, a, a + 1]]), np.concatenate([za, [mu, w, w]]),
+                np.concatenate([-np.ones(a), [1.0, -1.0, -1.0]]), np.zeros(a + 2))
+
+
+def _pairs(prog: Program, layout: _Layout, data: StepData) -> None:
+    """Collision rows (hard, and soft with slacks), band inner rows; then their cones."""
+    c = data.collision
+    if c is not None and c.size:
+        rows = np.arange(c.size)
+        ri, ci, vi = layout.terms(c.i, -c.u, rows)
+        rj, cj, vj = layout.terms(c.j, c.u, rows)
+        prog.nonneg(np.concatenate([ri, rj]), np.concatenate([ci, cj]), np.concatenate([vi, vj]), -c.rhs)
+        if data.pushing:
+            soft = np.flatnonzero(c.push > 0.5 * OFF)
+            s = prog.var(soft.size)
+            prog.cost(s + np.arange(soft.size), float(c.w_sep))
+            sr = np.arange(soft.size)
+            ri, ci, vi = layout.terms(c.i[soft], -c.u[soft], sr)
+            rj, cj, vj = layout.terms(c.j[soft], c.u[soft], sr)
+            prog.nonneg(np.concatenate([ri, rj, sr]), np.concatenate([ci, cj, s + sr]),
+                        np.concatenate([vi, vj, -np.ones(soft.size)]), -c.push[soft])
+            prog.nonneg(sr, s + sr, -np.ones(soft.size), np.zeros(soft.size))
+    band = data.band
+    if band is not None and band.size:  # u . dx_a >= low
+        r, cc, v = layout.terms(band.agent, -band.u, np.arange(band.size))
+        prog.nonneg(r, cc, v, -band.low)
+
+
+def _steps(prog: Program, layout: _Layout, data: StepData) -> None:
+    """Second-order cones: each moving agent's step, the pair cones, the band's outer caps."""
+    d, k = layout.d, layout.agents.size
+    rows = (np.arange(k)[:, None] * (d + 1) + 1 + np.arange(d)).reshape(-1)
+    cols = (layout.col[layout.agents, None] + np.arange(d)).reshape(-1)
+    b = np.zeros((k, d + 1))
+    b[:, 0] = np.asarray(data.rho)[layout.agents]
+    prog.soc(d + 1, rows, cols, -np.ones(rows.size), b.reshape(-1))
+    links = data.links
+    if links is not None and links.size:  # (cap, p + dx_i - dx_j)
+        _pair_cones(prog, layout, links.i, links.j, links.p, links.cap)
+    band = data.band
+    if band is not None and band.size:
+        _pair_cones(prog, layout, band.agent, None, band.p, band.cap)
+
+
+def _pair_cones(prog: Program, layout: _Layout, i, j, p, cap) -> None:
+    """(cap_e, p_e + dx_i - dx_j) in Q^(d+1) (j None: p_e + dx_i)."""
+    d, e = layout.d, cap.shape[0]
+    rows = np.arange(e)[:, None] * (d + 1) + 1 + np.arange(d)  # (E, d)
+    unit = np.ones((e, d))
+    ri, ci, vi = _cone_terms(layout, i, rows, -unit)
+    parts = [(ri, ci, vi)]
+    if j is not None:
+        parts.append(_cone_terms(layout, j, rows, unit))
+    b = np.concatenate([cap[:, None], p], axis=1)
+    prog.soc(d + 1, *(np.concatenate(a) for a in zip(*parts)), b.reshape(-1))
+
+
+def _cone_terms(layout: _Layout, agents: np.ndarray, rows: np.ndarray, coef: np.ndarray):
+    """COO of coef[e, k] dx_{agents[e], k} in rows[e, k] (moving agents only)."""
+    c = layout.col[agents]
+    on = c >= 0
+    cols = c[on, None] + np.arange(layout.d)
+    return rows[on].reshape(-1), cols.reshape(-1), coef[on].reshape(-1)

@@ -1,0 +1,162 @@
+"""The pair parts of the planner's StepData from positions, sparse (coordinator.solvers.pairs:
+a k-d tree, never n x n): collision rows, link caps, band caps and the spanning tree kept for
+connectivity. Pure numpy/scipy.
+
+Collision (section 7): ||x_i - x_j|| is convex, so u . D with u = p / ||p|| bounds the change
+of the distance from below: ||p|| + u . (dx_i - dx_j) >= d_min keeps the TRUE distance >= d_min
+(coincident agents get consistent virtual directions). Caps at the weights' cliffs (see
+coordinator.planner): ||p + dx_i - dx_j|| <= cap is exact; a capped pair stays linked.
+Spanning tree (DESIGN §4): if every link of a spanning tree of the current links stays within
+q_max, the network is connected after the step and lambda2(L_N) > 0 by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coordinator.solvers.data import BandCaps, PairCones, PairRows
+from coordinator.solvers.outcome import OFF
+from coordinator.solvers.pairs import components, link_quality, meeting_pairs, pairs_within, spanning_tree
+
+# A capped pair ends strictly inside its limit, with room for the solver's tolerance; a pair
+# already closer to the limit than that is capped where it is (dx = 0 stays feasible).
+CAP_FRACTION = 1e-4
+# A spanning tree with links at risk is recomputed after this many steps (a new maximum
+# spanning tree costs a k-d tree query over every link: 70 ms at 10,000 agents).
+REFRESH_STEPS = 10
+NO_PAIRS = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+
+
+def collision_rows(x: np.ndarray, rho: np.ndarray, d_min: float, push: bool) -> PairRows:
+    """Rows for the pairs that can meet within one step; push (separation being acquired):
+    pairs closer than d_min get a soft row asking for d_min - distance more, weighted so it
+    dominates the coverage objective (w_sep = 10 / d_min)."""
+    n, d = x.shape
+    i, j, dist = meeting_pairs(x, rho, d_min)
+    p = x[i] - x[j]
+    u = virtual_directions(n, d, i, j)  # any unit vector is a subgradient at p = 0
+    np.divide(p, dist[:, None], out=u, where=dist[:, None] > 0.0)
+    rhs = np.minimum(d_min, dist) - dist
+    soft = np.where(dist < d_min, d_min - dist, OFF) if push else None
+    return PairRows(i=i, j=j, u=u, rhs=rhs, push=soft, w_sep=10.0 / d_min if push else 0.0)
+
+
+def virtual_directions(n: int, d: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """(P, d) unit vectors for coincident pairs, as if agent a sat on a tiny circle at angle
+    2 pi a / n (first two axes): consistent for any number of agents on one point."""
+    angle = 2.0 * np.pi * np.arange(n) / max(n, 1)
+    ring = np.zeros((n, d))
+    ring[:, 0], ring[:, 1] = np.cos(angle), np.sin(angle)
+    v = ring[i] - ring[j]
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def pair_cones(x: np.ndarray, i: np.ndarray, j: np.ndarray, limit: float, tree: np.ndarray) -> PairCones:
+    """||x_i - x_j + dx_i - dx_j|| <= max((1 - CAP_FRACTION) limit, ||x_i - x_j||)."""
+    p = x[i] - x[j]
+    cap = np.maximum((1.0 - CAP_FRACTION) * limit, np.linalg.norm(p, axis=1))
+    return PairCones(i=i, j=j, p=p, cap=cap, tree=tree)
+
+
+def join_cones(a: PairCones | None, b: PairCones | None) -> PairCones | None:
+    if a is None or b is None:
+        return a if b is None else b
+    return PairCones(*(np.concatenate([u, v]) for u, v in zip((a.i, a.j, a.p, a.cap, a.tree),
+                                                                (b.i, b.j, b.p, b.cap, b.tree))))
+
+
+def band_caps(x: np.ndarray, o: np.ndarray, capped: np.ndarray, low: float, high: float) -> BandCaps | None:
+    """Caps on the agent-target pairs `capped` ((n, m) bool) inside low <= ||x_a - o_j|| <= high."""
+    agent, target = np.nonzero(capped)
+    if agent.size == 0:
+        return None
+    p = x[agent] - o[target]
+    dist = np.linalg.norm(p, axis=1)
+    u = np.zeros_like(p)
+    np.divide(p, dist[:, None], out=u, where=dist[:, None] > 0.0)
+    cap = np.maximum((1.0 - CAP_FRACTION) * high, dist)
+    inner = np.minimum((1.0 + CAP_FRACTION) * low, dist) - dist
+    return BandCaps(agent=agent, target=target, p=p, u=u, cap=cap, low=inner)
+
+
+@dataclass(frozen=True)
+class Tree:
+    """A spanning tree (a forest where the links do not connect the team) of the radio links:
+    edges (i, j), i < j, over n agents."""
+
+    n: int
+    i: np.ndarray
+    j: np.ndarray
+    age: int = 0  # steps since it was computed
+
+    @property
+    def spanning(self) -> bool:
+        return self.i.shape[0] == self.n - 1
+
+    def lengths(self, x: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(x[self.i] - x[self.j], axis=1)
+
+    def holds(self, x: np.ndarray, q_max: float) -> bool:
+        """Every agent connected through tree links within range at x: lambda2(L_N) > 0."""
+        return self.spanning and bool(np.all(self.lengths(x) <= q_max))
+
+
+def max_spanning_tree(x: np.ndarray, q_min: float, q_max: float) -> Tree:
+    """A maximum spanning tree of f_N over the links within q_max."""
+    i, j, dist = pairs_within(x, q_max)
+    pick = spanning_tree(x.shape[0], i, j, link_quality(dist, q_min, q_max))
+    return Tree(n=x.shape[0], i=i[pick], j=j[pick])
+
+
+def keep_tree(old: Tree | None, x: np.ndarray, rho: np.ndarray, q_min: float, q_max: float) -> Tree:
+    """The tree for this step: the last one while it spans and holds at x, and either none of
+    its links can reach q_max within one step (it constrains nothing) or it is younger than
+    REFRESH_STEPS; else a new maximum spanning tree of the current links (the most slack).
+    A kept tree is as good a certificate as a new one: only the slack differs."""
+    if old is not None and old.n == x.shape[0] and old.holds(x, q_max):
+        relaxed = np.all(old.lengths(x) + rho[old.i] + rho[old.j] <= (1.0 - CAP_FRACTION) * q_max)
+        if relaxed or old.age < REFRESH_STEPS:
+            return Tree(old.n, old.i, old.j, old.age + 1)
+    return max_spanning_tree(x, q_min, q_max)
+
+
+def tree_cones(tree: Tree, x: np.ndarray, rho: np.ndarray, q_max: float) -> PairCones | None:
+    """Cones on the tree's links that can reach q_max within one step (the others cannot break)."""
+    length = tree.lengths(x)
+    risk = length + rho[tree.i] + rho[tree.j] > (1.0 - CAP_FRACTION) * q_max
+    if not np.any(risk):
+        return None
+    return pair_cones(x, tree.i[risk], tree.j[risk], q_max, np.ones(int(risk.sum()), dtype=bool))
+
+
+def connected(x: np.ndarray, q_max: float, tree: Tree | None = None) -> bool:
+    """lambda2(L_N) > 0 at x, exactly: the tree's certificate where it holds, else the
+    connected components of the links within q_max."""
+    if tree is not None and tree.n == x.shape[0] and tree.holds(x, q_max):
+        return True
+    i, j, _ = pairs_within(x, q_max)
+    return components(x.shape[0], i, j) == 1
+
+
+def link_caps(x: np.ndarray, capped: tuple[np.ndarray, np.ndarray], q_max: float) -> PairCones | None:
+    """Cones on the capped links (i, j) (the LMI method's caps at the q_max cliff)."""
+    i, j = capped
+    if i.size == 0:
+        return None
+    return pair_cones(x, i, j, q_max, np.zeros(i.size, dtype=bool))
+
+
+def lost_links(f_before: np.ndarray, f_after: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(i, j), i < j: linked before (f_N > 0, dense (n, n), the LMI method) and not after."""
+    i, j = np.nonzero(np.triu((f_before > 0.0) & (f_after <= 0.0), 1))
+    return i, j
+
+
+def at_risk(x: np.ndarray, rho: np.ndarray, q_max: float, pairs: tuple[np.ndarray, np.ndarray]):
+    """The pairs (i, j) linked at x that can pass q_max within one step (caps worth keeping)."""
+    i, j = pairs
+    dist = np.linalg.norm(x[i] - x[j], axis=1)
+    keep = (dist <= q_max) & (dist + rho[i] + rho[j] > q_max)
+    return i[keep], j[keep]
