@@ -4,6 +4,7 @@ exact checks the planner verifies every step with. Pure numpy.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -58,6 +59,7 @@ def visibility_laplacian(w_at: np.ndarray, w_aa: np.ndarray) -> np.ndarray:
     return laplacian(visibility_weight_matrix(w_at, w_aa))
 
 
+@functools.lru_cache(maxsize=64)
 def combination_matrix(n: int, k: int) -> np.ndarray:
     """(q, n) averaging matrix over the q = C(n, n-k+1) agent combinations of section 6.
 
@@ -74,6 +76,7 @@ def combination_matrix(n: int, k: int) -> np.ndarray:
     mat = np.zeros((q, n))
     for row, combo in enumerate(itertools.combinations(range(n), size)):
         mat[row, list(combo)] = 1.0 / size
+    mat.flags.writeable = False  # cached: shared by every caller
     return mat
 
 
@@ -87,13 +90,44 @@ def star_laplacian(leaf_weights: np.ndarray) -> np.ndarray:
 
 
 def star_lambda2(leaf_weights: np.ndarray) -> float:
-    return lambda2(star_laplacian(leaf_weights))
+    """lambda2 of the star with these leaf weights (>= 0), without an eigensolve: for lambda not
+    a leaf weight, L v = lambda v gives the secular equation sum_i w_i / (lambda - w_i) = 1,
+    whose left side falls from +inf to -inf on (w_(1), w_(2)): lambda2 is its one root there
+    (bisection to the last bit); w_(1) when the two smallest are equal; 0 when a leaf has
+    weight 0 (it is cut off). One leaf: the two-node graph, 2 w."""
+    w = np.sort(np.asarray(leaf_weights, dtype=float))
+    if w.size == 0:
+        return 0.0
+    if w.size == 1:
+        return 2.0 * max(float(w[0]), 0.0)
+    lo, hi = float(w[0]), float(w[1])
+    if lo <= 0.0:
+        return 0.0
+    if not hi > lo:
+        return lo
+    lam = 0.5 * (lo + hi)
+    for _ in range(100):  # Newton inside the bracket, bisection where it would leave it
+        r = w / (lam - w)
+        h = float(r.sum()) - 1.0
+        if h > 0.0:
+            lo = lam
+        else:
+            hi = lam
+        nxt = lam + h / float((r * r / w).sum())  # h' = -sum_i w_i / (lam - w_i)^2 (all w_i >= lo > 0)
+        if not lo < nxt < hi:
+            nxt = 0.5 * (lo + hi)
+        if nxt == lam or hi - lo <= 4e-16 * hi:
+            break
+        lam = nxt
+    return lam
 
 
 def kcoverage_lambda2(w_col: np.ndarray, k: int) -> float | None:
     """lambda2 of target j's combination graph G_{V_j} given f_V^t(., o_j) (n,), or None if
     the graph is too large to materialise."""
     n = w_col.shape[0]
+    if k == 2 and n >= 2:  # the combinations leave one agent out: leaf weights (sum - w_a) / (n - 1)
+        return star_lambda2((w_col.sum() - w_col) / (n - 1))
     if math.comb(n, n - k + 1) > MAX_COMBINATIONS:
         return None
     return star_lambda2(combination_matrix(n, k) @ w_col)
