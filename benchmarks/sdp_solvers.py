@@ -1,6 +1,6 @@
 """Measure the SDP step (eq. 14, network LMI, R^2, 3 targets, f_V^a = 1, `swarm bench`'s
 instances) by formulation and solver: the plain transcription rebuilt per step with the P form
-(the paper's), the shift form or the sparse difference basis (coordinator.baseline._lmi), with
+(the paper's), the shift form or the sparse difference basis (coordinator.formulation.baseline._lmi), with
 Clarabel, SCS, CVXOPT and SDPA (where installed: SDPA is `pip install sdpa-python`, for this
 comparison only), and the planner's DPP problem (shift form, built once) with Clarabel and
 CVXOPT.
@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from coordinator.baseline import baseline_step, step_quality as baseline_quality  # noqa: E402
+from coordinator.formulation.baseline import baseline_step, step_quality as baseline_quality  # noqa: E402
 from coordinator.bench import bench_config, build_parser, instance  # noqa: E402
 from coordinator.config import SolverConfig  # noqa: E402
 from coordinator.planner import Planner  # noqa: E402
@@ -148,7 +148,7 @@ def main() -> int:
     p.add_argument("--limit-s", type=float, default=60.0)
     p.add_argument("--solvers", nargs="+", default=["CLARABEL", "SCS", "CVXOPT"])
     p.add_argument("--forms", nargs="+", default=["P", "shift", "sparse"],
-                   help="LMI forms (coordinator.baseline._lmi) of the cells to run")
+                   help="LMI forms (coordinator.formulation.baseline._lmi) of the cells to run")
     p.add_argument("--structured", action="store_true", help="time SdpStep's methods on the planner's values")
     p.add_argument("--clarabel-max", type=int, default=50)
     ns = p.parse_args()

@@ -21,7 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
-from coordinator.baseline import baseline_step
+from coordinator.formulation.baseline import baseline_step
 from coordinator.config import CoverageConfig, NetworkConfig, PlannerConfig, SensingConfig, SolverConfig
 from coordinator.planner import Planner
 

@@ -47,3 +47,15 @@ def test_pure_modules_import_neither_zenoh_nor_cvxpy(rel):
 
 def test_agent_imports_no_solver():
     assert not any(n.split(".")[0] in ("cvxpy", "clarabel", "coordinator") for n in imports(ROOT / "swarm/agent.py"))
+
+
+@pytest.mark.parametrize("path", list(modules()), ids=lambda p: str(p.relative_to(ROOT)))
+def test_cvxpy_only_in_coordinator_formulation(path):
+    if "coordinator/formulation/" in path.as_posix():
+        return
+    assert "cvxpy" not in {n.split(".")[0] for n in imports(path)}
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "worldsim").rglob("*.py")), ids=lambda p: str(p.relative_to(ROOT)))
+def test_worldsim_imports_no_coordinator(path):
+    assert "coordinator" not in {n.split(".")[0] for n in imports(path)}

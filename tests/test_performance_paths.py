@@ -141,7 +141,7 @@ def test_socp_baselines_solve_the_planners_program():
     """`swarm bench --baseline` times eq. 20 as the planner solves it: the vectorised and the
     one-by-one transcriptions reach solve_socp_fast's optimum (each agent sees every target
     here, so the step is unique) to Clarabel's default accuracy."""
-    from coordinator.baseline import baseline_step
+    from coordinator.formulation.baseline import baseline_step
     from coordinator.formulation.socp_fast import solve_socp_fast
     from coordinator.weights import target_weights
 
@@ -287,7 +287,7 @@ def test_baseline_times_a_failed_solve(monkeypatch):
     goes on instead of ending in a traceback."""
     import cvxpy as cp
 
-    from coordinator.baseline import baseline_step
+    from coordinator.formulation.baseline import baseline_step
 
     def give_up(self, *args, **kwargs):
         raise cp.error.SolverError("Solver 'CLARABEL' failed.")
@@ -304,7 +304,7 @@ def test_sdp_baseline_forms_reach_the_same_optimum(dim):
     """The three LMI forms of the plain transcription (the paper's orthonormal P, the shift form,
     the sparse difference basis D^T L D >= t D^T D) state the same lambda2 bounds: the same
     optimum t, read off each returned step with the exact linearised lambda2."""
-    from coordinator.baseline import baseline_step, step_quality
+    from coordinator.formulation.baseline import baseline_step, step_quality
     from coordinator.bench import bench_config, build_parser, instance
 
     config = bench_config(build_parser().parse_args(["--formulation", "sdp", "--agents", "7", "--dim", str(dim)]))

@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from coordinator.baseline import baseline_step
+from coordinator.formulation.baseline import baseline_step
 from coordinator.bench import build_parser, checked, p90, print_result, run_bench
 from coordinator.from_scenario import planner_config
 from coordinator.planner import Planner
