@@ -6,23 +6,23 @@ Constructing a message validates it (so nothing invalid is ever published) and `
 validates whatever bytes arrive: any problem raises ``ProtocolError`` naming the message
 type and the field, never another exception.
 
-Imports only the standard library, msgpack, numpy and its field checks (swarm._fields);
-no zenoh.
+Imports only the standard library, msgpack, numpy, its field checks (swarm._fields) and
+the array check (swarm.arrays); no zenoh.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import re
+from functools import partial
 from typing import Any, ClassVar, NoReturn, Sequence
 
 import msgpack
-import numpy as np
-
 from swarm._fields import (  # noqa: F401 - ProtocolError is part of this module's API
     _ID, _STEP, _T_NS, Check, ProtocolError, _bool, _choice, _fail, _float, _floats, _id_list,
     _int, _is_int, _pairs, _position, _rows, _str,
 )
+from swarm.arrays import as_points
 
 PROTOCOL_VERSION = 1
 MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB: larger payloads are rejected before unpacking
@@ -236,12 +236,7 @@ def encode_waypoints(step: int, t_ns: int, agent_ids: Sequence[int], positions: 
     name = "Waypoint"
     step, t_ns, hold = _STEP(name, "step", step), _T_NS(name, "t_ns", t_ns), _bool(name, "hold", hold)
     ids = _id_list(name, "agent_id", agent_ids)
-    rows = np.asarray(positions, dtype=float)
-    if rows.ndim != 2 or rows.shape[0] != len(ids) or rows.shape[1] not in (2, 3):
-        _fail(name, "position", f"{len(ids)} rows of 2 or 3 coordinates", rows.shape)
-    if not np.all(np.isfinite(rows)):
-        bad = int(np.argwhere(~np.isfinite(rows))[0][0])
-        _fail(name, "position", "finite floats", tuple(rows[bad].tolist()))
+    rows = as_points(positions, "position", rows=len(ids), error=partial(ProtocolError, name))
     head = {"v": PROTOCOL_VERSION, "type": name}
     return [msgpack.packb({**head, "agent_id": i, "step": step, "t_ns": t_ns,
                            "position": tuple(row), "hold": hold}, use_bin_type=True)

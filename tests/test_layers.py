@@ -8,10 +8,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 LEAVES = ["swarm/protocol.py", "swarm/scenario.py", "swarm/scenario_targets.py", "swarm/kinematics.py",
           "swarm/transport.py", "swarm/membership.py", "swarm/errors.py", "swarm/inbox.py", "swarm/roles.py",
-          "swarm/visibility.py"]
+          "swarm/visibility.py", "swarm/arrays.py"]
 PURE = ["coordinator/weights.py", "coordinator/graph.py", "coordinator/config.py", "coordinator/objectives.py",
         "swarm/protocol.py", "swarm/scenario.py", "swarm/scenario_targets.py", "swarm/kinematics.py",
-        "worldsim/motion.py", "worldsim/world.py", "swarm/visibility.py", "worldsim/viewer.py"]
+        "worldsim/motion.py", "worldsim/world.py", "swarm/visibility.py", "worldsim/viewer.py",
+        "swarm/arrays.py"]
 
 
 def imports(path: Path) -> set[str]:

@@ -417,12 +417,12 @@ def test_specs_match_dataclass_fields():
         assert list(cls.SPEC) == [f.name for f in dataclasses.fields(cls)], cls
 
 
-def test_protocol_imports_no_zenoh_and_nothing_else_of_ours():  # but its own field checks
+def test_protocol_imports_no_zenoh_and_nothing_else_of_ours():  # but its field and array checks
     import subprocess
     import sys
     code = ("import sys, swarm.protocol; bad = [m for m in sys.modules if m == 'zenoh' or "
             "(m.split('.')[0] in ('swarm', 'coordinator', 'worldsim') and "
-            "m not in ('swarm', 'swarm.protocol', 'swarm._fields'))]; sys.exit(str(bad) if bad else 0)")
+            "m not in ('swarm', 'swarm.protocol', 'swarm._fields', 'swarm.arrays'))]; sys.exit(str(bad) if bad else 0)")
     from conftest import REPO, python_env
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=python_env(),
                           capture_output=True, text=True, timeout=60)

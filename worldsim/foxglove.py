@@ -31,6 +31,8 @@ from typing import Any
 import numpy as np
 import orjson
 
+from swarm.arrays import as_points
+
 SCENE_SCHEMA_NAME = "foxglove.SceneUpdate"
 REPORT_SCHEMA_NAME = "swarmtrack.StepReport"
 FRAME_ID = "world"
@@ -214,15 +216,6 @@ def _entity(name: str, step: int, t_ns: int, kind: str, primitives: list[str]) -
     return _ENTITY % (sec, nsec, name, int(step), kind, ",".join(primitives))
 
 
-def _finite_rows(positions: Any, name: str) -> np.ndarray:
-    arr = np.asarray(positions, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] not in (2, 3):
-        raise ValueError(f"{name}: expected shape (k, 2) or (k, 3), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name}: expected finite coordinates, got NaN or inf")
-    return arr
-
-
 def scene_json(step: int, t_ns: int, agents: Any, targets: Any, visibility_weights: Any,
                network_weights: Any, sensing_band: tuple[float, float] | None,
                marker_size: float) -> bytes:
@@ -233,7 +226,7 @@ def scene_json(step: int, t_ns: int, agents: Any, targets: Any, visibility_weigh
     """
     if int(t_ns) < 0:
         raise ValueError(f"t_ns: expected int nanoseconds >= 0, got {t_ns!r}")
-    x, o = _finite_rows(agents, "agent_positions"), _finite_rows(targets, "target_positions")
+    x, o = as_points(agents, "agent_positions"), as_points(targets, "target_positions")
     size = float(marker_size)
     thin = size / 5.0
     xs, os_ = _points(x), _points(o)  # each node array formatted once

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm.arrays import as_points
 from swarm.scenario import Scenario
 from worldsim.motion import MotionModel, StepContext, make_motion
 
@@ -59,7 +60,7 @@ class World:
         them; n may be 0). Raises ValueError naming `agent_positions` for a bad shape or a
         non-finite value.
         """
-        agents = self._check_agents(agent_positions)
+        agents = as_points(agent_positions, "agent_positions", dims=(self.dim,), empty=True, copy=True)
         snapshot = self._targets.copy()
         snapshot.setflags(write=False)
         agents.setflags(write=False)
@@ -71,17 +72,3 @@ class World:
         self._targets = moved
         self._k += 1
         return moved.copy()
-
-    def _check_agents(self, agent_positions: object) -> np.ndarray:
-        try:
-            agents = np.array(agent_positions, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"agent_positions: expected an (n, {self.dim}) array of numbers, "
-                             f"got {agent_positions!r}") from None
-        if agents.size == 0:
-            return np.zeros((0, self.dim))
-        if agents.ndim != 2 or agents.shape[1] != self.dim:
-            raise ValueError(f"agent_positions: expected shape (n, {self.dim}), got shape {agents.shape}")
-        if not np.all(np.isfinite(agents)):
-            raise ValueError("agent_positions: expected finite values, got a NaN or an infinity")
-        return agents
