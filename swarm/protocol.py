@@ -283,6 +283,10 @@ def all_poses_key(run: str) -> str:
     return f"{run_prefix(run)}/agent/*/pose"
 
 
+def all_waypoints_key(run: str) -> str:
+    return f"{run_prefix(run)}/agent/*/waypoint"
+
+
 def targets_key(run: str) -> str:
     return f"{run_prefix(run)}/world/targets"
 
