@@ -12,6 +12,8 @@ from typing import Any, Callable, NoReturn
 
 import numpy as np
 
+from swarm.errors import FieldError
+
 _INT64 = (-(1 << 63), (1 << 63) - 1)
 _MAX_STR = 256
 _INDEX = re.compile(r"\[[0-9]+\]")
@@ -19,15 +21,12 @@ _REPR = reprlib.Repr()  # bounded, recursion-safe repr of offending values
 _REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlist, _REPR.maxtuple = 3, 60, 60, 6, 6
 
 
-class ProtocolError(ValueError):
+class ProtocolError(FieldError):
     """Bad bytes or a bad field: ``"{message_type}.{field}: {expected}, got {value!r}"``."""
 
-    def __init__(self, message_type: str, field: str, expected: str, value: object) -> None:
-        self.message_type = str(message_type)
-        self.field = str(field)
-        self.expected = str(expected)
-        self.value = value
-        super().__init__(str(self))
+    @property
+    def message_type(self) -> str:
+        return self.where
 
     @property
     def reason(self) -> str:
@@ -36,9 +35,6 @@ class ProtocolError(ValueError):
 
     def __str__(self) -> str:
         return f"{self.message_type}.{self.field}: {self.expected}, got {_REPR.repr(self.value)}"
-
-    def __reduce__(self):  # picklable despite the custom __init__
-        return (type(self), (self.message_type, self.field, self.expected, self.value))
 
 
 # --------------------------------------------------------------------------- field checks

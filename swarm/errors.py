@@ -1,6 +1,7 @@
 """Errors of the swarm package's pure leaves, and the field checks that raise them.
 
-ScenarioError is the one error a scenario file can raise. Its message is a single line,
+ScenarioError is the one error a scenario file can raise (a FieldError, as the bus's
+ProtocolError is). Its message is a single line,
 ``"{file}: {field}: {expected}, got {value!r}"``, so the CLI can print it as is (exit
 status 2, no traceback) and a user can find the field to fix.
 
@@ -26,31 +27,41 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
-class ScenarioError(ValueError):
+class FieldError(ValueError):
+    """A value that failed the check of a named field: ``where`` it was (a file, a message
+    type), the ``field``, what was ``expected`` and the ``value`` found. Picklable across
+    processes despite the custom __init__; each package's error names ``where`` its own way."""
+
+    def __init__(self, where: str, field: str, expected: str, value: object) -> None:
+        self.where = str(where)
+        self.field = str(field)
+        self.expected = str(expected)
+        self.value = value
+        super().__init__(str(self))
+
+    def __reduce__(self):
+        return (type(self), (self.where, self.field, self.expected, self.value))
+
+
+class ScenarioError(FieldError):
     """A scenario file is unreadable, not TOML, or holds a value out of range.
 
     Attributes:
-        file      the scenario's path, or "<string>" when parsed from text.
+        file      the scenario's path, or "<string>" when parsed from text (``where``).
         field     the dotted field, e.g. ``targets[2].position``, ``agents.speed[1]``.
         expected  what the field must be, e.g. "a number > 0".
         value     the offending value as found (or the unknown key's name).
     """
 
-    def __init__(self, file: str, field: str, expected: str, value: object) -> None:
-        self.file = str(file)
-        self.field = str(field)
-        self.expected = str(expected)
-        self.value = value
-        super().__init__(str(self))
+    @property
+    def file(self) -> str:
+        return self.where
 
     def __str__(self) -> str:
         shown = repr(self.value)
         if len(shown) > _MAX_VALUE_REPR:
             shown = shown[: _MAX_VALUE_REPR - 3] + "..."
         return _one_line(f"{self.file}: {self.field}: {self.expected}, got {shown}")
-
-    def __reduce__(self):  # picklable across processes despite the custom __init__
-        return (type(self), (self.file, self.field, self.expected, self.value))
 
 
 class _Missing:

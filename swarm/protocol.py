@@ -279,12 +279,15 @@ def waypoint_key(run: str, agent_id: int) -> str:
     return f"{run_prefix(run)}/agent/{_member(agent_id)}/waypoint"
 
 
+def all_agents_key(run: str, kind: str) -> str:
+    """``swarm/{run}/agent/*/{kind}``: every agent's pose or waypoint (a subscriber's wildcard)."""
+    if kind not in ("pose", "waypoint"):
+        _fail("key", "kind", "'pose' or 'waypoint'", kind)
+    return f"{run_prefix(run)}/agent/*/{kind}"
+
+
 def all_poses_key(run: str) -> str:
-    return f"{run_prefix(run)}/agent/*/pose"
-
-
-def all_waypoints_key(run: str) -> str:
-    return f"{run_prefix(run)}/agent/*/waypoint"
+    return all_agents_key(run, "pose")
 
 
 def targets_key(run: str) -> str:

@@ -417,12 +417,12 @@ def test_specs_match_dataclass_fields():
         assert list(cls.SPEC) == [f.name for f in dataclasses.fields(cls)], cls
 
 
-def test_protocol_imports_no_zenoh_and_nothing_else_of_ours():  # but its field and array checks
+def test_protocol_imports_no_zenoh_and_nothing_else_of_ours():  # but its field and array checks and their errors
     import subprocess
     import sys
     code = ("import sys, swarm.protocol; bad = [m for m in sys.modules if m == 'zenoh' or "
             "(m.split('.')[0] in ('swarm', 'coordinator', 'worldsim') and "
-            "m not in ('swarm', 'swarm.protocol', 'swarm._fields', 'swarm.arrays'))]; sys.exit(str(bad) if bad else 0)")
+            "m not in ('swarm', 'swarm.protocol', 'swarm._fields', 'swarm.arrays', 'swarm.errors'))]; sys.exit(str(bad) if bad else 0)")
     from conftest import REPO, python_env
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=python_env(),
                           capture_output=True, text=True, timeout=60)
@@ -445,3 +445,10 @@ def test_encode_waypoints_gives_the_bytes_of_one_by_one_encoding():
         protocol.encode_waypoints(0, 0, ids[:-1], rows)
     with pytest.raises(ProtocolError, match="Waypoint.agent_id"):
         protocol.encode_waypoints(0, 0, [-1] * len(rows), np.zeros_like(rows))
+
+
+def test_all_agents_key_is_the_wildcard_of_each_agent_key():
+    assert protocol.all_agents_key("r1", "waypoint") == protocol.waypoint_key("r1", 3).replace("/3/", "/*/")
+    assert protocol.all_poses_key("r1") == "swarm/r1/agent/*/pose"
+    with pytest.raises(ProtocolError, match="key.kind"):
+        protocol.all_agents_key("r1", "clock")

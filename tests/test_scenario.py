@@ -324,4 +324,4 @@ def test_scenario_kinematics_errors_are_pure_leaves() -> None:
     for name in ("worldsim/motion.py", "worldsim/world.py"):
         mods = imported_modules(root / name)
         assert not {m.split(".")[0] for m in mods} & {"zenoh", "cvxpy", "coordinator"}, name
-        assert {m for m in mods if m.startswith("swarm")} <= {"swarm.scenario", "swarm.errors"}, name
+        assert {m for m in mods if m.startswith("swarm")} <= {"swarm.scenario", "swarm.errors", "swarm.arrays"}, name

@@ -29,7 +29,7 @@ class Listener:
         self.last_report_mono: float | None = None
         self.subs = [
             session.declare_subscriber(P.report_key(run), self._on_report),
-            session.declare_subscriber(P.all_waypoints_key(run),
+            session.declare_subscriber(P.all_agents_key(run, "waypoint"),
                                        lambda s: self.waypoints.append((time.time_ns(), s.payload.to_bytes()))),
             session.declare_subscriber(P.all_poses_key(run),
                                        lambda s: self.poses.append((time.time_ns(), s.payload.to_bytes()))),
