@@ -6,8 +6,9 @@ Constructing a message validates it (so nothing invalid is ever published) and `
 validates whatever bytes arrive: any problem raises ``ProtocolError`` naming the message
 type and the field, never another exception.
 
-Imports only the standard library, msgpack, numpy, its field checks (swarm._fields) and
-the array check (swarm.arrays); no zenoh.
+Imports only the standard library, msgpack, its field checks (swarm._fields, whose error
+base is swarm.errors.FieldError) and the array check (swarm.arrays), pure leaves all; no
+zenoh.
 """
 
 from __future__ import annotations

@@ -94,8 +94,9 @@ def steps(res: dict, lis: Listener, n_steps: int, launcher_steps: set[int] | Non
         slip = [(reports[k][1].t_ns - ticks[0] - (k - ks[0]) * DT * 1e9) / 1e6 for k in ks]
         res["slip_ms_p99"], res["slip_ms_max"] = pct(slip, 99), max(slip)
         res["behind_by_dt"] = sum(1 for s in slip if s > DT * 1e3)
-    _report_fields(res, {k: reports[k] for k in ks})
-    return {k: reports[k] for k in ks}
+    kept = {k: reports[k] for k in ks}
+    _report_fields(res, kept)
+    return kept
 
 
 def _report_fields(res: dict, reports: Reports) -> None:
