@@ -7,10 +7,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LEAVES = ["swarm/protocol.py", "swarm/scenario.py", "swarm/scenario_targets.py", "swarm/kinematics.py",
-          "swarm/transport.py", "swarm/membership.py", "swarm/errors.py", "swarm/inbox.py", "swarm/roles.py"]
+          "swarm/transport.py", "swarm/membership.py", "swarm/errors.py", "swarm/inbox.py", "swarm/roles.py",
+          "swarm/visibility.py", "swarm/arrays.py"]
 PURE = ["coordinator/weights.py", "coordinator/graph.py", "coordinator/config.py", "coordinator/objectives.py",
         "swarm/protocol.py", "swarm/scenario.py", "swarm/scenario_targets.py", "swarm/kinematics.py",
-        "worldsim/motion.py", "worldsim/world.py"]
+        "worldsim/motion.py", "worldsim/world.py", "swarm/visibility.py", "worldsim/viewer.py",
+        "swarm/arrays.py"]
 
 
 def imports(path: Path) -> set[str]:
@@ -47,3 +49,15 @@ def test_pure_modules_import_neither_zenoh_nor_cvxpy(rel):
 
 def test_agent_imports_no_solver():
     assert not any(n.split(".")[0] in ("cvxpy", "clarabel", "coordinator") for n in imports(ROOT / "swarm/agent.py"))
+
+
+@pytest.mark.parametrize("path", list(modules()), ids=lambda p: str(p.relative_to(ROOT)))
+def test_cvxpy_only_in_coordinator_formulation(path):
+    if "coordinator/formulation/" in path.as_posix():
+        return
+    assert "cvxpy" not in {n.split(".")[0] for n in imports(path)}
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "worldsim").rglob("*.py")), ids=lambda p: str(p.relative_to(ROOT)))
+def test_worldsim_imports_no_coordinator(path):
+    assert "coordinator" not in {n.split(".")[0] for n in imports(path)}
