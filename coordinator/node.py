@@ -1,11 +1,12 @@
-"""The coordinator process: gathers the snapshot of step k, plans, publishes waypoints and
-the step report (DESIGN §2). Thin: the planning is coordinator.stepper.RunPlanner, the same
-code the in-process simulation runs.
+"""The coordinator node: gathers the snapshot of step k, plans, publishes waypoints and
+the step report (DESIGN §2), on any swarm.bus.Bus. Thin: the planning is
+coordinator.stepper.RunPlanner. ``swarm sim`` drives it on the in-process bus, the
+coordinator process (coordinator.main) on zenoh: the same class, the same messages.
 
 lockstep: step k is planned once every live agent's pose(k) and targets(k) are in.
 realtime: every dt of wall-clock time with the latest data; its age goes in the report.
-  Poses come through one one-slot ring per agent (zenoh.handlers.RingChannel(1)), drained at
-  the tick: an older pose is overwritten inside zenoh and never reaches Python, so a busy
+  Poses come through one one-slot ring per agent (Bus.latest), drained at the tick: an
+  older pose is overwritten inside zenoh and never reaches Python, so a busy
   coordinator never works through a backlog (each pose decoded in a callback, 100 agents,
   was 10-25 % of a core and let the data age grow to seconds).
 Membership is by liveliness: a lost agent is reported and planning goes on without it.
@@ -13,22 +14,19 @@ Membership is by liveliness: a lost agent is reported and planning goes on witho
 
 from __future__ import annotations
 
-import argparse
 import logging
 import threading
 import time
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
-import zenoh
 
-from coordinator.stepper import RunPlanner
+from coordinator.stepper import RunPlanner, StepResult
 from swarm import protocol as P
-from swarm import membership, transport
+from swarm import membership
+from swarm.bus import Bus, close_all
 from swarm.inbox import DropCounter
 from swarm.kinematics import step_toward_all
-from swarm.roles import role_parser, role_setup
 from swarm.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -40,9 +38,12 @@ class _State:
     targets: P.TargetStates | None = None
 
 
+Snapshot = tuple[tuple[int, ...], list[P.AgentPose], P.TargetStates]  # ids, poses, targets
+
+
 class CoordinatorNode:
-    def __init__(self, session, scenario: Scenario, run: str, mode: str, stop: threading.Event) -> None:
-        self.session, self.sc, self.run, self.mode, self.stop = session, scenario, run, mode, stop
+    def __init__(self, bus: Bus, scenario: Scenario, run: str, mode: str, stop: threading.Event) -> None:
+        self.bus, self.sc, self.run, self.mode, self.stop = bus, scenario, run, mode, stop
         self.planner = RunPlanner(scenario, time_limit_s=0.8 * scenario.dt if mode == "realtime" else None)
         self.drops = DropCounter()
         self.cond = threading.Condition()
@@ -54,23 +55,21 @@ class CoordinatorNode:
         self.min_team = max(cov.k_per_target(scenario.n_targets)) if cov is not None else 1
         self._waiting_logged = False
         self.last_planned: frozenset[int] = frozenset()
-        self.waypoint_pubs = {i: session.declare_publisher(P.waypoint_key(run, i)) for i in range(scenario.n_agents)}
-        # BLOCK: the launcher and the recorder count reports; one must never be dropped.
-        self.report_pub = session.declare_publisher(
-            P.report_key(run), congestion_control=zenoh.CongestionControl.BLOCK)
-        self.subs = [session.declare_subscriber(P.targets_key(run), self._on_targets)]
-        self.rings: dict[int, object] = {}
+        self.waypoint_pubs = {i: bus.publisher(P.waypoint_key(run, i)) for i in range(scenario.n_agents)}
+        # reliable: the launcher and the recorder count reports; one must never be dropped.
+        self.report_pub = bus.publisher(P.report_key(run), reliable=True)
+        self.subs = [bus.subscribe(P.targets_key(run), self._on_targets)]
+        self.rings = {}
         if mode == "realtime":
-            self.rings = {i: session.declare_subscriber(P.pose_key(run, i), zenoh.handlers.RingChannel(1))
-                          for i in range(scenario.n_agents)}
+            self.rings = {i: bus.latest(P.pose_key(run, i)) for i in range(scenario.n_agents)}
         else:
-            self.subs.append(session.declare_subscriber(P.all_poses_key(run), self._on_pose))
-        self.watcher = membership.AliveWatcher(session, run, "agent", on_gone=self._on_gone)
-        self.token = membership.declare_alive(session, run, "coordinator", 0)
+            self.subs.append(bus.subscribe(P.all_poses_key(run), self._on_pose))
+        self.watcher = membership.AliveWatcher(bus, run, "agent", on_gone=self._on_gone)
+        self.token = membership.declare_alive(bus, run, "coordinator", 0)
 
-    # -- inputs (zenoh threads) ----------------------------------------------------------
-    def _on_pose(self, sample) -> None:
-        msg = self._checked_pose(sample)
+    # -- inputs (bus threads) ------------------------------------------------------------
+    def _on_pose(self, key: str, data: bytes) -> None:
+        msg = self._checked_pose(key, data)
         if msg is None:
             return
         with self.cond:
@@ -83,14 +82,13 @@ class CoordinatorNode:
             self.state.poses[msg.agent_id] = msg
             self.cond.notify_all()
 
-    def _checked_pose(self, sample) -> P.AgentPose | None:
-        """The pose in ``sample`` if it decodes and fits the scenario, else None (counted)."""
-        msg = self.drops.decode(bytes(sample.payload), P.AgentPose)
+    def _checked_pose(self, key: str, data: bytes) -> P.AgentPose | None:
+        """The pose in ``data`` if it decodes and fits the scenario, else None (counted)."""
+        msg = self.drops.decode(data, P.AgentPose)
         if msg is None:
             return None
-        key_id = _key_agent(str(sample.key_expr))
-        if msg.agent_id >= self.sc.n_agents or key_id != msg.agent_id:
-            self.drops.drop("unknown_agent", f"pose of agent {msg.agent_id} on {sample.key_expr}")
+        if msg.agent_id >= self.sc.n_agents or _key_agent(key) != msg.agent_id:
+            self.drops.drop("unknown_agent", f"pose of agent {msg.agent_id} on {key}")
             return None
         if len(msg.position) != self.sc.dim:
             self.drops.drop("bad_dim", f"agent {msg.agent_id}: {len(msg.position)}-D position")
@@ -101,8 +99,8 @@ class CoordinatorNode:
         """realtime: take the newest pose of every agent that sent one since the last tick."""
         fresh = {}
         for i, ring in self.rings.items():
-            sample = ring.try_recv()
-            if sample is not None and (msg := self._checked_pose(sample)) is not None:
+            sample = ring.take()
+            if sample is not None and (msg := self._checked_pose(*sample)) is not None:
                 fresh[i] = msg
         with self.cond:
             for i, msg in fresh.items():
@@ -120,8 +118,8 @@ class CoordinatorNode:
             return ""
         return "heartbeat" if new.position == old.position else "conflicting_duplicate"
 
-    def _on_targets(self, sample) -> None:
-        msg = self.drops.decode(bytes(sample.payload), P.TargetStates)
+    def _on_targets(self, _key: str, data: bytes) -> None:
+        msg = self.drops.decode(data, P.TargetStates)
         if msg is None:
             return
         if len(msg.positions) != self.sc.n_targets or any(len(p) != self.sc.dim for p in msg.positions):
@@ -147,16 +145,24 @@ class CoordinatorNode:
         return self.watcher.wait_for(lambda s: len({a for a in s if isinstance(a, int)}) >= self.sc.n_agents,
                                      timeout_s)
 
-    def snapshot_lockstep(self, k: int) -> tuple[tuple[int, ...], list[P.AgentPose], P.TargetStates] | None:
-        """Block until targets(k) and pose(k) of every live agent are in (None if stopped)."""
+    def ready_snapshot(self, k: int) -> Snapshot | None:
+        """lockstep: targets(k) and pose(k) of every live agent, if all are in (else None)."""
+        with self.cond:
+            ids = self.live_agents()
+            t = self.state.targets
+            poses = [self.state.poses.get(i) for i in ids]
+            if (self._team_ok(ids) and t is not None and t.step == k
+                    and all(self._ready(i, p, k) for i, p in zip(ids, poses))):
+                return ids, poses, t
+        return None
+
+    def snapshot_lockstep(self, k: int) -> Snapshot | None:
+        """Block until ready_snapshot(k) holds (None if stopped)."""
         with self.cond:
             while not self.stop.is_set():
-                ids = self.live_agents()
-                t = self.state.targets
-                poses = [self.state.poses.get(i) for i in ids]
-                if (self._team_ok(ids) and t is not None and t.step == k
-                        and all(self._ready(i, p, k) for i, p in zip(ids, poses))):
-                    return ids, poses, t
+                snap = self.ready_snapshot(k)
+                if snap is not None:
+                    return snap
                 self.cond.wait(0.05)
         return None
 
@@ -183,7 +189,7 @@ class CoordinatorNode:
             self.cond.wait_for(lambda: self.state.targets is not None or self.stop.is_set(), timeout_s)
             return 0 if self.state.targets is None else self.state.targets.step
 
-    def snapshot_realtime(self) -> tuple[tuple[int, ...], list[P.AgentPose], P.TargetStates] | None:
+    def snapshot_realtime(self) -> Snapshot | None:
         self._drain_rings()
         with self.cond:
             self.alive_now = set(self.live_agents())
@@ -210,7 +216,8 @@ class CoordinatorNode:
             positions[rows] = step_toward_all(positions[rows], np.array(goals), np.array(reach))
         return positions
 
-    def step(self, k: int, snap) -> P.StepReport:
+    def step(self, k: int, snap: Snapshot) -> StepResult:
+        """Plan step k from ``snap``; publish one waypoint per agent, then the report."""
         ids, poses, targets = snap
         if self.mode == "realtime":
             positions = self.predicted(poses, time.time_ns())
@@ -232,7 +239,7 @@ class CoordinatorNode:
             self.sent.update((i, (k, wp)) for i, wp in zip(ids, res.waypoints))
         self.report_pub.put(res.report.encode())
         self.last_planned = frozenset(ids)
-        return res.report
+        return res
 
     def run_steps(self, steps: int, start: int = 0) -> int:
         dt = self.sc.dt
@@ -255,10 +262,9 @@ class CoordinatorNode:
         return steps
 
     def close(self) -> None:
-        for sub in (*self.subs, *self.rings.values()):
-            sub.undeclare()
+        close_all((*self.subs, *self.rings.values(), *self.waypoint_pubs.values(), self.report_pub))
         self.watcher.close()
-        self.token.undeclare()
+        self.token.close()
 
 
 def _key_agent(key: str) -> int | None:
@@ -266,30 +272,3 @@ def _key_agent(key: str) -> int | None:
         return P.parse_agent_id(key)
     except (P.ProtocolError, ValueError):
         return None
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = role_parser("swarm coordinator", "Run the coordinator process.")
-    parser.add_argument("--team-timeout", type=float, default=30.0, metavar="S",
-                        help="wait this long for every agent to be alive before starting (default 30)")
-    transport.add_transport_arguments(parser)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    ns = build_parser().parse_args(argv)
-    sc, opts, stop = role_setup(ns)
-    with transport.open_session(opts, stop) as session:
-        node = CoordinatorNode(session, sc, ns.run, ns.mode, stop)
-        try:
-            if not node.wait_for_team(ns.team_timeout):
-                log.warning("only %d of %d agents alive after %.0fs: planning for those",
-                            len(node.live_agents()), sc.n_agents, ns.team_timeout)
-            start = node.first_step(ns.team_timeout) if ns.mode == "lockstep" else 0
-            if start:
-                log.info("resuming the run at step %d", start)
-            done = node.run_steps(sc.steps, start)
-            log.info("coordinator finished %d/%d steps", done, sc.steps)
-        finally:
-            node.close()
-    return 0

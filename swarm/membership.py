@@ -1,43 +1,48 @@
-"""Membership over zenoh liveliness tokens ``swarm/{run}/alive/{role}/{id}``: declaring one,
+"""Membership over liveliness tokens ``swarm/{run}/alive/{role}/{id}``: declaring one,
 listing and watching who is alive, and claiming an id (``--id N`` or ``--id auto``) without
-two processes taking the same one. Sessions come from swarm.transport.
+two processes taking the same one. Works on any swarm.bus.Bus (zenoh's liveliness through
+swarm.transport.ZenohBus, or the in-process bus); a bare zenoh session is wrapped.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
 import threading
 import time
-from typing import Callable
-
-import zenoh
+from typing import Any, Callable
 
 from swarm import protocol
-from swarm.transport import DuplicateIdError, TransportError
+from swarm.bus import Bus, DuplicateIdError, Handle, TransportError
 
 log = logging.getLogger(__name__)
 
 
 # --------------------------------------------------------------------------- liveliness
+def as_bus(bus_or_session: Any) -> Bus:
+    """A Bus as it is; a bare zenoh session (older callers) wrapped in a ZenohBus."""
+    if isinstance(bus_or_session, Bus):
+        return bus_or_session
+    from swarm.transport import ZenohBus  # only then: membership itself needs no zenoh
+
+    return ZenohBus(bus_or_session)
+
+
 def _member_of(key: str) -> int | str:
     last = key.rsplit("/", 1)[-1]
     return int(last) if last.isascii() and last.isdigit() else last
 
 
-def declare_alive(session: zenoh.Session, run: str, role: str,
-                  member_id: int | str) -> zenoh.LivelinessToken:
-    """Declare ``swarm/{run}/alive/{role}/{id}``; undeclare (or close the session) to leave."""
-    return session.liveliness().declare_token(protocol.alive_key(run, role, member_id))
+def declare_alive(bus: Any, run: str, role: str, member_id: int | str) -> Handle:
+    """Declare ``swarm/{run}/alive/{role}/{id}``; close it (or end the session) to leave."""
+    return as_bus(bus).declare_token(protocol.alive_key(run, role, member_id))
 
 
-def _query_keys(session: zenoh.Session, key_expr: str, timeout_s: float) -> list[str]:
-    replies = session.liveliness().get(key_expr, timeout=timeout_s)
-    return [str(r.ok.key_expr) for r in replies if r.ok is not None]
+def _query_keys(bus: Any, key_expr: str, timeout_s: float) -> list[str]:
+    return as_bus(bus).query_tokens(key_expr, timeout_s)
 
 
-def alive_members(session: zenoh.Session, run: str, role: str,
+def alive_members(session: Any, run: str, role: str,
                   timeout_s: float = 1.0) -> set[int | str]:
     """The ids of ``role`` whose liveliness token is present now (a liveliness query)."""
     return {_member_of(k) for k in _query_keys(session, protocol.alive_prefix(run, role),
@@ -47,21 +52,19 @@ def alive_members(session: zenoh.Session, run: str, role: str,
 class AliveWatcher:
     """Tracks which ids of ``role`` are alive (liveliness subscriber with history).
 
-    ``on_alive(id)`` / ``on_gone(id)`` run on a zenoh thread; keep them short.
+    ``on_alive(id)`` / ``on_gone(id)`` run on the bus's thread; keep them short.
     """
 
-    def __init__(self, session: zenoh.Session, run: str, role: str,
+    def __init__(self, bus: Any, run: str, role: str,
                  on_alive: Callable[[int | str], None] | None = None,
                  on_gone: Callable[[int | str], None] | None = None) -> None:
         self._cond = threading.Condition()
         self._alive: set[int | str] = set()
         self._on_alive, self._on_gone = on_alive, on_gone
-        self._sub = session.liveliness().declare_subscriber(
-            protocol.alive_prefix(run, role), self._on_sample, history=True)
+        self._sub = as_bus(bus).watch_tokens(protocol.alive_prefix(run, role), self._on_token)
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        member = _member_of(str(sample.key_expr))
-        alive = sample.kind == zenoh.SampleKind.PUT
+    def _on_token(self, key: str, alive: bool) -> None:
+        member = _member_of(key)
         with self._cond:
             changed = (member in self._alive) != alive
             (self._alive.add if alive else self._alive.discard)(member)
@@ -70,7 +73,7 @@ class AliveWatcher:
         if changed and callback is not None:
             try:
                 callback(member)
-            except Exception:  # noqa: BLE001 - never let a callback kill zenoh's thread
+            except Exception:  # noqa: BLE001 - never let a callback kill the bus thread
                 log.exception("liveliness callback for %r failed", member)
 
     def alive(self) -> frozenset[int | str]:
@@ -83,8 +86,7 @@ class AliveWatcher:
             return self._cond.wait_for(lambda: predicate(frozenset(self._alive)), timeout_s)
 
     def close(self) -> None:
-        with contextlib.suppress(zenoh.ZError):
-            self._sub.undeclare()
+        self._sub.close()
 
     def __enter__(self) -> AliveWatcher:
         return self
@@ -107,12 +109,11 @@ class IdClaim:
     """A won id; holds the claim and alive tokens until closed (or the session ends)."""
 
     member_id: int | str
-    tokens: tuple[zenoh.LivelinessToken, ...]
+    tokens: tuple[Handle, ...]
 
     def close(self) -> None:
         for token in self.tokens:
-            with contextlib.suppress(zenoh.ZError):
-                token.undeclare()
+            token.close()
 
     def __enter__(self) -> IdClaim:
         return self
@@ -126,31 +127,32 @@ def _stamp_order(key: str) -> tuple[int, str]:
     return (int(t_ns) if t_ns.isdigit() else 0, zid)
 
 
-def claim_id(session: zenoh.Session, run: str, role: str, member_id: int | str,
+def claim_id(session: Any, run: str, role: str, member_id: int | str,
              *, settle_s: float = 0.25, timeout_s: float = 1.0) -> IdClaim:
     """Take ``member_id`` for ``role`` or raise DuplicateIdError if another process holds it."""
-    stamp = f"{time.time_ns()}-{session.zid()}"
+    session = as_bus(session)
+    stamp = f"{time.time_ns()}-{session.id}"
     mine = protocol.claim_key(run, role, member_id, stamp)
-    token = session.liveliness().declare_token(mine)
+    token = session.declare_token(mine)
     time.sleep(settle_s)
     claims = sorted(_query_keys(session, mine.rsplit("/", 1)[0] + "/*", timeout_s),
                     key=_stamp_order)
     holders = alive_members_of(session, run, role, member_id, timeout_s)
     if holders or (claims and claims[0] != mine):
-        token.undeclare()
+        token.close()
         rank = claims.index(mine) if mine in claims else len(claims)
         raise DuplicateIdError(f"{role} id {member_id} is already taken in run {run!r} "
                                "(another live process holds it)", rank=rank)
     return IdClaim(member_id, (token, declare_alive(session, run, role, member_id)))
 
 
-def alive_members_of(session: zenoh.Session, run: str, role: str, member_id: int | str,
+def alive_members_of(session: Any, run: str, role: str, member_id: int | str,
                      timeout_s: float = 1.0) -> list[str]:
     """The alive tokens present for exactly this id (empty if it is free)."""
     return _query_keys(session, protocol.alive_key(run, role, member_id), timeout_s)
 
 
-def _held_agent_ids(session: zenoh.Session, run: str) -> set[int | str]:
+def _held_agent_ids(session: Any, run: str) -> set[int | str]:
     """Agent ids alive now or being claimed now."""
     held = alive_members(session, run, "agent")
     held |= {_member_of(k.rsplit("/", 1)[0])
@@ -158,7 +160,7 @@ def _held_agent_ids(session: zenoh.Session, run: str) -> set[int | str]:
     return held
 
 
-def claim_agent_id(session: zenoh.Session, run: str, *, settle_s: float = 0.25,
+def claim_agent_id(session: Any, run: str, *, settle_s: float = 0.25,
                    attempts: int = 50) -> IdClaim:
     """``--id auto``: take the lowest agent id that no live process holds or claims."""
     rank = 0

@@ -25,6 +25,7 @@ from swarm._fields import (  # noqa: F401 - ProtocolError is part of this module
 )
 
 PROTOCOL_VERSION = 1
+RUN_MODES = ("lockstep", "realtime")  # how a run keeps time (DESIGN §2); the one list of them
 MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB: larger payloads are rejected before unpacking
 
 
@@ -123,7 +124,7 @@ class Clock(_Message):
 
     SPEC: ClassVar[dict[str, Check]] = {
         "step": _STEP, "t_ns": _T_NS, "dt_ns": _int(1),
-        "mode": _choice("lockstep", "realtime"), "done": _bool,
+        "mode": _choice(*RUN_MODES), "done": _bool,
     }
 
 
@@ -313,6 +314,25 @@ def run_done_key(run: str) -> str:
     done, ``swarm/{run}/alive/worldsim/done`` (under its own liveliness names, so the ACL
     needs no new rule). Agents watch it instead of decoding the clock every step."""
     return alive_key(run, "worldsim", "done")
+
+
+_START = "start-"
+
+
+def run_start_key(run: str, start_ns: int) -> str:
+    """The run-started marker, ``swarm/{run}/alive/worldsim/start-{start_ns}``: a liveliness
+    token the world-sim declares for the whole run. Lockstep time is start_ns + k * dt_ns; an
+    agent takes start_ns from it (watched with history, no message per step)."""
+    return alive_key(run, "worldsim", f"{_START}{_T_NS('key', 'start_ns', start_ns)}")
+
+
+def parse_run_start(key: str) -> int | None:
+    """start_ns of a run-started marker key, None for any other key."""
+    last = str(key).rsplit("/", 1)[-1]
+    digits = last[len(_START):]
+    if not last.startswith(_START) or not digits.isascii() or not digits.isdigit():
+        return None
+    return int(digits)
 
 
 def alive_prefix(run: str, role: str) -> str:

@@ -1,4 +1,5 @@
-"""What the coordinator and world-sim processes share at their edge: the role flags
+"""What the coordinator and world-sim process entry points (coordinator.main,
+worldsim.main) share at their edge: the role flags
 (scenario, run, mode, steps, seed + the transport flags) and turning them into a scenario,
 transport options and a stop event wired to SIGINT/SIGTERM."""
 
@@ -11,14 +12,12 @@ from swarm import protocol as P
 from swarm import transport
 from swarm.scenario import Scenario, load_scenario
 
-MODES = ("lockstep", "realtime")
-
 
 def role_parser(prog: str, description: str) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument("scenario", help="a scenario file or a shipped name")
     parser.add_argument("--run", default="default", help="run name (the key prefix swarm/RUN/...)")
-    parser.add_argument("--mode", choices=MODES, default="lockstep")
+    parser.add_argument("--mode", choices=P.RUN_MODES, default="lockstep")
     parser.add_argument("--steps", type=int, help="override the scenario's steps")
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
     return parser

@@ -1,5 +1,7 @@
-"""The shared zenoh code: configuration from flags, sessions, the router (membership by
-liveliness tokens: swarm.membership).
+"""The shared zenoh code: configuration from flags, sessions, the router, and ZenohBus, the
+zenoh implementation of swarm.bus.Bus (membership by liveliness tokens: swarm.membership).
+Besides swarm.membership, only the process entry points (their ``main``) reach zenoh, and
+only through this module (``open_bus``).
 
 Topology (DESIGN §2): one router and every other process a client with explicit
 ``tcp/HOST:PORT`` endpoints; multicast and gossip scouting off. A SIGKILLed process's
@@ -19,6 +21,7 @@ import json
 import logging
 import re
 import signal
+import socket
 import sys
 import threading
 import time
@@ -26,24 +29,36 @@ from typing import Any, Iterator, Sequence
 
 import zenoh
 
+from swarm.bus import (  # noqa: F401 - the errors are part of this module's API
+    Bus, DuplicateIdError, Handle, Latest, MessageCallback, Publisher, TokenCallback,
+    TransportError,
+)
 
 log = logging.getLogger(__name__)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-MODES = ("client", "peer", "router")
+ZENOH_MODES = ("client", "peer", "router")
+LOOPBACK = "127.0.0.1"
 _ENDPOINT = re.compile(r"[a-z0-9-]+/\S+")
 
 
-class TransportError(RuntimeError):
-    """The bus cannot be used: no router, a port in use, a bad zenoh configuration."""
+def free_port(host: str = LOOPBACK) -> int:
+    """A TCP port on ``host`` (loopback by default) that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]
 
 
-class DuplicateIdError(TransportError):
-    """An id another live process already holds; ``rank`` orders the losers of a tie."""
-
-    def __init__(self, message: str, rank: int = 0) -> None:
-        super().__init__(message)
-        self.rank = rank
+def wait_port(port: int, timeout_s: float = 10.0, host: str = LOOPBACK) -> bool:
+    """True once something accepts TCP connections on host:port (False after the timeout)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.settimeout(0.2)
+            if sock.connect_ex((host, port)) == 0:
+                return True
+        time.sleep(0.05)
+    return False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,8 +82,8 @@ class TransportOptions:
             for ep in endpoints:
                 if not isinstance(ep, str) or not _ENDPOINT.fullmatch(ep):
                     raise ValueError(f"{name}: expected endpoints like tcp/HOST:PORT, got {ep!r}")
-        if self.mode not in MODES:
-            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
+        if self.mode not in ZENOH_MODES:
+            raise ValueError(f"mode: expected one of {ZENOH_MODES}, got {self.mode!r}")
         if isinstance(self.lease_ms, bool) or not isinstance(self.lease_ms, int) \
                 or self.lease_ms <= 0:
             raise ValueError(f"lease_ms: expected an int > 0, got {self.lease_ms!r}")
@@ -88,7 +103,7 @@ def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
                        help=f"router endpoint(s) to connect to (default {DEFAULT_ENDPOINT})")
     group.add_argument("--listen", action="append", metavar="ENDPOINT",
                        help="endpoint(s) to listen on (router/peer modes)")
-    group.add_argument("--zenoh-mode", dest="zenoh_mode", choices=MODES,
+    group.add_argument("--zenoh-mode", dest="zenoh_mode", choices=ZENOH_MODES,
                        default="client", help="zenoh mode of this process (default client)")
     group.add_argument("--lease-ms", type=int, default=2000,
                        help="link lease: a hung process is seen gone after this (default 2000)")
@@ -177,6 +192,80 @@ def _close(session: zenoh.Session) -> None:
         session.close()
     except zenoh.ZError as exc:
         log.warning("closing the zenoh session failed: %s", _short(exc))
+
+
+# --------------------------------------------------------------------------- the bus
+class _ZenohHandle(Handle):
+    """A declared zenoh entity (subscriber, token); close() undeclares it once."""
+
+    def __init__(self, entity: Any) -> None:
+        self._entity = entity
+
+    def close(self) -> None:
+        entity, self._entity = self._entity, None
+        if entity is not None:
+            with contextlib.suppress(zenoh.ZError):
+                entity.undeclare()
+
+
+class _ZenohPublisher(_ZenohHandle, Publisher):
+    def __init__(self, publisher: zenoh.Publisher) -> None:
+        super().__init__(publisher)
+        self._put = publisher.put
+
+    def put(self, data: bytes) -> None:
+        self._put(data)
+
+
+class _ZenohLatest(_ZenohHandle, Latest):
+    def take(self) -> tuple[str, bytes] | None:
+        sample = self._entity.try_recv() if self._entity is not None else None
+        return None if sample is None else (str(sample.key_expr), sample.payload.to_bytes())
+
+
+class ZenohBus(Bus):
+    """swarm.bus.Bus over one zenoh session. Callbacks run on zenoh's threads."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.session = session
+
+    @property
+    def id(self) -> str:
+        return str(self.session.zid())
+
+    def publisher(self, key: str, *, reliable: bool = False) -> Publisher:
+        extra = {"congestion_control": zenoh.CongestionControl.BLOCK} if reliable else {}
+        return _ZenohPublisher(self.session.declare_publisher(key, **extra))
+
+    def put(self, key: str, data: bytes) -> None:
+        self.session.put(key, data)
+
+    def subscribe(self, key_expr: str, callback: MessageCallback) -> Handle:
+        return _ZenohHandle(self.session.declare_subscriber(
+            key_expr, lambda s: callback(str(s.key_expr), s.payload.to_bytes())))
+
+    def latest(self, key: str) -> Latest:
+        return _ZenohLatest(self.session.declare_subscriber(key, zenoh.handlers.RingChannel(1)))
+
+    def declare_token(self, key: str) -> Handle:
+        return _ZenohHandle(self.session.liveliness().declare_token(key))
+
+    def watch_tokens(self, key_expr: str, callback: TokenCallback) -> Handle:
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+        return _ZenohHandle(self.session.liveliness().declare_subscriber(
+            key_expr, on_sample, history=True))
+
+    def query_tokens(self, key_expr: str, timeout_s: float = 1.0) -> list[str]:
+        replies = self.session.liveliness().get(key_expr, timeout=timeout_s)
+        return [str(r.ok.key_expr) for r in replies if r.ok is not None]
+
+
+@contextlib.contextmanager
+def open_bus(opts: TransportOptions, stop: threading.Event | None = None) -> Iterator[ZenohBus]:
+    """``with open_bus(opts) as bus:`` — a session (with retries) as a Bus, closed on exit."""
+    with open_session(opts, stop) as session:
+        yield ZenohBus(session)
 
 
 # --------------------------------------------------------------------------- router

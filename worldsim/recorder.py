@@ -9,8 +9,10 @@ Layout of a swarmtrack log (see DESIGN §5):
 - ``/scene``: JSON, schema ``foxglove.SceneUpdate`` (agents, targets, visibility and network
   edges, sensing band); see ``worldsim.foxglove``;
 - ``/report``: JSON, schema ``swarmtrack.StepReport`` (plain JSON schema), one per step;
-- a metadata record ``swarmtrack``: scenario name and text, run, recorder format, package
-  versions (``version.<package>``) and the caller's extra string pairs.
+- a metadata record ``swarmtrack``: scenario name and text, run, recorder format, the run's
+  clock (``clock``: ``sim`` for sim and lockstep runs, whose times are ``start_ns`` +
+  k * dt; ``wall`` for realtime runs) and ``start_ns``, package versions
+  (``version.<package>``) and the caller's extra string pairs.
 
 Zenoh keys never begin with ``/``, so the viewer topics cannot collide with bus keys.
 
@@ -56,7 +58,8 @@ METADATA_NAME = "swarmtrack"
 FORMAT_VERSION = "1"
 VERSIONED_PACKAGES = ("swarmtrack", "eclipse-zenoh", "cvxpy", "clarabel", "numpy", "mcap",
                       "msgpack", "orjson")
-_RESERVED = ("scenario_name", "scenario_text", "run", "format")
+_RESERVED = ("scenario_name", "scenario_text", "run", "format", "clock", "start_ns")
+CLOCKS = ("sim", "wall")
 FSYNC_MODES = ("background", "step", "off")
 
 
@@ -125,7 +128,10 @@ class Recorder:
     def __init__(self, path: str | os.PathLike, *, scenario_text: str, scenario_name: str,
                  run: str, metadata: dict[str, str] | None = None,
                  chunk_size: int = CHUNK_SIZE, fsync: str = "background",
-                 compression: str = "lz4", marker_size: float | None = None) -> None:
+                 compression: str = "lz4", marker_size: float | None = None,
+                 clock: str = "wall", start_ns: int | None = None) -> None:
+        if clock not in CLOCKS:
+            raise ValueError(f"clock: expected one of {CLOCKS}, got {clock!r}")
         if fsync not in FSYNC_MODES:
             raise ValueError(f"fsync: expected one of {FSYNC_MODES}, got {fsync!r}")
         if compression not in COMPRESSIONS:
@@ -134,7 +140,9 @@ class Recorder:
         self._compression = compression
         self.path = Path(path)
         self._info = {"scenario_name": str(scenario_name), "scenario_text": str(scenario_text),
-                      "run": str(run), "format": FORMAT_VERSION}
+                      "run": str(run), "format": FORMAT_VERSION, "clock": clock}
+        if start_ns is not None:
+            self._info["start_ns"] = str(int(start_ns))
         self._extra = _check_metadata(metadata or {})
         self._chunk_size = int(chunk_size)
         self._fsync = fsync

@@ -4,7 +4,8 @@
 channels ``/scene`` and ``/report`` are not bus traffic and are skipped) with the exact
 recorded bytes, on the recorded key, in recorded order, at the recorded log times scaled
 by ``1 / rate``. It takes any ``publish(key, data)`` callable, so tests drive it without
-zenoh; ``main`` is ``swarm replay LOG`` and publishes through a zenoh client session.
+zenoh; ``main`` (the process entry point) is ``swarm replay LOG`` and publishes on the
+zenoh bus (swarm.transport.open_bus).
 
 Options (rosbag2's names): ``--rate R`` (2 = twice as fast), ``--loop`` (repeat until
 stopped), ``--topics KEY ...`` (exact keys or zenoh patterns with ``*`` = one chunk and
@@ -26,6 +27,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
+from swarm.bus import Bus, key_matches  # noqa: F401 - key_matches: replay's API too
 from worldsim import logtools
 from worldsim.logtools import LogError
 from worldsim.recorder import RAW_ENCODING
@@ -42,22 +44,6 @@ class ReplayResult:
     messages: int
     passes: int
     elapsed_s: float
-
-
-def key_matches(pattern: str, key: str) -> bool:
-    """Zenoh-style match of one concrete key against ``pattern`` (``*`` / ``**`` chunks)."""
-    return _chunks_match(pattern.split("/"), key.split("/"))
-
-
-def _chunks_match(pattern: list[str], key: list[str]) -> bool:
-    if not pattern:
-        return not key
-    head, rest = pattern[0], pattern[1:]
-    if head == "**":
-        return any(_chunks_match(rest, key[i:]) for i in range(len(key) + 1))
-    if not key:
-        return False
-    return (head == "*" or head == key[0]) and _chunks_match(rest, key[1:])
 
 
 def topic_filter(topics: Iterable[str] | None) -> Callable[[str], bool]:
@@ -180,17 +166,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _publisher(session: Any) -> Callable[[str, bytes], None]:
-    """publish(key, data) over a zenoh session: one blocking-congestion publisher per key,
+def _publisher(bus: Bus) -> Callable[[str, bytes], None]:
+    """publish(key, data) on the bus: one reliable (blocking-congestion) publisher per key,
     so a fast replay is never silently dropped."""
-    import zenoh
-
     publishers: dict[str, Any] = {}
 
     def publish(key: str, data: bytes) -> None:
         if key not in publishers:
-            publishers[key] = session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK)
+            publishers[key] = bus.publisher(key, reliable=True)
         publishers[key].put(data)
 
     return publish
@@ -215,8 +198,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = threading.Event()
     transport.install_stop_signals(stop)
     try:
-        with transport.open_session(opts, stop) as session:
-            result = replay(_publisher(session), ns.log, rate=ns.rate, loop=ns.loop,
+        with transport.open_bus(opts, stop) as bus:
+            result = replay(_publisher(bus), ns.log, rate=ns.rate, loop=ns.loop,
                             topics=ns.topics, start_offset_s=ns.start_offset,
                             start_paused=ns.start_paused, stop=stop)
     except LogError as exc:

@@ -24,17 +24,10 @@ def _sim(ns: argparse.Namespace) -> int:
     from swarm.scenario import load_scenario
 
     sc = load_scenario(ns.scenario or "fig8-ring").with_overrides(steps=ns.steps, seed=ns.seed)
-    recorder = _open_log(ns.log, sc, "sim") if ns.log else None
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: stop.set())  # ends between two steps
-    try:
-        result = run_sim(sc, sink=recorder.sink if recorder else None,
-                         on_step=recorder.on_step if recorder else None,
-                         progress=None if not ns.json else False, stop=stop)
-    finally:
-        if recorder is not None:
-            recorder.close()
+    result = run_sim(sc, log=ns.log, progress=None if not ns.json else False, stop=stop)
     if stop.is_set():
         print(f"swarm sim: stopped by SIGTERM after {len(result.reports)} steps"
               + (f"; the log {ns.log} is complete" if ns.log else ""), file=sys.stderr)
@@ -42,12 +35,6 @@ def _sim(ns: argparse.Namespace) -> int:
     summary = summarize(sc, result.reports, result.agent_positions, result.target_positions)
     print_summary(summary, ns.json, ns.log)
     return 0
-
-
-def _open_log(path: str, sc, run: str):
-    from swarm.run.logging_sink import LogSink
-
-    return LogSink(path, sc, run)
 
 
 def _delegate(target: str) -> Callable[[Sequence[str]], int]:
@@ -63,9 +50,9 @@ def _delegate(target: str) -> Callable[[Sequence[str]], int]:
 
 ROLES: dict[str, tuple[str, str]] = {
     "router": ("swarm.transport:main", "run the embedded zenoh router"),
-    "agent": ("swarm.agent:main", "run one agent process"),
-    "coordinator": ("coordinator.node:main", "run the coordinator process"),
-    "worldsim": ("worldsim.node:main", "run the world-sim process (targets, clock, recorder)"),
+    "agent": ("swarm.agent_main:main", "run one agent process"),
+    "coordinator": ("coordinator.main:main", "run the coordinator process"),
+    "worldsim": ("worldsim.main:main", "run the world-sim process (targets, clock, recorder)"),
     "up": ("swarm.run.launch:main", "start a whole run as processes (router, world-sim, coordinator, agents)"),
     "replay": ("worldsim.replay:main", "re-publish an MCAP log over zenoh with its recorded timing"),
     "plot": ("worldsim.plots:main", "plot a run's log to a PNG"),
@@ -78,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm", description="swarmtrack: optimal multi-robot target tracking")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    sim = sub.add_parser("sim", help="run a scenario in one process (the reference run, no zenoh)")
+    sim = sub.add_parser("sim", help="run a scenario in one process (the same nodes on an in-process bus, no zenoh)")
     sim.add_argument("scenario", nargs="?", help="a scenario file or a shipped name (default: fig8-ring)")
     sim.add_argument("--steps", type=int, help="override the scenario's steps")
     sim.add_argument("--seed", type=int, help="override the scenario's seed")
@@ -129,7 +116,7 @@ def _is_user_error(exc: Exception) -> bool:
     """Errors that name a user's mistake: ValueErrors we raise (scenario, config, log,
     protocol) and transport failures (port in use, no router). Anything else is a bug and
     keeps its traceback."""
-    from swarm.transport import TransportError
+    from swarm.bus import TransportError
 
     return isinstance(exc, (ValueError, TransportError, FileNotFoundError, PermissionError))
 

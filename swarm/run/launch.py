@@ -17,7 +17,6 @@ import ctypes
 import logging
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -29,20 +28,16 @@ import numpy as np
 
 from swarm import protocol as P
 from swarm import transport
+from swarm.bus import Bus, close_all
 from swarm.inbox import DropCounter
 from swarm.run.progress import Progress
 from swarm.run.summary import print_summary, summarize
 from swarm.scenario import Scenario, load_scenario
+from swarm.transport import free_port, wait_port  # noqa: F401 - free_port: launch's API too
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIO = "fig8-ring"
 GRACE_S = 3.0
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -102,36 +97,29 @@ class Children:
                 p.wait()
 
 
-def wait_port(port: int, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return True
-        time.sleep(0.05)
-    return False
-
-
 class Follower:
     """The launcher's view of the run: every step report and the latest targets."""
 
-    def __init__(self, session, run: str) -> None:
+    def __init__(self, bus: Bus, run: str) -> None:
         self.reports: dict[int, P.StepReport] = {}
         self.targets: P.TargetStates | None = None
         self.drops = DropCounter()
         self.cond = threading.Condition()
-        self.subs = [session.declare_subscriber(P.report_key(run), self._on_report),
-                     session.declare_subscriber(P.targets_key(run), self._on_targets)]
+        self.subs = [bus.subscribe(P.report_key(run), self._on_report),
+                     bus.subscribe(P.targets_key(run), self._on_targets)]
 
-    def _on_report(self, sample) -> None:
-        msg = self.drops.decode(bytes(sample.payload), P.StepReport)
+    def close(self) -> None:
+        close_all(self.subs)
+
+    def _on_report(self, _key: str, data: bytes) -> None:
+        msg = self.drops.decode(data, P.StepReport)
         if msg is not None:
             with self.cond:
                 self.reports.setdefault(msg.step, msg)
                 self.cond.notify_all()
 
-    def _on_targets(self, sample) -> None:
-        msg = self.drops.decode(bytes(sample.payload), P.TargetStates)
+    def _on_targets(self, _key: str, data: bytes) -> None:
+        msg = self.drops.decode(data, P.TargetStates)
         if msg is not None:
             with self.cond:
                 if self.targets is None or msg.step >= self.targets.step:
@@ -185,7 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm up", description="Start a whole run as processes.")
     parser.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
                         help=f"a scenario file or a shipped name (default {DEFAULT_SCENARIO})")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--mode", choices=P.RUN_MODES, default="lockstep")
     parser.add_argument("--steps", type=int, help="override the scenario's steps")
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
     parser.add_argument("--json", action="store_true", help="print the run summary as one JSON object")
@@ -221,12 +209,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         endpoint, run = start_run(sc, ns.scenario, ns, children)
         opts = transport.TransportOptions(connect=(endpoint,))
-        with transport.open_session(opts, stop) as session:
-            follower = Follower(session, run)
+        with transport.open_bus(opts, stop) as bus:
+            follower = Follower(bus, run)
             outcome = follow(follower, children, sc.steps, stop, f"{sc.name} ({ns.mode})")
             if outcome == "completed":
                 children.wait("worldsim", 10.0)  # lets the recorder close its file
             summary = _summary(sc, follower, ns.mode)
+            follower.close()
     finally:
         children.stop()
     recorded = bool(ns.log) and os.path.exists(ns.log)

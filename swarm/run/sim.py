@@ -1,29 +1,38 @@
-"""The whole loop in one process, no zenoh: the reference run.
+"""`swarm sim`: the run in one process, on the in-process bus, no zenoh: the reference run.
 
-One step k, exactly as in the distributed lockstep mode (DESIGN §2): the world's targets(k)
-and every agent's pose(k) go to the planner; it returns waypoint(k) for every agent and
-report(k); each ideal agent moves onto its waypoint (swarm.kinematics.step_toward_all); the
-world, on report(k), advances the targets by dt given the waypoints and publishes
-targets(k+1). The bus messages of every step can be handed to a `sink` (the recorder).
+The very node classes of `swarm up` (worldsim.node.WorldNode, coordinator.node.
+CoordinatorNode, one swarm.agent.AgentNode + AgentLink per agent) run in lockstep on a
+swarm.bus.LocalBus: the same keys, the same bytes, delivery in a deterministic order. The
+order of a step is theirs (DESIGN §2: targets(k) and pose(k) in, waypoint(k) and report(k)
+out, the agents move and publish pose(k+1), the world advances on report(k)); this module
+only schedules them: deliver every queued message, let the coordinator plan step k once its
+snapshot is complete, let the world end step k. The log, written by the world-sim's
+recorder path, is the log a distributed lockstep run of the same scenario and seed writes.
 """
 
 from __future__ import annotations
 
+import os
 import threading
-
+import time
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from coordinator.stepper import RunPlanner
+from coordinator.node import CoordinatorNode
+from coordinator.stepper import StepResult
+from swarm import membership
 from swarm import protocol as P
-from swarm.kinematics import step_toward_all
+from swarm.agent import AgentLink, AgentNode
+from swarm.bus import LocalBus, close_all
 from swarm.run.progress import Progress
 from swarm.scenario import Scenario
-from worldsim.world import World
+from worldsim.node import WorldNode
+from worldsim.recorder import Recorder
 
-Sink = Callable[[str, bytes, int], None]  # (key, msgpack bytes, t_ns)
+# on_step(k, result, agent positions (n, d) after step k, target positions (m, d) of step k)
+StepCallback = Callable[[int, StepResult, np.ndarray, np.ndarray], None]
 
 
 @dataclass(frozen=True)
@@ -33,52 +42,83 @@ class SimResult:
     target_positions: np.ndarray  # (m, d) after the last step
 
 
-def run_sim(sc: Scenario, *, run: str = "sim", sink: Sink | None = None, on_step: Callable | None = None,
-            progress: bool | None = None, stop: threading.Event | None = None) -> SimResult:
-    """Run the scenario in one process; ``stop`` (set from a signal handler, say) ends it
-    between two steps, so a log being written stays whole."""
-    world = World(sc)
-    planner = RunPlanner(sc)
-    ids = tuple(range(sc.n_agents))
-    speeds = sc.agent_speeds()
-    x = sc.initial_agent_positions()
+class _Swarm:
+    """The run's nodes on one LocalBus. The nodes' own stop event is never set: the run's
+    is checked between two steps, so a log being written stays whole."""
+
+    def __init__(self, sc: Scenario, run: str, recorder: Recorder | None, start_ns: int) -> None:
+        self.bus = LocalBus()
+        never = threading.Event()
+        self.world = WorldNode(self.bus, sc, run, "lockstep", never, recorder, start_ns)
+        self.coordinator = CoordinatorNode(self.bus, sc, run, "lockstep", never)
+        self.agents, self.tokens = [], []
+        for i, (position, speed) in enumerate(zip(sc.initial_agent_positions(), sc.agent_speeds())):
+            self.tokens.append(membership.declare_alive(self.bus, run, "agent", i))
+            node = AgentNode(i, tuple(float(v) for v in position), float(speed), sc.dt)
+            self.agents.append(AgentLink(node, self.bus, run))
+
+    def positions(self) -> np.ndarray:
+        return np.array([link.node.position for link in self.agents], dtype=float)
+
+    def step(self, k: int) -> tuple[StepResult, np.ndarray]:
+        """Step k: plan (the snapshot is complete: every message was delivered), deliver the
+        waypoints and the report, let the world end the step, deliver its state."""
+        snap = self.coordinator.ready_snapshot(k)
+        if snap is None:
+            raise RuntimeError(f"step {k}: the coordinator has no complete snapshot after "
+                               "every message was delivered")
+        res = self.coordinator.step(k, snap)
+        self.bus.drain()
+        if not self.world.poll(k):
+            raise RuntimeError(f"step {k}: the world-sim got no report")
+        self.bus.drain()
+        return res, np.array(snap[2].positions, dtype=float)
+
+    def close(self) -> None:
+        for link in self.agents:
+            link.close()
+        self.coordinator.close()
+        self.world.close()
+        close_all(self.tokens)
+
+
+def run_sim(sc: Scenario, *, run: str = "sim", log: str | os.PathLike | None = None,
+            on_step: StepCallback | None = None, progress: bool | None = None,
+            stop: threading.Event | None = None, start_ns: int | None = None) -> SimResult:
+    """Run the scenario in one process; ``log``: record it to this MCAP file (the clock is
+    simulated: step k at start_ns + k * dt, start_ns default now). ``stop`` (set from a
+    signal handler, say) ends the run between two steps, so the log stays whole."""
+    start_ns = time.time_ns() if start_ns is None else int(start_ns)
+    recorder = None
+    if log is not None:
+        recorder = Recorder(log, scenario_text=sc.text, scenario_name=sc.name, run=run,
+                            clock="sim", start_ns=start_ns).open()
+    swarm = None
+    try:
+        swarm = _Swarm(sc, run, recorder, start_ns)
+        return _run(swarm, sc, on_step, Progress(sc.steps, sc.name, enabled=progress), stop)
+    finally:
+        if swarm is not None:
+            swarm.close()
+        if recorder is not None:
+            recorder.close()
+
+
+def _run(swarm: _Swarm, sc: Scenario, on_step: StepCallback | None, bar: Progress,
+         stop: threading.Event | None) -> SimResult:
+    swarm.world.publish_state()
+    swarm.bus.drain()
     reports: list[P.StepReport] = []
-    bar = Progress(sc.steps, sc.name, enabled=progress)
     for k in range(sc.steps):
         if stop is not None and stop.is_set():
             break
-        targets, t_ns = world.targets(), world.time_ns
-        if sink is not None:
-            _emit_inputs(sink, run, k, t_ns, world.dt_ns, ids, x, speeds, targets)
-        res = planner.plan(k, t_ns, ids, x, targets)
-        if sink is not None:
-            _emit_outputs(sink, run, k, t_ns, ids, res)
-        x = step_toward_all(x, res.waypoints, speeds * sc.dt)
-        world.advance(res.waypoints)
+        res, targets = swarm.step(k)
         reports.append(res.report)
         if on_step is not None:
-            on_step(k, res, x, targets)
+            on_step(k, res, swarm.positions(), targets)
         bar.update(k + 1, res.report.status)
     bar.close()
-    return SimResult(reports=reports, agent_positions=x, target_positions=world.targets())
-
-
-def _emit_inputs(sink: Sink, run, k, t_ns, dt_ns, ids, x, speeds, targets) -> None:
-    sink(P.clock_key(run), P.Clock(step=k, t_ns=t_ns, dt_ns=dt_ns, mode="lockstep").encode(), t_ns)
-    sink(P.targets_key(run), P.TargetStates(step=k, t_ns=t_ns, positions=_rows(targets)).encode(), t_ns)
-    for i, pos in zip(ids, x):
-        pose = P.AgentPose(agent_id=i, step=k, t_ns=t_ns, position=tuple(float(v) for v in pos),
-                           waypoint_step=k - 1, speed=float(speeds[i]))
-        sink(P.pose_key(run, i), pose.encode(), t_ns)
-
-
-def _emit_outputs(sink: Sink, run, k, t_ns, ids, res) -> None:
-    hold = res.plan.status.startswith("hold")
-    for i, wp in zip(ids, res.waypoints):
-        msg = P.Waypoint(agent_id=i, step=k, t_ns=t_ns, position=tuple(float(v) for v in wp), hold=hold)
-        sink(P.waypoint_key(run, i), msg.encode(), t_ns)
-    sink(P.report_key(run), res.report.encode(), t_ns)
-
-
-def _rows(arr: np.ndarray) -> tuple[tuple[float, ...], ...]:
-    return tuple(tuple(float(v) for v in row) for row in arr)
+    swarm.world.finish()
+    swarm.bus.drain()
+    return SimResult(reports=reports, agent_positions=swarm.positions(),
+                     target_positions=swarm.world.world.targets())

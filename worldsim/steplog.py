@@ -1,0 +1,177 @@
+"""How the world-sim puts a run's bus messages into its log: one clock per log (DESIGN §2, §5).
+
+``StepLog`` (sim and lockstep): the messages of step k are logged at start_ns + k * dt_ns,
+the time stamped inside them, and in the order of a step: clock, targets, the poses by
+agent id, the waypoints by agent id, the report, anything else as it came; then the
+step's viewer records (/scene, /report). A message belongs to the step it names (its
+``step`` field); one without (garbage) or for a step already written goes to the step in
+progress. A step is written once the world has ended it and its report, and every
+planned agent's pose and waypoint, are in (zenoh does not order messages from different
+processes), or when the next step ends, whichever comes first. So the in-process run
+(swarm sim) and the distributed lockstep run write the same log, message for message.
+
+``WallLog`` (realtime): every message as it arrives, at the wall clock.
+
+Both keep one copy of a re-send that changes nothing (the same bytes again on a key: the
+lockstep heartbeats, the world's re-sent state). Thread-safe; ``add`` is a bus callback
+and never raises for bad bytes.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import defaultdict
+from typing import Callable
+
+import msgpack
+
+from swarm import protocol as P
+from worldsim.recorder import Recorder
+
+log = logging.getLogger(__name__)
+
+Extras = Callable[[int], None]  # records a step's viewer messages at the given log time
+_RANK = {P.Clock: 0, P.TargetStates: 1, P.AgentPose: 2, P.Waypoint: 3, P.StepReport: 4}
+_OTHER = len(_RANK)
+
+
+class _Resends:
+    """The last bytes seen on every key: a message equal to them is a re-send."""
+
+    def __init__(self) -> None:
+        self._last: dict[str, bytes] = {}
+
+    def is_new(self, key: str, data: bytes) -> bool:
+        if self._last.get(key) == data:
+            return False
+        self._last[key] = data
+        return True
+
+
+def _step_of(data: bytes) -> int | None:
+    """The ``step`` field of a msgpack map, or None (not a map, no step, not msgpack)."""
+    try:
+        value = msgpack.unpackb(data, raw=False, strict_map_key=False)
+    except Exception:  # noqa: BLE001 - garbage on the bus is logged as it is, never raised
+        return None
+    step = value.get("step") if isinstance(value, dict) else None
+    return step if isinstance(step, int) and not isinstance(step, bool) and step >= 0 else None
+
+
+def _order(key: str) -> tuple[int, int]:
+    """Where a message on ``key`` goes within its step: (type rank, agent id)."""
+    kind = P.message_type_for_key(key)
+    if kind is None:
+        return _OTHER, -1
+    agent = P.parse_agent_id(key) if kind in (P.AgentPose, P.Waypoint) else -1
+    return _RANK[kind], agent
+
+
+class _Step:
+    def __init__(self) -> None:
+        self.messages: list[tuple[int, int, int, str, bytes]] = []  # rank, agent, seq, key, data
+        self.named: set[str] = set()  # keys with a message naming this step
+        self.expected: frozenset[str] | None = None  # known once the world ended the step
+        self.extras: Extras | None = None
+
+
+class StepLog:
+    """sim and lockstep: step k at start_ns + k * dt_ns, in the order of a step (module doc)."""
+
+    def __init__(self, recorder: Recorder, run: str, start_ns: int, dt_ns: int) -> None:
+        self.recorder, self.run, self.start_ns, self.dt_ns = recorder, run, start_ns, dt_ns
+        self._lock = threading.Condition()
+        self._resends = _Resends()
+        self._steps: defaultdict[int, _Step] = defaultdict(_Step)
+        self._open = 0  # the step in progress: the lowest step not yet written
+        self._seq = 0
+
+    def add(self, key: str, data: bytes) -> None:
+        """One bus message as received (a bus callback)."""
+        with self._lock:
+            if not self._resends.is_new(key, data):
+                return
+            named = _step_of(data)
+            step = named if named is not None and self._open <= named <= self._open + 1 \
+                else self._open
+            entry = self._steps[step]
+            entry.messages.append((*_order(key), self._seq, key, data))
+            self._seq += 1
+            if named == step:
+                entry.named.add(key)
+            self._write_ready()
+
+    def end_step(self, k: int, agents: tuple[int, ...], extras: Extras | None = None,
+                 report: bool = True) -> None:
+        """The world ended step k: it is written once the report (unless ``report`` is
+        False: the run's last, reportless step) and every agent's pose and waypoint are
+        in; every earlier step is written now."""
+        keys = {P.pose_key(self.run, i) for i in agents}
+        if report:
+            keys |= {P.waypoint_key(self.run, i) for i in agents} | {P.report_key(self.run)}
+        with self._lock:
+            if k < self._open:  # written already (cannot happen in step order): extras only
+                if extras is not None:
+                    extras(self.start_ns + k * self.dt_ns)
+                return
+            entry = self._steps[k]
+            entry.expected, entry.extras = frozenset(keys), extras
+            while self._open < k:
+                self._write(self._open)
+            self._write_ready()
+
+    def wait_written(self, k: int, timeout_s: float) -> bool:
+        """Block until step k is written (False after the timeout)."""
+        with self._lock:
+            return self._lock.wait_for(lambda: self._open > k, timeout_s)
+
+    def close(self) -> None:
+        """Write every step still open (the run ended or was stopped)."""
+        with self._lock:
+            while self._steps:
+                self._write(self._open)
+
+    def _write_ready(self) -> None:
+        entry = self._steps.get(self._open)
+        while entry is not None and entry.expected is not None and entry.expected <= entry.named:
+            self._write(self._open)
+            entry = self._steps.get(self._open)
+
+    def _write(self, k: int) -> None:
+        entry = self._steps.pop(k, None) or _Step()
+        t_ns = self.start_ns + k * self.dt_ns
+        for _rank, _agent, _seq, key, data in sorted(entry.messages):
+            self.recorder.record_raw(key, data, t_ns)
+        if entry.extras is not None:
+            entry.extras(t_ns)
+        self.recorder.flush()
+        self._open = k + 1
+        self._lock.notify_all()
+
+
+class WallLog:
+    """realtime: every message as it arrives, at the wall clock (module doc)."""
+
+    def __init__(self, recorder: Recorder) -> None:
+        self.recorder = recorder
+        self._lock = threading.Lock()
+        self._resends = _Resends()
+
+    def add(self, key: str, data: bytes) -> None:
+        with self._lock:
+            if self._resends.is_new(key, data):
+                self.recorder.record_raw(key, data, time.time_ns())
+
+    def end_step(self, k: int, agents: tuple[int, ...], extras: Extras | None = None,
+                 report: bool = True) -> None:
+        if extras is not None:
+            extras(time.time_ns())
+        self.recorder.flush()
+
+    def wait_written(self, k: int, timeout_s: float) -> bool:
+        return True
+
+    def close(self) -> None:
+        pass
