@@ -42,9 +42,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             try:
                 done = (node.run_lockstep(sc.steps) if ns.mode == "lockstep"
                         else node.run_realtime(sc.steps, ns.realtime_timeout))
-                node.finish()
                 if done == sc.steps:
-                    node.wait_logged()
+                    node.wait_final_poses()
+                node.finish()
                 for _ in range(DONE_RESENDS):
                     time.sleep(RESEND_S)
                     node.publish_state(done=True)

@@ -164,17 +164,18 @@ class WorldNode:
         return recorded
 
     # -- the end -------------------------------------------------------------------------
+    def wait_final_poses(self, timeout_s: float = FINAL_POSES_S) -> bool:
+        """Before the run-ended token (which makes the agents leave): wait until the poses
+        the agents published on the last waypoints are in the log (False after the timeout)."""
+        return self.log is None or self.log.wait_poses(self.world.step, self.last_agents, timeout_s)
+
     def finish(self) -> None:
         """The run is over: the run-ended token (what agents watch) and a done clock; the
-        log's last step (the final poses) is closed."""
+        log's last step (the final poses and the done clock) ends."""
         self.tokens.append(self.bus.declare_token(P.run_done_key(self.run)))
         self.publish_state(done=True)
         if self.log is not None:
             self.log.end_step(self.world.step, self.last_agents, report=False)
-
-    def wait_logged(self, timeout_s: float = FINAL_POSES_S) -> bool:
-        """lockstep: wait until the last step (its final poses) is in the log."""
-        return self.log is None or self.log.wait_written(self.world.step, timeout_s)
 
     def close(self) -> None:
         close_all((*self.subs, *self.rings.values(), self.targets_pub, self.clock_pub))

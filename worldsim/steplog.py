@@ -50,14 +50,21 @@ class _Resends:
         return True
 
 
-def _step_of(data: bytes) -> int | None:
-    """The ``step`` field of a msgpack map, or None (not a map, no step, not msgpack)."""
+DONE = "#done"  # marks the done clock among the keys a step has seen
+
+
+def _step_of(data: bytes) -> tuple[int | None, bool]:
+    """The ``step`` field of a msgpack map (None: not a map, no step, not msgpack) and
+    whether it is a done clock (``done`` true)."""
     try:
         value = msgpack.unpackb(data, raw=False, strict_map_key=False)
     except Exception:  # noqa: BLE001 - garbage on the bus is logged as it is, never raised
-        return None
-    step = value.get("step") if isinstance(value, dict) else None
-    return step if isinstance(step, int) and not isinstance(step, bool) and step >= 0 else None
+        return None, False
+    if not isinstance(value, dict):
+        return None, False
+    step = value.get("step")
+    ok = isinstance(step, int) and not isinstance(step, bool) and step >= 0
+    return (step if ok else None), value.get("done") is True
 
 
 def _order(key: str) -> tuple[int, int]:
@@ -93,23 +100,26 @@ class StepLog:
         with self._lock:
             if not self._resends.is_new(key, data):
                 return
-            named = _step_of(data)
+            named, done = _step_of(data)
             step = named if named is not None and self._open <= named <= self._open + 1 \
                 else self._open
             entry = self._steps[step]
             entry.messages.append((*_order(key), self._seq, key, data))
             self._seq += 1
             if named == step:
-                entry.named.add(key)
+                entry.named.add(key + DONE if done else key)
             self._write_ready()
+            self._lock.notify_all()
 
     def end_step(self, k: int, agents: tuple[int, ...], extras: Extras | None = None,
                  report: bool = True) -> None:
-        """The world ended step k: it is written once the report (unless ``report`` is
-        False: the run's last, reportless step) and every agent's pose and waypoint are
-        in; every earlier step is written now."""
+        """The world ended step k: it is written once the report and every agent's pose
+        and waypoint are in (``report`` False: the run's last step, the final poses and the
+        done clock); every earlier step is written now."""
         keys = {P.pose_key(self.run, i) for i in agents}
-        if report:
+        if not report:
+            keys.add(P.clock_key(self.run) + DONE)
+        else:
             keys |= {P.waypoint_key(self.run, i) for i in agents} | {P.report_key(self.run)}
         with self._lock:
             if k < self._open:  # written already (cannot happen in step order): extras only
@@ -122,10 +132,15 @@ class StepLog:
                 self._write(self._open)
             self._write_ready()
 
-    def wait_written(self, k: int, timeout_s: float) -> bool:
-        """Block until step k is written (False after the timeout)."""
+    def wait_poses(self, k: int, agents: tuple[int, ...], timeout_s: float) -> bool:
+        """Block until every agent's pose naming step k is in (False after the timeout)."""
+        keys = {P.pose_key(self.run, i) for i in agents}
+
+        def arrived() -> bool:
+            entry = self._steps.get(k)
+            return self._open > k or (entry is not None and keys <= entry.named)
         with self._lock:
-            return self._lock.wait_for(lambda: self._open > k, timeout_s)
+            return self._lock.wait_for(arrived, timeout_s)
 
     def close(self) -> None:
         """Write every step still open (the run ended or was stopped)."""
@@ -170,7 +185,7 @@ class WallLog:
             extras(time.time_ns())
         self.recorder.flush()
 
-    def wait_written(self, k: int, timeout_s: float) -> bool:
+    def wait_poses(self, k: int, agents: tuple[int, ...], timeout_s: float) -> bool:
         return True
 
     def close(self) -> None:
