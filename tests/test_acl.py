@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import threading
@@ -22,6 +21,7 @@ from pathlib import Path
 
 import pytest
 from conftest import load_deploy_module
+from swarm.transport import free_port
 
 zenoh = pytest.importorskip("zenoh")
 
@@ -41,18 +41,12 @@ def _load(name: str):
 gen_acl = _load("gen_acl")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class Router:
     """A zenoh router in its own process, on a free loopback port."""
 
     def __init__(self, conf: dict | str, tmp: Path, scheme: str = "tcp"):
         """`conf`: a config dict, or the text of a JSON5 config file."""
-        self.port = _free_port()
+        self.port = free_port()
         self.endpoint = f"{scheme}/127.0.0.1:{self.port}"
         path = tmp / f"router-{self.port}.json5"
         path.write_text(conf if isinstance(conf, str) else json.dumps(conf))
@@ -421,9 +415,9 @@ def test_acl_by_certificate_common_name(pki, tmp_path, sessions):
 def _agent_config_flag() -> str:
     """The role flag that takes a zenoh config file (the contract says --config; the
     transport's flag has been --zenoh-config)."""
-    agent = pytest.importorskip("swarm.agent", reason="swarm.agent is not there yet")
+    agent = pytest.importorskip("swarm.agent_main", reason="swarm.agent_main is not there yet")
     if not hasattr(agent, "build_parser"):
-        pytest.skip("swarm.agent has no build_parser()")
+        pytest.skip("swarm.agent_main has no build_parser()")
     flags = agent.build_parser()._option_string_actions
     for flag in ("--config", "--zenoh-config"):
         if flag in flags:
@@ -436,7 +430,7 @@ def test_real_agent_process_under_the_policy(tmp_path, sessions):
     credentials it cannot act as agent 0 (nothing it publishes arrives, its token is not
     seen); with agent-0's, its poses and its liveliness token reach the coordinator."""
     flag = _agent_config_flag()
-    port = _free_port()
+    port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     files = gen_acl.write_bundle(tmp_path / "bundle", N_AGENTS, RUN, listen=[ep], connect=ep)
     router = Router((files["router"]).read_text(), tmp_path)

@@ -1,4 +1,5 @@
-"""swarm.agent: the pure AgentNode rules, and a real agent process driven over zenoh."""
+"""swarm.agent: the pure AgentNode rules, and a real agent process (swarm.agent_main)
+driven over zenoh."""
 
 from __future__ import annotations
 
@@ -63,6 +64,21 @@ def test_realtime_node_integrates_at_speed_and_holds_after_timeout():
     assert not node.on_waypoint(Waypoint(0, 5, 0, (0.0, 0.0)), now_s=3.6)  # duplicate step
 
 
+def test_lockstep_node_keeps_the_worlds_time():
+    node = AgentNode(0, (0.0, 0.0), speed=1.0, dt=0.25)
+    assert not node.can_publish  # no start time yet: nothing to stamp a pose with
+    with pytest.raises(RuntimeError, match="no start time"):
+        node.pose()
+    assert node.set_start(5_000) and not node.set_start(9_000)  # the first one stands
+    assert node.on_waypoint(Waypoint(0, 0, 123, (0.1, 0.0)), now_s=1.0)
+    assert node.pose().t_ns == 5_000 + 250_000_000  # step 1 at start + 1 * dt
+    late = AgentNode(1, (0.0, 0.0), speed=1.0, dt=0.25)  # a waypoint gives the time too
+    assert late.on_waypoint(Waypoint(1, 4, 7_000_000_000, (0.1, 0.0)), now_s=1.0)
+    assert late.pose().t_ns == 7_000_000_000 + 250_000_000
+    realtime = AgentNode(2, (0.0, 0.0), speed=1.0, dt=0.25, mode="realtime")
+    assert realtime.can_publish and abs(realtime.pose().t_ns - time.time_ns()) < 10**9
+
+
 def test_node_rejects_bad_configuration():
     with pytest.raises(ValueError, match="speed"):
         AgentNode(0, (0.0, 0.0), speed=0.0, dt=0.1)
@@ -76,12 +92,12 @@ def test_node_rejects_bad_configuration():
 
 # --------------------------------------------------------------------------- real process
 class Agent:
-    """A ``python -m swarm.agent`` child with its log in a temporary file."""
+    """A ``python -m swarm.agent_main`` child with its log in a temporary file."""
 
     def __init__(self, endpoint: str, *args: str) -> None:
         self.log = tempfile.TemporaryFile()
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "swarm.agent", "--connect", endpoint, *args], cwd=REPO,
+            [sys.executable, "-m", "swarm.agent_main", "--connect", endpoint, *args], cwd=REPO,
             env=python_env(), stdout=self.log, stderr=subprocess.STDOUT)
 
     def text(self) -> str:
@@ -96,11 +112,17 @@ class Agent:
         self.log.close()
 
 
+START_NS = 1_700_000_000_000_000_000  # the run's start, as a world-sim would declare it
+DT_NS = 100_000_000  # the agents' default dt, 0.1 s
+
+
 class Coordinator:
-    """The test's session: collects an agent's poses and sends it waypoints."""
+    """The test's session: collects an agent's poses and sends it waypoints; declares the
+    run-started token a world-sim declares (a lockstep agent waits for it)."""
 
     def __init__(self, session, run: str, agent_id: int = 0) -> None:
         self.session, self.run, self.agent_id = session, run, agent_id
+        self.started = session.liveliness().declare_token(protocol.run_start_key(run, START_NS))
         self.poses: queue.Queue[AgentPose] = queue.Queue()
         self.sub = session.declare_subscriber(
             protocol.pose_key(run, agent_id),
@@ -138,6 +160,7 @@ def _lockstep_round(coord: Coordinator, pose: AgentPose, step: int, target, spee
     expected = step_toward(np.array(pose.position), np.array(target), speed_dt)
     assert _bits(nxt.position) == _bits(expected), (step, nxt.position, expected)
     assert nxt.waypoint_step == step
+    assert nxt.t_ns == START_NS + (step + 1) * DT_NS  # simulated time, not the wall clock
     return nxt
 
 
@@ -149,6 +172,7 @@ def test_lockstep_answers_each_waypoint_with_the_exact_next_pose(bus):
     try:
         pose = coord.wait_pose(0)
         assert pose.position == (0.1, 0.2) and pose.speed == 0.5 and pose.waypoint_step == -1
+        assert pose.t_ns == START_NS
         rng = np.random.default_rng(7)
         for step in range(12):  # alternately within reach (exact copy) and beyond it
             reach = 0.05 * (0.3 if step % 2 else 3.0)
@@ -334,7 +358,7 @@ def test_agent_without_router_says_so_and_exits_1():
                                   ["--id", "0", "--run", "r", "--position", "1,nan"],
                                   ["--id", "0", "--run", "r", "--speed", "-1"]])
 def test_bad_flags_exit_2(args):
-    done = subprocess.run([sys.executable, "-m", "swarm.agent", "--connect",
+    done = subprocess.run([sys.executable, "-m", "swarm.agent_main", "--connect",
                            f"tcp/127.0.0.1:{free_port()}", "--connect-timeout", "0", *args],
                           cwd=REPO, env=python_env(), capture_output=True, text=True, timeout=30)
     assert done.returncode == 2, done.stderr
@@ -342,7 +366,7 @@ def test_bad_flags_exit_2(args):
 
 
 def test_agent_imports_no_solver():
-    code = ("import sys, swarm.agent; bad = [m for m in sys.modules if m.split('.')[0] in "
+    code = ("import sys, swarm.agent_main; bad = [m for m in sys.modules if m.split('.')[0] in "
             "('cvxpy', 'clarabel', 'coordinator', 'worldsim') or m.startswith('swarm.run')]; "
             "sys.exit(str(bad) if bad else 0)")
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=python_env(),

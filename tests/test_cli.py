@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from swarm.run.launch import free_port
+from swarm.transport import free_port
 
 CLI = [sys.executable, "-m", "swarm.run.cli"]
 

@@ -14,7 +14,7 @@ import pytest
 
 from swarm import protocol as P
 from swarm import transport
-from swarm.run.launch import free_port
+from swarm.transport import free_port
 from swarm.run.sim import run_sim
 from swarm.run.summary import summarize
 from swarm.scenario import load_scenario
