@@ -1,5 +1,6 @@
 """The distributed runtime with real processes and real zenoh on loopback (free ports):
-lockstep reproduces the in-process run, realtime runs complete, nothing is left behind."""
+realtime runs complete, nothing is left behind (lockstep reproducing the in-process run:
+tests/test_one_path.py)."""
 
 import json
 import os
@@ -15,9 +16,6 @@ import pytest
 from swarm import protocol as P
 from swarm import transport
 from swarm.transport import free_port
-from swarm.run.sim import run_sim
-from swarm.run.summary import summarize
-from swarm.scenario import load_scenario
 
 CLI = [sys.executable, "-m", "swarm.run.cli"]
 
@@ -57,24 +55,7 @@ def up(*args, timeout=600):
     return run, res
 
 
-def sim_summary(name, steps):
-    sc = load_scenario(name).with_overrides(steps=steps)
-    r = run_sim(sc, progress=False)
-    return summarize(sc, r.reports, r.agent_positions, r.target_positions)
-
-
-@pytest.mark.parametrize("name, steps", [("fig8-ring", 25), ("fig3", 40)])
-def test_lockstep_reproduces_sim(name, steps):
-    run, res = up(name, "--steps", str(steps), "--mode", "lockstep")
-    assert res.returncode == 0, res.stderr[-2000:]
-    dist, ref = json.loads(res.stdout), sim_summary(name, steps)
-    assert len(dist["history"]) == len(ref["history"]) == steps
-    for a, b in zip(dist["history"], ref["history"]):
-        assert a["agents"] == b["agents"]
-        np.testing.assert_allclose(a["agent_positions"], b["agent_positions"], rtol=0, atol=1e-9)
-        assert a["status"] == b["status"]
-    np.testing.assert_allclose(dist["final"]["target_positions"], ref["final"]["target_positions"], atol=1e-9)
-    assert wait_gone(run) == []
+# lockstep reproducing the in-process run, log for log: tests/test_one_path.py
 
 
 def test_realtime_ten_agents_complete_with_data_age(tmp_path):

@@ -141,12 +141,19 @@ def start_run(sc: Scenario, sc_arg: str, ns: argparse.Namespace, children: Child
         raise transport.TransportError(f"the router did not start on {endpoint} (port in use?)")
     base = _role_args(sc_arg, run, ns.mode, endpoint, ns)
     children.spawn("worldsim", ["worldsim", *base, *(["--log", ns.log] if ns.log else [])])
-    children.spawn("coordinator", ["coordinator", *base])
+    team = ns.team_timeout if ns.team_timeout is not None else team_timeout_s(sc.n_agents)
+    children.spawn("coordinator", ["coordinator", *base, "--team-timeout", f"{team:g}"])
     for i in range(sc.n_agents):
         agent = ["agent", "--id", str(i), "--scenario", sc_arg, "--run", run, "--mode", ns.mode,
                  "--connect", endpoint, *([] if ns.seed is None else ["--seed", str(ns.seed)])]
         children.spawn(f"agent-{i}", agent, nice=ns.agent_nice)
     return endpoint, run
+
+
+def team_timeout_s(n_agents: int) -> float:
+    """How long the coordinator waits for the whole team: 30 s, plus 0.5 s per agent (on 2
+    cores a hundred interpreters take about a minute to start and join)."""
+    return 30.0 + 0.5 * n_agents
 
 
 def follow(follower: Follower, children: Children, steps: int, stop: threading.Event, label: str) -> str:
@@ -185,6 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "machine, 100 waking agents then leave the router and the coordinator "
                              "their deadline (docs/runtime.md)")
     parser.add_argument("--process-logs", metavar="DIR", help="write each process's output to DIR/NAME.log")
+    parser.add_argument("--team-timeout", type=float, metavar="S",
+                        help="the coordinator waits this long for every agent before planning for "
+                             "those that joined (default 30 s + 0.5 s per agent)")
     return parser
 
 
