@@ -288,12 +288,21 @@ def _copy_records(scan: _Scan, writer: Writer) -> tuple[int, int | None]:
 
 
 # --------------------------------------------------------------------------- CLI
+def _clock_note(metadata: dict[str, str]) -> str:
+    """How the log keeps time: simulated (sim, lockstep: start + k * dt) or the wall clock."""
+    clock = metadata.get("clock")
+    if clock == "sim":
+        return f" of simulated time (step k at start_ns {metadata.get('start_ns', '?')} + k * dt)"
+    return " of wall-clock time" if clock == "wall" else ""
+
+
 def format_info(info: dict[str, Any]) -> str:
     """``log_info`` as the text ``swarm log info`` prints."""
     state = "complete" if info["complete"] else f"TRUNCATED ({info['stopped']})"
     lines = [f"{info['path']}: {state}",
              f"scenario {info['scenario_name'] or '?'}, run {info['run'] or '?'}",
-             f"{info['messages']} messages over {info['duration_s']:.3f} s"]
+             f"{info['messages']} messages over {info['duration_s']:.3f} s"
+             f"{_clock_note(info['metadata'])}"]
     for channel in info["channels"]:
         schema = f" [{channel['schema']}]" if channel["schema"] else ""
         lines.append(f"  {channel['messages']:8d}  {channel['topic']}  "
