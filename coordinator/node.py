@@ -1,7 +1,7 @@
 """The coordinator node: gathers the snapshot of step k, plans, publishes waypoints and
 the step report (DESIGN §2), on any swarm.bus.Bus. Thin: the planning is
 coordinator.stepper.RunPlanner. ``swarm sim`` drives it on the in-process bus, the
-coordinator process (coordinator.main) on zenoh: the same class, the same messages.
+coordinator process (swarm.run.roles) on zenoh: the same class, the same messages.
 
 lockstep: step k is planned once every live agent's pose(k) and targets(k) are in.
 realtime: every dt of wall-clock time with the latest data; its age goes in the report.

@@ -9,7 +9,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LEAVES = ["swarm/protocol.py", "swarm/bus.py", "swarm/scenario.py", "swarm/scenario_targets.py", "swarm/kinematics.py",
-          "swarm/transport.py", "swarm/membership.py", "swarm/errors.py", "swarm/inbox.py", "swarm/roles.py"]
+          "swarm/transport.py", "swarm/membership.py", "swarm/errors.py", "swarm/inbox.py"]
 PURE = ["coordinator/weights.py", "coordinator/graph.py", "coordinator/config.py", "coordinator/objectives.py",
         "swarm/protocol.py", "swarm/scenario.py", "swarm/scenario_targets.py", "swarm/kinematics.py",
         "worldsim/motion.py", "worldsim/world.py", "swarm/bus.py"]
@@ -18,8 +18,7 @@ PURE = ["coordinator/weights.py", "coordinator/graph.py", "coordinator/config.py
 # main/build_parser elsewhere) reach it through swarm.transport; every node and the
 # in-process run take a swarm.bus.Bus and import neither.
 TRANSPORT = {"swarm/transport.py", "swarm/membership.py"}
-ENTRY_MODULES = {"swarm/agent_main.py", "coordinator/main.py", "worldsim/main.py",
-                 "swarm/run/launch.py", "swarm/roles.py"}
+ENTRY_MODULES = {"swarm/agent_main.py", "swarm/run/roles.py", "swarm/run/launch.py"}
 ENTRY_FUNCTIONS = {"main", "build_parser"}
 ZENOH_SIDE = ("zenoh", "swarm.transport")
 

@@ -1,6 +1,6 @@
 """The world-sim node: owns time, moves the targets, records every message on the run's bus
 (plus the viewer channels) to MCAP (DESIGN §2, §5), on any swarm.bus.Bus. ``swarm sim``
-drives it on the in-process bus, the world-sim process (worldsim.main) on zenoh.
+drives it on the in-process bus, the world-sim process (swarm.run.roles) on zenoh.
 
 lockstep: declares the run-started token (protocol.run_start_key: start_ns, the time of
 step 0) and publishes clock(k) and targets(k), stamped start_ns + k * dt_ns (a process

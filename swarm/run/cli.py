@@ -51,8 +51,8 @@ def _delegate(target: str) -> Callable[[Sequence[str]], int]:
 ROLES: dict[str, tuple[str, str]] = {
     "router": ("swarm.transport:main", "run the embedded zenoh router"),
     "agent": ("swarm.agent_main:main", "run one agent process"),
-    "coordinator": ("coordinator.main:main", "run the coordinator process"),
-    "worldsim": ("worldsim.main:main", "run the world-sim process (targets, clock, recorder)"),
+    "coordinator": ("swarm.run.roles:coordinator_main", "run the coordinator process"),
+    "worldsim": ("swarm.run.roles:worldsim_main", "run the world-sim process (targets, clock, recorder)"),
     "up": ("swarm.run.launch:main", "start a whole run as processes (router, world-sim, coordinator, agents)"),
     "replay": ("worldsim.replay:main", "re-publish an MCAP log over zenoh with its recorded timing"),
     "plot": ("worldsim.plots:main", "plot a run's log to a PNG"),

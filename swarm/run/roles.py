@@ -1,0 +1,119 @@
+"""``swarm coordinator`` and ``swarm worldsim``: the process entry points of the
+coordinator and world-sim nodes (coordinator.node, worldsim.node) on zenoh. Each parses the
+role flags (scenario, run, mode, steps, seed + the transport flags) once, opens the bus
+(swarm.transport.open_bus) with SIGINT/SIGTERM wired to a stop event, drives its node's
+loop and leaves. The node modules are imported by the role that runs them only, so the
+world-sim process never loads the solver.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from typing import Sequence
+
+from swarm import protocol as P
+from swarm import transport
+from swarm.scenario import Scenario, load_scenario
+
+log = logging.getLogger(__name__)
+DONE_RESENDS = 4  # the done clock a few more times, so a late subscriber still hears it
+
+
+def role_parser(prog: str, description: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser.add_argument("scenario", help="a scenario file or a shipped name")
+    parser.add_argument("--run", default="default", help="run name (the key prefix swarm/RUN/...)")
+    parser.add_argument("--mode", choices=P.RUN_MODES, default="lockstep")
+    parser.add_argument("--steps", type=int, help="override the scenario's steps")
+    parser.add_argument("--seed", type=int, help="override the scenario's seed")
+    return parser
+
+
+def role_setup(ns: argparse.Namespace) -> tuple[Scenario, transport.TransportOptions, threading.Event]:
+    """The scenario (with overrides), the transport options and a stop event (SIGINT/SIGTERM)."""
+    sc = load_scenario(ns.scenario).with_overrides(steps=ns.steps, seed=ns.seed)
+    P.run_prefix(ns.run)  # validates the run name
+    opts = transport.options_from_args(ns)
+    stop = threading.Event()
+    transport.install_stop_signals(stop)
+    return sc, opts, stop
+
+
+# --------------------------------------------------------------------------- coordinator
+def coordinator_parser() -> argparse.ArgumentParser:
+    parser = role_parser("swarm coordinator", "Run the coordinator process.")
+    parser.add_argument("--team-timeout", type=float, default=30.0, metavar="S",
+                        help="wait this long for every agent to be alive before starting (default 30)")
+    transport.add_transport_arguments(parser)
+    return parser
+
+
+def coordinator_main(argv: Sequence[str] | None = None) -> int:
+    """Wait for the team, plan every step (lockstep: from the world's current step), leave."""
+    from coordinator.node import CoordinatorNode
+
+    ns = coordinator_parser().parse_args(argv)
+    sc, opts, stop = role_setup(ns)
+    with transport.open_bus(opts, stop) as bus:
+        node = CoordinatorNode(bus, sc, ns.run, ns.mode, stop)
+        try:
+            if not node.wait_for_team(ns.team_timeout):
+                log.warning("only %d of %d agents alive after %.0fs: planning for those",
+                            len(node.live_agents()), sc.n_agents, ns.team_timeout)
+            start = node.first_step(ns.team_timeout) if ns.mode == "lockstep" else 0
+            if start:
+                log.info("resuming the run at step %d", start)
+            done = node.run_steps(sc.steps, start)
+            log.info("coordinator finished %d/%d steps", done, sc.steps)
+        finally:
+            node.close()
+    return 0
+
+
+# --------------------------------------------------------------------------- world-sim
+def worldsim_parser() -> argparse.ArgumentParser:
+    parser = role_parser("swarm worldsim", "Run the world-sim process.")
+    parser.add_argument("--log", metavar="FILE", help="record the run to this MCAP file")
+    parser.add_argument("--realtime-timeout", type=float, default=120.0, metavar="S",
+                        help="realtime: stop when the coordinator has been silent this long "
+                             "(from the start or its latest report; default 120)")
+    transport.add_transport_arguments(parser)
+    return parser
+
+
+def worldsim_main(argv: Sequence[str] | None = None) -> int:
+    """Record (``--log``), run every step, end the run: the final poses in the log, then
+    the run-ended token and the done clock."""
+    from worldsim.node import RESEND_S, WorldNode
+    from worldsim.recorder import Recorder
+
+    ns = worldsim_parser().parse_args(argv)
+    sc, opts, stop = role_setup(ns)
+    start_ns = time.time_ns()  # step 0 of a lockstep run; the log's start in any mode
+    recorder = None
+    if ns.log:
+        recorder = Recorder(ns.log, scenario_text=sc.text, scenario_name=sc.name, run=ns.run,
+                            clock="sim" if ns.mode == "lockstep" else "wall",
+                            start_ns=start_ns).open()
+    try:
+        with transport.open_bus(opts, stop) as bus:
+            node = WorldNode(bus, sc, ns.run, ns.mode, stop, recorder, start_ns)
+            try:
+                done = (node.run_lockstep(sc.steps) if ns.mode == "lockstep"
+                        else node.run_realtime(sc.steps, ns.realtime_timeout))
+                if done == sc.steps:
+                    node.wait_final_poses()
+                node.finish()
+                for _ in range(DONE_RESENDS):
+                    time.sleep(RESEND_S)
+                    node.publish_state(done=True)
+                log.info("world-sim finished %d/%d steps", done, sc.steps)
+            finally:
+                node.close()
+    finally:
+        if recorder is not None:
+            recorder.close()
+    return 0
