@@ -1,5 +1,7 @@
-"""One planning step of a run, shared by the in-process simulation and the coordinator node,
-so both produce the same waypoints and the same StepReport to the last bit.
+"""One planning step of a run: what the coordinator node (coordinator.node, in `swarm sim`
+on the in-process bus and in the coordinator process on zenoh alike) calls every step.
+The waypoints come back clipped to each agent's reach, so an ideal agent lands on them bit
+for bit; nothing downstream clips again.
 
 The team may shrink (a lost agent) or grow again: the planner is called with the live agents
 only, in increasing id order, with their own speeds.
