@@ -215,3 +215,30 @@ def test_port_in_use_is_a_clear_error(router):
                           cwd=REPO, env=python_env(), capture_output=True, text=True, timeout=20)
     assert done.returncode == 1
     assert "already in use" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_zenoh_bus_is_the_bus_the_nodes_take(router):
+    """ZenohBus: the swarm.bus.Bus interface over a session (what LocalBus is in process)."""
+    got, tokens = [], []
+    with transport.open_bus(_opts(router)) as a, transport.open_bus(_opts(router)) as b:
+        sub = b.subscribe("t7/*/pose", lambda key, data: got.append((key, data)))
+        ring = b.latest("t7/1/pose")
+        pub = a.publisher("t7/1/pose", reliable=True)
+        deadline = time.monotonic() + 5
+        while not got and time.monotonic() < deadline:  # until the route exists
+            pub.put(b"first")
+            time.sleep(0.1)
+        pub.put(b"newest")
+        time.sleep(0.3)
+        assert got[0] == ("t7/1/pose", b"first") and ring.take() == ("t7/1/pose", b"newest")
+        assert ring.take() is None
+        token = a.declare_token("t7/alive/x")
+        time.sleep(0.3)
+        watch = b.watch_tokens("t7/alive/*", lambda key, alive: tokens.append((key, alive)))
+        time.sleep(0.3)
+        assert b.query_tokens("t7/alive/*") == ["t7/alive/x"] and tokens == [("t7/alive/x", True)]
+        token.close()
+        time.sleep(0.3)
+        assert tokens[-1] == ("t7/alive/x", False) and a.id != b.id
+        for handle in (sub, ring, pub, watch):
+            handle.close()
