@@ -11,7 +11,6 @@ import time
 import uuid
 
 import numpy as np
-import pytest
 
 from swarm import protocol as P
 from swarm import transport
