@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from logcompare import differences, entries
+from swarm import protocol as P
 from swarm.run.sim import run_sim
 from swarm.run.summary import strip_timing, summarize
 from swarm.scenario import load_scenario, shipped_scenarios
@@ -89,3 +90,19 @@ def test_two_sim_logs_differ_only_in_start_and_solve_time(tmp_path):
     assert_same_log(tmp_path / "a.mcap", tmp_path / "b.mcap")
     with pytest.raises(AssertionError):
         assert_same_log(tmp_path / "a.mcap", tmp_path / "c.mcap")
+
+
+def test_a_sim_clock_log_replays_at_the_pace_of_its_steps(tmp_path):
+    """Replay paces by log time: a sim-clock log plays step k at k * dt from the start."""
+    from worldsim.replay import replay
+
+    sc = load_scenario("fig7").with_overrides(steps=4)
+    run_sim(sc, log=tmp_path / "sim.mcap", progress=False, start_ns=10**18)
+    now, sent = [0.0], []
+
+    def sleep(seconds):
+        now[0] += seconds
+
+    replay(lambda key, data: sent.append((now[0], P.decode(data).step)), tmp_path / "sim.mcap",
+           clock=lambda: now[0], sleep=sleep)
+    assert sent and all(t == pytest.approx(step * sc.dt, abs=1e-6) for t, step in sent)
