@@ -24,7 +24,7 @@ import numpy as np
 from coordinator.stepper import RunPlanner, StepResult
 from swarm import protocol as P
 from swarm import membership
-from swarm.bus import Bus, close_all
+from swarm.bus import Bus, Latest, close_all
 from swarm.inbox import DropCounter
 from swarm.kinematics import step_toward_all
 from swarm.scenario import Scenario
@@ -59,7 +59,7 @@ class CoordinatorNode:
         # reliable: the launcher and the recorder count reports; one must never be dropped.
         self.report_pub = bus.publisher(P.report_key(run), reliable=True)
         self.subs = [bus.subscribe(P.targets_key(run), self._on_targets)]
-        self.rings = {}
+        self.rings: dict[int, Latest] = {}
         if mode == "realtime":
             self.rings = {i: bus.latest(P.pose_key(run, i)) for i in range(scenario.n_agents)}
         else:

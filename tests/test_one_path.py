@@ -24,11 +24,13 @@ CLI = [sys.executable, "-m", "swarm.run.cli"]
 STEPS = 30  # per scenario: enough for targets to move and the trust region to act, in seconds
 # A run as processes starts one interpreter per agent: on the 2 cores CI has, a few dozen
 # is the most that starts in seconds. Scenarios with more agents (large-socp; large-full and
-# huge-full when they land) are chosen by agent count, not by name, and checked in the slow
-# test below.
-MAX_PROCESS_AGENTS = 20
-SMALL = [n for n in shipped_scenarios() if load_scenario(n).n_agents <= MAX_PROCESS_AGENTS]
-LARGE = [n for n in shipped_scenarios() if load_scenario(n).n_agents > MAX_PROCESS_AGENTS]
+# huge-full when they land) are chosen by agent count, not by name: up to 200 agents in the
+# slow test below (150 processes take about a minute), beyond that not as processes at all
+# (1000 interpreters do not fit one machine).
+MAX_PROCESS_AGENTS, MAX_SLOW_PROCESS_AGENTS = 20, 200
+_AGENTS = {n: load_scenario(n).n_agents for n in shipped_scenarios()}
+SMALL = [n for n, count in _AGENTS.items() if count <= MAX_PROCESS_AGENTS]
+LARGE = [n for n, count in _AGENTS.items() if MAX_PROCESS_AGENTS < count <= MAX_SLOW_PROCESS_AGENTS]
 
 
 def lockstep_log(name: str, steps: int, path) -> dict:
@@ -60,7 +62,8 @@ def assert_one_pose_per_step(path, n_agents: int, steps: int) -> None:
 
 @pytest.mark.parametrize("name", SMALL)
 def test_lockstep_log_equals_sim_log(tmp_path, name):
-    sc = load_scenario(name).with_overrides(steps=min(STEPS, load_scenario(name).steps))
+    sc = load_scenario(name)
+    sc = sc.with_overrides(steps=min(STEPS, sc.steps))
     up_summary = lockstep_log(name, sc.steps, tmp_path / "up.mcap")
     sim = run_sim(sc, log=tmp_path / "sim.mcap", progress=False)
     assert_same_log(tmp_path / "sim.mcap", tmp_path / "up.mcap")

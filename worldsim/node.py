@@ -25,7 +25,7 @@ import numpy as np
 
 from swarm import membership
 from swarm import protocol as P
-from swarm.bus import Bus, close_all
+from swarm.bus import Bus, Latest, close_all
 from swarm.inbox import DropCounter
 from swarm.scenario import Scenario
 from worldsim.recorder import Recorder
@@ -56,7 +56,7 @@ class WorldNode:
         self.targets_pub = bus.publisher(P.targets_key(run))
         self.clock_pub = bus.publisher(P.clock_key(run))
         self.subs = [bus.subscribe(P.report_key(run), self._on_report)]
-        self.rings = {}
+        self.rings: dict[int, Latest] = {}
         self.last_report_s = time.monotonic()
         if mode == "realtime":
             self.rings = {i: bus.latest(P.pose_key(run, i)) for i in range(scenario.n_agents)}
