@@ -18,7 +18,7 @@ sizes (marked "skipped"). Progress on stderr.
 
     python benchmarks/sdp_solvers.py --structured [--sizes 25 50 100 150] [--steps 3] [--clarabel-max 50]
 
-times the structured SDP step (coordinator/formulation/sdp_fast.SdpStep) on the values the
+times the structured SDP step (coordinator/solvers/sdp_step.SdpStep) on the values the
 planner hands it for the bench instances: our interior point (sdp_ipm), CVXOPT's cone LP with
 the same Schur complement, and Clarabel through the cvxpy DPP problem (up to --clarabel-max
 agents); solve medians in ms, iterations, and the largest relative difference in t.
@@ -84,7 +84,7 @@ def time_cell(kind: str, form: str, solver: str, n: int, steps: int) -> tuple[fl
 
 def recorded_values(n: int, steps: int) -> list:
     """(shape, values) of the planner's SDP solves over `steps` bench steps (after the first)."""
-    from coordinator.formulation import sdp_fast
+    from coordinator.solvers import sdp_step as sdp_fast
 
     config = bench_config(build_parser().parse_args(["--formulation", "sdp", "--agents", str(n)]))
     seen, solve = [], sdp_fast.SdpStep.solve
@@ -105,7 +105,7 @@ def recorded_values(n: int, steps: int) -> list:
 
 
 def structured(sizes: list, steps: int, clarabel_max: int) -> None:
-    from coordinator.formulation import sdp_fast
+    from coordinator.solvers import sdp_step as sdp_fast
     from coordinator.formulation.problem import StepProblem
 
     methods = ["ipm"] + (["cvxopt"] if sdp_fast.cvxopt_available() else [])

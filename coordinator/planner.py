@@ -33,7 +33,8 @@ import numpy as np
 from coordinator import graph
 from coordinator.config import PlannerConfig
 from coordinator.errors import ConfigError, InputError
-from coordinator.formulation import fast_step, sdp_fast
+from coordinator.formulation import fast_step
+from coordinator.solvers import sdp_step as sdp_fast
 from coordinator.formulation.base import OFF, SolveOutcome
 from coordinator.formulation.collision import collision_values
 from coordinator.formulation.caps import at_risk, band_values, link_values, lost_links

@@ -180,7 +180,7 @@ def test_structured_sdp_matches_clarabel(monkeypatch, network):
     """The SDP through the structured interior point (solver auto, sdp_ipm) against
     Clarabel: same status, objective (the linearised lambda2 bound t) within 1e-6 relative, and
     every promise kept; 8 random teams of 2-12 agents, R^2 and R^3, two steps each."""
-    from coordinator.formulation import sdp_fast
+    from coordinator.solvers import sdp_step as sdp_fast
 
     monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
     rng = np.random.default_rng(21)
@@ -203,7 +203,7 @@ def test_structured_sdp_matches_clarabel(monkeypatch, network):
 
 def test_structured_sdp_holds_zero_speed_agents(monkeypatch):
     """An agent with speed 0 stays where it is; the others' step is the interior point's own."""
-    from coordinator.formulation import sdp_fast
+    from coordinator.solvers import sdp_step as sdp_fast
 
     monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
     x, o = separate(np.random.default_rng(3), 5, 2, 2)
@@ -219,7 +219,7 @@ def test_fast_paths_on_hard_instances(monkeypatch):
     structured SDP with and without the network): no exception, finite waypoints within the
     step bounds, every promise kept."""
     from coordinator.config import NetworkConfig
-    from coordinator.formulation import sdp_fast
+    from coordinator.solvers import sdp_step as sdp_fast
 
     monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
     sens = SensingConfig(standoff=0.1, tolerance_low=0.04, tolerance_high=0.04, gamma="scale_free", agent_agent=1.0)

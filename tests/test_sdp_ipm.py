@@ -1,4 +1,4 @@
-"""The SDP step's own interior point (coordinator/formulation/sdp_ipm.py): its algebra (the
+"""The SDP step's own interior point (coordinator/solvers/sdp_ipm.py): its algebra (the
 structured Schur complement is the dense G^T (W^T W)^-1 G, G^T the adjoint of G, the NT
 scaling maps s and z to the same lambda) and its answers against Clarabel on the same step
 values (status, objective within 1e-6 relative, promises kept), with the Clarabel fallback
@@ -10,9 +10,14 @@ import numpy as np
 import pytest
 
 from coordinator.config import NetworkConfig, PlannerConfig, SensingConfig, SolverConfig
-from coordinator.formulation import sdp_fast, sdp_ipm
+from coordinator.solvers import sdp_ipm
+from coordinator.solvers import sdp_step as sdp_fast
 from coordinator.formulation.problem import StepProblem
-from coordinator.formulation.sdp_blocks import Blocks, Lmi, blocks_from_values
+from coordinator.solvers.legacy_values import data_from_values
+from coordinator.solvers.sdp_blocks import Blocks
+from coordinator.solvers.sdp_kkt import Kkt, RowSplit
+from coordinator.solvers.sdp_lmi import Lmi
+from coordinator.solvers.sdp_rows import blocks_from_data
 from coordinator.planner import Planner
 
 CLARABEL_TIGHT = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}
@@ -49,9 +54,23 @@ def recorded_values(monkeypatch, cfg, x, o, steps=2, speeds=None):
     return seen
 
 
-def random_blocks(rng, n=6, m=2, d=2) -> Blocks:
-    """Cone data with every kind of row: linear rows, step cones and pair cones, two
-    visibility LMIs (with and without t) and a network LMI."""
+def random_lin(rng, p: int, n_dense: int, n_elim: int) -> np.ndarray:
+    """Linear rows over (core, dense extras, eliminated extras): three rows without eliminated
+    extras, two rows per eliminated extra (it alone; it with core and dense entries) and two
+    dense rows holding every eliminated extra."""
+    py = p + n_dense
+    rows = [np.r_[rng.normal(size=py), np.zeros(n_elim)] for _ in range(3)]
+    for k in range(n_elim):
+        e = np.zeros(n_elim)
+        e[k] = -1.0
+        rows += [np.r_[np.zeros(py), e], np.r_[rng.normal(size=py) * (rng.random(py) < 0.3), -0.5 * e]]
+    rows += [np.r_[rng.normal(size=py), rng.uniform(0.1, 1.0, n_elim)] for _ in range(2 if n_elim else 0)]
+    return np.array(rows)
+
+
+def random_blocks(rng, n=6, m=2, d=2, extras=(0, 0)) -> Blocks:
+    """Cone data with every kind of row: linear rows (with extras: some holding the eliminated
+    ones), step cones and pair cones, two visibility LMIs (with and without t) and a network LMI."""
     p = n * d + 1
     pairs = np.array([(0, 1), (2, 5), (1, 3)])
     soc_i = np.r_[np.arange(n), pairs[:, 0]]
@@ -59,8 +78,9 @@ def random_blocks(rng, n=6, m=2, d=2) -> Blocks:
     lmis = [Lmi("vis", rng.normal(size=(n, m, d)), np.eye(n + m), True),
             Lmi("vis", rng.normal(size=(n, m, d)), np.eye(n + m), False),
             Lmi("net", rng.normal(size=(n, n, d)), np.eye(n), False)]
-    return Blocks(n, m, d, rng.normal(size=(3, p)), rng.normal(size=3), soc_i, soc_j,
-                  rng.uniform(0.5, 1.0, soc_i.size), 0.1 * rng.normal(size=(soc_i.size, d)), lmis=lmis)
+    lin = random_lin(rng, p, *extras)
+    return Blocks(n, m, d, lin, rng.normal(size=lin.shape[0]), soc_i, soc_j, rng.uniform(0.5, 1.0, soc_i.size),
+                  0.1 * rng.normal(size=(soc_i.size, d)), lmis=lmis, n_dense=extras[0], n_elim=extras[1])
 
 
 def interior(rng, like: sdp_ipm.Cone) -> sdp_ipm.Cone:
@@ -77,29 +97,34 @@ def flat(u: sdp_ipm.Cone) -> np.ndarray:
     return np.concatenate([u.l, u.q.reshape(-1)] + [x.reshape(-1) for x in u.s])
 
 
-def test_schur_complement_is_the_dense_one_and_gt_is_the_adjoint():
-    rng = np.random.default_rng(1)
-    B = random_blocks(rng)
-    h = sdp_ipm._h(B)
-    W = sdp_ipm.Scaling(interior(rng, h), interior(rng, h))
-    cols = [sdp_ipm._g(B, e) for e in np.eye(B.p)]
+def dense_newton(B: Blocks, W: sdp_ipm.Scaling) -> np.ndarray:
+    """G^T (W^T W)^-1 G from the columns of G, plus I on the held agents' columns."""
+    cols = [sdp_ipm._g(B, e) for e in np.eye(B.nx)]
     G = np.stack([flat(c) for c in cols], axis=1)
     M = np.stack([flat(W.winv(W.winv_t(c))) for c in cols], axis=1)
-    np.testing.assert_allclose(B.schur(*W.schur_data()), G.T @ M, rtol=1e-10, atol=1e-10)
-    z = interior(rng, h)
-    np.testing.assert_allclose(sdp_ipm._gt(B, z), G.T @ flat(z), rtol=1e-12, atol=1e-12)
-    from coordinator.formulation.sdp_blocks import fix_agents
+    held = np.zeros(B.nx)
+    if B.fixed is not None:
+        held[: B.p - 1] = np.repeat(B.fixed, B.d)
+    return G.T @ M + np.diag(held)
 
-    fixed = np.zeros(B.n, dtype=bool)
-    fixed[[0, 4]] = True  # held agents: zero columns, identity in H
-    F = fix_agents(B, fixed)
-    hf = sdp_ipm._h(F)
-    W = sdp_ipm.Scaling(interior(rng, hf), interior(rng, hf))
-    cols = [sdp_ipm._g(F, e) for e in np.eye(F.p)]
-    G = np.stack([flat(c) for c in cols], axis=1)
-    M = np.stack([flat(W.winv(W.winv_t(c))) for c in cols], axis=1)
-    eye = np.diag(np.r_[np.repeat(fixed, B.d), False].astype(float))
-    np.testing.assert_allclose(F.schur(*W.schur_data()), G.T @ M + eye, rtol=1e-10, atol=1e-10)
+
+@pytest.mark.parametrize("extras", [(0, 0), (2, 0), (0, 4), (3, 5)])
+def test_newton_system_is_the_dense_one_and_gt_is_the_adjoint(extras):
+    """sdp_kkt.Kkt solves with the dense G^T (W^T W)^-1 G (extras in the Schur complement or
+    eliminated, dense rows through Woodbury); G^T is the adjoint of G; held agents get I."""
+    from coordinator.solvers.sdp_blocks import fix_agents
+
+    rng = np.random.default_rng(1 + sum(extras))
+    B = random_blocks(rng, extras=extras)
+    r = rng.normal(size=B.nx)
+    for blocks in (B, fix_agents(B, np.isin(np.arange(B.n), [0, 4]))):
+        h = sdp_ipm._h(blocks)
+        W = sdp_ipm.Scaling(interior(rng, h), interior(rng, h))
+        kkt = Kkt(blocks, RowSplit(blocks.lin, blocks.p + blocks.n_dense), *W.schur_data())
+        np.testing.assert_allclose(kkt.solve(r), np.linalg.solve(dense_newton(blocks, W), r), rtol=1e-8, atol=1e-9)
+        z = interior(rng, h)
+        G = np.stack([flat(sdp_ipm._g(blocks, e)) for e in np.eye(blocks.nx)], axis=1)
+        np.testing.assert_allclose(sdp_ipm._gt(blocks, z), G.T @ flat(z), rtol=1e-12, atol=1e-12)
 
 
 def test_nt_scaling_maps_s_and_z_to_one_lambda():
@@ -180,7 +205,7 @@ def test_agents_with_speed_zero_are_held_without_clarabel(monkeypatch, d, networ
 def test_fixed_agents_keep_the_cones_of_their_partners():
     """fix_agents: a pair cone with one held agent holds the other alone (sign and offset),
     a violated constant cone makes the program infeasible (None)."""
-    from coordinator.formulation.sdp_blocks import fix_agents
+    from coordinator.solvers.sdp_blocks import fix_agents
 
     rng = np.random.default_rng(9)
     B = random_blocks(rng)
@@ -197,7 +222,7 @@ def test_fixed_agents_keep_the_cones_of_their_partners():
     np.testing.assert_allclose(np.linalg.norm(sh[:, 1:], axis=1), np.linalg.norm(sf[kept, 1:], axis=1))
     for a, b in zip(full.s, held.s):
         np.testing.assert_allclose(a, b)
-    B2 = Blocks(B.n, B.m, B.d, B.lin_g, B.lin_h, np.r_[B.soc_i, 1], np.r_[B.soc_j, 2], np.r_[B.soc_r, 0.5],
+    B2 = Blocks(B.n, B.m, B.d, B.lin, B.lin_h, np.r_[B.soc_i, 1], np.r_[B.soc_j, 2], np.r_[B.soc_r, 0.5],
                 np.vstack([B.soc_o, [[3.0, 0.0]]]), lmis=B.lmis)  # a cone of two held agents, violated
     assert fix_agents(B2, fixed) is None
 
@@ -209,7 +234,7 @@ def test_a_program_without_a_solution_is_not_reported_optimal(monkeypatch):
     x, o = team(rng, 8, 2, 2)
     shape, values = recorded_values(monkeypatch, config(), x, o, steps=1)[0]
     values = dict(values, b_net=np.array(50.0))
-    x_ipm, status, iterations = sdp_ipm.solve(blocks_from_values(shape, values))
+    x_ipm, status, iterations = sdp_ipm.solve(blocks_from_data(shape, data_from_values(shape, values)))
     assert status == "infeasible" and iterations < 30  # a Farkas certificate, not the iteration limit
     step = sdp_fast.SdpStep(shape)
     out = step.solve(values, "auto", {})

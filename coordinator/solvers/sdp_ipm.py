@@ -1,13 +1,14 @@
 """A primal-dual interior point of our own for the SDP step's cone program (sdp_blocks.Blocks):
 
-    minimise c^T x  (c = -e_t)   s.t.   G x + s = h,   s in R+^l x (Q^(d+1))^K x S+^N1 x ...
+    minimise c^T x  (B.c: -t, plus the slacks' weights)   s.t.   G x + s = h,   s in R+^l x (Q^(d+1))^K x S+^N1 x ...
 
 Infeasible start (CVXOPT's least-squares point shifted into the cone, balanced as Mehrotra's),
 NT scaling computed once per iteration (a PSD block: two Cholesky factors and one symmetric
 eigendecomposition) and used for the predictor, the corrector and the step lengths (the
 smallest eigenvalue of each scaled step against the diagonal lambda), Mehrotra's
 predictor-corrector with separate primal and dual step lengths, and the Schur complement
-H = G^T (W^T W)^-1 G in the p = d n + 1 variables from Blocks.schur, one p x p Cholesky factor. Cone vectors are
+H = G^T (W^T W)^-1 G from sdp_kkt.Kkt (the p = d n + 1 core variables and the extras that stay, one
+Cholesky factor; the other extras eliminated). Cone vectors are
 `Cone(l (ml,), q (K, d + 1), s (list of symmetric N x N))`; numpy and scipy only.
 """
 
@@ -17,10 +18,11 @@ import time
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrf, dsyevr
 
-from coordinator.formulation.sdp_blocks import Blocks, _edge_forms, _laplacian_of
+from coordinator.solvers.sdp_blocks import Blocks
+from coordinator.solvers.sdp_kkt import Kkt, RowSplit
 
 STEP = 0.99  # fraction of the step to the boundary
 # lambda from A = Lz^T Ls: "eigh" of A A^T (half an SVD's time) unless its eigenvalues spread
@@ -65,36 +67,16 @@ def _identity(like: Cone) -> Cone:
 
 def _g(B: Blocks, x: np.ndarray) -> Cone:
     """G x."""
-    dx, t = x[:-1].reshape(B.n, B.d), x[-1]
-    q = np.concatenate([np.zeros((B.soc_i.shape[0], 1)), -B._moves(dx)], axis=1)
-    s = []
-    for lmi in B.lmis:
-        mat = -_laplacian_of(lmi, dx, B.n)
-        if lmi.has_t:
-            mat[np.diag_indices_from(mat)] += t
-        s.append(mat)
-    return Cone(B.lin_g @ x, q, s)
+    return Cone(*B.g_parts(x))
 
 
 def _gt(B: Blocks, z: Cone) -> np.ndarray:
     """G^T z (z's PSD parts symmetric)."""
-    out = B.lin_g.T @ z.l
-    z1 = z.q[:, 1:]
-    grad = np.zeros((B.n, B.d))
-    np.add.at(grad, B.soc_i, -z1)
-    pair = B.soc_j >= 0
-    np.add.at(grad, B.soc_j[pair], z1[pair])
-    for lmi, Z in zip(B.lmis, z.s):
-        grad -= _edge_forms(lmi, Z, B.n)
-        if lmi.has_t:
-            out[-1] += np.trace(Z)
-    out[:-1] += grad.reshape(-1)
-    return out
+    return B.gt_parts(z.l, z.q, z.s)
 
 
 def _h(B: Blocks) -> Cone:
-    return Cone(B.lin_h.copy(), np.concatenate([B.soc_r[:, None], B.soc_o], axis=1),
-                [lmi.c0.copy() for lmi in B.lmis])
+    return Cone(*B.h_parts())
 
 
 def _soc_w(w0, w1, eta, u, inverse=False):
@@ -147,7 +129,7 @@ class Scaling:
                     [r.T @ x @ r for r, x in zip(self.rti, u.s)])
 
     def schur_data(self):
-        """(lin_w, soc_b, P) for Blocks.schur."""
+        """(lin_w, soc_b, P) for sdp_kkt.Kkt."""
         K, d1 = self.w1.shape[0], self.w1.shape[1] + 1
         cols = np.eye(d1)[None].repeat(K, axis=0)  # W^-1 column by column, (K, d1, d1)
         winv = np.stack([_soc_w(self.w0, self.w1, self.eta, cols[:, :, c], inverse=True) for c in range(d1)], axis=2)
@@ -235,14 +217,6 @@ def _start(s: Cone, z: Cone):
     return _comb(s, 1.0, e, half / _dot(e, z)), _comb(z, 1.0, e, half / _dot(e, s))
 
 
-def _factor(H: np.ndarray):
-    try:
-        return cho_factor(H, lower=True, check_finite=False)
-    except LinAlgError:
-        reg = 1e-12 * max(float(np.trace(H)) / H.shape[0], 1.0)
-        return cho_factor(H + reg * np.eye(H.shape[0]), lower=True, check_finite=False)
-
-
 def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float = 1e-8, maxiters: int = 60,
           deadline: float | None = None):
     """(x, status, iterations): status "optimal", or why not ("infeasible": G^T z ~ 0 with
@@ -255,18 +229,17 @@ def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float 
 
 
 def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: int, deadline: float | None):
-    p = B.p
-    c = np.zeros(p)
-    c[-1] = -1.0
+    c = B.c
+    split = RowSplit(B.lin, B.p + B.n_dense)
     h = _h(B)
     e = _identity(h)
     nu = h.l.size + h.q.shape[0] + sum(x.shape[0] for x in h.s)
     K, d = h.q.shape[0], B.d
     ones = np.ones(h.l.size)
     soc_i = np.broadcast_to(np.eye(d), (K, d, d))
-    chol0 = _factor(B.schur(ones, soc_i, [np.eye(x.shape[0]) for x in h.s]))
-    x = cho_solve(chol0, _gt(B, h), check_finite=False)
-    s, z = _start(_comb(h, 1.0, _g(B, x), -1.0), _g(B, -cho_solve(chol0, c, check_finite=False)))
+    kkt0 = Kkt(B, split, ones, soc_i, [np.eye(x.shape[0]) for x in h.s])
+    x = kkt0.solve(_gt(B, h))
+    s, z = _start(_comb(h, 1.0, _g(B, x), -1.0), _g(B, -kkt0.solve(c)))
     resx0, resz0 = max(1.0, float(np.linalg.norm(c))), max(1.0, np.sqrt(_dot(h, h)))
     for it in range(maxiters + 1):
         rd = _gt(B, z) + c
@@ -286,14 +259,14 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
         if deadline is not None and time.perf_counter() > deadline:
             return x, "time_limit", it
         W = Scaling(s, z)
-        chol = _factor(B.schur(*W.schur_data()))
+        kkt = Kkt(B, split, *W.schur_data())
         mu = gap / nu
         bz = _scale(rp, -1.0)
         pre_x = -rd + _gt(B, W.winv(W.winv_t(bz)))
 
         def direction(q: Cone):
             """(dx, ds, ds~, dz~) for G^T dz = -rd, G dx + ds = -rp, ds~ + dz~ = q (ds~ = W^-T ds, dz~ = W dz)."""
-            dx = cho_solve(chol, pre_x - _gt(B, W.winv(q)), check_finite=False)
+            dx = kkt.solve(pre_x - _gt(B, W.winv(q)))
             ds = _comb(bz, 1.0, _g(B, dx), -1.0)
             g = W.winv_t(ds)
             return dx, ds, g, _comb(q, 1.0, g, -1.0)

@@ -1,0 +1,204 @@
+"""The SDP step's cone data (sdp_blocks.Blocks) from the planner's typed record (data.StepData):
+what StepProblem builds for the SDP, with every pair set sparse and every row family added as
+whole arrays (COO triplets), never row by row.
+
+    maximise t (+ the soft collision rows' penalty)
+    s.t. ||dx_i|| <= rho_i;  t <= the coverage metric (below), t >= b_cov
+         k-coverage "sum_smallest" (no visibility LMI): per target j, with s_j = n - k_j + 1,
+             t s_j <= s_j mu_j - sum_i z_ij - c_j y_j,  z_ij >= 0, z_ij >= mu_j - w_ij(dx),
+             y_j >= 0, y_j >= mu_j     (sum_smallest(w, s) = max_mu s mu - sum_i max(0, mu - w_i))
+           over the agents whose weight for j is not identically 0; the c_j others share y_j;
+         else the visibility LMI(s) (max_lambda2_visibility: t bounds L_V; max_min_coverage:
+           L_V >= b_cov and t <= the bi-nodal weights mean_i w_ij)
+         the network LMI, link and band cones, seen rows, collision rows (hard, soft with slacks)
+
+Rows or cones no step can make bind (a cone whose offset plus both step bounds stays inside,
+a bound at OFF) are left out. Variables: x = (dx, t, mu (dense extras), z, y, slacks
+(eliminated extras)). Pure numpy / scipy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from coordinator.solvers.data import StepData
+from coordinator.solvers.outcome import OFF, is_on
+from coordinator.solvers.sdp_blocks import Blocks
+from coordinator.solvers.sdp_lmi import net_lmi, vis_lmi
+
+ELIM = 1 << 40  # column code of eliminated extra k: ELIM + k (resolved by RowSet.finish)
+ASCENT = ("max_lambda2_visibility", "max_min_coverage")  # "maximise t" objectives
+
+
+class RowSet:
+    """Linear rows G_l x <= h_l collected as COO triplets over x = (dx, t, extras)."""
+
+    def __init__(self, n: int, d: int) -> None:
+        self.n, self.d, self.p = n, d, n * d + 1
+        self.rows, self.cols, self.vals, self.h = [], [], [], []
+        self.count = self.n_dense = self.n_elim = 0
+        self.cost: list[tuple[np.ndarray, float]] = []  # (eliminated extras, weight in c)
+
+    def dx(self, agents: np.ndarray) -> np.ndarray:
+        """(len, d) the columns of dx_a."""
+        return np.asarray(agents)[:, None] * self.d + np.arange(self.d)[None, :]
+
+    def new(self, k: int, dense: bool = False) -> np.ndarray:
+        """k new extras' column codes."""
+        if dense:
+            self.n_dense += k
+            return self.p + np.arange(self.n_dense - k, self.n_dense)
+        self.n_elim += k
+        return ELIM + np.arange(self.n_elim - k, self.n_elim)
+
+    def add(self, cols: np.ndarray, vals: np.ndarray, h: np.ndarray) -> None:
+        """Rows vals . x[cols] <= h: cols, vals (r, w) (w nonzeros per row), h (r,)."""
+        cols, h = np.atleast_2d(cols), np.atleast_1d(np.asarray(h, dtype=float))
+        vals = np.broadcast_to(vals, cols.shape)
+        self.rows.append(np.repeat(np.arange(self.count, self.count + h.size), cols.shape[1]))
+        self.cols.append(cols.reshape(-1)), self.vals.append(vals.reshape(-1)), self.h.append(h)
+        self.count += h.size
+
+    def finish(self) -> tuple:
+        """(G_l csr (ml, nx), h_l, n_dense, n_elim, c)."""
+        nx = self.p + self.n_dense + self.n_elim
+        cat = (lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dtype=dt))
+        cols = cat(self.cols, np.int64)
+        cols = np.where(cols >= ELIM, cols - ELIM + self.p + self.n_dense, cols)
+        G = sp.csr_matrix((cat(self.vals, float), (cat(self.rows, np.int64), cols)), shape=(self.count, nx))
+        c = np.zeros(nx)
+        c[self.p - 1] = -1.0
+        for codes, weight in self.cost:
+            c[codes - ELIM + self.p + self.n_dense] = weight
+        return G, cat(self.h, float), self.n_dense, self.n_elim, c
+
+
+def supported(shape) -> bool:
+    """Whether blocks_from_data builds this shape's program (else: Clarabel through cvxpy)."""
+    if shape.formulation != "sdp" or shape.objective not in ASCENT:
+        return False
+    if shape.coverage_ks is not None:
+        return shape.coverage_method == "sum_smallest"
+    return not isinstance(shape.agent_agent, str)  # the potential f_V^a is not in sdp_lmi
+
+
+def blocks_from_data(shape, data: StepData) -> Blocks:
+    """The cone data of the step (module docstring); ValueError for a shape it does not build."""
+    if not supported(shape):
+        raise ValueError(f"blocks_from_data: the SDP fast path does not build {shape}")
+    n, d = data.n, data.d
+    rows, lmis = RowSet(n, d), []
+    t = rows.p - 1
+    if shape.coverage_ks is not None:
+        _sum_smallest(rows, data, np.asarray(shape.coverage_ks, dtype=int))
+    else:
+        lmis += _visibility(rows, shape, data)
+    if is_on(data.b_cov) and (shape.coverage_ks is not None or _bounds_t_below(shape)):
+        rows.add(np.array([[t]]), -1.0, [-data.b_cov])
+    net = data.network
+    if net is not None and n > 1 and is_on(net.bound):
+        lmis.append(net_lmi(net.weights.f, net.weights.g, net.bound))
+    _seen(rows, data)
+    _collision(rows, data)
+    soc = _cones(rows, data)
+    G, h, n_dense, n_elim, c = rows.finish()
+    return Blocks(n, data.m, d, G, h, *soc, lmis=lmis, n_dense=n_dense, n_elim=n_elim, c=c)
+
+
+def _bounds_t_below(shape) -> bool:
+    """t >= b_cov is a row of its own: t bounds L_V itself (else b_cov bounds an LMI)."""
+    return shape.objective == "max_lambda2_visibility" and not shape.objective_tails
+
+
+def _tails_lmi(shape, data: StepData) -> bool:
+    """Two visibility LMIs: b_cov bounds the band weights', t the objective's (f_obj, g_obj)."""
+    if not (shape.objective_tails and shape.objective == "max_lambda2_visibility"):
+        return False
+    if data.obj is None:
+        raise ValueError("blocks_from_data: the shape has objective_tails but the data no obj weights")
+    return True
+
+
+def _visibility(rows: RowSet, shape, data: StepData) -> list:
+    """The visibility LMI(s) and, for max_min_coverage, t <= mean_i w_ij per target."""
+    c, at = float(shape.agent_agent), data.at
+    if _tails_lmi(shape, data):
+        out = [vis_lmi(at.f, at.g, c, data.b_cov, False)] if is_on(data.b_cov) else []
+        return out + [vis_lmi(data.obj.f, data.obj.g, c, 0.0, True)]
+    if shape.objective == "max_lambda2_visibility":
+        return [vis_lmi(at.f, at.g, c, 0.0, True)]
+    n, m = data.n, data.m  # t - (1/n) sum_i g_ij . dx_i <= (1/n) sum_i f_ij
+    cols = np.concatenate([np.full((m, 1), rows.p - 1), np.tile(np.arange(n * data.d), (m, 1))], axis=1)
+    vals = np.concatenate([np.ones((m, 1)), -at.g.transpose(1, 0, 2).reshape(m, -1) / n], axis=1)
+    rows.add(cols, vals, at.f.sum(axis=0) / n)
+    return [vis_lmi(at.f, at.g, c, data.b_cov, False)] if is_on(data.b_cov) else []
+
+
+def _sum_smallest(rows: RowSet, data: StepData, ks: np.ndarray) -> None:
+    """t <= (1/s_j) sum_smallest(w_j(dx), s_j) per target (module docstring), O(active pairs)."""
+    n, m, d = data.n, data.m, data.d
+    f, g = data.at.f, data.at.g
+    agent, target = np.nonzero((f != 0.0) | np.any(g != 0.0, axis=2))
+    s = (n - ks + 1).astype(float)
+    mu, z = rows.new(m, dense=True), rows.new(agent.size)
+    rows.add(z[:, None], -1.0, np.zeros(agent.size))  # z >= 0
+    cols = np.concatenate([mu[target][:, None], z[:, None], rows.dx(agent)], axis=1)  # mu - z - g.dx <= f
+    vals = np.concatenate([np.ones((agent.size, 1)), -np.ones((agent.size, 1)), -g[agent, target]], axis=1)
+    rows.add(cols, vals, f[agent, target])
+    shared = n - np.bincount(target, minlength=m)  # c_j agents with weight 0 for j
+    tj = np.flatnonzero(shared > 0)
+    y = rows.new(tj.size)
+    rows.add(y[:, None], -1.0, np.zeros(tj.size))  # y >= 0
+    rows.add(np.stack([mu[tj], y], axis=1), np.array([1.0, -1.0]), np.zeros(tj.size))  # y >= mu
+    for j in range(m):  # t - mu_j + (1/s_j)(sum_i z_ij + c_j y_j) <= 0: the few dense rows
+        zj, yj = z[target == j], y[tj == j]
+        cols = np.concatenate([[rows.p - 1, mu[j]], zj, yj])
+        vals = np.concatenate([[1.0, -1.0], np.full(zj.size, 1.0 / s[j]), np.full(yj.size, shared[j] / s[j])])
+        rows.add(cols[None, :], vals[None, :], [0.0])
+
+
+def _seen(rows: RowSet, data: StepData) -> None:
+    """sum_i (f_seen + g_seen . dx_i)_j >= b_seen_j for the targets with a seen row."""
+    js = data.seen_rows()
+    if js.size == 0:
+        return
+    g = data.seen.g[:, js, :].transpose(1, 0, 2).reshape(js.size, -1)
+    rows.add(np.tile(np.arange(data.n * data.d), (js.size, 1)), -g,
+             data.seen.f[:, js].sum(axis=0) - np.asarray(data.b_seen)[js])
+
+
+def _collision(rows: RowSet, data: StepData) -> None:
+    """u . (dx_i - dx_j) >= rhs (hard); u . (dx_i - dx_j) + s >= push, s >= 0, cost w_sep s (soft)."""
+    c = data.collision
+    if c is None or c.size == 0:
+        return
+    cols = np.concatenate([rows.dx(c.i), rows.dx(c.j)], axis=1)
+    vals = np.concatenate([-c.u, c.u], axis=1)
+    rows.add(cols, vals, -np.asarray(c.rhs, dtype=float))
+    if not data.pushing:
+        return
+    on = np.flatnonzero(np.asarray(c.push) > 0.5 * OFF)
+    slack = rows.new(on.size)
+    rows.add(slack[:, None], -1.0, np.zeros(on.size))
+    rows.add(np.concatenate([cols[on], slack[:, None]], axis=1),
+             np.concatenate([vals[on], -np.ones((on.size, 1))], axis=1), -np.asarray(c.push)[on])
+    rows.cost.append((slack, float(c.w_sep)))
+
+
+def _cones(rows: RowSet, data: StepData) -> tuple:
+    """Step cones, then the link and band cones that a step can make bind, and the band rows."""
+    n, d, rho = data.n, data.d, np.asarray(data.rho, dtype=float)
+    ci, cj, cr, co = [np.arange(n)], [np.full(n, -1)], [rho], [np.zeros((n, d))]
+    if data.links is not None and data.links.size:
+        L = data.links
+        on = np.linalg.norm(L.p, axis=1) + rho[L.i] + rho[L.j] > L.cap
+        ci.append(L.i[on]), cj.append(L.j[on]), cr.append(L.cap[on]), co.append(L.p[on])
+    if data.band is not None and data.band.size:
+        b = data.band
+        on = np.linalg.norm(b.p, axis=1) + rho[b.agent] > b.cap
+        ci.append(b.agent[on]), cj.append(np.full(int(on.sum()), -1)), cr.append(b.cap[on]), co.append(b.p[on])
+        low = b.low > -rho[b.agent]  # u . dx_a >= low: -u . dx_a <= -low
+        rows.add(rows.dx(b.agent[low]), -b.u[low], -b.low[low])
+    return (np.concatenate(ci).astype(int), np.concatenate(cj).astype(int), np.concatenate(cr).astype(float),
+            np.concatenate(co).astype(float))
