@@ -28,6 +28,7 @@ STEP = 0.99  # fraction of the step to the boundary
 # lambda from A = Lz^T Ls: "eigh" of A A^T (half an SVD's time) unless its eigenvalues spread
 # beyond 1 / EIGH_MIN (then lambda_min^2 loses digits), else the SVD of A as CVXOPT does.
 PSD_SCALING = "eigh"
+REFINE = 1  # steps of iterative refinement of each Newton solve (_refined)
 SEPARATE = True  # primal (x, s) and dual (z) step lengths of their own
 EIGH_MIN = 1e-10
 
@@ -217,6 +218,20 @@ def _start(s: Cone, z: Cone):
     return _comb(s, 1.0, e, half / _dot(e, z)), _comb(z, 1.0, e, half / _dot(e, s))
 
 
+def _refined(B: Blocks, W: Scaling, kkt: Kkt, r: np.ndarray, rounds: int = REFINE) -> np.ndarray:
+    """H^-1 r with `rounds` steps of iterative refinement against H u = G^T W^-1 W^-T G u
+    (+ u on the held agents' columns): the eliminated extras' Woodbury and the Schur complement
+    lose digits near the optimum, where the weights of active and inactive rows part by 1e16."""
+    u = kkt.solve(r)
+    for _ in range(rounds):
+        hu = _gt(B, W.winv(W.winv_t(_g(B, u))))
+        if B.fixed is not None:
+            cols = np.flatnonzero(np.repeat(B.fixed, B.d))
+            hu[cols] += u[cols]
+        u = u + kkt.solve(r - hu)
+    return u
+
+
 def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float = 1e-8, maxiters: int = 60,
           deadline: float | None = None):
     """(x, status, iterations): status "optimal", or why not ("infeasible": G^T z ~ 0 with
@@ -266,7 +281,7 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
 
         def direction(q: Cone):
             """(dx, ds, ds~, dz~) for G^T dz = -rd, G dx + ds = -rp, ds~ + dz~ = q (ds~ = W^-T ds, dz~ = W dz)."""
-            dx = kkt.solve(pre_x - _gt(B, W.winv(q)))
+            dx = _refined(B, W, kkt, pre_x - _gt(B, W.winv(q)))
             ds = _comb(bz, 1.0, _g(B, dx), -1.0)
             g = W.winv_t(ds)
             return dx, ds, g, _comb(q, 1.0, g, -1.0)
