@@ -394,3 +394,31 @@ def test_every_constraint_agrees_with_a_cvxpy_reference(net, col, cov):
             t_ref, _ = reference(shape, data)
             assert abs(out.t - t_ref) <= 1e-6 * max(1.0, abs(t_ref)), (d, links, data.n, out.t, t_ref)
             assert violation(shape, data, out.dx, out.t) <= 1e-6, (d, links, data.n)
+
+
+@pytest.mark.parametrize("d,method", [(2, "sum_smallest"), (3, "sum_smallest"), (2, "combinations")])
+def test_the_planner_with_collision_and_k_coverage(monkeypatch, d, method):
+    """Through today's planner (values dict, legacy_values): network LMI + collision + k = 2
+    coverage with solver auto give Clarabel's status and linearised objective, and keep every
+    promise; sum_smallest without a single Clarabel fallback, combinations through Clarabel."""
+    from coordinator.config import CollisionConfig, CoverageConfig
+
+    monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
+    rng = np.random.default_rng(40 + d)
+    extra = dict(coverage=CoverageConfig(k=2, method=method), collision=CollisionConfig(d_min=0.03))
+    n = 12 if method == "sum_smallest" else 6
+    x, o = team(rng, n, 2, d)
+    x[1] = x[0] + 0.01  # closer than d_min: separation is acquired first (soft rows)
+    fast = Planner(PlannerConfig(dim=d, dt=0.1, speeds=0.2, sensing=SENSING, network=NetworkConfig(0.2, 2.0),
+                                 solver=SolverConfig("auto"), **extra))
+    ref = Planner(PlannerConfig(dim=d, dt=0.1, speeds=0.2, sensing=SENSING, network=NetworkConfig(0.2, 2.0),
+                                solver=SolverConfig("CLARABEL", tuple(CLARABEL_TIGHT.items())), **extra))
+    for _ in range(3):
+        a, b = fast.step(x, o), ref.step(x, o)
+        assert isinstance(fast.problem_for(n, 2), sdp_fast.SdpStep)
+        assert a.report.status == b.report.status.replace("optimal_inaccurate", "optimal")
+        if b.report.objective_linear is not None:
+            assert a.report.objective_linear == pytest.approx(b.report.objective_linear, rel=1e-6, abs=1e-8)
+        assert all(a.report.guarantees[k] for k in a.report.promised)
+        x = b.waypoints
+    assert (fast.problem_for(n, 2).fallbacks == 0) == (method == "sum_smallest")
