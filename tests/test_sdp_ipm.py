@@ -271,18 +271,17 @@ COMBOS = [(net, col, cov) for net in (False, True) for col in ("off", "hard", "s
           for cov in ("off", "sum_smallest", "combinations")]
 
 
-def reference(shape, data):
-    """The same program in cvxpy, written from StepData alone; (t, dx) with Clarabel, tight."""
+def _coverage_reference(shape, data, dx, t) -> list:
+    """The coverage constraints of the step in cvxpy (visibility LMI or k-coverage, t >= b_cov)."""
     import cvxpy as cp
 
     from coordinator.formulation.base import shift_lmi
     from coordinator.formulation.kcoverage import star_laplacian_expr
     from coordinator.graph import combination_matrix
 
-    n, m, d = data.n, data.m, data.d
-    dx, t = cp.Variable((n, d)), cp.Variable()
+    n, m = data.n, data.m
     w = [data.at.f[:, j] + cp.sum(cp.multiply(data.at.g[:, j, :], dx), axis=1) for j in range(m)]
-    cons = [cp.norm(dx, 2, axis=1) <= data.rho]
+    cons = [t >= data.b_cov] if data.coverage_on else []
     if shape.coverage_ks is None:
         w_at = cp.vstack(w).T
         lap = cp.bmat([[cp.diag(cp.sum(w_at, axis=1) + (n - 1.0)) - (np.ones((n, n)) - np.eye(n)), -w_at],
@@ -294,8 +293,18 @@ def reference(shape, data):
         else:
             mat = combination_matrix(n, k)
             cons.append(shift_lmi(star_laplacian_expr(mat @ w[j]), mat.shape[0] + 1, t))
-    if data.coverage_on:
-        cons.append(t >= data.b_cov)
+    for j in data.seen_rows():
+        cons.append(cp.sum(data.seen.f[:, j] + cp.sum(cp.multiply(data.seen.g[:, j, :], dx), axis=1)) >= data.b_seen[j])
+    return cons
+
+
+def _pair_reference(data, dx) -> list:
+    """The network LMI, link and band cones in cvxpy."""
+    import cvxpy as cp
+
+    from coordinator.formulation.base import shift_lmi
+
+    n, d, cons = data.n, data.d, []
     if data.network is not None and data.network.bound > 0.5 * sdp_fast.OFF:
         nw = data.network.weights
         W = nw.f + sum(cp.multiply(nw.g[:, :, k], cp.reshape(dx[:, k], (n, 1), order="F") @ np.ones((1, n))
@@ -307,8 +316,15 @@ def reference(shape, data):
     if data.band is not None:
         b = data.band
         cons += [cp.norm(b.p + dx[b.agent], 2, axis=1) <= b.cap, cp.sum(cp.multiply(b.u, dx[b.agent]), axis=1) >= b.low]
-    for j in data.seen_rows():
-        cons.append(cp.sum(data.seen.f[:, j] + cp.sum(cp.multiply(data.seen.g[:, j, :], dx), axis=1)) >= data.b_seen[j])
+    return cons
+
+
+def reference(shape, data):
+    """The same program in cvxpy, written from StepData alone; (t, dx) with Clarabel, tight."""
+    import cvxpy as cp
+
+    dx, t = cp.Variable((data.n, data.d)), cp.Variable()
+    cons = [cp.norm(dx, 2, axis=1) <= data.rho] + _coverage_reference(shape, data, dx, t) + _pair_reference(data, dx)
     cost = -t
     c = data.collision
     if c is not None and c.size:

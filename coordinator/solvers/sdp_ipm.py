@@ -1,6 +1,8 @@
 """A primal-dual interior point of our own for the SDP step's cone program (sdp_blocks.Blocks):
 
-    minimise c^T x  (B.c: -t, plus the slacks' weights)   s.t.   G x + s = h,   s in R+^l x (Q^(d+1))^K x S+^N1 x ...
+    minimise c^T x   s.t.   G x + s = h,   s in R+^l x (Q^(d+1))^K x S+^N1 x ...
+
+(c = B.c: -t, plus the soft collision rows' weights on their slacks).
 
 Infeasible start (CVXOPT's least-squares point shifted into the cone, balanced as Mehrotra's),
 NT scaling computed once per iteration (a PSD block: two Cholesky factors and one symmetric
