@@ -438,3 +438,13 @@ def test_the_planner_with_collision_and_k_coverage(monkeypatch, d, method):
         assert all(a.report.guarantees[k] for k in a.report.promised)
         x = b.waypoints
     assert (fast.problem_for(n, 2).fallbacks == 0) == (method == "sum_smallest")
+
+
+def test_the_fast_path_imports_without_cvxpy():
+    """coordinator.solvers' SDP modules import numpy and scipy only (cvxpy for the fallback, lazily)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['cvxpy'] = None\n"
+            "from coordinator.solvers import sdp_step, sdp_rows, sdp_ipm, sdp_kkt, legacy_values\n")
+    subprocess.run([sys.executable, "-c", code], check=True)
