@@ -6,6 +6,8 @@ for a speed of 0 and for a program without an interior optimum. No timing assert
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -36,15 +38,22 @@ def team(rng, n, m, d, spread=0.02):
     return o[np.arange(n) % m] + 0.2 * rng.uniform(0.85, 1.15, (n, 1)) * u / np.linalg.norm(u, axis=1, keepdims=True), o
 
 
-def recorded_values(monkeypatch, cfg, x, o, steps=2, speeds=None):
-    """The planner's SdpStep inputs (shape, values) over a few steps from (x, o)."""
+def backend(planner: Planner, n: int, m: int):
+    """The planner's backend of the shape (unwrapped from planner._ValuesStep while that
+    TEMPORARY wrapper still hands SdpStep a values dict)."""
+    step = planner.problem_for(n, m)
+    return getattr(step, "inner", step)
+
+
+def recorded_data(monkeypatch, cfg, x, o, steps=2, speeds=None):
+    """The planner's SdpStep inputs (shape, StepData) over a few steps from (x, o)."""
     monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
     seen = []
     solve = sdp_fast.SdpStep.solve
 
-    def spy(self, values, solver, options):
-        seen.append((self.shape, {k: np.array(v, copy=True) for k, v in values.items()}))
-        return solve(self, values, solver, options)
+    def spy(self, data, solver, options):
+        seen.append((self.shape, data_from_values(self.shape, data) if isinstance(data, dict) else data))
+        return solve(self, data, solver, options)
 
     monkeypatch.setattr(sdp_fast.SdpStep, "solve", spy)
     planner = Planner(cfg)
@@ -153,14 +162,14 @@ def test_agrees_with_clarabel_on_the_same_values(monkeypatch, d, network, speeds
         n, m = int(rng.integers(6, 21)), int(rng.integers(1, 4))
         x, o = team(rng, n, m, d)
         ref = {}
-        for shape, values in recorded_values(monkeypatch, config(d, network, speeds), x, o):
+        for shape, data in recorded_data(monkeypatch, config(d, network, speeds), x, o):
             ours = sdp_fast.SdpStep(shape)
-            a = ours.solve(values, "auto", {})
-            b = ref.setdefault(shape, StepProblem(shape)).solve(values, "CLARABEL", CLARABEL_TIGHT)
+            a = ours.solve(data, "auto", {})
+            b = ref.setdefault(shape, StepProblem(shape)).solve(data, "CLARABEL", CLARABEL_TIGHT)
             assert ours.fallbacks == 0 and ours.iterations > 0, (trial, n, m)
             assert a.status == b.status.replace("optimal_inaccurate", "optimal") == "optimal"
             assert a.t == pytest.approx(b.t, rel=1e-6, abs=1e-8), (trial, n, m)
-            assert np.all(np.linalg.norm(a.dx, axis=1) <= values["rho"] * (1 + 1e-9))
+            assert np.all(np.linalg.norm(a.dx, axis=1) <= data.rho * (1 + 1e-9))
 
 
 def test_the_planner_keeps_its_promises_with_the_interior_point(monkeypatch):
@@ -176,13 +185,13 @@ def test_the_planner_keeps_its_promises_with_the_interior_point(monkeypatch):
                                     solver=SolverConfig("CLARABEL", tuple(CLARABEL_TIGHT.items()))))
         for _ in range(2):
             a, b = fast.step(x, o), ref.step(x, o)
-            assert isinstance(fast.problem_for(n, m), sdp_fast.SdpStep)
+            assert isinstance(backend(fast, n, m), sdp_fast.SdpStep)
             assert a.report.status == b.report.status.replace("optimal_inaccurate", "optimal")
             if b.report.objective_linear is not None:
                 assert a.report.objective_linear == pytest.approx(b.report.objective_linear, rel=1e-6, abs=1e-8)
             assert a.report.promised and all(a.report.guarantees[k] for k in a.report.promised), trial
             x = b.waypoints
-        assert fast.problem_for(n, m).fallbacks == 0
+        assert backend(fast, n, m).fallbacks == 0
 
 
 @pytest.mark.parametrize("d,network", [(2, True), (3, False)])
@@ -193,10 +202,10 @@ def test_agents_with_speed_zero_are_held_without_clarabel(monkeypatch, d, networ
     x, o = team(rng, 9, 2, d)
     speeds = np.full(9, 0.2)
     speeds[[3, 7]] = 0.0
-    for shape, values in recorded_values(monkeypatch, config(d, network), x, o, steps=2, speeds=speeds):
+    for shape, data in recorded_data(monkeypatch, config(d, network), x, o, steps=2, speeds=speeds):
         step = sdp_fast.SdpStep(shape)
-        out = step.solve(values, "auto", {})
-        ref = StepProblem(shape).solve(values, "CLARABEL", CLARABEL_TIGHT)
+        out = step.solve(data, "auto", {})
+        ref = StepProblem(shape).solve(data, "CLARABEL", CLARABEL_TIGHT)
         assert step.fallbacks == 0 and out.status == ref.status.replace("optimal_inaccurate", "optimal")
         assert np.all(out.dx[[3, 7]] == 0.0)
         assert out.t == pytest.approx(ref.t, rel=1e-6, abs=1e-8)
@@ -232,13 +241,13 @@ def test_a_program_without_a_solution_is_not_reported_optimal(monkeypatch):
     optimum), the step goes to Clarabel and reports Clarabel's status (infeasible)."""
     rng = np.random.default_rng(7)
     x, o = team(rng, 8, 2, 2)
-    shape, values = recorded_values(monkeypatch, config(), x, o, steps=1)[0]
-    values = dict(values, b_net=np.array(50.0))
-    x_ipm, status, iterations = sdp_ipm.solve(blocks_from_data(shape, data_from_values(shape, values)))
+    shape, data = recorded_data(monkeypatch, config(), x, o, steps=1)[0]
+    data = replace(data, network=replace(data.network, bound=50.0))
+    x_ipm, status, iterations = sdp_ipm.solve(blocks_from_data(shape, data))
     assert status == "infeasible" and iterations < 30  # a Farkas certificate, not the iteration limit
     step = sdp_fast.SdpStep(shape)
-    out = step.solve(values, "auto", {})
-    ref = StepProblem(shape).solve(values, "CLARABEL", CLARABEL_TIGHT)
+    out = step.solve(data, "auto", {})
+    ref = StepProblem(shape).solve(data, "CLARABEL", CLARABEL_TIGHT)
     assert step.fallbacks == 1 and out.status == ref.status and "infeasible" in ref.status
 
 
@@ -247,9 +256,9 @@ def test_the_cvxopt_method_gives_the_same_step(monkeypatch):
     pytest.importorskip("cvxopt")
     rng = np.random.default_rng(8)
     x, o = team(rng, 10, 3, 2)
-    shape, values = recorded_values(monkeypatch, config(), x, o, steps=1)[0]
-    a = sdp_fast.SdpStep(shape).solve(values, "auto", {})
-    b = sdp_fast.SdpStep(shape, method="cvxopt").solve(values, "auto", {})
+    shape, data = recorded_data(monkeypatch, config(), x, o, steps=1)[0]
+    a = sdp_fast.SdpStep(shape).solve(data, "auto", {})
+    b = sdp_fast.SdpStep(shape, method="cvxopt").solve(data, "auto", {})
     assert a.status == b.status == "optimal" and a.t == pytest.approx(b.t, rel=1e-6)
 
 
@@ -258,11 +267,11 @@ def test_a_time_limit_stops_the_interior_point(monkeypatch):
     Clarabel: no step, status time_limit, no Clarabel solve after it."""
     rng = np.random.default_rng(10)
     x, o = team(rng, 12, 2, 2)
-    shape, values = recorded_values(monkeypatch, config(), x, o, steps=1)[0]
+    shape, data = recorded_data(monkeypatch, config(), x, o, steps=1)[0]
     step = sdp_fast.SdpStep(shape)
-    out = step.solve(values, "auto", {"time_limit": 1e-9})
+    out = step.solve(data, "auto", {"time_limit": 1e-9})
     assert out.status == "time_limit" and out.dx is None and step.fallbacks == 0
-    assert step.solve(values, "auto", {"time_limit": 60.0}).status == "optimal"
+    assert step.solve(data, "auto", {"time_limit": 60.0}).status == "optimal"
 
 
 # -- every constraint a real team needs, on StepData (sdp_rows.blocks_from_data) -----------------
@@ -431,13 +440,13 @@ def test_the_planner_with_collision_and_k_coverage(monkeypatch, d, method):
                                 solver=SolverConfig("CLARABEL", tuple(CLARABEL_TIGHT.items())), **extra))
     for _ in range(3):
         a, b = fast.step(x, o), ref.step(x, o)
-        assert isinstance(fast.problem_for(n, 2), sdp_fast.SdpStep)
+        assert isinstance(backend(fast, n, 2), sdp_fast.SdpStep)
         assert a.report.status == b.report.status.replace("optimal_inaccurate", "optimal")
         if b.report.objective_linear is not None:
             assert a.report.objective_linear == pytest.approx(b.report.objective_linear, rel=1e-6, abs=1e-8)
         assert all(a.report.guarantees[k] for k in a.report.promised)
         x = b.waypoints
-    assert (fast.problem_for(n, 2).fallbacks == 0) == (method == "sum_smallest")
+    assert (backend(fast, n, 2).fallbacks == 0) == (method == "sum_smallest")
 
 
 def test_the_fast_path_imports_without_cvxpy():

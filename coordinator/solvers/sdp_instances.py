@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 
 from coordinator import graph
 from coordinator.config import NetworkConfig, SensingConfig
+from coordinator.shape import ProblemShape
 from coordinator.solvers.data import BandCaps, Linear, NetworkLmi, PairCones, PairLinear, PairRows, StepData
 from coordinator.solvers.outcome import OFF
 
@@ -36,12 +37,10 @@ class Spec:
     acquire: bool = False
 
 
-def shape_of(n: int, m: int, d: int, spec: Spec):
-    from coordinator.formulation.problem import ProblemShape
-
+def shape_of(n: int, m: int, d: int, spec: Spec) -> ProblemShape:
     return ProblemShape(n=n, m=m, d=d, formulation="sdp", objective="max_lambda2_visibility", agent_agent=1.0,
                         network=spec.network is not None, coverage_ks=None if spec.k is None else (spec.k,) * m,
-                        coverage_method=spec.method, collision=spec.d_min is not None)
+                        coverage_method=spec.method, collision=spec.d_min is not None, link_cones=spec.links)
 
 
 def step_data(x: np.ndarray, o: np.ndarray, rho: np.ndarray, spec: Spec, rng) -> StepData:

@@ -25,7 +25,7 @@ import numpy as np
 
 from coordinator.solvers import sdp_ipm
 from coordinator.solvers.data import StepData
-from coordinator.solvers.legacy_values import data_from_values, values_from_data
+from coordinator.solvers.legacy_values import data_from_values
 from coordinator.solvers.outcome import OFF, SolveOutcome
 from coordinator.solvers.sdp_blocks import Blocks, fix_agents
 from coordinator.solvers.sdp_kkt import Kkt, RowSplit
@@ -138,17 +138,13 @@ class SdpStep:
             return None, "error"
 
     def _clarabel(self, data: StepData, options) -> SolveOutcome:
-        """Clarabel through today's StepProblem (a values dict: legacy_values, TEMPORARY)."""
+        """Clarabel through the cvxpy StepProblem of the same shape (built on first use)."""
         self.fallbacks += 1
         if self._fallback is None:
             from coordinator.formulation.problem import StepProblem
 
             self._fallback = StepProblem(self.shape)
-        try:
-            values = values_from_data(self.shape, data)
-        except ValueError as exc:
-            return SolveOutcome(f"solver_error: {exc}", None, None, 0.0, None)
-        return self._fallback.solve(values, "CLARABEL", options)
+        return self._fallback.solve(data, "CLARABEL", options)
 
 
 def _conelp(blocks: Blocks, options: dict):
