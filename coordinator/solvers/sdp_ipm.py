@@ -30,7 +30,13 @@ STEP = 0.99  # fraction of the step to the boundary
 # lambda from A = Lz^T Ls: "eigh" of A A^T (half an SVD's time) unless its eigenvalues spread
 # beyond 1 / EIGH_MIN (then lambda_min^2 loses digits), else the SVD of A as CVXOPT does.
 PSD_SCALING = "eigh"
-REFINE = 1  # steps of iterative refinement of each Newton solve (_refined)
+# Rounds of iterative refinement of a Newton solve (_refined): REFINE[0] until the relative gap
+# is below REFINE_GAP, REFINE[1] from there on (one more round costs ~3 % of an iteration).
+REFINE, REFINE_GAP = (1, 3), 1e-5
+# An iteration that breaks down (an iterate leaves the cone, the iteration limit) after an iterate
+# met these tolerances (feasibility, and the gap absolute or relative) returns that iterate as
+# "optimal_inaccurate" (Clarabel's "almost solved"): t then agrees to ~NEAR relative.
+NEAR = 1e-7
 SEPARATE = True  # primal (x, s) and dual (z) step lengths of their own
 EIGH_MIN = 1e-10
 
@@ -220,32 +226,37 @@ def _start(s: Cone, z: Cone):
     return _comb(s, 1.0, e, half / _dot(e, z)), _comb(z, 1.0, e, half / _dot(e, s))
 
 
-def _refined(B: Blocks, W: Scaling, kkt: Kkt, r: np.ndarray, rounds: int = REFINE) -> np.ndarray:
-    """H^-1 r with `rounds` steps of iterative refinement against H u = G^T W^-1 W^-T G u
-    (+ u on the held agents' columns): the eliminated extras' Woodbury and the Schur complement
-    lose digits near the optimum, where the weights of active and inactive rows part by 1e16."""
+def _refined(B: Blocks, W: Scaling, kkt: Kkt, r: np.ndarray, rounds: int) -> np.ndarray:
+    """H^-1 r with `rounds` rounds of iterative refinement against H u = G^T W^-1 W^-T G u
+    (+ u on the held agents' columns): the eliminated extras' Woodbury and the Schur
+    complement lose digits near the optimum, where the weights of active and inactive rows
+    part by 1e16 (measured: one round left the dual residual at 1e-7 on 1 of 120 steps)."""
     u = kkt.solve(r)
+    cols = np.flatnonzero(np.repeat(B.fixed, B.d)) if B.fixed is not None else np.zeros(0, dtype=int)
     for _ in range(rounds):
-        hu = _gt(B, W.winv(W.winv_t(_g(B, u))))
-        if B.fixed is not None:
-            cols = np.flatnonzero(np.repeat(B.fixed, B.d))
-            hu[cols] += u[cols]
-        u = u + kkt.solve(r - hu)
+        res = r - _gt(B, W.winv(W.winv_t(_g(B, u))))
+        res[cols] -= u[cols]
+        u = u + kkt.solve(res)
     return u
 
 
 def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float = 1e-8, maxiters: int = 60,
           deadline: float | None = None):
-    """(x, status, iterations): status "optimal", or why not ("infeasible": G^T z ~ 0 with
+    """(x, status, iterations): status "optimal", "optimal_inaccurate" (NEAR), or why not ("infeasible": G^T z ~ 0 with
     h^T z < 0, "maxiters", "time_limit": time.perf_counter() passed `deadline`, "error": a
     singular system or an iterate that left the cone); x is then the last iterate or None."""
+    near: dict = {}
     try:
-        return _solve(B, feastol, abstol, reltol, maxiters, deadline)
+        x, status, it = _solve(B, feastol, abstol, reltol, maxiters, deadline, near)
     except (LinAlgError, ArithmeticError, ValueError):
-        return None, "error", 0
+        x, status, it = None, "error", near.get("it", 0)
+    if status in ("error", "maxiters") and "x" in near:
+        return near["x"], "optimal_inaccurate", near["it"]
+    return x, status, it
 
 
-def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: int, deadline: float | None):
+def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: int, deadline: float | None,
+           near: dict):
     c = B.c
     split = RowSplit(B.lin, B.p + B.n_dense)
     h = _h(B)
@@ -268,6 +279,8 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
             return x, "error", it
         if pres <= feastol and dres <= feastol and (gap <= abstol or relgap <= reltol):
             return x, "optimal", it
+        if pres <= NEAR and dres <= NEAR and min(gap, relgap) <= NEAR:
+            near.update(x=x, it=it)
         if dcost > 0 and float(np.linalg.norm(rd - c)) <= feastol * dcost:
             # z / (-h^T z) is a Farkas certificate to feastol: a feasible x would need |x| >= 1 / feastol
             return x, "infeasible", it
@@ -283,7 +296,7 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
 
         def direction(q: Cone):
             """(dx, ds, ds~, dz~) for G^T dz = -rd, G dx + ds = -rp, ds~ + dz~ = q (ds~ = W^-T ds, dz~ = W dz)."""
-            dx = _refined(B, W, kkt, pre_x - _gt(B, W.winv(q)))
+            dx = _refined(B, W, kkt, pre_x - _gt(B, W.winv(q)), REFINE[relgap < REFINE_GAP])
             ds = _comb(bz, 1.0, _g(B, dx), -1.0)
             g = W.winv_t(ds)
             return dx, ds, g, _comb(q, 1.0, g, -1.0)

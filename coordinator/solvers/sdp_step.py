@@ -117,13 +117,13 @@ class SdpStep:
         ms = 1e3 * (time.perf_counter() - start)
         if status == "time_limit":  # no time left for Clarabel either
             return SolveOutcome(status, None, None, ms, ms)
-        if x is None or status != "optimal" or not np.all(np.isfinite(x)):
+        if x is None or status not in ("optimal", "optimal_inaccurate") or not np.all(np.isfinite(x)):
             return self._clarabel(data, options)
         n, d = self.shape.n, self.shape.d
         dx = x[: n * d].reshape(n, d)
         norm = np.linalg.norm(dx, axis=1)
         dx = dx * np.minimum(1.0, rho / np.maximum(norm, 1e-300))[:, None]
-        return SolveOutcome("optimal", dx, float(x[n * d]), ms, ms)
+        return SolveOutcome(status, dx, float(x[n * d]), ms, ms)
 
     def _run(self, blocks: Blocks, start: float, limit):
         """(x, status) of the interior point (limit: the realtime budget in s, as Clarabel's)."""
