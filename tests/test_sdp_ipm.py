@@ -457,3 +457,17 @@ def test_the_fast_path_imports_without_cvxpy():
     code = ("import sys; sys.modules['cvxpy'] = None\n"
             "from coordinator.solvers import sdp_step, sdp_rows, sdp_ipm, sdp_kkt, legacy_values\n")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_an_iteration_stopped_near_the_optimum_is_optimal_inaccurate():
+    """The iteration limit one short of the optimum: the last iterate that met sdp_ipm.NEAR is
+    returned as optimal_inaccurate (t within 1e-6), not handed to Clarabel; far from the
+    optimum (3 iterations) the limit stays a failure."""
+    shape, data = combo_step(np.random.default_rng(3), True, "soft", "sum_smallest", True, 2)
+    B = blocks_from_data(shape, data)
+    x, status, its = sdp_ipm.solve(B)
+    assert status == "optimal"
+    x2, status2, its2 = sdp_ipm.solve(B, maxiters=its - 1)
+    assert status2 == "optimal_inaccurate" and its2 <= its - 1
+    assert abs(x2[B.p - 1] - x[B.p - 1]) <= 1e-6 * max(1.0, abs(x[B.p - 1]))
+    assert sdp_ipm.solve(B, maxiters=3)[1] == "maxiters"
