@@ -33,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--q-max", type=float, default=2.0, help="network q_max (tighter: links matter)")
     p.add_argument("--links", action="store_true", help="pair cones on the links at risk (needs --network)")
     p.add_argument("--k", type=int, default=None, help="k-coverage, sum_smallest (off without)")
+    p.add_argument("--acquire", action="store_true", help="coverage being acquired: seen rows, no b_cov")
     p.add_argument("--speed", type=float, default=0.2, help="speed; the step bound is speed * 0.1")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
@@ -47,7 +48,7 @@ def run(ns: argparse.Namespace) -> dict:
     rng = np.random.default_rng(ns.seed)
     x, o = instance(ns.agents, ns.targets, ns.dim, ns.seed)
     spec = Spec(network=(0.2, ns.q_max) if ns.network else None, d_min=ns.collision, push=ns.push, k=ns.k,
-                links=ns.links and ns.network)
+                links=ns.links and ns.network, acquire=ns.acquire)
     shape = shape_of(ns.agents, ns.targets, ns.dim, spec)
     step, rho = SdpStep(shape), np.full(ns.agents, 0.1 * ns.speed)
     times, iters, statuses = [], [], []
@@ -62,7 +63,7 @@ def run(ns: argparse.Namespace) -> dict:
             x = x + out.dx
     later = times[1:] or times
     return {"agents": ns.agents, "targets": ns.targets, "dim": ns.dim, "network": ns.network, "q_max": ns.q_max,
-            "links": spec.links, "collision": ns.collision, "push": ns.push, "k": ns.k, "first_ms": times[0],
+            "links": spec.links, "collision": ns.collision, "push": ns.push, "k": ns.k, "acquire": ns.acquire, "first_ms": times[0],
             "median_ms": statistics.median(later), "iterations": statistics.median(iters),
             "fallbacks": step.fallbacks, "statuses": sorted(set(statuses)), "load": os.getloadavg()[0]}
 
@@ -74,7 +75,7 @@ def main(argv=None) -> int:
         print(json.dumps(out))
     else:
         print(f"n={out['agents']} m={out['targets']} d={out['dim']} network={out['network']} links={out['links']} "
-              f"collision={out['collision']} push={out['push']} k={out['k']}: first {out['first_ms']:.0f} ms, "
+              f"collision={out['collision']} push={out['push']} k={out['k']} acquire={out['acquire']}: first {out['first_ms']:.0f} ms, "
               f"median {out['median_ms']:.0f} ms, {out['iterations']:.0f} iterations, fallbacks "
               f"{out['fallbacks']}, {out['statuses']}, load {out['load']:.2f}")
     return 0

@@ -255,66 +255,92 @@ def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float 
     return x, status, it
 
 
+class _Res(NamedTuple):
+    """The residuals and costs of an iterate (pres, dres relative to max(1, |h|), max(1, |c|))."""
+
+    rd: np.ndarray
+    rp: Cone
+    gap: float
+    pcost: float
+    dcost: float
+    pres: float
+    dres: float
+    relgap: float
+
+
+def _residuals(B: Blocks, h: Cone, x: np.ndarray, s: Cone, z: Cone) -> _Res:
+    c = B.c
+    rd = _gt(B, z) + c
+    rp = _comb(_comb(_g(B, x), 1.0, s, 1.0), 1.0, h, -1.0)
+    gap, pcost, dcost = _dot(s, z), float(c @ x), -_dot(h, z)
+    pres = np.sqrt(_dot(rp, rp)) / max(1.0, np.sqrt(_dot(h, h)))
+    dres = float(np.linalg.norm(rd)) / max(1.0, float(np.linalg.norm(c)))
+    relgap = gap / -pcost if pcost < 0 else (gap / dcost if dcost > 0 else np.inf)
+    return _Res(rd, rp, gap, pcost, dcost, pres, dres, relgap)
+
+
+def _verdict(B: Blocks, r: _Res, feastol: float, abstol: float, reltol: float) -> str | None:
+    """"optimal", "infeasible", "error" (not finite), or None: iterate on."""
+    if not np.isfinite(r.gap + r.pres + r.dres):
+        return "error"
+    if r.pres <= feastol and r.dres <= feastol and (r.gap <= abstol or r.relgap <= reltol):
+        return "optimal"
+    if r.dcost > 0 and float(np.linalg.norm(r.rd - B.c)) <= feastol * r.dcost:
+        # z / (-h^T z) is a Farkas certificate to feastol: a feasible x would need |x| >= 1 / feastol
+        return "infeasible"
+    return None
+
+
 def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: int, deadline: float | None,
            near: dict):
-    c = B.c
     split = RowSplit(B.lin, B.p + B.n_dense)
     h = _h(B)
-    e = _identity(h)
-    nu = h.l.size + h.q.shape[0] + sum(x.shape[0] for x in h.s)
-    K, d = h.q.shape[0], B.d
-    ones = np.ones(h.l.size)
-    soc_i = np.broadcast_to(np.eye(d), (K, d, d))
-    kkt0 = Kkt(B, split, ones, soc_i, [np.eye(x.shape[0]) for x in h.s])
+    K = h.q.shape[0]
+    kkt0 = Kkt(B, split, np.ones(h.l.size), np.broadcast_to(np.eye(B.d), (K, B.d, B.d)),
+               [np.eye(x.shape[0]) for x in h.s])
     x = kkt0.solve(_gt(B, h))
-    s, z = _start(_comb(h, 1.0, _g(B, x), -1.0), _g(B, -kkt0.solve(c)))
-    resx0, resz0 = max(1.0, float(np.linalg.norm(c))), max(1.0, np.sqrt(_dot(h, h)))
+    s, z = _start(_comb(h, 1.0, _g(B, x), -1.0), _g(B, -kkt0.solve(B.c)))
     for it in range(maxiters + 1):
-        rd = _gt(B, z) + c
-        rp = _comb(_comb(_g(B, x), 1.0, s, 1.0), 1.0, h, -1.0)
-        gap, pcost, dcost = _dot(s, z), float(c @ x), -_dot(h, z)
-        pres, dres = np.sqrt(_dot(rp, rp)) / resz0, float(np.linalg.norm(rd)) / resx0
-        relgap = gap / -pcost if pcost < 0 else (gap / dcost if dcost > 0 else np.inf)
-        if not np.isfinite(gap + pres + dres):
-            return x, "error", it
-        if pres <= feastol and dres <= feastol and (gap <= abstol or relgap <= reltol):
-            return x, "optimal", it
-        if pres <= NEAR and dres <= NEAR and min(gap, relgap) <= NEAR:
+        res = _residuals(B, h, x, s, z)
+        status = _verdict(B, res, feastol, abstol, reltol)
+        if status is not None:
+            return x, status, it
+        if res.pres <= NEAR and res.dres <= NEAR and min(res.gap, res.relgap) <= NEAR:
             near.update(x=x, it=it)
-        if dcost > 0 and float(np.linalg.norm(rd - c)) <= feastol * dcost:
-            # z / (-h^T z) is a Farkas certificate to feastol: a feasible x would need |x| >= 1 / feastol
-            return x, "infeasible", it
         if it == maxiters:
             break
         if deadline is not None and time.perf_counter() > deadline:
             return x, "time_limit", it
-        W = Scaling(s, z)
-        kkt = Kkt(B, split, *W.schur_data())
-        mu = gap / nu
-        bz = _scale(rp, -1.0)
-        pre_x = -rd + _gt(B, W.winv(W.winv_t(bz)))
-
-        def direction(q: Cone):
-            """(dx, ds, ds~, dz~) for G^T dz = -rd, G dx + ds = -rp, ds~ + dz~ = q (ds~ = W^-T ds, dz~ = W dz)."""
-            dx = _refined(B, W, kkt, pre_x - _gt(B, W.winv(q)), REFINE[relgap < REFINE_GAP])
-            ds = _comb(bz, 1.0, _g(B, dx), -1.0)
-            g = W.winv_t(ds)
-            return dx, ds, g, _comb(q, 1.0, g, -1.0)
-
-        lam = W.lam
-        _, _, dsa, dza = direction(_scale(lam, -1.0))
-        if SEPARATE:
-            tp, td = W.max_step(dsa, 1.0), W.max_step(dza, 1.0)
-        else:
-            tp = td = min(W.max_step(dsa, 1.0), W.max_step(dza, 1.0))
-        gap_a = gap + tp * _dot(lam, dsa) + td * _dot(lam, dza) + tp * td * _dot(dsa, dza)
-        sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
-        rc = _comb(_comb(e, sigma * mu, W.lam_squared(), -1.0), 1.0, _jordan(dsa, dza), -1.0)
-        dx, ds, dst, dzt = direction(W.jordan_solve(rc))
-        tp, td = min(1.0, STEP * W.max_step(dst, 1.0 / STEP)), min(1.0, STEP * W.max_step(dzt, 1.0 / STEP))
-        if not SEPARATE:
-            tp = td = min(tp, td)
-        x = x + tp * dx
-        s = _comb(s, 1.0, ds, tp)
-        z = _comb(z, 1.0, W.winv(dzt), td)
+        x, s, z = _iterate(B, split, res, x, s, z)
     return x, "maxiters", maxiters
+
+
+def _iterate(B: Blocks, split: RowSplit, res: _Res, x: np.ndarray, s: Cone, z: Cone):
+    """One Mehrotra predictor-corrector step from (x, s, z): the next iterate."""
+    W = Scaling(s, z)
+    kkt = Kkt(B, split, *W.schur_data())
+    lam, e = W.lam, _identity(s)
+    mu = res.gap / sum([s.l.size, s.q.shape[0]] + [v.shape[0] for v in s.s])
+    bz = _scale(res.rp, -1.0)
+    pre_x = -res.rd + _gt(B, W.winv(W.winv_t(bz)))
+    rounds = REFINE[res.relgap < REFINE_GAP]
+
+    def direction(q: Cone):
+        """(dx, ds, ds~, dz~) for G^T dz = -rd, G dx + ds = -rp, ds~ + dz~ = q (ds~ = W^-T ds, dz~ = W dz)."""
+        dx = _refined(B, W, kkt, pre_x - _gt(B, W.winv(q)), rounds)
+        ds = _comb(bz, 1.0, _g(B, dx), -1.0)
+        g = W.winv_t(ds)
+        return dx, ds, g, _comb(q, 1.0, g, -1.0)
+
+    _, _, dsa, dza = direction(_scale(lam, -1.0))
+    tp, td = W.max_step(dsa, 1.0), W.max_step(dza, 1.0)
+    if not SEPARATE:
+        tp = td = min(tp, td)
+    gap_a = res.gap + tp * _dot(lam, dsa) + td * _dot(lam, dza) + tp * td * _dot(dsa, dza)
+    sigma = min(1.0, max(0.0, gap_a / res.gap)) ** 3
+    rc = _comb(_comb(e, sigma * mu, W.lam_squared(), -1.0), 1.0, _jordan(dsa, dza), -1.0)
+    dx, ds, dst, dzt = direction(W.jordan_solve(rc))
+    tp, td = min(1.0, STEP * W.max_step(dst, 1.0 / STEP)), min(1.0, STEP * W.max_step(dzt, 1.0 / STEP))
+    if not SEPARATE:
+        tp = td = min(tp, td)
+    return x + tp * dx, _comb(s, 1.0, ds, tp), _comb(z, 1.0, W.winv(dzt), td)
