@@ -63,7 +63,8 @@ def run(ns: argparse.Namespace) -> dict:
             x = x + out.dx
     later = times[1:] or times
     return {"agents": ns.agents, "targets": ns.targets, "dim": ns.dim, "network": ns.network, "q_max": ns.q_max,
-            "links": spec.links, "collision": ns.collision, "push": ns.push, "k": ns.k, "acquire": ns.acquire, "first_ms": times[0],
+            "links": spec.links, "collision": ns.collision, "push": ns.push, "k": ns.k, "acquire": ns.acquire,
+            "first_ms": times[0],
             "median_ms": statistics.median(later), "iterations": statistics.median(iters),
             "fallbacks": step.fallbacks, "statuses": sorted(set(statuses)), "load": os.getloadavg()[0]}
 
@@ -75,7 +76,8 @@ def main(argv=None) -> int:
         print(json.dumps(out))
     else:
         print(f"n={out['agents']} m={out['targets']} d={out['dim']} network={out['network']} links={out['links']} "
-              f"collision={out['collision']} push={out['push']} k={out['k']} acquire={out['acquire']}: first {out['first_ms']:.0f} ms, "
+              f"collision={out['collision']} push={out['push']} k={out['k']} acquire={out['acquire']}: "
+              f"first {out['first_ms']:.0f} ms, "
               f"median {out['median_ms']:.0f} ms, {out['iterations']:.0f} iterations, fallbacks "
               f"{out['fallbacks']}, {out['statuses']}, load {out['load']:.2f}")
     return 0

@@ -82,7 +82,8 @@ def _links(x: np.ndarray, rho: np.ndarray, q_max: float, rng) -> PairCones:
     p = x[i] - x[j]
     dist = np.linalg.norm(p, axis=1)
     risky = dist + rho[i] + rho[j] > q_max
-    cap = np.where(risky, np.maximum((1 - 1e-4) * q_max, dist), dist + rng.uniform(0.2, 1.0, i.size) * (rho[i] + rho[j]))
+    reach = dist + rng.uniform(0.2, 1.0, i.size) * (rho[i] + rho[j])  # a cap the step can reach
+    cap = np.where(risky, np.maximum((1 - 1e-4) * q_max, dist), reach)
     on = risky | (rng.random(i.size) < min(1.0, 20.0 / max(i.size, 1)))
     return PairCones(i[on], j[on], p[on], cap[on], np.zeros(int(on.sum()), dtype=bool))
 
