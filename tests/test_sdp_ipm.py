@@ -1,8 +1,10 @@
 """The SDP step's own interior point (coordinator/solvers/sdp_ipm.py): its algebra (the
 structured Schur complement is the dense G^T (W^T W)^-1 G, G^T the adjoint of G, the NT
-scaling maps s and z to the same lambda) and its answers against Clarabel on the same step
-values (status, objective within 1e-6 relative, promises kept), with the Clarabel fallback
-for a speed of 0 and for a program without an interior optimum. No timing assertions."""
+scaling maps s and z to the same lambda; the Newton system with extras eliminated) and its
+answers against Clarabel on the planner's step data (status, objective within 1e-6 relative,
+promises kept, also with collision and k-coverage), with the Clarabel fallback for a program
+without an interior optimum; agents of speed 0 held. Every constraint on random StepData:
+test_sdp_ipm_full.py. No timing assertions."""
 
 from __future__ import annotations
 
@@ -274,153 +276,6 @@ def test_a_time_limit_stops_the_interior_point(monkeypatch):
     assert step.solve(data, "auto", {"time_limit": 60.0}).status == "optimal"
 
 
-# -- every constraint a real team needs, on StepData (sdp_rows.blocks_from_data) -----------------
-
-COMBOS = [(net, col, cov) for net in (False, True) for col in ("off", "hard", "soft")
-          for cov in ("off", "sum_smallest", "combinations")]
-
-
-def _coverage_reference(shape, data, dx, t) -> list:
-    """The coverage constraints of the step in cvxpy (visibility LMI or k-coverage, t >= b_cov)."""
-    import cvxpy as cp
-
-    from coordinator.formulation.base import shift_lmi
-    from coordinator.formulation.kcoverage import star_laplacian_expr
-    from coordinator.graph import combination_matrix
-
-    n, m = data.n, data.m
-    w = [data.at.f[:, j] + cp.sum(cp.multiply(data.at.g[:, j, :], dx), axis=1) for j in range(m)]
-    cons = [t >= data.b_cov] if data.coverage_on else []
-    if shape.coverage_ks is None:
-        w_at = cp.vstack(w).T
-        lap = cp.bmat([[cp.diag(cp.sum(w_at, axis=1) + (n - 1.0)) - (np.ones((n, n)) - np.eye(n)), -w_at],
-                       [-w_at.T, cp.diag(cp.sum(w_at, axis=0))]])
-        cons.append(shift_lmi(lap, n + m, t))
-    for j, k in enumerate(shape.coverage_ks or ()):
-        if shape.coverage_method == "sum_smallest":
-            cons.append(t <= cp.sum_smallest(w[j], n - k + 1) / (n - k + 1))
-        else:
-            mat = combination_matrix(n, k)
-            cons.append(shift_lmi(star_laplacian_expr(mat @ w[j]), mat.shape[0] + 1, t))
-    for j in data.seen_rows():
-        cons.append(cp.sum(data.seen.f[:, j] + cp.sum(cp.multiply(data.seen.g[:, j, :], dx), axis=1)) >= data.b_seen[j])
-    return cons
-
-
-def _pair_reference(data, dx) -> list:
-    """The network LMI, link and band cones in cvxpy."""
-    import cvxpy as cp
-
-    from coordinator.formulation.base import shift_lmi
-
-    n, d, cons = data.n, data.d, []
-    if data.network is not None and data.network.bound > 0.5 * sdp_fast.OFF:
-        nw = data.network.weights
-        W = nw.f + sum(cp.multiply(nw.g[:, :, k], cp.reshape(dx[:, k], (n, 1), order="F") @ np.ones((1, n))
-                                   - np.ones((n, 1)) @ cp.reshape(dx[:, k], (1, n), order="F")) for k in range(d))
-        cons.append(shift_lmi(cp.diag(cp.sum(W, axis=1)) - W, n, data.network.bound))
-    if data.links is not None:
-        L = data.links
-        cons.append(cp.norm(L.p + dx[L.i] - dx[L.j], 2, axis=1) <= L.cap)
-    if data.band is not None:
-        b = data.band
-        cons += [cp.norm(b.p + dx[b.agent], 2, axis=1) <= b.cap, cp.sum(cp.multiply(b.u, dx[b.agent]), axis=1) >= b.low]
-    return cons
-
-
-def reference(shape, data):
-    """The same program in cvxpy, written from StepData alone; (t, dx) with Clarabel, tight."""
-    import cvxpy as cp
-
-    dx, t = cp.Variable((data.n, data.d)), cp.Variable()
-    cons = [cp.norm(dx, 2, axis=1) <= data.rho] + _coverage_reference(shape, data, dx, t) + _pair_reference(data, dx)
-    cost = -t
-    c = data.collision
-    if c is not None and c.size:
-        rel = cp.sum(cp.multiply(c.u, dx[c.i] - dx[c.j]), axis=1)
-        cons.append(rel >= c.rhs)
-        if data.pushing:
-            s = cp.Variable(c.size, nonneg=True)
-            cons.append(rel + s >= c.push)
-            cost = cost + c.w_sep * cp.sum(s)
-    prob = cp.Problem(cp.Minimize(cost), cons)
-    prob.solve(solver="CLARABEL", **CLARABEL_TIGHT)
-    assert prob.status == "optimal", prob.status
-    return float(t.value), dx.value
-
-
-def violation(shape, data, dx: np.ndarray, t: float) -> float:
-    """The largest violation of any constraint of the step (numpy, exact for the linearised model)."""
-    from coordinator import graph
-
-    n, m = data.n, data.m
-    w = data.at.f + np.einsum("ajk,ak->aj", data.at.g, dx)
-    out = [np.max(np.linalg.norm(dx, axis=1) - data.rho)]
-    shift = lambda lap, b: -np.linalg.eigvalsh(lap + 2.0 - b * np.eye(lap.shape[0]))[0]  # noqa: E731
-    if shape.coverage_ks is None:
-        W = np.block([[np.ones((n, n)) - np.eye(n), w], [w.T, np.zeros((m, m))]])
-        out.append(shift(graph.laplacian(W), t))
-    for j, k in enumerate(shape.coverage_ks or ()):
-        if shape.coverage_method == "sum_smallest":
-            out.append(t - np.sort(w[:, j])[: n - k + 1].mean())
-        else:
-            out.append(t - graph.star_lambda2(graph.combination_matrix(n, k) @ w[:, j]))
-    if data.coverage_on:
-        out.append(data.b_cov - t)
-    if data.network is not None and data.network.bound > 0.5 * sdp_fast.OFF:
-        nw = data.network.weights
-        W = nw.f + np.einsum("abk,ak->ab", nw.g, dx) - np.einsum("abk,bk->ab", nw.g, dx)
-        out.append(shift(graph.laplacian(W), data.network.bound))
-    if data.links is not None:
-        L = data.links
-        out.append(np.max(np.linalg.norm(L.p + dx[L.i] - dx[L.j], axis=1) - L.cap, initial=-1.0))
-    if data.band is not None:
-        b = data.band
-        out += [np.max(np.linalg.norm(b.p + dx[b.agent], axis=1) - b.cap),
-                np.max(b.low - np.sum(b.u * dx[b.agent], axis=1))]
-    for j in data.seen_rows():
-        out.append(data.b_seen[j] - np.sum(data.seen.f[:, j] + np.sum(data.seen.g[:, j, :] * dx, axis=1)))
-    c = data.collision
-    if c is not None and c.size:
-        out.append(np.max(c.rhs - np.sum(c.u * (dx[c.i] - dx[c.j]), axis=1)))
-    return float(max(out))
-
-
-def combo_step(rng, net: bool, col: str, cov: str, links: bool, d: int):
-    """A random planner-like step (sdp_instances) of the combination; n from 5 to 30 (8 with
-    k-coverage by combinations), some agents closer than d_min for the soft rows."""
-    from coordinator.bench import instance
-    from coordinator.solvers.sdp_instances import Spec, shape_of, step_data
-
-    n = int(rng.integers(5, 9 if cov == "combinations" else 31))
-    m = int(rng.integers(1, max(2, min(4, n // 2))))
-    x, o = instance(n, m, d, int(rng.integers(1 << 30)))
-    x[1] = x[0] + 0.004 * rng.normal(size=d)  # a pair closer than d_min
-    spec = Spec(network=(0.2, 0.6) if net else None, d_min=None if col == "off" else 0.03, push=col == "soft",
-                k=None if cov == "off" else 2, method=cov, links=links, band=3 if links else 0,
-                acquire=bool(rng.random() < 0.3))
-    rho = rng.uniform(0.01, 0.03, n)
-    return shape_of(n, m, d, spec), step_data(x, o, rho, spec, rng)
-
-
-@pytest.mark.parametrize("net,col,cov", COMBOS)
-def test_every_constraint_agrees_with_a_cvxpy_reference(net, col, cov):
-    """{network LMI} x {collision off / hard / hard + soft} x {k-coverage off / sum_smallest k = 2
-    / combinations k = 2 (n <= 8: Clarabel, by design)} x {pair cones off / on}, R^2 and R^3:
-    t equals the cvxpy + Clarabel reference's to 1e-6 relative, dx keeps every constraint to 1e-6."""
-    rng = np.random.default_rng(100 + COMBOS.index((net, col, cov)))
-    for d in (2, 3):
-        for links in (False, True):
-            shape, data = combo_step(rng, net, col, cov, links, d)
-            step = sdp_fast.SdpStep(shape)
-            out = step.solve(data, "auto", CLARABEL_TIGHT)
-            assert step.fallbacks == (cov == "combinations"), (d, links, out.status)
-            assert out.status in ("optimal", "optimal_inaccurate"), out.status
-            t_ref, _ = reference(shape, data)
-            assert abs(out.t - t_ref) <= 1e-6 * max(1.0, abs(t_ref)), (d, links, data.n, out.t, t_ref)
-            assert violation(shape, data, out.dx, out.t) <= 1e-6, (d, links, data.n)
-
-
 @pytest.mark.parametrize("d,method", [(2, "sum_smallest"), (3, "sum_smallest"), (2, "combinations")])
 def test_the_planner_with_collision_and_k_coverage(monkeypatch, d, method):
     """Through today's planner (values dict, legacy_values): network LMI + collision + k = 2
@@ -447,27 +302,3 @@ def test_the_planner_with_collision_and_k_coverage(monkeypatch, d, method):
         assert all(a.report.guarantees[k] for k in a.report.promised)
         x = b.waypoints
     assert (backend(fast, n, 2).fallbacks == 0) == (method == "sum_smallest")
-
-
-def test_the_fast_path_imports_without_cvxpy():
-    """coordinator.solvers' SDP modules import numpy and scipy only (cvxpy for the fallback, lazily)."""
-    import subprocess
-    import sys
-
-    code = ("import sys; sys.modules['cvxpy'] = None\n"
-            "from coordinator.solvers import sdp_step, sdp_rows, sdp_ipm, sdp_kkt, legacy_values\n")
-    subprocess.run([sys.executable, "-c", code], check=True)
-
-
-def test_an_iteration_stopped_near_the_optimum_is_optimal_inaccurate():
-    """The iteration limit one short of the optimum: the last iterate that met sdp_ipm.NEAR is
-    returned as optimal_inaccurate (t within 1e-6), not handed to Clarabel; far from the
-    optimum (3 iterations) the limit stays a failure."""
-    shape, data = combo_step(np.random.default_rng(3), True, "soft", "sum_smallest", True, 2)
-    B = blocks_from_data(shape, data)
-    x, status, its = sdp_ipm.solve(B)
-    assert status == "optimal"
-    x2, status2, its2 = sdp_ipm.solve(B, maxiters=its - 1)
-    assert status2 == "optimal_inaccurate" and its2 <= its - 1
-    assert abs(x2[B.p - 1] - x[B.p - 1]) <= 1e-6 * max(1.0, abs(x[B.p - 1]))
-    assert sdp_ipm.solve(B, maxiters=3)[1] == "maxiters"
