@@ -7,6 +7,8 @@ Planner-like instances from coordinator/solvers/sdp_instances.py. No timing asse
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -146,19 +148,19 @@ def combo_step(rng, net: bool, col: str, cov: str, links: bool, d: int):
 @pytest.mark.parametrize("net,col,cov", COMBOS)
 def test_every_constraint_agrees_with_a_cvxpy_reference(net, col, cov):
     """{network LMI} x {collision off / hard / hard + soft} x {k-coverage off / sum_smallest k = 2
-    / combinations k = 2 (n <= 8: Clarabel, by design)} x {pair cones off / on}, R^2 and R^3:
-    t equals the cvxpy + Clarabel reference's to 1e-6 relative, dx keeps every constraint to 1e-6."""
-    rng = np.random.default_rng(100 + COMBOS.index((net, col, cov)))
-    for d in (2, 3):
-        for links in (False, True):
-            shape, data = combo_step(rng, net, col, cov, links, d)
-            step = sdp_fast.SdpStep(shape)
-            out = step.solve(data, "auto", CLARABEL_TIGHT)
-            assert step.fallbacks == (cov == "combinations"), (d, links, out.status)
-            assert out.status in ("optimal", "optimal_inaccurate"), out.status
-            t_ref, _ = reference(shape, data)
-            assert abs(out.t - t_ref) <= 1e-6 * max(1.0, abs(t_ref)), (d, links, data.n, out.t, t_ref)
-            assert violation(shape, data, out.dx, out.t) <= 1e-6, (d, links, data.n)
+    / combinations k = 2 (n <= 8: Clarabel, by design)} x {pair cones off / on}, R^2 and R^3, two
+    seeds: t equals the cvxpy + Clarabel reference's to 1e-6 relative, dx keeps every constraint
+    to 1e-6."""
+    for seed, d, links in itertools.product((0, 1), (2, 3), (False, True)):
+        rng = np.random.default_rng([seed, COMBOS.index((net, col, cov)), d, links])
+        shape, data = combo_step(rng, net, col, cov, links, d)
+        step = sdp_fast.SdpStep(shape)
+        out = step.solve(data, "auto", CLARABEL_TIGHT)
+        assert step.fallbacks == (cov == "combinations"), (seed, d, links, out.status)
+        assert out.status in ("optimal", "optimal_inaccurate"), out.status
+        t_ref, _ = reference(shape, data)
+        assert abs(out.t - t_ref) <= 1e-6 * max(1.0, abs(t_ref)), (seed, d, links, data.n, out.t, t_ref)
+        assert violation(shape, data, out.dx, out.t) <= 1e-6, (seed, d, links, data.n)
 
 
 def test_the_fast_path_imports_without_cvxpy():
