@@ -22,8 +22,23 @@ COMBOS = [(net, col, cov) for net in (False, True) for col in ("off", "hard", "s
           for cov in ("off", "sum_smallest", "combinations")]
 
 
+def _vis_lmis(shape, data) -> list:
+    """(weights, bound) of each visibility LMI of the step; bound None: t (ahead of cvxpy)."""
+    if shape.coverage_ks is not None:
+        return []
+    at_bound = [(data.at, data.b_cov)] if data.coverage_on else []
+    if shape.objective_tails:
+        return at_bound + [(data.obj, None)]
+    return [(data.at, None)] if shape.objective == "max_lambda2_visibility" else at_bound
+
+
+def _t_below(shape) -> bool:
+    """t >= b_cov is a constraint of its own (else b_cov bounds the band weights' LMI)."""
+    return shape.coverage_ks is not None or (shape.objective == "max_lambda2_visibility" and not shape.objective_tails)
+
+
 def _coverage_reference(shape, data, dx, t) -> list:
-    """The coverage constraints of the step in cvxpy (visibility LMI or k-coverage, t >= b_cov)."""
+    """The coverage constraints of the step in cvxpy (visibility LMIs or k-coverage, t >= b_cov)."""
     import cvxpy as cp
 
     from coordinator.formulation.base import shift_lmi
@@ -31,19 +46,22 @@ def _coverage_reference(shape, data, dx, t) -> list:
     from coordinator.graph import combination_matrix
 
     n, m = data.n, data.m
-    w = [data.at.f[:, j] + cp.sum(cp.multiply(data.at.g[:, j, :], dx), axis=1) for j in range(m)]
-    cons = [t >= data.b_cov] if data.coverage_on else []
-    if shape.coverage_ks is None:
-        w_at = cp.vstack(w).T
+    lin = lambda lw: cp.vstack([lw.f[:, j] + cp.sum(cp.multiply(lw.g[:, j, :], dx), axis=1) for j in range(m)]).T  # noqa: E731
+    cons = [t >= data.b_cov] if data.coverage_on and _t_below(shape) else []
+    for weights, bound in _vis_lmis(shape, data):
+        w_at = lin(weights)
         lap = cp.bmat([[cp.diag(cp.sum(w_at, axis=1) + (n - 1.0)) - (np.ones((n, n)) - np.eye(n)), -w_at],
                        [-w_at.T, cp.diag(cp.sum(w_at, axis=0))]])
-        cons.append(shift_lmi(lap, n + m, t))
+        cons.append(shift_lmi(lap, n + m, t if bound is None else bound))
+    w = lin(data.at)
+    if shape.coverage_ks is None and shape.objective == "max_min_coverage":
+        cons.append(t <= cp.sum(w, axis=0) / n)
     for j, k in enumerate(shape.coverage_ks or ()):
         if shape.coverage_method == "sum_smallest":
-            cons.append(t <= cp.sum_smallest(w[j], n - k + 1) / (n - k + 1))
+            cons.append(t <= cp.sum_smallest(w[:, j], n - k + 1) / (n - k + 1))
         else:
             mat = combination_matrix(n, k)
-            cons.append(shift_lmi(star_laplacian_expr(mat @ w[j]), mat.shape[0] + 1, t))
+            cons.append(shift_lmi(star_laplacian_expr(mat @ w[:, j]), mat.shape[0] + 1, t))
     for j in data.seen_rows():
         cons.append(cp.sum(data.seen.f[:, j] + cp.sum(cp.multiply(data.seen.g[:, j, :], dx), axis=1)) >= data.b_seen[j])
     return cons
@@ -99,15 +117,18 @@ def violation(shape, data, dx: np.ndarray, t: float) -> float:
     w = data.at.f + np.einsum("ajk,ak->aj", data.at.g, dx)
     out = [np.max(np.linalg.norm(dx, axis=1) - data.rho)]
     shift = lambda lap, b: -np.linalg.eigvalsh(lap + 2.0 - b * np.eye(lap.shape[0]))[0]  # noqa: E731
-    if shape.coverage_ks is None:
-        W = np.block([[np.ones((n, n)) - np.eye(n), w], [w.T, np.zeros((m, m))]])
-        out.append(shift(graph.laplacian(W), t))
+    for weights, bound in _vis_lmis(shape, data):
+        wv = weights.f + np.einsum("ajk,ak->aj", weights.g, dx)
+        W = np.block([[np.ones((n, n)) - np.eye(n), wv], [wv.T, np.zeros((m, m))]])
+        out.append(shift(graph.laplacian(W), t if bound is None else bound))
+    if shape.coverage_ks is None and shape.objective == "max_min_coverage":
+        out.append(np.max(t - w.mean(axis=0)))
     for j, k in enumerate(shape.coverage_ks or ()):
         if shape.coverage_method == "sum_smallest":
             out.append(t - np.sort(w[:, j])[: n - k + 1].mean())
         else:
             out.append(t - graph.star_lambda2(graph.combination_matrix(n, k) @ w[:, j]))
-    if data.coverage_on:
+    if data.coverage_on and _t_below(shape):
         out.append(data.b_cov - t)
     if data.network is not None and data.network.bound > 0.5 * sdp_fast.OFF:
         nw = data.network.weights
@@ -128,7 +149,7 @@ def violation(shape, data, dx: np.ndarray, t: float) -> float:
     return float(max(out))
 
 
-def combo_step(rng, net: bool, col: str, cov: str, links: bool, d: int):
+def combo_step(rng, net: bool, col: str, cov: str, links: bool, d: int, **spec):
     """A random planner-like step (sdp_instances) of the combination; n from 5 to 30 (8 with
     k-coverage by combinations), some agents closer than d_min for the soft rows."""
     from coordinator.bench import instance
@@ -138,9 +159,9 @@ def combo_step(rng, net: bool, col: str, cov: str, links: bool, d: int):
     m = int(rng.integers(1, max(2, min(4, n // 2))))
     x, o = instance(n, m, d, int(rng.integers(1 << 30)))
     x[1] = x[0] + 0.004 * rng.normal(size=d)  # a pair closer than d_min
-    spec = Spec(network=(0.2, 0.6) if net else None, d_min=None if col == "off" else 0.03, push=col == "soft",
-                k=None if cov == "off" else 2, method=cov, links=links, band=3 if links else 0,
-                acquire=bool(rng.random() < 0.3))
+    spec = Spec(**{"network": (0.2, 0.6) if net else None, "d_min": None if col == "off" else 0.03,
+                   "push": col == "soft", "k": None if cov == "off" else 2, "method": cov, "links": links,
+                   "band": 3 if links else 0, "acquire": bool(rng.random() < 0.3), **spec})
     rho = rng.uniform(0.01, 0.03, n)
     return shape_of(n, m, d, spec), step_data(x, o, rho, spec, rng)
 
@@ -185,3 +206,26 @@ def test_an_iteration_stopped_near_the_optimum_is_optimal_inaccurate():
     assert status2 == "optimal_inaccurate" and its2 <= its - 1
     assert abs(x2[B.p - 1] - x[B.p - 1]) <= 1e-6 * max(1.0, abs(x[B.p - 1]))
     assert sdp_ipm.solve(B, maxiters=3)[1] == "maxiters"
+
+
+@pytest.mark.parametrize("objective,tails", [("max_min_coverage", False), ("max_lambda2_visibility", True)])
+def test_the_other_visibility_programs_agree(objective, tails):
+    """max_min_coverage (L_V >= b_cov, t <= the bi-nodal weights) and the objective's own
+    tails LMI (L_V(band) >= b_cov, L_V(obj) >= t), with the network and collision rows; b_cov
+    near the value now, so that its LMI binds."""
+    from dataclasses import replace
+
+    from coordinator.solvers.data import Linear
+
+    for seed, d in itertools.product((0, 1), (2, 3)):
+        rng = np.random.default_rng([seed, d, tails])
+        shape, data = combo_step(rng, True, "hard", "off", True, d, objective=objective, tails=0.3 if tails else 0.0,
+                                 share=0.999, acquire=False)
+        if tails:  # an objective that pulls against the band weights: their LMI (b_cov) binds
+            data = replace(data, obj=Linear(data.obj.f, -data.obj.g))
+        lmis = blocks_from_data(shape, data).lmis
+        assert [(b.kind, b.has_t) for b in lmis if b.kind == "vis"] == [("vis", False)] + [("vis", True)] * tails
+        out = sdp_fast.SdpStep(shape).solve(data, "auto", {})
+        t_ref, _ = reference(shape, data)
+        assert abs(out.t - t_ref) <= 1e-6 * max(1.0, abs(t_ref)), (seed, d, out.t, t_ref)
+        assert violation(shape, data, out.dx, out.t) <= 1e-6

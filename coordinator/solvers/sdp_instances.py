@@ -25,7 +25,9 @@ class Spec:
     """What the step holds: network (q_min, q_max) or None; collision d_min or None (push:
     soft rows for the pairs closer than d_min); k for k-coverage (method) or None; links: pair
     cones on the links that can pass q_max within the step and a few random capped pairs;
-    band: how many observed pairs get band caps; acquire: coverage not held yet (seen rows)."""
+    band: how many observed pairs get band caps; acquire: coverage not held yet (seen rows);
+    objective; tails > 0: the objective's own visibility LMI on weights with that share of the
+    Gaussian tails (ProblemShape.objective_tails); share: b_cov = share x the value now."""
 
     network: tuple[float, float] | None = None
     d_min: float | None = None
@@ -35,17 +37,21 @@ class Spec:
     links: bool = False
     band: int = 0
     acquire: bool = False
+    objective: str = "max_lambda2_visibility"
+    tails: float = 0.0
+    share: float = 0.5  # b_cov = share x the coverage guarantee's value now
 
 
 def shape_of(n: int, m: int, d: int, spec: Spec) -> ProblemShape:
-    return ProblemShape(n=n, m=m, d=d, formulation="sdp", objective="max_lambda2_visibility", agent_agent=1.0,
+    return ProblemShape(n=n, m=m, d=d, formulation="sdp", objective=spec.objective, agent_agent=1.0,
                         network=spec.network is not None, coverage_ks=None if spec.k is None else (spec.k,) * m,
-                        coverage_method=spec.method, collision=spec.d_min is not None, link_cones=spec.links)
+                        coverage_method=spec.method, collision=spec.d_min is not None, link_cones=spec.links,
+                        objective_tails=spec.tails > 0.0)
 
 
 def step_data(x: np.ndarray, o: np.ndarray, rho: np.ndarray, spec: Spec, rng) -> StepData:
     """The StepData of one step at agents x (n, d), targets o (m, d), step bounds rho (n,)."""
-    from coordinator.weights import network_weights, target_band
+    from coordinator.weights import network_weights, target_band, target_weights
 
     band, seen = target_band(x, o, SENSING)
     at = Linear(band.f, band.g)
@@ -53,7 +59,7 @@ def step_data(x: np.ndarray, o: np.ndarray, rho: np.ndarray, spec: Spec, rng) ->
         value = min(graph.smallest_combination_weight(band.f[:, j], spec.k) for j in range(o.shape[0]))
     else:
         value = graph.lambda2(graph.visibility_laplacian(band.f, np.ones((x.shape[0],) * 2) - np.eye(x.shape[0])))
-    b_cov = OFF if spec.acquire or value <= 0.0 else 0.5 * value
+    b_cov = OFF if spec.acquire or value <= 0.0 else spec.share * value
     network = links = None
     if spec.network is not None:
         w = network_weights(x, NetworkConfig(*spec.network))
@@ -65,7 +71,11 @@ def step_data(x: np.ndarray, o: np.ndarray, rho: np.ndarray, spec: Spec, rng) ->
     if spec.acquire:
         total = band.f.sum(axis=0)
         b_seen = np.where(total > 0.0, np.minimum(1e-4, 0.5 * total), OFF)
-    return StepData(rho=rho, at=at, b_cov=b_cov, acquire=spec.acquire, seen=at if spec.acquire else None,
+    obj = None
+    if spec.tails > 0.0:
+        w = target_weights(x, o, SENSING, outside=spec.tails)
+        obj = Linear(w.f, w.g)
+    return StepData(rho=rho, at=at, b_cov=b_cov, acquire=spec.acquire, obj=obj, seen=at if spec.acquire else None,
                     b_seen=b_seen, network=network, links=links, band=_band(x, o, rho, seen, spec.band, rng),
                     collision=None if spec.d_min is None else _collision(x, rho, spec.d_min, spec.push))
 
