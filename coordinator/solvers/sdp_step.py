@@ -87,7 +87,8 @@ def eligible(shape, *legacy) -> bool:
 class SdpStep:
     """The SDP step of one team shape (interface of StepProblem); agents with a step bound of 0
     are held (sdp_blocks.fix_agents); Clarabel through the cvxpy StepProblem when the interior
-    point does not finish (status other than optimal). `iterations` and `fallbacks` count."""
+    point does not finish (a status other than optimal and optimal_inaccurate, sdp_ipm.NEAR) or
+    the shape is not one it builds. `iterations` and `fallbacks` count."""
 
     def __init__(self, shape, options: dict | None = None, method: str = "ipm") -> None:
         self.shape = shape
