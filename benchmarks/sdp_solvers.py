@@ -127,8 +127,8 @@ def structured(sizes: list, steps: int, clarabel_max: int) -> None:
             if n <= clarabel_max:
                 if shape not in refs:  # built and compiled once, as the planner does
                     refs[shape] = StepProblem(shape)
-                    refs[shape].solve(values, "CLARABEL", {})
-                out = refs[shape].solve(values, "CLARABEL", {})
+                    refs[shape].solve_values(values, "CLARABEL", {})
+                out = refs[shape].solve_values(values, "CLARABEL", {})
                 ms["CLARABEL"].append(out.solve_ms)
                 t_row.append(out.t)
             ts.append(max(abs(t - t_row[0]) / max(abs(t_row[0]), 1e-12) for t in t_row))
