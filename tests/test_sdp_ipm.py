@@ -81,14 +81,17 @@ def random_lin(rng, p: int, n_dense: int, n_elim: int) -> np.ndarray:
 
 def random_blocks(rng, n=6, m=2, d=2, extras=(0, 0)) -> Blocks:
     """Cone data with every kind of row: linear rows (with extras: some holding the eliminated
-    ones), step cones and pair cones, two visibility LMIs (with and without t) and a network LMI."""
+    ones), step cones and pair cones, two visibility LMIs (with and without t), a network LMI
+    and a combination star (with t)."""
     p = n * d + 1
     pairs = np.array([(0, 1), (2, 5), (1, 3)])
     soc_i = np.r_[np.arange(n), pairs[:, 0]]
     soc_j = np.r_[np.full(n, -1), pairs[:, 1]]
+    inc = rng.uniform(size=(4, n)) * (rng.random((4, n)) < 0.7)
     lmis = [Lmi("vis", rng.normal(size=(n, m, d)), np.eye(n + m), True),
             Lmi("vis", rng.normal(size=(n, m, d)), np.eye(n + m), False),
-            Lmi("net", rng.normal(size=(n, n, d)), np.eye(n), False)]
+            Lmi("net", rng.normal(size=(n, n, d)), np.eye(n), False),
+            Lmi("star", rng.normal(size=(n, d)), np.eye(5), True, inc)]
     lin = random_lin(rng, p, *extras)
     return Blocks(n, m, d, lin, rng.normal(size=lin.shape[0]), soc_i, soc_j, rng.uniform(0.5, 1.0, soc_i.size),
                   0.1 * rng.normal(size=(soc_i.size, d)), lmis=lmis, n_dense=extras[0], n_elim=extras[1])
@@ -280,7 +283,7 @@ def test_a_time_limit_stops_the_interior_point(monkeypatch):
 def test_the_planner_with_collision_and_k_coverage(monkeypatch, d, method):
     """Through today's planner (values dict, legacy_values): network LMI + collision + k = 2
     coverage with solver auto give Clarabel's status and linearised objective, and keep every
-    promise; sum_smallest without a single Clarabel fallback, combinations through Clarabel."""
+    promise, without a single Clarabel fallback."""
     from coordinator.config import CollisionConfig, CoverageConfig
 
     monkeypatch.setattr(sdp_fast, "MIN_AGENTS", 1)
@@ -301,4 +304,4 @@ def test_the_planner_with_collision_and_k_coverage(monkeypatch, d, method):
             assert a.report.objective_linear == pytest.approx(b.report.objective_linear, rel=1e-6, abs=1e-8)
         assert all(a.report.guarantees[k] for k in a.report.promised)
         x = b.waypoints
-    assert (backend(fast, n, 2).fallbacks == 0) == (method == "sum_smallest")
+    assert backend(fast, n, 2).fallbacks == 0

@@ -1,6 +1,6 @@
 """The SDP fast path with every constraint a real team needs, on StepData
 (coordinator/solvers/sdp_rows.blocks_from_data): the network LMI, collision rows (hard, soft
-with slacks), k-coverage (sum_smallest; combinations through Clarabel), pair cones, band caps
+with slacks), k-coverage (sum_smallest, combinations), pair cones, band caps
 and seen rows, against a cvxpy + Clarabel program written from StepData alone (t within 1e-6
 relative, every constraint kept to 1e-6); the near-optimal exit; imports without cvxpy.
 Planner-like instances from coordinator/solvers/sdp_instances.py. No timing assertions."""
@@ -169,7 +169,7 @@ def combo_step(rng, net: bool, col: str, cov: str, links: bool, d: int, **spec):
 @pytest.mark.parametrize("net,col,cov", COMBOS)
 def test_every_constraint_agrees_with_a_cvxpy_reference(net, col, cov):
     """{network LMI} x {collision off / hard / hard + soft} x {k-coverage off / sum_smallest k = 2
-    / combinations k = 2 (n <= 8: Clarabel, by design)} x {pair cones off / on}, R^2 and R^3, two
+    / combinations k = 2 (n <= 8)} x {pair cones off / on}, R^2 and R^3, two
     seeds: t equals the cvxpy + Clarabel reference's to 1e-6 relative, dx keeps every constraint
     to 1e-6."""
     for seed, d, links in itertools.product((0, 1), (2, 3), (False, True)):
@@ -177,7 +177,7 @@ def test_every_constraint_agrees_with_a_cvxpy_reference(net, col, cov):
         shape, data = combo_step(rng, net, col, cov, links, d)
         step = sdp_fast.SdpStep(shape)
         out = step.solve(data, "auto", CLARABEL_TIGHT)
-        assert step.fallbacks == (cov == "combinations"), (seed, d, links, out.status)
+        assert step.fallbacks == 0, (seed, d, links, out.status)
         assert out.status in ("optimal", "optimal_inaccurate"), out.status
         t_ref, _ = reference(shape, data)
         assert abs(out.t - t_ref) <= 1e-6 * max(1.0, abs(t_ref)), (seed, d, links, data.n, out.t, t_ref)

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from coordinator.solvers.sdp_lmi import Lmi, edge_forms, laplacian_of, net_schur, vis_schur
+from coordinator.solvers.sdp_lmi import SCHUR, Lmi, edge_forms, laplacian_of
 
 
 @dataclass
@@ -123,7 +123,7 @@ class Blocks:
             cols = np.flatnonzero(np.repeat(self.fixed, self.d))
             H[cols, cols] += 1.0
         for lmi, Pk in zip(self.lmis, P):
-            hx, ht, htt = (vis_schur if lmi.kind == "vis" else net_schur)(lmi, Pk, self.n)
+            hx, ht, htt = SCHUR[lmi.kind](lmi, Pk, self.n)
             H[:-1, :-1] += hx
             if lmi.has_t:
                 H[:-1, -1] -= ht
@@ -170,6 +170,6 @@ def fix_agents(B: Blocks, fixed: np.ndarray) -> Blocks | None:
     for lmi in B.lmis:
         g = lmi.g.copy()
         g[fixed] = 0.0
-        lmis.append(Lmi(lmi.kind, g, lmi.c0, lmi.has_t))
+        lmis.append(Lmi(lmi.kind, g, lmi.c0, lmi.has_t, lmi.inc))
     return Blocks(B.n, B.m, B.d, lin, B.lin_h, i2[keep], j2[keep], r[keep], o2[keep], lmis=lmis,
                   fixed=np.asarray(fixed, dtype=bool), n_dense=B.n_dense, n_elim=B.n_elim, c=B.c)

@@ -15,10 +15,27 @@ import numpy as np
 
 @dataclass
 class Lmi:
-    kind: str  # "vis" (agents + targets) or "net" (agents)
-    g: np.ndarray  # (n, m, d) or (n, n, d) edge gradients
+    kind: str  # "vis" (agents + targets), "net" (agents) or "star" (k-coverage combinations)
+    g: np.ndarray  # (n, m, d) or (n, n, d) edge gradients; star: (n, d) the target's
     c0: np.ndarray  # (N, N) constant part
     has_t: bool
+    inc: np.ndarray | None = None  # star: (q, n) combination matrix, leaf c weighs inc[c] @ w
+
+
+def _star(leaf: np.ndarray) -> np.ndarray:
+    """Laplacian of a star: leaves 0..q-1 joined to the centre q with weights `leaf`."""
+    q = leaf.shape[0]
+    out = np.zeros((q + 1, q + 1))
+    out[np.arange(q), np.arange(q)] = leaf
+    out[:q, q], out[q, :q], out[q, q] = -leaf, -leaf, leaf.sum()
+    return out
+
+
+def star_lmi(f: np.ndarray, g: np.ndarray, inc: np.ndarray, bound: float, has_t: bool) -> Lmi:
+    """k-coverage by combinations (eq. 17) for one target: the star of the q combinations,
+    leaf c weighing inc[c] @ (f + g dx), in the shift form (f (n,), g (n, d), inc (q, n))."""
+    q = inc.shape[0]
+    return Lmi("star", np.asarray(g, dtype=float), _star(inc @ f) + 2.0 - bound * np.eye(q + 1), has_t, inc)
 
 
 def vis_lmi(f: np.ndarray, g: np.ndarray, c: float, bound: float, has_t: bool) -> Lmi:
@@ -40,6 +57,8 @@ def net_lmi(f: np.ndarray, g: np.ndarray, bound: float) -> Lmi:
 
 def laplacian_of(lmi: Lmi, dx: np.ndarray, n: int) -> np.ndarray:
     """sum_(a,k) dx[a, k] F_(a,k): the Laplacian of the edge weights g . dx."""
+    if lmi.kind == "star":
+        return _star(lmi.inc @ np.einsum("ak,ak->a", lmi.g, dx))
     if lmi.kind == "vis":
         w = np.einsum("ajk,ak->aj", lmi.g, dx)
         m = w.shape[1]
@@ -56,6 +75,9 @@ def laplacian_of(lmi: Lmi, dx: np.ndarray, n: int) -> np.ndarray:
 def edge_forms(lmi: Lmi, Z: np.ndarray, n: int) -> np.ndarray:
     """(n, d): tr(F_(a,k) Z) = sum_e g_e,k beta_e^T Z beta_e."""
     zd = np.diag(Z)
+    if lmi.kind == "star":
+        q = zd.shape[0] - 1
+        return lmi.g * (lmi.inc.T @ (zd[:q] + zd[q] - 2.0 * Z[:q, q]))[:, None]
     if lmi.kind == "vis":
         q = zd[:n, None] + zd[None, n:] - 2.0 * Z[:n, n:]
         return np.einsum("ajk,aj->ak", lmi.g, q)
@@ -110,3 +132,20 @@ def net_schur(lmi: Lmi, P: np.ndarray, n: int):
             H[:, k, :, q] = term
             H[:, q, :, k] = term.T
     return H.reshape(n * d, n * d), None, 0.0
+
+
+
+def star_schur(lmi: Lmi, P: np.ndarray, n: int):
+    """tr(F_(a,k) P F_(b,l) P) = g[a, k] g[b, l] (inc^T E inc)[a, b], E[c, c'] = (beta_c^T P
+    beta_c')^2 over the leaf edges beta_c = e_c - e_q."""
+    q, g = lmi.inc.shape[0], lmi.g
+    E = P[:q, :q] - P[:q, q][:, None] - P[q, :q][None, :] + P[q, q]
+    A = lmi.inc.T @ (E * E) @ lmi.inc
+    H = np.einsum("ak,ab,bl->akbl", g, A, g).reshape(n * g.shape[1], n * g.shape[1])
+    P2 = P @ P
+    p2d = np.diag(P2)
+    ht = (g * (lmi.inc.T @ (p2d[:q] + p2d[q] - 2.0 * P2[:q, q]))[:, None]).reshape(-1)
+    return H, ht, float(np.sum(P * P))
+
+
+SCHUR = {"vis": vis_schur, "net": net_schur, "star": star_schur}

@@ -8,6 +8,8 @@ whole arrays (COO triplets), never row by row.
              t s_j <= s_j mu_j - sum_i z_ij - c_j y_j,  z_ij >= 0, z_ij >= mu_j - w_ij(dx),
              y_j >= 0, y_j >= mu_j     (sum_smallest(w, s) = max_mu s mu - sum_i max(0, mu - w_i))
            over the agents whose weight for j is not identically 0; the c_j others share y_j;
+         k-coverage "combinations" (eq. 17, q = C(n, n - k + 1) <= MAX_STAR): per target the
+           star LMI of its combinations >= t (sdp_lmi.star_lmi)
          else the visibility LMI(s) (max_lambda2_visibility: t bounds L_V; max_min_coverage:
            L_V >= b_cov and t <= the bi-nodal weights mean_i w_ij)
          the network LMI, link and band cones, seen rows, collision rows (hard, soft with slacks)
@@ -19,16 +21,22 @@ a bound at OFF) are left out. Variables: x = (dx, t, mu (dense extras), z, y, sl
 
 from __future__ import annotations
 
+import functools
+import math
+
 import numpy as np
 import scipy.sparse as sp
 
 from coordinator.solvers.data import StepData
 from coordinator.solvers.outcome import OFF, is_on
 from coordinator.solvers.sdp_blocks import Blocks
-from coordinator.solvers.sdp_lmi import net_lmi, vis_lmi
+from coordinator.solvers.sdp_lmi import net_lmi, star_lmi, vis_lmi
 
 ELIM = 1 << 40  # column code of eliminated extra k: ELIM + k (resolved by RowSet.finish)
 ASCENT = ("max_lambda2_visibility", "max_min_coverage")  # "maximise t" objectives
+# The widest combination star (q = C(n, n - k + 1) leaves) the interior point takes; beyond,
+# Clarabel (k = 2: q = n, so teams up to MAX_STAR agents).
+MAX_STAR = 400
 
 
 class RowSet:
@@ -79,6 +87,8 @@ def supported(shape) -> bool:
     if shape.formulation != "sdp" or shape.objective not in ASCENT:
         return False
     if shape.coverage_ks is not None:
+        if shape.coverage_method == "combinations":
+            return all(1 <= k <= shape.n and math.comb(shape.n, shape.n - k + 1) <= MAX_STAR for k in shape.coverage_ks)
         return shape.coverage_method == "sum_smallest"
     return not isinstance(shape.agent_agent, str)  # the potential f_V^a is not in sdp_lmi
 
@@ -90,7 +100,9 @@ def blocks_from_data(shape, data: StepData) -> Blocks:
     n, d = data.n, data.d
     rows, lmis = RowSet(n, d), []
     t = rows.p - 1
-    if shape.coverage_ks is not None:
+    if shape.coverage_ks is not None and shape.coverage_method == "combinations":
+        lmis += _combinations(data, shape.coverage_ks)
+    elif shape.coverage_ks is not None:
         _sum_smallest(rows, data, np.asarray(shape.coverage_ks, dtype=int))
     else:
         lmis += _visibility(rows, shape, data)
@@ -156,6 +168,21 @@ def _sum_smallest(rows: RowSet, data: StepData, ks: np.ndarray) -> None:
         cols = np.concatenate([[rows.p - 1, mu[j]], zj, yj])
         vals = np.concatenate([[1.0, -1.0], np.full(zj.size, 1.0 / s[j]), np.full(yj.size, shared[j] / s[j])])
         rows.add(cols[None, :], vals[None, :], [0.0])
+
+
+def _combinations(data: StepData, ks) -> list:
+    """k-coverage by combinations (eq. 17): per target the star LMI of its combinations >= t."""
+    return [star_lmi(data.at.f[:, j], data.at.g[:, j, :], _combination_matrix(data.n, int(k)), 0.0, True)
+            for j, k in enumerate(ks)]
+
+
+@functools.lru_cache(maxsize=16)
+def _combination_matrix(n: int, k: int) -> np.ndarray:
+    from coordinator.graph import combination_matrix
+
+    out = combination_matrix(n, k)
+    out.flags.writeable = False
+    return out
 
 
 def _seen(rows: RowSet, data: StepData) -> None:
