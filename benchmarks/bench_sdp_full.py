@@ -2,9 +2,10 @@
 constraint a real team needs: the network LMI, collision rows, k-coverage (sum_smallest or
 combinations), pair cones. Planner-like instances (coordinator.bench.instance: agents
 scattered around the targets at about the standoff 0.2, band tolerance 0.1, gamma
-"scale_free"), the step data built as the planner's (coordinator/solvers/sdp_instances.py), the team moved by each solved step. Reports
-the first step's time (a fresh SdpStep) and the median of the later ones, in ms; each step's
-time includes building the cone data from StepData.
+"scale_free"), the step data built as the planner's (coordinator/solvers/sdp_instances.py),
+the team moved by each solved step. Reports the first step's time (a fresh SdpStep) and the
+median of the later ones, in ms; each step's time includes building the cone data from
+StepData.
 
     PYTHONPATH=. python benchmarks/bench_sdp_full.py --agents 50 --network --collision 0.03 --k 2
 """
