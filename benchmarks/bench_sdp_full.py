@@ -50,7 +50,8 @@ def run(ns: argparse.Namespace) -> dict:
 
     rng = np.random.default_rng(ns.seed)
     x, o = instance(ns.agents, ns.targets, ns.dim, ns.seed)
-    spec = Spec(network=(0.2, ns.q_max) if ns.network else None, d_min=ns.collision, push=ns.push, k=ns.k, method=ns.method,
+    spec = Spec(network=(0.2, ns.q_max) if ns.network else None, d_min=ns.collision, push=ns.push, k=ns.k,
+                method=ns.method,
                 links=ns.links and ns.network, acquire=ns.acquire)
     shape = shape_of(ns.agents, ns.targets, ns.dim, spec)
     step, rho = SdpStep(shape), np.full(ns.agents, 0.1 * ns.speed)
@@ -66,7 +67,8 @@ def run(ns: argparse.Namespace) -> dict:
             x = x + out.dx
     later = times[1:] or times
     return {"agents": ns.agents, "targets": ns.targets, "dim": ns.dim, "network": ns.network, "q_max": ns.q_max,
-            "links": spec.links, "collision": ns.collision, "push": ns.push, "k": ns.k, "method": ns.method, "acquire": ns.acquire,
+            "links": spec.links, "collision": ns.collision, "push": ns.push, "k": ns.k, "method": ns.method,
+            "acquire": ns.acquire,
             "first_ms": times[0],
             "median_ms": statistics.median(later), "iterations": statistics.median(iters),
             "fallbacks": step.fallbacks, "statuses": sorted(set(statuses)), "load": os.getloadavg()[0]}
@@ -79,7 +81,8 @@ def main(argv=None) -> int:
         print(json.dumps(out))
     else:
         print(f"n={out['agents']} m={out['targets']} d={out['dim']} network={out['network']} links={out['links']} "
-              f"collision={out['collision']} push={out['push']} k={out['k']} ({out['method']}) acquire={out['acquire']}: "
+              f"collision={out['collision']} push={out['push']} k={out['k']} ({out['method']}) "
+              f"acquire={out['acquire']}: "
               f"first {out['first_ms']:.0f} ms, "
               f"median {out['median_ms']:.0f} ms, {out['iterations']:.0f} iterations, fallbacks "
               f"{out['fallbacks']}, {out['statuses']}, load {out['load']:.2f}")

@@ -46,7 +46,10 @@ def _coverage_reference(shape, data, dx, t) -> list:
     from coordinator.graph import combination_matrix
 
     n, m = data.n, data.m
-    lin = lambda lw: cp.vstack([lw.f[:, j] + cp.sum(cp.multiply(lw.g[:, j, :], dx), axis=1) for j in range(m)]).T  # noqa: E731
+
+    def lin(lw):
+        return cp.vstack([lw.f[:, j] + cp.sum(cp.multiply(lw.g[:, j, :], dx), axis=1) for j in range(m)]).T
+
     cons = [t >= data.b_cov] if data.coverage_on and _t_below(shape) else []
     for weights, bound in _vis_lmis(shape, data):
         w_at = lin(weights)
