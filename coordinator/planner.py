@@ -33,11 +33,11 @@ import numpy as np
 from coordinator import graph, step_rows
 from coordinator.config import PlannerConfig
 from coordinator.errors import ConfigError, InputError
-from coordinator.formulation import sdp_fast
 from coordinator.objectives import OBJECTIVES
 from coordinator.plan import Plan, PlanReport, _Ladder, _Memory, _Model, _array
 from coordinator.shape import ProblemShape
 from coordinator.solvers import fast_step, socp_step
+from coordinator.solvers import sdp_step as sdp_fast
 from coordinator.solvers.data import Linear, NetworkLmi, PairLinear, StepData
 from coordinator.solvers.outcome import OFF, SolveOutcome
 from coordinator.weights import (Weights, agent_weights, linearised, network_weights, observed, target_band,

@@ -1,13 +1,16 @@
 """A primal-dual interior point of our own for the SDP step's cone program (sdp_blocks.Blocks):
 
-    minimise c^T x  (c = -e_t)   s.t.   G x + s = h,   s in R+^l x (Q^(d+1))^K x S+^N1 x ...
+    minimise c^T x   s.t.   G x + s = h,   s in R+^l x (Q^(d+1))^K x S+^N1 x ...
+
+(c = B.c: -t, plus the soft collision rows' weights on their slacks).
 
 Infeasible start (CVXOPT's least-squares point shifted into the cone, balanced as Mehrotra's),
 NT scaling computed once per iteration (a PSD block: two Cholesky factors and one symmetric
 eigendecomposition) and used for the predictor, the corrector and the step lengths (the
 smallest eigenvalue of each scaled step against the diagonal lambda), Mehrotra's
 predictor-corrector with separate primal and dual step lengths, and the Schur complement
-H = G^T (W^T W)^-1 G in the p = d n + 1 variables from Blocks.schur, one p x p Cholesky factor. Cone vectors are
+H = G^T (W^T W)^-1 G from sdp_kkt.Kkt (the p = d n + 1 core variables and the extras that stay, one
+Cholesky factor; the other extras eliminated). Cone vectors are
 `Cone(l (ml,), q (K, d + 1), s (list of symmetric N x N))`; numpy and scipy only.
 """
 
@@ -17,15 +20,23 @@ import time
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrf, dsyevr
 
-from coordinator.formulation.sdp_blocks import Blocks, _edge_forms, _laplacian_of
+from coordinator.solvers.sdp_blocks import Blocks
+from coordinator.solvers.sdp_kkt import Kkt, RowSplit
 
 STEP = 0.99  # fraction of the step to the boundary
 # lambda from A = Lz^T Ls: "eigh" of A A^T (half an SVD's time) unless its eigenvalues spread
 # beyond 1 / EIGH_MIN (then lambda_min^2 loses digits), else the SVD of A as CVXOPT does.
 PSD_SCALING = "eigh"
+# Rounds of iterative refinement of a Newton solve (_refined): REFINE[0] until the relative gap
+# is below REFINE_GAP, REFINE[1] from there on (one more round costs ~3 % of an iteration).
+REFINE, REFINE_GAP = (1, 3), 1e-5
+# An iteration that breaks down (an iterate leaves the cone, the iteration limit) after an iterate
+# met these tolerances (feasibility, and the gap absolute or relative) returns that iterate as
+# "optimal_inaccurate" (Clarabel's "almost solved"): t then agrees to ~NEAR relative.
+NEAR = 1e-7
 SEPARATE = True  # primal (x, s) and dual (z) step lengths of their own
 EIGH_MIN = 1e-10
 
@@ -65,36 +76,16 @@ def _identity(like: Cone) -> Cone:
 
 def _g(B: Blocks, x: np.ndarray) -> Cone:
     """G x."""
-    dx, t = x[:-1].reshape(B.n, B.d), x[-1]
-    q = np.concatenate([np.zeros((B.soc_i.shape[0], 1)), -B._moves(dx)], axis=1)
-    s = []
-    for lmi in B.lmis:
-        mat = -_laplacian_of(lmi, dx, B.n)
-        if lmi.has_t:
-            mat[np.diag_indices_from(mat)] += t
-        s.append(mat)
-    return Cone(B.lin_g @ x, q, s)
+    return Cone(*B.g_parts(x))
 
 
 def _gt(B: Blocks, z: Cone) -> np.ndarray:
     """G^T z (z's PSD parts symmetric)."""
-    out = B.lin_g.T @ z.l
-    z1 = z.q[:, 1:]
-    grad = np.zeros((B.n, B.d))
-    np.add.at(grad, B.soc_i, -z1)
-    pair = B.soc_j >= 0
-    np.add.at(grad, B.soc_j[pair], z1[pair])
-    for lmi, Z in zip(B.lmis, z.s):
-        grad -= _edge_forms(lmi, Z, B.n)
-        if lmi.has_t:
-            out[-1] += np.trace(Z)
-    out[:-1] += grad.reshape(-1)
-    return out
+    return B.gt_parts(z.l, z.q, z.s)
 
 
 def _h(B: Blocks) -> Cone:
-    return Cone(B.lin_h.copy(), np.concatenate([B.soc_r[:, None], B.soc_o], axis=1),
-                [lmi.c0.copy() for lmi in B.lmis])
+    return Cone(*B.h_parts())
 
 
 def _soc_w(w0, w1, eta, u, inverse=False):
@@ -147,7 +138,7 @@ class Scaling:
                     [r.T @ x @ r for r, x in zip(self.rti, u.s)])
 
     def schur_data(self):
-        """(lin_w, soc_b, P) for Blocks.schur."""
+        """(lin_w, soc_b, P) for sdp_kkt.Kkt."""
         K, d1 = self.w1.shape[0], self.w1.shape[1] + 1
         cols = np.eye(d1)[None].repeat(K, axis=0)  # W^-1 column by column, (K, d1, d1)
         winv = np.stack([_soc_w(self.w0, self.w1, self.eta, cols[:, :, c], inverse=True) for c in range(d1)], axis=2)
@@ -235,83 +226,121 @@ def _start(s: Cone, z: Cone):
     return _comb(s, 1.0, e, half / _dot(e, z)), _comb(z, 1.0, e, half / _dot(e, s))
 
 
-def _factor(H: np.ndarray):
-    try:
-        return cho_factor(H, lower=True, check_finite=False)
-    except LinAlgError:
-        reg = 1e-12 * max(float(np.trace(H)) / H.shape[0], 1.0)
-        return cho_factor(H + reg * np.eye(H.shape[0]), lower=True, check_finite=False)
+def _refined(B: Blocks, W: Scaling, kkt: Kkt, r: np.ndarray, rounds: int) -> np.ndarray:
+    """H^-1 r with `rounds` rounds of iterative refinement against H u = G^T W^-1 W^-T G u
+    (+ u on the held agents' columns): the eliminated extras' Woodbury and the Schur
+    complement lose digits near the optimum, where the weights of active and inactive rows
+    part by 1e16 (measured: one round left the dual residual at 1e-7 on 1 of 120 steps)."""
+    u = kkt.solve(r)
+    cols = np.flatnonzero(np.repeat(B.fixed, B.d)) if B.fixed is not None else np.zeros(0, dtype=int)
+    for _ in range(rounds):
+        res = r - _gt(B, W.winv(W.winv_t(_g(B, u))))
+        res[cols] -= u[cols]
+        u = u + kkt.solve(res)
+    return u
 
 
 def solve(B: Blocks, feastol: float = 1e-8, abstol: float = 1e-8, reltol: float = 1e-8, maxiters: int = 60,
           deadline: float | None = None):
-    """(x, status, iterations): status "optimal", or why not ("infeasible": G^T z ~ 0 with
+    """(x, status, iterations): status "optimal", "optimal_inaccurate" (NEAR), or why not ("infeasible": G^T z ~ 0 with
     h^T z < 0, "maxiters", "time_limit": time.perf_counter() passed `deadline`, "error": a
     singular system or an iterate that left the cone); x is then the last iterate or None."""
+    near: dict = {}
     try:
-        return _solve(B, feastol, abstol, reltol, maxiters, deadline)
+        x, status, it = _solve(B, feastol, abstol, reltol, maxiters, deadline, near)
     except (LinAlgError, ArithmeticError, ValueError):
-        return None, "error", 0
+        x, status, it = None, "error", near.get("it", 0)
+    if status in ("error", "maxiters") and "x" in near:
+        return near["x"], "optimal_inaccurate", near["it"]
+    return x, status, it
 
 
-def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: int, deadline: float | None):
-    p = B.p
-    c = np.zeros(p)
-    c[-1] = -1.0
+class _Res(NamedTuple):
+    """The residuals and costs of an iterate (pres, dres relative to max(1, |h|), max(1, |c|))."""
+
+    rd: np.ndarray
+    rp: Cone
+    gap: float
+    pcost: float
+    dcost: float
+    pres: float
+    dres: float
+    relgap: float
+
+
+def _residuals(B: Blocks, h: Cone, x: np.ndarray, s: Cone, z: Cone) -> _Res:
+    c = B.c
+    rd = _gt(B, z) + c
+    rp = _comb(_comb(_g(B, x), 1.0, s, 1.0), 1.0, h, -1.0)
+    gap, pcost, dcost = _dot(s, z), float(c @ x), -_dot(h, z)
+    pres = np.sqrt(_dot(rp, rp)) / max(1.0, np.sqrt(_dot(h, h)))
+    dres = float(np.linalg.norm(rd)) / max(1.0, float(np.linalg.norm(c)))
+    relgap = gap / -pcost if pcost < 0 else (gap / dcost if dcost > 0 else np.inf)
+    return _Res(rd, rp, gap, pcost, dcost, pres, dres, relgap)
+
+
+def _verdict(B: Blocks, r: _Res, feastol: float, abstol: float, reltol: float) -> str | None:
+    """"optimal", "infeasible", "error" (not finite), or None: iterate on."""
+    if not np.isfinite(r.gap + r.pres + r.dres):
+        return "error"
+    if r.pres <= feastol and r.dres <= feastol and (r.gap <= abstol or r.relgap <= reltol):
+        return "optimal"
+    if r.dcost > 0 and float(np.linalg.norm(r.rd - B.c)) <= feastol * r.dcost:
+        # z / (-h^T z) is a Farkas certificate to feastol: a feasible x would need |x| >= 1 / feastol
+        return "infeasible"
+    return None
+
+
+def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: int, deadline: float | None,
+           near: dict):
+    split = RowSplit(B.lin, B.p + B.n_dense)
     h = _h(B)
-    e = _identity(h)
-    nu = h.l.size + h.q.shape[0] + sum(x.shape[0] for x in h.s)
-    K, d = h.q.shape[0], B.d
-    ones = np.ones(h.l.size)
-    soc_i = np.broadcast_to(np.eye(d), (K, d, d))
-    chol0 = _factor(B.schur(ones, soc_i, [np.eye(x.shape[0]) for x in h.s]))
-    x = cho_solve(chol0, _gt(B, h), check_finite=False)
-    s, z = _start(_comb(h, 1.0, _g(B, x), -1.0), _g(B, -cho_solve(chol0, c, check_finite=False)))
-    resx0, resz0 = max(1.0, float(np.linalg.norm(c))), max(1.0, np.sqrt(_dot(h, h)))
+    K = h.q.shape[0]
+    kkt0 = Kkt(B, split, np.ones(h.l.size), np.broadcast_to(np.eye(B.d), (K, B.d, B.d)),
+               [np.eye(x.shape[0]) for x in h.s])
+    x = kkt0.solve(_gt(B, h))
+    s, z = _start(_comb(h, 1.0, _g(B, x), -1.0), _g(B, -kkt0.solve(B.c)))
     for it in range(maxiters + 1):
-        rd = _gt(B, z) + c
-        rp = _comb(_comb(_g(B, x), 1.0, s, 1.0), 1.0, h, -1.0)
-        gap, pcost, dcost = _dot(s, z), float(c @ x), -_dot(h, z)
-        pres, dres = np.sqrt(_dot(rp, rp)) / resz0, float(np.linalg.norm(rd)) / resx0
-        relgap = gap / -pcost if pcost < 0 else (gap / dcost if dcost > 0 else np.inf)
-        if not np.isfinite(gap + pres + dres):
-            return x, "error", it
-        if pres <= feastol and dres <= feastol and (gap <= abstol or relgap <= reltol):
-            return x, "optimal", it
-        if dcost > 0 and float(np.linalg.norm(rd - c)) <= feastol * dcost:
-            # z / (-h^T z) is a Farkas certificate to feastol: a feasible x would need |x| >= 1 / feastol
-            return x, "infeasible", it
+        res = _residuals(B, h, x, s, z)
+        status = _verdict(B, res, feastol, abstol, reltol)
+        if status is not None:
+            return x, status, it
+        if res.pres <= NEAR and res.dres <= NEAR and min(res.gap, res.relgap) <= NEAR:
+            near.update(x=x, it=it)
         if it == maxiters:
             break
         if deadline is not None and time.perf_counter() > deadline:
             return x, "time_limit", it
-        W = Scaling(s, z)
-        chol = _factor(B.schur(*W.schur_data()))
-        mu = gap / nu
-        bz = _scale(rp, -1.0)
-        pre_x = -rd + _gt(B, W.winv(W.winv_t(bz)))
-
-        def direction(q: Cone):
-            """(dx, ds, ds~, dz~) for G^T dz = -rd, G dx + ds = -rp, ds~ + dz~ = q (ds~ = W^-T ds, dz~ = W dz)."""
-            dx = cho_solve(chol, pre_x - _gt(B, W.winv(q)), check_finite=False)
-            ds = _comb(bz, 1.0, _g(B, dx), -1.0)
-            g = W.winv_t(ds)
-            return dx, ds, g, _comb(q, 1.0, g, -1.0)
-
-        lam = W.lam
-        _, _, dsa, dza = direction(_scale(lam, -1.0))
-        if SEPARATE:
-            tp, td = W.max_step(dsa, 1.0), W.max_step(dza, 1.0)
-        else:
-            tp = td = min(W.max_step(dsa, 1.0), W.max_step(dza, 1.0))
-        gap_a = gap + tp * _dot(lam, dsa) + td * _dot(lam, dza) + tp * td * _dot(dsa, dza)
-        sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
-        rc = _comb(_comb(e, sigma * mu, W.lam_squared(), -1.0), 1.0, _jordan(dsa, dza), -1.0)
-        dx, ds, dst, dzt = direction(W.jordan_solve(rc))
-        tp, td = min(1.0, STEP * W.max_step(dst, 1.0 / STEP)), min(1.0, STEP * W.max_step(dzt, 1.0 / STEP))
-        if not SEPARATE:
-            tp = td = min(tp, td)
-        x = x + tp * dx
-        s = _comb(s, 1.0, ds, tp)
-        z = _comb(z, 1.0, W.winv(dzt), td)
+        x, s, z = _iterate(B, split, res, x, s, z)
     return x, "maxiters", maxiters
+
+
+def _iterate(B: Blocks, split: RowSplit, res: _Res, x: np.ndarray, s: Cone, z: Cone):
+    """One Mehrotra predictor-corrector step from (x, s, z): the next iterate."""
+    W = Scaling(s, z)
+    kkt = Kkt(B, split, *W.schur_data())
+    lam, e = W.lam, _identity(s)
+    mu = res.gap / sum([s.l.size, s.q.shape[0]] + [v.shape[0] for v in s.s])
+    bz = _scale(res.rp, -1.0)
+    pre_x = -res.rd + _gt(B, W.winv(W.winv_t(bz)))
+    rounds = REFINE[res.relgap < REFINE_GAP]
+
+    def direction(q: Cone):
+        """(dx, ds, ds~, dz~) for G^T dz = -rd, G dx + ds = -rp, ds~ + dz~ = q (ds~ = W^-T ds, dz~ = W dz)."""
+        dx = _refined(B, W, kkt, pre_x - _gt(B, W.winv(q)), rounds)
+        ds = _comb(bz, 1.0, _g(B, dx), -1.0)
+        g = W.winv_t(ds)
+        return dx, ds, g, _comb(q, 1.0, g, -1.0)
+
+    _, _, dsa, dza = direction(_scale(lam, -1.0))
+    tp, td = W.max_step(dsa, 1.0), W.max_step(dza, 1.0)
+    if not SEPARATE:
+        tp = td = min(tp, td)
+    gap_a = res.gap + tp * _dot(lam, dsa) + td * _dot(lam, dza) + tp * td * _dot(dsa, dza)
+    sigma = min(1.0, max(0.0, gap_a / res.gap)) ** 3
+    rc = _comb(_comb(e, sigma * mu, W.lam_squared(), -1.0), 1.0, _jordan(dsa, dza), -1.0)
+    dx, ds, dst, dzt = direction(W.jordan_solve(rc))
+    tp, td = min(1.0, STEP * W.max_step(dst, 1.0 / STEP)), min(1.0, STEP * W.max_step(dzt, 1.0 / STEP))
+    if not SEPARATE:
+        tp = td = min(tp, td)
+    return x + tp * dx, _comb(s, 1.0, ds, tp), _comb(z, 1.0, W.winv(dzt), td)
