@@ -37,7 +37,7 @@ from coordinator.objectives import OBJECTIVES
 from coordinator.plan import Plan, PlanReport, _Ladder, _Memory, _Model, _array
 from coordinator.shape import ProblemShape
 from coordinator.solvers import fast_step, socp_step
-from coordinator.solvers import sdp_step as sdp_fast
+from coordinator.solvers import sdp_step
 from coordinator.solvers.data import Linear, NetworkLmi, PairLinear, StepData
 from coordinator.solvers.outcome import OFF, SolveOutcome
 from coordinator.weights import (Weights, agent_weights, linearised, network_weights, observed, target_band,
@@ -66,9 +66,6 @@ class Planner:
                               f"with objective max_lambda2_visibility or max_min_coverage; got {c.formulation!r}")
         self.fast = self.fast and name in (fast_step.FAST, fast_step.AUTO)
         self.auto = name == fast_step.AUTO
-        self.sdp_fast = (self.auto and sdp_fast.available()
-                         and sdp_fast.eligible(c.formulation, c.objective, c.coverage is not None,
-                                               c.collision is not None, c.sensing.agent_agent))
         self.tree_method = c.network is not None and c.network.method == "spanning_tree"
         self._solver = fast_step.cvxpy_solver(c.solver.name)
         self._options = c.solver.options_dict()
@@ -79,18 +76,19 @@ class Planner:
 
     def problem_for(self, n: int, m: int):
         """The step's backend for n agents and m targets, built once per team shape:
-        solve_socp_fast (solver FAST, or AUTO where it applies), the structured SDP interior
-        point (AUTO, from sdp_fast.MIN_AGENTS agents), the sparse cone program for Clarabel's
-        own API (AUTO, every program without an LMI), else the cvxpy DPP problem."""
+        solve_socp_fast (solver FAST, or AUTO where it applies), the sparse cone program for
+        Clarabel's own API (AUTO, every program without an LMI), the structured SDP interior
+        point (AUTO, the SDP's LMIs, from sdp_step.MIN_AGENTS agents), else the cvxpy DPP
+        problem (the reference; also what an explicit solver name asks for)."""
         key = (n, m)
         if key not in self._problems:
             shape = self._shape(n, m)
             if self.fast:
                 self._problems[key] = fast_step.FastSocpStep(shape)
-            elif self.sdp_fast and n >= sdp_fast.MIN_AGENTS:
-                self._problems[key] = _ValuesStep(sdp_fast.SdpStep(shape))
             elif self.auto and socp_step.eligible(shape):
                 self._problems[key] = socp_step.ConicStep(shape)
+            elif self.auto and n >= sdp_step.MIN_AGENTS and sdp_step.eligible(shape):
+                self._problems[key] = sdp_step.SdpStep(shape)
             else:
                 from coordinator.formulation.problem import StepProblem  # cvxpy: only where no fast path applies
 
@@ -410,18 +408,3 @@ class Planner:
             return float(min(new.lambda2_targets)) / (1.0 if c.coverage is not None else 2.0)
         return new.lambda2_visibility
 
-
-class _ValuesStep:
-    """A backend that still reads the cvxpy Parameter values (the SDP interior point until it
-    reads StepData)."""
-
-    def __init__(self, inner) -> None:
-        self.inner, self.shape = inner, inner.shape
-
-    def __getattr__(self, name):
-        return getattr(self.inner, name)
-
-    def solve(self, data: StepData, solver: str, options: dict) -> SolveOutcome:
-        from coordinator.formulation.values import parameter_values
-
-        return self.inner.solve(parameter_values(data, self.shape), solver, options)

@@ -104,7 +104,7 @@ COMBOS = [c for c in itertools.product(FORMULATIONS, COLLISION, NETWORK, COVERAG
 def test_fast_path_agrees_with_cvxpy(monkeypatch, formulation, collision, network, coverage, dim):
     rng = np.random.default_rng(zlib.crc32(repr((formulation, collision, network, coverage, dim)).encode()))
     cfg = config(formulation, collision, network, coverage, dim)
-    x, o = instance(rng, dim)
+    x, o = instance(rng, dim, n=14 if formulation == "sdp" else 8)  # the SDP interior point from 12 agents
     backend, solves = recorded(monkeypatch, cfg, x, o)
     if backend is StepProblem:
         pytest.skip(f"no fast path for this combination ({formulation}, {network}, {coverage})")

@@ -17,7 +17,6 @@ from coordinator.config import NetworkConfig, PlannerConfig, SensingConfig, Solv
 from coordinator.solvers import sdp_ipm
 from coordinator.solvers import sdp_step as sdp_fast
 from coordinator.formulation.problem import StepProblem
-from coordinator.solvers.legacy_values import data_from_values
 from coordinator.solvers.sdp_blocks import Blocks
 from coordinator.solvers.sdp_kkt import Kkt, RowSplit
 from coordinator.solvers.sdp_lmi import Lmi
@@ -54,7 +53,7 @@ def recorded_data(monkeypatch, cfg, x, o, steps=2, speeds=None):
     solve = sdp_fast.SdpStep.solve
 
     def spy(self, data, solver, options):
-        seen.append((self.shape, data_from_values(self.shape, data) if isinstance(data, dict) else data))
+        seen.append((self.shape, data))
         return solve(self, data, solver, options)
 
     monkeypatch.setattr(sdp_fast.SdpStep, "solve", spy)
@@ -281,7 +280,7 @@ def test_a_time_limit_stops_the_interior_point(monkeypatch):
 
 @pytest.mark.parametrize("d,method", [(2, "sum_smallest"), (3, "sum_smallest"), (2, "combinations")])
 def test_the_planner_with_collision_and_k_coverage(monkeypatch, d, method):
-    """Through today's planner (values dict, legacy_values): network LMI + collision + k = 2
+    """Through the planner: network LMI + collision + k = 2
     coverage with solver auto give Clarabel's status and linearised objective, and keep every
     promise, without a single Clarabel fallback."""
     from coordinator.config import CollisionConfig, CoverageConfig

@@ -193,7 +193,7 @@ def test_the_fast_path_imports_without_cvxpy():
     import sys
 
     code = ("import sys; sys.modules['cvxpy'] = None\n"
-            "from coordinator.solvers import sdp_step, sdp_rows, sdp_ipm, sdp_kkt, legacy_values\n")
+            "from coordinator.solvers import sdp_step, sdp_rows, sdp_ipm, sdp_kkt, socp_step, fast_step, socp_fast, data, outcome, conic, pairs\n")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

@@ -25,7 +25,6 @@ import numpy as np
 
 from coordinator.solvers import sdp_ipm
 from coordinator.solvers.data import StepData
-from coordinator.solvers.legacy_values import data_from_values
 from coordinator.solvers.outcome import OFF, SolveOutcome
 from coordinator.solvers.sdp_blocks import Blocks, fix_agents
 from coordinator.solvers.sdp_kkt import Kkt, RowSplit
@@ -71,16 +70,11 @@ def blas_threads(limit: int | None):
     return _controller.limit(limits=limit, user_api="blas") if _controller else contextlib.nullcontext()
 
 
-def eligible(shape, *legacy) -> bool:
+def eligible(shape) -> bool:
     """Whether the interior point solves the programs of this ProblemShape (sdp_rows.supported:
     the SDP with objective max_lambda2_visibility or max_min_coverage, any of the network LMI,
     pair cones, collision rows and k-coverage "sum_smallest"; the visibility LMI with a
-    constant agent-agent weight). TEMPORARY: the planner's old call eligible(formulation,
-    objective, kcoverage, collision, agent_agent) is still answered (k-coverage by
-    combinations then reaches SdpStep, which hands it to Clarabel)."""
-    if legacy:
-        objective, kcoverage, _, agent_agent = legacy
-        return shape == "sdp" and objective in ASCENT and (kcoverage or not isinstance(agent_agent, str))
+    constant agent-agent weight)."""
     return supported(shape)
 
 
@@ -101,10 +95,8 @@ class SdpStep:
         self.fallbacks = 0
 
     def solve(self, data: StepData, solver: str, options: dict) -> SolveOutcome:
-        """The step for `data` (a values dict is converted, legacy_values: TEMPORARY)."""
+        """The step for `data`."""
         start = time.perf_counter()
-        if isinstance(data, dict):
-            data = data_from_values(self.shape, data)
         if not supported(self.shape):
             return self._clarabel(data, options)
         rho = np.asarray(data.rho, dtype=float)
