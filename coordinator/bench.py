@@ -22,14 +22,17 @@ from typing import Sequence
 import numpy as np
 
 from coordinator.formulation.baseline import baseline_step
-from coordinator.config import CoverageConfig, NetworkConfig, PlannerConfig, SensingConfig, SolverConfig
+from coordinator.config import (CollisionConfig, CoverageConfig, NetworkConfig, PlannerConfig, SensingConfig,
+                                SolverConfig)
 from coordinator.planner import Planner
 
 
 def instance(n: int, m: int, dim: int, seed: int, standoff: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
-    """m targets in a box; agent i near target i mod m, at about the standoff."""
+    """m targets in a box (of side 1 for 3 targets, growing as sqrt(m / 3): the same density
+    of targets for any m); agent i near target i mod m, at about the standoff."""
     rng = np.random.default_rng(seed)
-    targets = rng.uniform(-0.5, 0.5, (m, dim))
+    half = 0.5 * max(1.0, (m / 3.0) ** (1.0 / dim))
+    targets = rng.uniform(-half, half, (m, dim))
     direction = rng.normal(size=(n, dim))
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
     radius = standoff * rng.uniform(0.8, 1.2, (n, 1))
@@ -37,13 +40,20 @@ def instance(n: int, m: int, dim: int, seed: int, standoff: float = 0.2) -> tupl
 
 
 def bench_config(ns: argparse.Namespace) -> PlannerConfig:
+    """The planner configuration of the flags: any combination of --collision, --network
+    (--network-method) and --k, for either formulation (--formulation kcoverage: the SDP with
+    --k, default 2, as before)."""
+    k = ns.k if ns.k is not None else (2 if ns.formulation == "kcoverage" else None)
     sensing = SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free",
-                            agent_agent=1.0 if ns.formulation != "kcoverage" else 0.0)
-    network = NetworkConfig(q_min=0.2, q_max=2.0) if ns.network and ns.formulation == "sdp" else None
-    coverage = CoverageConfig(k=ns.k, method=ns.method) if ns.formulation == "kcoverage" else None
-    return PlannerConfig(dim=ns.dim, dt=0.1, speeds=0.2, formulation="socp" if ns.formulation == "socp" else "sdp",
-                         sensing=sensing, network=network, coverage=coverage,
-                         solver=SolverConfig(ns.solver), max_backtracks=0)
+                            agent_agent=1.0 if k is None else 0.0)
+    formulation = "socp" if ns.formulation == "socp" else "sdp"
+    with_network = ns.network if ns.network is not None else formulation == "sdp" and ns.formulation != "kcoverage"
+    method = ns.network_method or ("lmi" if formulation == "sdp" else "spanning_tree")
+    network = NetworkConfig(q_min=ns.q_min, q_max=ns.q_max, method=method) if with_network else None
+    coverage = CoverageConfig(k=k, method=ns.method) if k is not None else None
+    collision = CollisionConfig(ns.collision) if ns.collision is not None else None
+    return PlannerConfig(dim=ns.dim, dt=0.1, speeds=0.2, formulation=formulation, sensing=sensing, network=network,
+                         coverage=coverage, collision=collision, solver=SolverConfig(ns.solver), max_backtracks=0)
 
 
 def run_bench(ns: argparse.Namespace) -> dict:
@@ -78,7 +88,7 @@ def run_bench(ns: argparse.Namespace) -> dict:
     out = {"formulation": ns.formulation, "agents": ns.agents, "targets": ns.targets, "dim": ns.dim,
            "network": config.network is not None, "solver": ns.solver, "steps": len(times),
            "interleaved": bool(ns.interleave), "first_ms": first, "median_ms": statistics.median(times),
-           "p90_ms": p90(times), "solver_median_ms": statistics.median(solver) if solver else None}
+           "p90_ms": p90(times), "p99_ms": float(np.percentile(times, 99)), "solver_median_ms": statistics.median(solver) if solver else None}
     if base:
         out["baseline_median_ms"] = statistics.median(base)
         out["speedup"] = out["baseline_median_ms"] / out["median_ms"]
@@ -86,8 +96,17 @@ def run_bench(ns: argparse.Namespace) -> dict:
         out["baseline_loop_median_ms"] = statistics.median(loop)
         out["speedup_loop"] = out["baseline_loop_median_ms"] / out["median_ms"]
     if config.coverage is not None:
-        out.update({"k": ns.k, "method": ns.method})
+        out.update({"k": config.coverage.k, "method": ns.method})
+    out.update({"collision": ns.collision, "network_method": None if config.network is None else config.network.method,
+                "backend": planner.backend(ns.agents, ns.targets), "peak_rss_mib": _peak_rss_mib()})
     return out
+
+
+def _peak_rss_mib() -> float:
+    """This process's peak resident memory (MiB)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _baselines(config: PlannerConfig, positions: list[np.ndarray], o: np.ndarray, run_base: bool,
@@ -116,10 +135,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agents", type=int, default=150)
     p.add_argument("--targets", type=int, default=3)
     p.add_argument("--dim", type=int, choices=(2, 3), default=2)
-    p.add_argument("--network", action=argparse.BooleanOptionalAction, default=True,
-                   help="SDP: with the network LMI (default on)")
-    p.add_argument("--k", type=int, default=2, help="k-coverage: k per target")
-    p.add_argument("--method", choices=("combinations", "sum_smallest"), default="combinations")
+    p.add_argument("--network", action=argparse.BooleanOptionalAction, default=None,
+                   help="keep the network connected (default: on for the SDP, off for the SOCP)")
+    p.add_argument("--network-method", choices=("lmi", "spanning_tree"), default=None,
+                   help="how (default: lmi for the SDP, spanning_tree for the SOCP)")
+    p.add_argument("--q-min", type=float, default=0.2, help="f_N's q_min (default 0.2)")
+    p.add_argument("--q-max", type=float, default=2.0, help="f_N's q_max (default 2.0)")
+    p.add_argument("--collision", type=float, default=None, metavar="D_MIN",
+                   help="collision avoidance with this d_min")
+    p.add_argument("--k", type=int, default=None, help="k-coverage: k per target (kcoverage: default 2)")
+    p.add_argument("--method", choices=("combinations", "sum_smallest"), default="combinations",
+                   help="the k-coverage method")
     p.add_argument("--solver", default="auto",
                    help="auto (solve_socp_fast where it applies, else Clarabel), FAST, or a cvxpy solver name")
     p.add_argument("--steps", type=int, default=5, help="timed steps after the first")
@@ -142,6 +168,12 @@ def checked(ns: argparse.Namespace) -> argparse.Namespace:
     """ns with its counts checked (a ValueError names the flag)."""
     if ns.agents < 1 or ns.targets < 1 or ns.steps < 1:
         raise ValueError("--agents, --targets and --steps: expected positive integers")
+    if ns.collision is not None and not ns.collision > 0:
+        raise ValueError(f"--collision: expected a distance > 0, got {ns.collision}")
+    if ns.k is not None and not 1 <= ns.k <= ns.agents:
+        raise ValueError(f"--k: expected 1 <= k <= --agents, got {ns.k}")
+    if not 0 < ns.q_min < ns.q_max:
+        raise ValueError(f"--q-min, --q-max: expected 0 < q_min < q_max, got {ns.q_min}, {ns.q_max}")
     return ns
 
 

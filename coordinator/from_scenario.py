@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from coordinator.config import (CollisionConfig, CoverageConfig, NetworkConfig, PlannerConfig,
                                 SensingConfig, SolverConfig)
+from coordinator.errors import ConfigError
 from swarm.scenario import Scenario
 
 
@@ -16,7 +17,14 @@ def planner_config(sc: Scenario) -> PlannerConfig:
     network = NetworkConfig(sc.network.q_min, sc.network.q_max, sc.network.method) if sc.network else None
     coverage = CoverageConfig(k=tuple(sc.coverage.k), method=sc.coverage.method) if sc.coverage else None
     collision = CollisionConfig(sc.collision.d_min) if sc.collision else None
-    return PlannerConfig(dim=sc.dim, dt=sc.dt, speeds=tuple(sc.agent_speeds()), formulation=sc.formulation,
+    config = PlannerConfig(dim=sc.dim, dt=sc.dt, speeds=tuple(sc.agent_speeds()), formulation=sc.formulation,
                          objective=sc.objective, sensing=sensing, network=network, coverage=coverage,
                          collision=collision, solver=SolverConfig(sc.solver.name, tuple(sc.solver.options)),
                          margin=sc.margin, max_backtracks=sc.max_backtracks)
+    from coordinator.planner import Planner  # the size guard asks the planner which backend it would build
+
+    try:
+        Planner(config).check_size(sc.n_agents, len(sc.targets))
+    except ConfigError as exc:
+        raise ConfigError(f"{sc.source}: {exc}") from None
+    return config

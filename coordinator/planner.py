@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 
-from coordinator import graph, step_rows
+from coordinator import graph, size, step_rows
 from coordinator.config import PlannerConfig
 from coordinator.errors import ConfigError, InputError
 from coordinator.objectives import OBJECTIVES
@@ -82,18 +82,36 @@ class Planner:
         problem (the reference; also what an explicit solver name asks for)."""
         key = (n, m)
         if key not in self._problems:
-            shape = self._shape(n, m)
-            if self.fast:
+            shape, kind = self._shape(n, m), self.backend(n, m)
+            size.check(self.config, n, m, kind)
+            if kind == "newton":
                 self._problems[key] = fast_step.FastSocpStep(shape)
-            elif self.auto and socp_step.eligible(shape):
+            elif kind == "cone":
                 self._problems[key] = socp_step.ConicStep(shape)
-            elif self.auto and n >= sdp_step.MIN_AGENTS and sdp_step.eligible(shape):
+            elif kind == "sdp_ipm":
                 self._problems[key] = sdp_step.SdpStep(shape)
             else:
                 from coordinator.formulation.problem import StepProblem  # cvxpy: only where no fast path applies
 
                 self._problems[key] = StepProblem(shape)
         return self._problems[key]
+
+    def backend(self, n: int, m: int) -> str:
+        """Which backend solves the step of n agents and m targets: "newton" (solve_socp_fast),
+        "cone" (the sparse cone program), "sdp_ipm" (the structured SDP interior point) or
+        "cvxpy" (the reference)."""
+        shape = self._shape(n, m)
+        if self.fast:
+            return "newton"
+        if self.auto and socp_step.eligible(shape):
+            return "cone"
+        if self.auto and n >= sdp_step.MIN_AGENTS and sdp_step.eligible(shape):
+            return "sdp_ipm"
+        return "cvxpy"
+
+    def check_size(self, n: int, m: int) -> None:
+        """Refuse, in one line (ConfigError), a team whose step would not fit (coordinator.size)."""
+        size.check(self.config, n, m, self.backend(n, m))
 
     def _shape(self, n: int, m: int) -> ProblemShape:
         c = self.config

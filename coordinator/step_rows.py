@@ -18,7 +18,7 @@ import numpy as np
 
 from coordinator.solvers.data import BandCaps, PairCones, PairRows
 from coordinator.solvers.outcome import OFF
-from coordinator.solvers.pairs import components, link_quality, meeting_pairs, pairs_within, spanning_tree
+from coordinator.solvers.pairs import components, meeting_pairs, pairs_within, spanning_tree
 
 # A capped pair ends strictly inside its limit, with room for the solver's tolerance; a pair
 # already closer to the limit than that is capped where it is (dx = 0 stays feasible).
@@ -104,10 +104,19 @@ class Tree:
 
 
 def max_spanning_tree(x: np.ndarray, q_min: float, q_max: float) -> Tree:
-    """A maximum spanning tree of f_N over the links within q_max."""
-    i, j, dist = pairs_within(x, q_max)
-    pick = spanning_tree(x.shape[0], i, j, link_quality(dist, q_min, q_max))
-    return Tree(n=x.shape[0], i=i[pick], j=j[pick])
+    """A maximum spanning tree of f_N over the links within q_max: the Euclidean minimum
+    spanning tree (f_N falls with the length). Its links are no longer than the bottleneck
+    distance, so the pairs within a radius r already hold it once they connect the team: the
+    radius starts at q_max / 8 and doubles up to q_max (a dense team never lists all its
+    links: at 10,000 agents those within q_max are ~10^6)."""
+    n, r = x.shape[0], q_max / 8.0
+    while True:
+        i, j, dist = pairs_within(x, r)
+        if r >= q_max or components(n, i, j) == 1:
+            break
+        r = min(q_max, 2.0 * r)
+    pick = spanning_tree(n, i, j, dist)
+    return Tree(n=n, i=i[pick], j=j[pick])
 
 
 def keep_tree(old: Tree | None, x: np.ndarray, rho: np.ndarray, q_min: float, q_max: float) -> Tree:

@@ -38,6 +38,7 @@ import json
 import logging
 import os
 import threading
+import weakref
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -119,6 +120,15 @@ def _check_metadata(metadata: dict[str, str]) -> dict[str, str]:
     return dict(metadata)
 
 
+_OPEN: weakref.WeakSet = weakref.WeakSet()  # recorders open in this process (close_all)
+
+
+def close_all() -> None:
+    """Close every open recorder of this process (a run ended by force: the logs stay valid)."""
+    for rec in list(_OPEN):
+        rec.close()
+
+
 class Recorder:
     """Writes one run's MCAP log. Lifecycle: ``open()`` (or ``with``), record..., ``flush()``
     after each step, ``close()``. Records made before ``open()`` or after ``close()`` raise
@@ -168,6 +178,7 @@ class Recorder:
             writer = McapWriter(self._file, self._chunk_size, self._compression)
             writer.start(profile="", library="swarmtrack worldsim.recorder")
             self._writer = writer
+            _OPEN.add(self)
             self._register_viewer_channels(writer)
             if self._fsync == "background":
                 self._syncer = _Syncer(self._file.fileno())
@@ -218,6 +229,7 @@ class Recorder:
             self._writer = None
             self._file = None
             self._finished = True
+            _OPEN.discard(self)
         log.info("closed %s: %d messages", self.path, self.messages)
 
     @property

@@ -9,16 +9,14 @@ come; a block of second-order cones of size k holds k consecutive rows per cone
 
 from __future__ import annotations
 
-import threading
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
-# A stop flag the run sets on SIGTERM / Ctrl-C: Clarabel checks it every iteration (its
-# termination callback) so a long solve ends at once, as "CallbackTerminated".
-STOP = threading.Event()
+from coordinator.solvers.outcome import STOP
+
 
 _OK = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}
 _STATUS = {"PrimalInfeasible": "infeasible", "AlmostPrimalInfeasible": "infeasible_inaccurate",

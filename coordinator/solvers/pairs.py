@@ -32,12 +32,6 @@ def meeting_pairs(x: np.ndarray, rho: np.ndarray, d_min: float) -> tuple[np.ndar
     return i[keep], j[keep], dist[keep]
 
 
-def link_quality(dist: np.ndarray, q_min: float, q_max: float) -> np.ndarray:
-    """f_N (eq. 10) of link lengths: 1 up to q_min, exp(-5 (d - q_min) / (q_max - q_min)) to q_max, 0 beyond."""
-    decay = np.exp(-5.0 * (dist - q_min) / (q_max - q_min))
-    return np.where(dist <= q_min, 1.0, np.where(dist <= q_max, decay, 0.0))
-
-
 def components(n: int, i: np.ndarray, j: np.ndarray) -> int:
     """Number of connected components of the graph on n nodes with edges (i, j)."""
     if n == 0:
@@ -46,13 +40,15 @@ def components(n: int, i: np.ndarray, j: np.ndarray) -> int:
     return int(connected_components(graph, directed=False)[0])
 
 
-def spanning_tree(n: int, i: np.ndarray, j: np.ndarray, quality: np.ndarray) -> np.ndarray:
-    """Indices into the links (i, j), i < j, of a maximum spanning tree (a forest where the links do
-    not connect every agent) of the link qualities: the minimum spanning tree of 2 - quality
-    (> 0, so csgraph keeps every link)."""
+def spanning_tree(n: int, i: np.ndarray, j: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Indices into the links (i, j), i < j, of a minimum spanning tree of the link lengths (a
+    forest where the links do not connect every agent): a maximum spanning tree of f_N and of
+    any other quality that falls with the length, since a spanning tree's optimality depends on
+    the order of the weights only. (A tiny offset keeps coincident agents' links: csgraph
+    drops zero weights.)"""
     if i.shape[0] == 0:
         return np.zeros(0, dtype=np.int64)
-    weight = 2.0 - quality
+    weight = length + 1e-12 * (float(length.max()) + 1.0)
     graph = coo_matrix((weight, (i, j)), shape=(n, n)).tocsr()
     tree = minimum_spanning_tree(graph).tocoo()
     ti, tj = np.minimum(tree.row, tree.col), np.maximum(tree.row, tree.col)

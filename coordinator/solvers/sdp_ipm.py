@@ -23,6 +23,7 @@ import numpy as np
 from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrf, dsyevr
 
+from coordinator.solvers.outcome import STOP
 from coordinator.solvers.sdp_blocks import Blocks
 from coordinator.solvers.sdp_kkt import Kkt, RowSplit
 
@@ -311,6 +312,8 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
             break
         if deadline is not None and time.perf_counter() > deadline:
             return x, "time_limit", it
+        if STOP.is_set():
+            return x, "stopped", it
         x, s, z = _iterate(B, split, res, x, s, z)
     return x, "maxiters", maxiters
 

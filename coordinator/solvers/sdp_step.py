@@ -108,7 +108,7 @@ class SdpStep:
                 return self._clarabel(data, options)
         x, status = self._run(blocks, start, options.get("time_limit"))
         ms = 1e3 * (time.perf_counter() - start)
-        if status == "time_limit":  # no time left for Clarabel either
+        if status in ("time_limit", "stopped"):  # no time left for Clarabel either
             return SolveOutcome(status, None, None, ms, ms)
         if x is None or status not in ("optimal", "optimal_inaccurate") or not np.all(np.isfinite(x)):
             return self._clarabel(data, options)

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
 from typing import Callable, Sequence
 
 USER_ERROR = 2
+# After SIGTERM / Ctrl-C, how long the step in progress may take to end (s).
+GRACE_S = 0.8
 
 
 def _sim(ns: argparse.Namespace) -> int:
@@ -25,16 +28,65 @@ def _sim(ns: argparse.Namespace) -> int:
 
     sc = load_scenario(ns.scenario or "fig8-ring").with_overrides(steps=ns.steps, seed=ns.seed)
     stop = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())  # ends between two steps
-    result = run_sim(sc, log=ns.log, progress=None if not ns.json else False, stop=stop)
-    if stop.is_set():
-        print(f"swarm sim: stopped by SIGTERM after {len(result.reports)} steps"
+    result, signum = _stoppable(lambda: run_sim(sc, log=ns.log, progress=None if not ns.json else False, stop=stop),
+                                stop)
+    if signum is not None:
+        name = signal.Signals(signum).name
+        print(f"swarm sim: stopped by {name} after {len(result.reports)} steps"
               + (f"; the log {ns.log} is complete" if ns.log else ""), file=sys.stderr)
-        return 128 + signal.SIGTERM
+        return 128 + signum
     summary = summarize(sc, result.reports, result.agent_positions, result.target_positions)
     print_summary(summary, ns.json, ns.log)
     return 0
+
+
+def _stoppable(work: Callable, stop: threading.Event):
+    """(work's result, the signal that stopped it or None). The work runs in a thread so that
+    SIGTERM and Ctrl-C are handled at once, also in the middle of a solve: they set `stop`
+    (the run ends after this step, its log whole) and the solvers' STOP flag (a running solve
+    ends within an iteration and the planner holds)."""
+    from coordinator.solvers.outcome import STOP
+
+    if threading.current_thread() is not threading.main_thread():
+        return work(), None
+    got: list = []
+    box: dict = {}
+
+    def handler(signum, _frame):
+        got.append(signum)
+        stop.set()
+        STOP.set()
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
+    worker = threading.Thread(target=lambda: box.update(result=_capture(work)), name="swarm-sim", daemon=True)
+    worker.start()
+    try:
+        while worker.is_alive():
+            worker.join(0.05)
+            if got and worker.is_alive():  # a step that cannot be interrupted (cvxpy's compile)
+                worker.join(GRACE_S)
+                if worker.is_alive():
+                    from worldsim.recorder import close_all
+
+                    close_all()
+                    print(f"swarm sim: stopped by {signal.Signals(got[0]).name} in the middle of a step; "
+                          "the log, if any, is complete up to that step", file=sys.stderr, flush=True)
+                    os._exit(128 + got[0])
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        STOP.clear()
+    result = box["result"]
+    if isinstance(result, BaseException):
+        raise result
+    return result, (got[0] if got else None)
+
+
+def _capture(work: Callable):
+    try:
+        return work()
+    except BaseException as exc:  # re-raised in the main thread
+        return exc
 
 
 def _delegate(target: str) -> Callable[[Sequence[str]], int]:

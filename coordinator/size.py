@@ -1,0 +1,108 @@
+"""The size guard: before anything is built, estimate what the step's program will cost for a
+team of n agents and m targets, and refuse a configuration that would not fit this machine,
+in one line that names the scenario fields that make it large and says what would fit.
+
+Which backend a configuration gets decides its size (coordinator.planner.problem_for):
+- the sparse cone program (solvers/socp_step.py) and the SOCP dual Newton: O(n m + pairs),
+  always fits;
+- the structured SDP interior point (solvers/sdp_step.py): the Schur complement in the
+  p = d n + 1 variables and the LMIs' n x n blocks; its time grows as n^3 per iteration;
+- the cvxpy reference (formulation/, for what no fast path covers, or an explicit solver
+  name): carries every agent pair; cvxpy's compiled parameter map grows as the rows of each
+  constraint times its parameter entries. Measured: 8.8 GB resident for the SOCP with
+  collision at 150 agents, killed past 24 GB with the network LMI.
+Pure.
+"""
+
+from __future__ import annotations
+
+import math
+
+from coordinator.errors import ConfigError
+
+# The most memory a step's program may take (bytes), and the longest a step may be expected
+# to take (s), before the configuration is refused.
+MEMORY_LIMIT = 8 * 2**30
+TIME_LIMIT_S = 120.0
+# cvxpy's DPP map: bytes per (row x parameter entry) of one constraint (fitted to the two
+# measurements in the module docstring: 8.8 GB at P = 11,175 pairs; > 24 GB for a 150 x 150 LMI).
+CVXPY_BYTES = 16.0
+# The SDP interior point: ~40 iterations of 12 d^2 n^3 flops per LMI, at the rate that gives
+# the measured 0.5-0.6 s per step at 150 agents (network LMI + collision + k = 2).
+SDP_FLOPS = 1e10
+
+
+def cvxpy_bytes(config, n: int, m: int) -> float:
+    """The cvxpy reference program's parameter map for n agents, m targets (bytes)."""
+    d, pairs = config.dim, n * (n - 1) / 2
+    parts = [(m + n * (d + 1), n * m * (d + 1))]  # coverage rows, step cones
+    if config.formulation == "sdp" and config.coverage is None:
+        parts.append(((n + m) ** 2, n * m * (d + 1) * (2 if config.sensing.track_tails > 0 else 1)))
+    if config.network is not None:
+        if config.network.method == "lmi":
+            parts.append((n * n, n * n * (d + 1)))
+        parts.append((pairs * (d + 1), pairs * (d + 1)))  # link caps / tree links: every pair
+    if config.collision is not None:
+        parts.append((2 * pairs, pairs * (d + 2)))
+    if config.formulation == "sdp":
+        parts.append((n * m * (d + 2), n * m * (2 * d + 2)))  # band caps
+    if config.coverage is not None and config.coverage.method == "combinations":
+        q = max(math.comb(n, n - k + 1) for k in config.coverage.k_per_target(m))
+        parts.append((m * (q + 1) ** 2, n * m * (d + 1)))
+    return CVXPY_BYTES * sum(r * p for r, p in parts)
+
+
+def sdp_seconds(config, n: int) -> float:
+    """The structured SDP interior point's expected step time (s)."""
+    lmis = (config.network is not None and config.network.method == "lmi") + (config.coverage is None)
+    return 40 * 12 * config.dim**2 * n**3 * max(lmis, 1) / SDP_FLOPS
+
+
+def check(config, n: int, m: int, backend: str) -> None:
+    """Refuse (ConfigError, one line) a configuration whose step would not fit; backend is
+    the planner's choice for it ("cone", "newton", "sdp_ipm" or "cvxpy")."""
+    if backend == "cvxpy":
+        need = cvxpy_bytes(config, n, m)
+        if need > MEMORY_LIMIT:
+            fit = _largest(lambda k: cvxpy_bytes(config, k, m) <= MEMORY_LIMIT, n)
+            raise ConfigError(f"{_fields(config, n)}: the step's program (cvxpy, every agent pair) would "
+                              f"need ~{need / 2**30:.0f} GiB (limit {MEMORY_LIMIT / 2**30:.0f} GiB); "
+                              f"at most {fit} agents fit, or {_instead(config)}")
+    elif backend == "sdp_ipm":
+        need = sdp_seconds(config, n)
+        if need > TIME_LIMIT_S:
+            fit = _largest(lambda k: sdp_seconds(config, k) <= TIME_LIMIT_S, n)
+            raise ConfigError(f"{_fields(config, n)}: one SDP step would take ~{need:.0f} s "
+                              f"(limit {TIME_LIMIT_S:.0f} s); at most {fit} agents fit, or {_instead(config)}")
+
+
+def _largest(fits, n: int) -> int:
+    lo, hi = 1, n
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        lo, hi = (mid, hi) if fits(mid) else (lo, mid - 1)
+    return lo
+
+
+def _fields(config, n: int) -> str:
+    parts = [f"agents: {n}", f"formulation = {config.formulation!r}"]
+    if config.network is not None:
+        parts.append(f"network.method = {config.network.method!r}")
+    if config.collision is not None:
+        parts.append("[collision]")
+    if config.coverage is not None:
+        parts.append(f"coverage.method = {config.coverage.method!r}")
+    if config.solver.name.upper() not in ("AUTO", "FAST"):
+        parts.append(f"solver.name = {config.solver.name!r}")
+    return ", ".join(parts)
+
+
+def _instead(config) -> str:
+    """What would make the same team fit."""
+    if config.solver.name.upper() not in ("AUTO", "FAST"):
+        return "solver.name = 'auto' (the sparse fast paths)"
+    if config.network is not None and config.network.method == "lmi":
+        return "network.method = 'spanning_tree' with formulation = 'socp' (O(n) per step)"
+    if config.coverage is not None and config.coverage.method == "combinations":
+        return "coverage.method = 'sum_smallest' (O(n) per target)"
+    return "formulation = 'socp' (the sparse cone program, O(n + pairs) per step)"

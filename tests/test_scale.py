@@ -1,0 +1,148 @@
+"""Every guarantee at every team size (issue 13): the shipped large-full and huge-full keep
+coverage >= k, lambda2(L_N) > 0 and separation >= d_min on every step, measured here from the
+positions alone; a configuration too large for this machine is refused in one line before
+anything is built; SIGTERM and Ctrl-C end a run promptly, also in the middle of a solve."""
+
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from coordinator.solvers.pairs import components, pairs_within
+from swarm.run.sim import run_sim
+from swarm.scenario import load_scenario
+
+
+def positions_per_step(sc):
+    """(agents, targets) after every step of a swarm sim run of sc."""
+    seen = []
+    run_sim(sc, on_step=lambda k, res, x, targets: seen.append((np.array(x), np.array(targets))), progress=False)
+    return seen
+
+
+def check_guarantees(sc, states, dense_lambda2: bool) -> int:
+    """Assert every guarantee of sc at each (x, o); returns the number of steps checked."""
+    s, k, q_max, d_min = sc.sensing, sc.coverage.k[0], sc.network.q_max, sc.collision.d_min
+    for step, (x, o) in enumerate(states):
+        dist = np.linalg.norm(x[:, None, :] - o[None, :, :], axis=2)
+        observers = ((dist >= s.standoff - s.tolerance_low) & (dist <= s.standoff + s.tolerance_high)).sum(axis=0)
+        assert observers.min() >= k, (step, observers)
+        i, j, d = pairs_within(x, q_max)
+        assert components(x.shape[0], i, j) == 1, step
+        if dense_lambda2:  # lambda2 of f_N (eq. 10) by an eigensolve of the whole Laplacian
+            diff = np.linalg.norm(x[:, None] - x[None, :], axis=2)
+            span = q_max - sc.network.q_min
+            f = np.where(diff <= sc.network.q_min, 1.0,
+                         np.where(diff <= q_max, np.exp(-5.0 * (diff - sc.network.q_min) / span), 0.0))
+            np.fill_diagonal(f, 0.0)
+            assert np.linalg.eigvalsh(np.diag(f.sum(axis=1)) - f)[1] > 0.0, step
+        near = pairs_within(x, 2.0 * d_min)[2]
+        assert near.size == 0 or near.min() >= d_min * (1.0 - 1e-9), (step, near.min())
+    return len(states)
+
+
+def test_large_full_keeps_every_guarantee_every_step():
+    sc = load_scenario("large-full")
+    assert sc.n_agents == 150 and sc.formulation == "socp" and sc.network.method == "spanning_tree"
+    assert check_guarantees(sc, positions_per_step(sc), dense_lambda2=True) == sc.steps
+
+
+def test_huge_full_keeps_every_guarantee_every_step():
+    sc = load_scenario("huge-full").with_overrides(steps=8)
+    assert sc.n_agents == 1000
+    states = positions_per_step(sc)
+    assert check_guarantees(sc, states, dense_lambda2=False) == 8
+    check_guarantees(sc, states[-1:], dense_lambda2=True)  # one full eigensolve of the 1000-agent L_N
+
+
+def test_the_guarantee_check_can_fail():
+    """The same check refuses a run whose agents collide or fall apart."""
+    sc = load_scenario("large-full")
+    x, o = positions_per_step(sc.with_overrides(steps=1))[0]
+    bad = x.copy()
+    bad[1] = bad[0] + 0.1 * sc.collision.d_min
+    with pytest.raises(AssertionError):
+        check_guarantees(sc, [(bad, o)], dense_lambda2=False)
+    far = x.copy()
+    far[0] = 100.0
+    with pytest.raises(AssertionError):
+        check_guarantees(sc, [(far, o)], dense_lambda2=False)
+
+
+BIG_SDP = """name = "big-sdp"
+dim = 2
+dt = 0.1
+steps = {steps}
+formulation = "{formulation}"
+[sensing]
+standoff = 0.2
+tolerance = 0.1
+gamma = "scale_free"
+agent_agent = 1
+[network]
+q_min = 0.1
+q_max = 0.6
+[collision]
+d_min = 0.01
+[agents]
+speed = 0.2
+random = {{ count = {count}, center = [0.0, 0.0], sigma = 0.3 }}
+[[targets]]
+position = [-0.2, 0.0]
+[[targets]]
+position = [0.2, 0.1]
+"""
+
+
+def swarm(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "swarm.run.cli", *args], capture_output=True, text=True,
+                          timeout=120, **kw)
+
+
+@pytest.mark.parametrize("formulation,count", [("sdp", 1000), ("socp", 400)])
+def test_a_step_too_large_is_refused_in_one_line(tmp_path, formulation, count):
+    """The SDP's network LMI at 1000 agents (an hour a step) and the SOCP with the LMI through
+    cvxpy at 400 (hundreds of GiB): refused before anything is built, naming the file, the
+    fields and what would fit."""
+    path = tmp_path / "big.toml"
+    path.write_text(BIG_SDP.format(steps=3, formulation=formulation, count=count).replace(
+        "q_max = 0.6", 'q_max = 0.6\nmethod = "lmi"'))
+    out = swarm("sim", str(path))
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
+    line = lines[0]
+    assert str(path) in line and "network.method = 'lmi'" in line and f"agents: {count}" in line
+    assert "at most" in line and "spanning_tree" in line
+
+
+def test_the_same_team_with_the_spanning_tree_is_accepted(tmp_path):
+    path = tmp_path / "ok.toml"
+    path.write_text(BIG_SDP.format(steps=1, formulation="socp", count=400))
+    out = swarm("sim", str(path), "--json")
+    assert out.returncode == 0, out.stderr
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_stops_the_run_in_the_middle_of_a_solve(tmp_path, signum):
+    """A 400-agent SDP step with the network LMI takes several seconds; the signal arrives
+    inside one, and the run ends with the signal's status, the log complete (a run that
+    waited for the step to end would take the rest of the step, and the next)."""
+    path, log = tmp_path / "slow.toml", tmp_path / "slow.mcap"
+    path.write_text(BIG_SDP.format(steps=50, formulation="sdp", count=400))
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.run.cli", "sim", str(path), "--log", str(log), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(12.0)  # start-up, then inside a step
+    assert proc.poll() is None, proc.communicate()
+    sent = time.monotonic()
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=60)
+    took = time.monotonic() - sent
+    assert proc.returncode == 128 + signum, err
+    assert "stopped by" in err and "Traceback" not in err
+    assert took < 3.0, took  # the step in progress alone takes longer than this
+    info = swarm("log", "info", str(log))
+    assert info.returncode == 0 and "complete" in info.stdout, info.stdout + info.stderr
