@@ -10,10 +10,13 @@ import math
 from dataclasses import dataclass, field
 
 from coordinator.errors import ConfigError
+# One vocabulary with the scenario file: the solver's dataclass (and its default, "auto") and
+# the gamma rules are the scenario's own (swarm.scenario, swarm.visibility: pure leaves).
+from swarm.scenario import SolverSpec as SolverConfig  # noqa: F401  (re-exported)
+from swarm.visibility import GAMMA_RULES, resolve_gamma  # noqa: F401  (re-exported)
 
 FORMULATIONS = ("sdp", "socp")
 COVERAGE_METHODS = ("combinations", "sum_smallest")
-GAMMA_RULES = ("paper", "scale_free")
 NETWORK_METHODS = ("lmi", "spanning_tree")
 
 
@@ -81,14 +84,6 @@ class SensingConfig:
         return resolve_gamma(self.gamma, self.agent_tolerance)
 
 
-def resolve_gamma(gamma: str | float, eps: float) -> float:
-    if gamma == "paper":
-        return math.sqrt(7.0 / eps)
-    if gamma == "scale_free":
-        return math.sqrt(7.0) / eps
-    return float(gamma)
-
-
 @dataclass(frozen=True)
 class NetworkConfig:
     """Radio link quality f_N (eq. 10): 1 below q_min, exponential decay to q_max, 0 beyond.
@@ -146,17 +141,6 @@ class CollisionConfig:
 
     def __post_init__(self) -> None:
         _positive("collision.d_min", self.d_min)
-
-
-@dataclass(frozen=True)
-class SolverConfig:
-    """Which conic solver cvxpy calls, and its options (passed through)."""
-
-    name: str = "CLARABEL"
-    options: tuple[tuple[str, object], ...] = ()
-
-    def options_dict(self) -> dict[str, object]:
-        return dict(self.options)
 
 
 @dataclass(frozen=True)

@@ -89,18 +89,22 @@ def star_laplacian(leaf_weights: np.ndarray) -> np.ndarray:
     return laplacian(w)
 
 
-def star_lambda2(leaf_weights: np.ndarray) -> float:
+def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> float:
     """lambda2 of the star with these leaf weights (>= 0), without an eigensolve: for lambda not
     a leaf weight, L v = lambda v gives the secular equation sum_i w_i / (lambda - w_i) = 1,
     whose left side falls from +inf to -inf on (w_(1), w_(2)): lambda2 is its one root there
     (bisection to the last bit); w_(1) when the two smallest are equal; 0 when a leaf has
-    weight 0 (it is cut off). One leaf: the two-node graph, 2 w."""
-    w = np.sort(np.asarray(leaf_weights, dtype=float))
-    if w.size == 0:
+    weight 0 (it is cut off). One leaf: the two-node graph, 2 w. counts: how many leaves have
+    each weight (a weight held by c leaves is c terms of the sum)."""
+    w = np.asarray(leaf_weights, dtype=float)
+    c = np.ones(w.size) if counts is None else np.asarray(counts, dtype=float)
+    order = np.argsort(w, kind="stable")
+    w, c = w[order], c[order]
+    if c.sum() == 0:
         return 0.0
-    if w.size == 1:
+    if c.sum() == 1:
         return 2.0 * max(float(w[0]), 0.0)
-    lo, hi = float(w[0]), float(w[1])
+    lo, hi = float(w[0]), float(w[0] if c[0] > 1 else w[1])
     if lo <= 0.0:
         return 0.0
     if not hi > lo:
@@ -108,12 +112,12 @@ def star_lambda2(leaf_weights: np.ndarray) -> float:
     lam = 0.5 * (lo + hi)
     for _ in range(100):  # Newton inside the bracket, bisection where it would leave it
         r = w / (lam - w)
-        h = float(r.sum()) - 1.0
+        h = float(c @ r) - 1.0
         if h > 0.0:
             lo = lam
         else:
             hi = lam
-        nxt = lam + h / float((r * r / w).sum())  # h' = -sum_i w_i / (lam - w_i)^2 (all w_i >= lo > 0)
+        nxt = lam + h / float(c @ (r * r / w))  # h' = -sum_i w_i / (lam - w_i)^2 (all w_i >= lo > 0)
         if not lo < nxt < hi:
             nxt = 0.5 * (lo + hi)
         if nxt == lam or hi - lo <= 4e-16 * hi:
@@ -127,7 +131,12 @@ def kcoverage_lambda2(w_col: np.ndarray, k: int) -> float | None:
     the graph is too large to materialise."""
     n = w_col.shape[0]
     if k == 2 and n >= 2:  # the combinations leave one agent out: leaf weights (sum - w_a) / (n - 1)
-        return star_lambda2((w_col.sum() - w_col) / (n - 1))
+        seen = w_col[w_col != 0.0]
+        total = float(seen.sum())
+        leaves, counts = (total - seen) / (n - 1), np.ones(seen.size)
+        if seen.size < n:  # the agents that see nothing share one leaf weight
+            leaves, counts = np.append(leaves, total / (n - 1)), np.append(counts, n - seen.size)
+        return star_lambda2(leaves, counts)
     if math.comb(n, n - k + 1) > MAX_COMBINATIONS:
         return None
     return star_lambda2(combination_matrix(n, k) @ w_col)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coordinator.config import NetworkConfig, SensingConfig
+from swarm.visibility import band_weight, in_band, link_weight  # noqa: F401  (in_band re-exported)
 
 
 @dataclass(frozen=True)
@@ -40,11 +41,6 @@ def target_offsets(agents: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray,
     (fast for m << n) and the fast SOCP solver's (m, d, n) layout is a free transpose."""
     diff = agents.T.copy()[None, :, :] - targets[:, :, None]
     return diff.transpose(2, 0, 1), np.sqrt((diff * diff).sum(axis=1)).T
-
-
-def in_band(dist: np.ndarray, r: float, eps_l: float, eps_u: float) -> np.ndarray:
-    """True where r - eps_l <= d <= r + eps_u (eq. 8): the track is active."""
-    return (dist >= r - eps_l) & (dist <= r + eps_u)
 
 
 def gaussian_weights(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float,
@@ -82,8 +78,8 @@ def target_band(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig,
     diff, dist = target_offsets(agents, targets)
     band = in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high)
     if not gradient:
-        off = dist - sensing.standoff
-        return Weights(f=np.exp((-0.5 * sensing.gamma_value**2) * (off * off)) * band, g=None), band
+        f = band_weight(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high, sensing.gamma_value)
+        return Weights(f=f, g=None), band
     return gaussian_weights(diff, dist, sensing.standoff, sensing.gamma_value, band, 0.0), band
 
 
@@ -118,7 +114,7 @@ def network_weights(agents: np.ndarray, network: NetworkConfig) -> Weights:
     diff, dist = pair_offsets(agents, agents)
     span = network.q_max - network.q_min
     decay = (dist > network.q_min) & (dist <= network.q_max)
-    f = np.where(dist <= network.q_min, 1.0, np.where(decay, np.exp(-5.0 * (dist - network.q_min) / span), 0.0))
+    f = link_weight(dist, network.q_min, network.q_max)
     with np.errstate(divide="ignore", invalid="ignore"):
         tau = np.where(decay, -5.0 * f / (span * dist), 0.0)
     eye = np.eye(n, dtype=bool)

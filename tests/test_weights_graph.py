@@ -156,3 +156,23 @@ def test_combination_matrix_counts():
     np.testing.assert_allclose(mat.sum(axis=1), 1.0)
     with pytest.raises(ValueError, match="k"):
         graph.combination_matrix(3, 4)
+
+
+def test_star_lambda2_by_its_secular_equation_matches_the_eigensolve():
+    """graph.star_lambda2 (no eigensolve; counts for repeated leaves) and the k = 2 leaves in
+    closed form against lambda2 of the materialised star Laplacian."""
+    from coordinator.graph import combination_matrix, kcoverage_lambda2, lambda2, star_lambda2, star_laplacian
+
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        q = int(rng.integers(1, 30))
+        w = rng.uniform(0.0, 1.0, q) * (rng.random(q) < 0.85)
+        if trial % 4 == 0:
+            w[: min(2, q)] = w[0]
+        assert star_lambda2(w) == pytest.approx(lambda2(star_laplacian(w)), abs=1e-12)
+        reps = rng.integers(1, 4, q)
+        assert star_lambda2(w, reps) == pytest.approx(lambda2(star_laplacian(np.repeat(w, reps))), abs=1e-12)
+        n = int(rng.integers(2, 12))
+        col = rng.uniform(0.0, 1.0, n) * (rng.random(n) < 0.4)
+        assert kcoverage_lambda2(col, 2) == pytest.approx(lambda2(star_laplacian(combination_matrix(n, 2) @ col)),
+                                                          abs=1e-12)

@@ -116,12 +116,9 @@ def _objective(prog: Program, layout: _Layout, data: StepData, shape, t: int) ->
 
 def _weights_rows(layout: _Layout, f: np.ndarray, g: np.ndarray, targets: np.ndarray, scale: float):
     """COO of -scale * sum_i g_ij . dx_i in row r for target targets[r], and b = scale sum_i f_ij."""
-    n = f.shape[0]
-    rows = np.repeat(np.arange(targets.size), n)
-    agents = np.tile(np.arange(n), targets.size)
-    coef = -scale * g[:, targets, :].transpose(1, 0, 2).reshape(-1, g.shape[2])
-    keep = np.any(coef != 0.0, axis=1)
-    r, c, v = layout.terms(agents[keep], coef[keep], rows[keep])
+    sub = g[:, targets, :]
+    agents, rows = np.nonzero(np.any(sub != 0.0, axis=2))  # the pulls only (most agents see no target)
+    r, c, v = layout.terms(agents, -scale * sub[agents, rows], rows)
     return r, c, v, scale * f[:, targets].sum(axis=0)
 
 
