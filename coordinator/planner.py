@@ -50,6 +50,10 @@ from coordinator.weights import (Weights, agent_weights, linearised, network_wei
 STATIONARY = 1e-7
 # A step whose exact gain is at least this share of the predicted gain grows the trust region.
 GROW_RATIO = 0.75
+# The SOCP's dual Newton keeps an m x m Gram matrix per agent (m targets): past this many bytes
+# (10,000 agents and ~120 targets) AUTO takes the sparse cone program instead (200 targets at
+# 10,000 agents took 3 GB and the kernel's kill).
+NEWTON_BYTES = 2**30
 
 
 class Planner:
@@ -101,7 +105,7 @@ class Planner:
         "cone" (the sparse cone program), "sdp_ipm" (the structured SDP interior point) or
         "cvxpy" (the reference)."""
         shape = self._shape(n, m)
-        if self.fast:
+        if self.fast and (m * m * n * 8 <= NEWTON_BYTES or not self.auto):
             return "newton"
         if self.auto and socp_step.eligible(shape):
             return "cone"

@@ -68,6 +68,10 @@ def check(config, n: int, m: int, backend: str) -> None:
             raise ConfigError(f"{_fields(config, n)}: the step's program (cvxpy, every agent pair) would "
                               f"need ~{need / 2**30:.0f} GiB (limit {MEMORY_LIMIT / 2**30:.0f} GiB); "
                               f"at most {fit} agents fit, or {_instead(config)}")
+    elif backend == "newton" and 8.0 * m * m * n > MEMORY_LIMIT:  # solver FAST named explicitly
+        raise ConfigError(f"{_fields(config, n)}, targets: {m}: the SOCP's dual Newton keeps an m x m matrix "
+                          f"per agent (~{8.0 * m * m * n / 2**30:.0f} GiB); solver.name = 'auto' solves it as a "
+                          "sparse cone program")
     elif backend == "sdp_ipm":
         need = sdp_seconds(config, n)
         if need > TIME_LIMIT_S:

@@ -325,3 +325,33 @@ def test_new_settings_are_validated(kw, field):
 def test_speeds_override_is_validated():
     with pytest.raises(ValueError, match="speeds"):
         Planner(ring_config()).step(np.zeros((2, 2)), np.zeros((1, 2)), speeds=[0.1, -1.0])
+
+
+def test_each_position_set_has_its_weights_computed_once(monkeypatch):
+    """One step computes the band weights and f_N once at the current positions and once at
+    each judged candidate (they were computed up to five times)."""
+    import coordinator.graph as graph_mod
+    import coordinator.planner as planner_mod
+    from coordinator.config import CollisionConfig, NetworkConfig, PlannerConfig, SensingConfig
+
+    calls = {"band": [], "net": []}
+    for mod in (planner_mod, graph_mod):
+        for name, key in (("target_band", "band"), ("network_weights", "net")):
+            real = getattr(mod, name)
+
+            def counted(x, *a, _real=real, _key=key, **kw):
+                calls[_key].append(np.asarray(x).tobytes())
+                return _real(x, *a, **kw)
+            monkeypatch.setattr(mod, name, counted)
+    cfg = PlannerConfig(dim=2, formulation="sdp", sensing=SensingConfig(standoff=0.2, agent_agent=1.0),
+                        network=NetworkConfig(0.2, 0.6), collision=CollisionConfig(0.02), max_backtracks=2)
+    rng = np.random.default_rng(3)
+    x, o = rng.normal(0.0, 0.2, (6, 2)), np.array([[0.0, 0.0], [0.3, 0.1]])
+    planner = Planner(cfg)
+    for _ in range(3):
+        calls["band"].clear(), calls["net"].clear()
+        plan = planner.step(x, o)
+        for key in ("band", "net"):
+            assert len(calls[key]) == len(set(calls[key])), (key, len(calls[key]), len(set(calls[key])))
+        assert len(set(calls["band"])) <= plan.report.solves + 1
+        x = plan.waypoints
