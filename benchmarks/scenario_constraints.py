@@ -23,35 +23,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from coordinator.errors import ConfigError  # noqa: E402
 from swarm.errors import ScenarioError  # noqa: E402
 from swarm.run.sim import run_sim  # noqa: E402
-from swarm.scenario import load_scenario  # noqa: E402
+from swarm.scenario import SCENARIO_DIR, load_scenario  # noqa: E402
 
-BASE = """name = "constraints-{formulation}-{count}"
-dim = 2
-dt = 0.1
-steps = {steps}
-seed = 0
-formulation = "{formulation}"
-[sensing]
-standoff = 0.2
-tolerance = 0.1
-gamma = "scale_free"
-agent_agent = 1
-[agents]
-speed = 0.2
-random = {{ count = {count}, center = [0.0, 0.0], sigma = 0.3 }}
-[[targets]]
-position = [-0.2, 0.0]
-motion = "random_walk"
-sigma = 0.01
-[[targets]]
-position = [0.2, 0.1]
-motion = "random_walk"
-sigma = 0.01
-[[targets]]
-position = [0.0, -0.25]
-motion = "random_walk"
-sigma = 0.01
-"""
+def base(formulation: str, count: int, steps: int) -> str:
+    """The shipped large-socp scenario (the issue's setting) with this team and formulation."""
+    text = (SCENARIO_DIR / "large-socp.toml").read_text()
+    for old, new in (('count = 150', f'count = {count}'), ('formulation = "socp"', f'formulation = "{formulation}"'),
+                     ('steps = 40', f'steps = {steps}'), ('gamma = "scale_free"', 'gamma = "scale_free"\nagent_agent = 1')):
+        assert old in text, old
+        text = text.replace(old, new)
+    return text
+
+
 EXTRA = {"plain": "", "+ collision": "[collision]\nd_min = 0.01\n",
          "+ network": "[network]\nq_min = 0.1\nq_max = 0.6\n",
          "+ k = 2": '[coverage]\nk = 2\nmethod = "sum_smallest"\n'}
@@ -60,7 +43,7 @@ EXTRA["all"] = EXTRA["+ collision"] + EXTRA["+ network"] + EXTRA["+ k = 2"]
 
 def cell(formulation: str, count: int, extra: str, steps: int, folder: Path) -> str:
     path = folder / f"{formulation}-{count}-{abs(hash(extra))}.toml"
-    path.write_text(BASE.format(formulation=formulation, count=count, steps=steps) + extra)
+    path.write_text(base(formulation, count, steps) + extra)
     try:
         result = run_sim(load_scenario(path), progress=False)
     except (ConfigError, ScenarioError) as exc:
