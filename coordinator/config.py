@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from coordinator.errors import ConfigError
 # One vocabulary with the scenario file: the solver's dataclass (and its default, "auto") and
 # the gamma rules are the scenario's own (swarm.scenario, swarm.visibility: pure leaves).
+from swarm.scenario import SensingSpec
 from swarm.scenario import SolverSpec as SolverConfig  # noqa: F401  (re-exported)
 from swarm.visibility import GAMMA_RULES, resolve_gamma  # noqa: F401  (re-exported)
 
@@ -50,8 +51,8 @@ class SensingConfig:
     agent_standoff: float = 0.1
     agent_tolerance: float = 0.04
     cutoff: bool = True
-    acquire_tails: float = 0.1
-    track_tails: float = 0.01
+    acquire_tails: float = SensingSpec.acquire_tails  # the scenario's defaults, held there once
+    track_tails: float = SensingSpec.track_tails
 
     def __post_init__(self) -> None:
         _positive("sensing.standoff", self.standoff)

@@ -4,12 +4,12 @@ steps; input checks. Pure numpy (coordinator.planner re-exports Plan and PlanRep
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from coordinator.errors import InputError
+from swarm.arrays import as_points
 from coordinator.step_rows import NO_PAIRS
 from coordinator.weights import Weights
 
@@ -84,12 +84,5 @@ class _Ladder:
 
 
 def _array(name: str, value: object, dim: int) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected an array of shape (count, {dim}) of numbers ({exc})") from None
-    if arr.ndim != 2 or arr.shape[1] != dim or arr.shape[0] < 1:
-        raise InputError(f"{name}: expected shape (count >= 1, {dim}), got {arr.shape}")
-    if not math.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):  # fast path: one sum (overflow: the full check)
-        raise InputError(f"{name}: expected finite values, got NaN or inf")
-    return arr
+    """An (n >= 1, dim) array of finite numbers (swarm.arrays.as_points, the one check), a copy."""
+    return as_points(value, name, dims=(dim,), min_rows=1, copy=True, error=InputError)

@@ -282,8 +282,8 @@ def _sensing(t: Fields) -> SensingSpec:
                        agent_standoff=t.num("agent_standoff", standoff, positive=True),
                        agent_tolerance=t.num("agent_tolerance", 0.5 * (low + high), positive=True),
                        cutoff=t.boolean("cutoff", True),
-                       acquire_tails=t.num("acquire_tails", 0.1, lo=0.0, hi=1.0),
-                       track_tails=t.num("track_tails", 0.01, lo=0.0, hi=1.0))
+                       acquire_tails=t.num("acquire_tails", SensingSpec.acquire_tails, lo=0.0, hi=1.0),
+                       track_tails=t.num("track_tails", SensingSpec.track_tails, lo=0.0, hi=1.0))
 
 
 def _network(t: Fields | None, formulation: str) -> NetworkSpec | None:
