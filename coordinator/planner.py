@@ -179,11 +179,12 @@ class Planner:
         c = self.config
         problem = self.problem_for(x.shape[0], o.shape[0])
         tested = self._trust_tested(now)
+        fixed = self._fixed_rows(x, now, rho_full, memory)  # the same for every solve of this step
         ladder = _Ladder(scale=memory.scale if tested else 1.0, tracks=np.zeros((x.shape[0], o.shape[0]), dtype=bool))
         base = self._metric(model) if tested else None
         while True:
             rho = rho_full if ladder.scale == 1.0 else rho_full * ladder.scale
-            data = self._data(x, o, model, now, rho, rho_full, band, memory, ladder)
+            data = self._data(x, o, model, now, rho, band, memory, ladder, fixed)
             outcome = problem.solve(data, self._solver, self._options)
             ladder.solves += 1
             if outcome.solver_ms is not None:  # a rejected candidate's solve counts too
@@ -338,8 +339,19 @@ class Planner:
             aa = agent_weights(x, s, outside=None if tracking else max(s.acquire_tails, configured))
         return _Model(at=at, obj=obj, aa=aa, net=net)
 
-    def _data(self, x, o, model: _Model, now: graph.Assessment, rho, rho_full, band: Weights,
-              memory: _Memory, ladder: _Ladder) -> StepData:
+    def _fixed_rows(self, x, now: graph.Assessment, rho_full, memory: _Memory):
+        """(collision rows, spanning-tree cones) of this step: they depend on the positions and
+        the full step bounds only, so every solve of the ladder shares them."""
+        c = self.config
+        collision = tree = None
+        if c.collision is not None and x.shape[0] > 1:
+            collision = step_rows.collision_rows(x, rho_full, c.collision.d_min, push=now.separation is False)
+        if self.tree_method and x.shape[0] > 1:
+            tree = step_rows.tree_cones(memory.tree, x, rho_full, c.network.q_max)
+        return collision, tree
+
+    def _data(self, x, o, model: _Model, now: graph.Assessment, rho, band: Weights,
+              memory: _Memory, ladder: _Ladder, fixed) -> StepData:
         """The typed record of one solve (coordinator.solvers.data): the model's weights, the
         guarantees' bounds, and the sparse pair parts (collision rows for the pairs that can meet,
         link caps and spanning-tree links at risk, band caps on this step's capped tracks)."""
@@ -348,14 +360,10 @@ class Planner:
         if model.net is not None and not self.tree_method:
             bound = min(c.margin, 0.5 * now.lambda2_network) if now.connectivity else OFF
             network = NetworkLmi(PairLinear(model.net.f, model.net.g), bound)
+        collision, tree = fixed
         links = None
         if c.network is not None and x.shape[0] > 1:
-            links = step_rows.link_caps(x, memory.capped, c.network.q_max)
-            if self.tree_method:
-                links = step_rows.join_cones(links, step_rows.tree_cones(memory.tree, x, rho_full, c.network.q_max))
-        collision = None
-        if c.collision is not None and x.shape[0] > 1:
-            collision = step_rows.collision_rows(x, rho_full, c.collision.d_min, push=now.separation is False)
+            links = step_rows.join_cones(step_rows.link_caps(x, memory.capped, c.network.q_max), tree)
         bands = None
         if c.formulation == "sdp" and ladder.tracks.any():
             s = c.sensing
