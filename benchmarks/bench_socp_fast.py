@@ -33,9 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from coordinator.formulation.socp_reference import SocpProblem, solve_socp_cvxpy_rebuild  # noqa: E402
-from coordinator.solvers.socp_fast import (  # noqa: E402
-    solve_socp_fast,
-)
+from coordinator.solvers.socp_fast import solve_socp_fast  # noqa: E402
 
 SIZES = (10, 50, 150, 1000, 10000)
 SOLVERS = ("CLARABEL", "ECOS", "SCS", "CVXOPT")

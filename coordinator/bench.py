@@ -1,5 +1,5 @@
 """`swarm bench`: per-step planner time on random instances, with the plain transcription
-(coordinator.baseline) timed on the same instances in the same run, so every figure is a
+(coordinator.formulation.baseline) timed on the same instances in the same run, so every figure is a
 ratio. Medians; the first (compiling) step is reported apart as `first_ms`.
 
 Instances follow the paper's timing runs (section 8.2): agents scattered around the targets
