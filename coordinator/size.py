@@ -54,7 +54,8 @@ def cvxpy_bytes(config, n: int, m: int) -> float:
 
 def sdp_seconds(config, n: int) -> float:
     """The structured SDP interior point's expected step time (s)."""
-    lmis = (config.network is not None and config.network.method == "lmi") + (config.coverage is None)
+    lmis = ((config.network is not None and config.network.method == "lmi")
+            + (config.coverage is None and config.formulation == "sdp"))
     return 40 * 12 * config.dim**2 * n**3 * max(lmis, 1) / SDP_FLOPS
 
 

@@ -96,18 +96,17 @@ def violation(data, shape, dx, t) -> float:
     return max(worst)
 
 
-COMBOS = [c for c in itertools.product(FORMULATIONS, COLLISION, NETWORK, COVERAGE, (2, 3))
-          if not (c[0] == "socp" and c[2] == "lmi" and c[3] is not None)]  # (covered by the SDP rows)
+COMBOS = list(itertools.product(FORMULATIONS, COLLISION, NETWORK, COVERAGE, (2, 3)))
 
 
 @pytest.mark.parametrize("formulation,collision,network,coverage,dim", COMBOS)
 def test_fast_path_agrees_with_cvxpy(monkeypatch, formulation, collision, network, coverage, dim):
     rng = np.random.default_rng(zlib.crc32(repr((formulation, collision, network, coverage, dim)).encode()))
     cfg = config(formulation, collision, network, coverage, dim)
-    x, o = instance(rng, dim, n=14 if formulation == "sdp" else 8)  # the SDP interior point from 12 agents
+    lmi = formulation == "sdp" or network == "lmi" or coverage == "combinations"
+    x, o = instance(rng, dim, n=14 if lmi else 8)  # the SDP interior point (every LMI) from 12 agents
     backend, solves = recorded(monkeypatch, cfg, x, o)
-    if backend is StepProblem:
-        pytest.skip(f"no fast path for this combination ({formulation}, {network}, {coverage})")
+    assert backend is not StepProblem, f"no fast path for ({formulation}, {network}, {coverage})"
     assert solves
     refs = {}
     compared = 0

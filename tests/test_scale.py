@@ -102,21 +102,24 @@ def swarm(*args, **kw):
                           timeout=120, **kw)
 
 
-@pytest.mark.parametrize("formulation,count", [("sdp", 1000), ("socp", 400)])
-def test_a_step_too_large_is_refused_in_one_line(tmp_path, formulation, count):
-    """The SDP's network LMI at 1000 agents (an hour a step) and the SOCP with the LMI through
-    cvxpy at 400 (hundreds of GiB): refused before anything is built, naming the file, the
-    fields and what would fit."""
+@pytest.mark.parametrize("formulation,count,solver,fix", [
+    ("sdp", 1000, "auto", "spanning_tree"),  # the structured interior point: ~6 min a step
+    ("socp", 1000, "auto", "spanning_tree"),  # the SOCP with the network LMI: the same
+    ("socp", 400, "CLARABEL", "solver.name = 'auto'"),  # cvxpy with every pair: hundreds of GiB
+])
+def test_a_step_too_large_is_refused_in_one_line(tmp_path, formulation, count, solver, fix):
+    """Refused before anything is built, naming the file, the fields and what would fit."""
     path = tmp_path / "big.toml"
-    path.write_text(BIG_SDP.format(steps=3, formulation=formulation, count=count).replace(
-        "q_max = 0.6", 'q_max = 0.6\nmethod = "lmi"'))
+    text = BIG_SDP.format(steps=3, formulation=formulation, count=count).replace("q_max = 0.6",
+                                                                                  'q_max = 0.6\nmethod = "lmi"')
+    path.write_text(text + f'[solver]\nname = "{solver}"\n')
     out = swarm("sim", str(path))
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
     line = lines[0]
     assert str(path) in line and "network.method = 'lmi'" in line and f"agents: {count}" in line
-    assert "at most" in line and "spanning_tree" in line
+    assert "at most" in line and fix in line
 
 
 def test_the_same_team_with_the_spanning_tree_is_accepted(tmp_path):

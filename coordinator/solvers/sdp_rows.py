@@ -83,9 +83,12 @@ class RowSet:
 
 
 def supported(shape) -> bool:
-    """Whether blocks_from_data builds this shape's program (else: Clarabel through cvxpy)."""
-    if shape.formulation != "sdp" or shape.objective not in ASCENT:
+    """Whether blocks_from_data builds this shape's program (else: Clarabel through cvxpy): the
+    SDP, and the SOCP where it has an LMI (the network's) and its bi-nodal rows otherwise."""
+    if shape.formulation not in ("sdp", "socp") or shape.objective not in ASCENT:
         return False
+    if shape.formulation == "socp" and shape.coverage_ks is None:
+        return True
     if shape.coverage_ks is not None:
         if shape.coverage_method == "combinations":
             return all(1 <= k <= shape.n and math.comb(shape.n, shape.n - k + 1) <= MAX_STAR for k in shape.coverage_ks)
@@ -104,9 +107,11 @@ def blocks_from_data(shape, data: StepData) -> Blocks:
         lmis += _combinations(data, shape.coverage_ks)
     elif shape.coverage_ks is not None:
         _sum_smallest(rows, data, np.asarray(shape.coverage_ks, dtype=int))
+    elif shape.formulation == "socp":
+        _binodal(rows, data)
     else:
         lmis += _visibility(rows, shape, data)
-    if is_on(data.b_cov) and (shape.coverage_ks is not None or _bounds_t_below(shape)):
+    if is_on(data.b_cov) and (shape.coverage_ks is not None or shape.formulation == "socp" or _bounds_t_below(shape)):
         rows.add(np.array([[t]]), -1.0, [-data.b_cov])
     net = data.network
     if net is not None and n > 1 and is_on(net.bound):
@@ -140,11 +145,17 @@ def _visibility(rows: RowSet, shape, data: StepData) -> list:
         return out + [vis_lmi(data.obj.f, data.obj.g, c, 0.0, True)]
     if shape.objective == "max_lambda2_visibility":
         return [vis_lmi(at.f, at.g, c, 0.0, True)]
-    n, m = data.n, data.m  # t - (1/n) sum_i g_ij . dx_i <= (1/n) sum_i f_ij
+    _binodal(rows, data)
+    return [vis_lmi(at.f, at.g, c, data.b_cov, False)] if is_on(data.b_cov) else []
+
+
+def _binodal(rows: RowSet, data: StepData) -> None:
+    """t <= the bi-nodal weights mean_i w_ij (eq. 18-20), per target j:
+    t - (1/n) sum_i g_ij . dx_i <= (1/n) sum_i f_ij."""
+    n, m, at = data.n, data.m, data.at
     cols = np.concatenate([np.full((m, 1), rows.p - 1), np.tile(np.arange(n * data.d), (m, 1))], axis=1)
     vals = np.concatenate([np.ones((m, 1)), -at.g.transpose(1, 0, 2).reshape(m, -1) / n], axis=1)
     rows.add(cols, vals, at.f.sum(axis=0) / n)
-    return [vis_lmi(at.f, at.g, c, data.b_cov, False)] if is_on(data.b_cov) else []
 
 
 def _sum_smallest(rows: RowSet, data: StepData, ks: np.ndarray) -> None:
