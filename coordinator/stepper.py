@@ -71,4 +71,5 @@ def to_message(step: int, t_ns: int, r: PlanReport, agent_ids, waypoints, lost, 
         min_distance=r.min_distance, solve_ms=float(r.solve_ms), backtracks=int(r.backtracks),
         guarantees=tuple(sorted(r.guarantees.items())), agents=tuple(int(i) for i in agent_ids),
         lost=tuple(lost), data_age_ms=data_age_ms, dropped=tuple(dropped),
-        waypoints=tuple(tuple(float(v) for v in row) for row in waypoints))
+        waypoints=tuple(tuple(float(v) for v in row) for row in waypoints),
+        network_certificate=r.network_certificate or "")

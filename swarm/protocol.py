@@ -129,6 +129,9 @@ class Clock(_Message):
     }
 
 
+NETWORK_CERTIFICATES = ("", "lambda2", "spanning_tree", "components")
+
+
 @dataclasses.dataclass(frozen=True)
 class StepReport(_Message):
     """What the coordinator planned for step ``step`` and what it measured."""
@@ -152,6 +155,10 @@ class StepReport(_Message):
     data_age_ms: float | None = None
     dropped: tuple[tuple[str, int], ...] = ()  # bad messages dropped, by reason
     waypoints: tuple[tuple[float, ...], ...] = ()  # one row per planned agent
+    # what showed connectivity at the planned positions: "lambda2" (the network LMI's
+    # eigenvalue), "spanning_tree" (the kept tree's links within range), "components" (the
+    # links' components); "" without a network
+    network_certificate: str = ""
 
     SPEC: ClassVar[dict[str, Check]] = {
         "step": _STEP, "t_ns": _T_NS, "status": _str,
@@ -165,6 +172,7 @@ class StepReport(_Message):
         "backtracks": _int(0), "guarantees": _pairs(_bool), "agents": _id_list,
         "lost": _id_list, "data_age_ms": _float(optional=True),
         "dropped": _pairs(_int(0)), "waypoints": _rows,
+        "network_certificate": _choice(*NETWORK_CERTIFICATES),
     }
 
     def _check_whole(self, name: str) -> None:

@@ -16,10 +16,17 @@ from swarm.run.sim import run_sim
 from swarm.scenario import load_scenario
 
 
-def positions_per_step(sc):
-    """(agents, targets) after every step of a swarm sim run of sc."""
+def positions_per_step(sc, certificates=None):
+    """(agents, targets) after every step of a swarm sim run of sc (certificates: a list that
+    gets each step report's network_certificate)."""
     seen = []
-    run_sim(sc, on_step=lambda k, res, x, targets: seen.append((np.array(x), np.array(targets))), progress=False)
+
+    def record(k, res, x, targets):
+        seen.append((np.array(x), np.array(targets)))
+        if certificates is not None:
+            certificates.append(res.report.network_certificate)
+
+    run_sim(sc, on_step=record, progress=False)
     return seen
 
 
@@ -47,7 +54,9 @@ def check_guarantees(sc, states, dense_lambda2: bool) -> int:
 def test_large_full_keeps_every_guarantee_every_step():
     sc = load_scenario("large-full")
     assert sc.n_agents == 150 and sc.formulation == "socp" and sc.network.method == "spanning_tree"
-    assert check_guarantees(sc, positions_per_step(sc), dense_lambda2=True) == sc.steps
+    certificates = []
+    assert check_guarantees(sc, positions_per_step(sc, certificates), dense_lambda2=True) == sc.steps
+    assert set(certificates) == {"spanning_tree"}  # the step report says which certificate held
 
 
 def test_huge_full_keeps_every_guarantee_every_step():

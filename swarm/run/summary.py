@@ -27,6 +27,8 @@ def history_entry(report: StepReport) -> dict[str, Any]:
         entry["lost"] = list(report.lost)
     if report.data_age_ms is not None:
         entry["data_age_ms"] = report.data_age_ms
+    if report.network_certificate:
+        entry["network_certificate"] = report.network_certificate
     return entry
 
 
