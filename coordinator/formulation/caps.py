@@ -25,10 +25,7 @@ import scipy.sparse as sp
 from coordinator.formulation.base import Context
 from coordinator.formulation.collision import INACTIVE, pair_incidence
 
-# A capped pair should end strictly inside its limit, with room for the solver's tolerance;
-# a pair already closer to the limit than that is capped where it is (dx = 0 stays feasible,
-# so caps never make a step infeasible; the exact check still judges the candidate).
-CAP_FRACTION = 1e-4
+# The caps' values (a limit strictly inside, CAP_FRACTION) come from coordinator.step_rows.
 # The radius of an uncapped cone when the caller gives no values (larger than any step).
 FREE = 1e3
 
@@ -53,42 +50,3 @@ def add_band_caps(ctx: Context) -> None:
     ctx.constraints.append(cp.norm(offsets + moved, 2, axis=1) <= ctx.param("band_cap", (rows,), neutral=FREE))
     inner = cp.sum(cp.multiply(ctx.param("band_u", (rows, ctx.d), neutral=0.0), moved), axis=1)
     ctx.constraints.append(inner >= ctx.param("band_low", (rows,), neutral=INACTIVE))
-
-
-def link_values(agents: np.ndarray, rho: np.ndarray, capped: np.ndarray, q_max: float) -> dict[str, np.ndarray]:
-    """Parameter values: agents (n, d), rho (n,) full step bounds, capped (P,) bool over i < j."""
-    i, j = np.triu_indices(agents.shape[0], 1)
-    p = agents[i] - agents[j]
-    limit = np.maximum((1.0 - CAP_FRACTION) * q_max, np.linalg.norm(p, axis=1))  # dx = 0 stays feasible
-    return {"link_p": np.where(capped[:, None], p, 0.0),
-            "link_cap": np.where(capped, limit, rho[i] + rho[j] + 1.0)}
-
-
-def band_values(agents: np.ndarray, targets: np.ndarray, rho: np.ndarray, capped: np.ndarray,
-                low: float, high: float) -> dict[str, np.ndarray]:
-    """Parameter values: agents (n, d), targets (m, d), rho (n,), capped (n, m) bool; the
-    band is low <= ||x_i - o_j|| <= high."""
-    n, m, d = agents.shape[0], targets.shape[0], agents.shape[1]
-    p = (agents[:, None, :] - targets[None, :, :]).reshape(n * m, d)
-    dist = np.linalg.norm(p, axis=1)
-    u = np.zeros_like(p)
-    np.divide(p, dist[:, None], out=u, where=dist[:, None] > 0.0)
-    on = capped.reshape(n * m)
-    reach = np.repeat(rho, m) + 1.0
-    upper = np.maximum((1.0 - CAP_FRACTION) * high, dist)  # dx = 0 stays feasible
-    inner = np.minimum((1.0 + CAP_FRACTION) * low, dist) - dist
-    return {"band_p": np.where(on[:, None], p, 0.0), "band_cap": np.where(on, upper, reach),
-            "band_u": np.where(on[:, None], u, 0.0), "band_low": np.where(on, inner, INACTIVE)}
-
-
-def lost_links(before: np.ndarray, after: np.ndarray) -> np.ndarray:
-    """(P,) bool over pairs i < j: linked before (f_N > 0, (n, n)) and not after."""
-    i, j = np.triu_indices(before.shape[0], 1)
-    return (before[i, j] > 0.0) & (after[i, j] <= 0.0)
-
-
-def at_risk(agents: np.ndarray, rho: np.ndarray, q_max: float) -> np.ndarray:
-    """(P,) bool: linked now and able to pass q_max within one step (a cap worth keeping)."""
-    i, j = np.triu_indices(agents.shape[0], 1)
-    dist = np.linalg.norm(agents[i] - agents[j], axis=1)
-    return (dist <= q_max) & (dist + rho[i] + rho[j] > q_max)

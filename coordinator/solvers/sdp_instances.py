@@ -99,7 +99,7 @@ def _links(x: np.ndarray, rho: np.ndarray, q_max: float, rng) -> PairCones:
 
 
 def _collision(x: np.ndarray, rho: np.ndarray, d_min: float, push: bool) -> PairRows:
-    """Rows for the pairs that can meet within the step (as formulation.collision.collision_values)."""
+    """Rows for the pairs that can meet within the step (as coordinator.step_rows.collision_rows)."""
     i, j = _pairs(x, d_min + 2.0 * float(rho.max()))
     p = x[i] - x[j]
     dist = np.linalg.norm(p, axis=1)
@@ -112,7 +112,7 @@ def _collision(x: np.ndarray, rho: np.ndarray, d_min: float, push: bool) -> Pair
 
 
 def _band(x: np.ndarray, o: np.ndarray, rho: np.ndarray, seen: np.ndarray, count: int, rng) -> BandCaps | None:
-    """Band caps on `count` random observed pairs (as formulation.caps.band_values)."""
+    """Band caps on `count` random observed pairs (as coordinator.step_rows.band_caps)."""
     agent, target = np.nonzero(seen)
     if count == 0 or agent.size == 0:
         return None
