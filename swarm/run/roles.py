@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import threading
 import time
 from typing import Sequence
@@ -57,6 +58,7 @@ def coordinator_main(argv: Sequence[str] | None = None) -> int:
 
     ns = coordinator_parser().parse_args(argv)
     sc, opts, stop = role_setup(ns)
+    _stop_solves_too(stop)
     with transport.open_bus(opts, stop) as bus:
         node = CoordinatorNode(bus, sc, ns.run, ns.mode, stop)
         try:
@@ -71,6 +73,20 @@ def coordinator_main(argv: Sequence[str] | None = None) -> int:
         finally:
             node.close()
     return 0
+
+
+def _stop_solves_too(stop: threading.Event) -> None:
+    """SIGINT / SIGTERM also end a solve in progress (the solvers' STOP flag: Clarabel's
+    termination callback, the SDP interior point's loop); the planner then holds and the
+    coordinator leaves after that step, within the launcher's grace period."""
+    from coordinator.solvers.outcome import STOP
+
+    def handler(*_):
+        stop.set()
+        STOP.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
 
 
 # --------------------------------------------------------------------------- world-sim
