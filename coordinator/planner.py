@@ -258,12 +258,12 @@ class Planner:
         rejected candidate lost at a cliff; True if any new cap was added."""
         added = False
         if model.net is not None and net_new is not None and not self.tree_method and x.shape[0] > 1:
-            i, j = step_rows.lost_links(model.net.f, net_new.f)
-            old = set(zip(memory.capped[0].tolist(), memory.capped[1].tolist()))
-            new = [(a, b) for a, b in zip(i.tolist(), j.tolist()) if (a, b) not in old]
-            if new:
-                ni, nj = np.array(new, dtype=np.int64).T
-                memory.capped = (np.concatenate([memory.capped[0], ni]), np.concatenate([memory.capped[1], nj]))
+            n = x.shape[0]
+            old = memory.capped[0] * n + memory.capped[1]
+            lost_i, lost_j = step_rows.lost_links(model.net.f, net_new.f)
+            keys = np.union1d(old, lost_i * n + lost_j)
+            if keys.size > old.size:
+                memory.capped = (keys // n, keys % n)
                 added = True
         if self.config.formulation == "sdp" and ("coverage" in promised or "seen" in detail):
             s = self.config.sensing

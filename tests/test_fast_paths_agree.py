@@ -19,7 +19,6 @@ from coordinator.config import (CollisionConfig, CoverageConfig, NetworkConfig, 
                                 SolverConfig)
 from coordinator.formulation.problem import StepProblem
 from coordinator.planner import Planner
-from coordinator.solvers.outcome import OFF
 
 TIGHT = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
 FORMULATIONS = ("sdp", "socp")
@@ -145,4 +144,3 @@ def test_every_constraint_has_a_fast_path_on_the_socp():
     for dim in (2, 3):
         planner = Planner(config("socp", 0.05, "spanning_tree", "sum_smallest", dim))
         assert isinstance(planner.problem_for(150, 3), ConicStep)
-    assert OFF < 0

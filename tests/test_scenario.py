@@ -325,3 +325,20 @@ def test_scenario_kinematics_errors_are_pure_leaves() -> None:
         mods = imported_modules(root / name)
         assert not {m.split(".")[0] for m in mods} & {"zenoh", "cvxpy", "coordinator"}, name
         assert {m for m in mods if m.startswith("swarm")} <= {"swarm.scenario", "swarm.errors", "swarm.arrays"}, name
+
+
+def test_network_method_defaults_by_formulation_and_rejects_others(tmp_path) -> None:
+    """[network] method: the SDP's LMI and the SOCP's spanning tree by default; anything else
+    is a one-line error naming the field."""
+    from swarm.scenario import SCENARIO_DIR
+
+    text = (SCENARIO_DIR / "large-full.toml").read_text().replace('method = "spanning_tree"\n', "")
+    for formulation, expected in (("socp", "spanning_tree"), ("sdp", "lmi")):
+        path = tmp_path / f"{formulation}.toml"
+        path.write_text(text.replace('formulation = "socp"', f'formulation = "{formulation}"'))
+        assert load_scenario(path).network.method == expected
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace("q_max = 0.6", 'q_max = 0.6\nmethod = "tree"'))
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert "network.method" in str(err.value) and "'tree'" in str(err.value) and "\n" not in str(err.value)

@@ -64,7 +64,8 @@ class _Layout:
 
     def __init__(self, data: StepData) -> None:
         n, d = data.n, data.d
-        pulled = np.any(data.at.g != 0.0, axis=(1, 2))
+        self.at_pull = np.any(data.at.g != 0.0, axis=2)  # (n, m): the coverage weights that move
+        pulled = self.at_pull.any(axis=1)
         if data.obj is not None:
             pulled |= np.any(data.obj.g != 0.0, axis=(1, 2))
         if data.seen is not None and data.seen_rows().size:
@@ -114,10 +115,12 @@ def _objective(prog: Program, layout: _Layout, data: StepData, shape, t: int) ->
     prog.soc(d + 1, r, c, -np.ones(r.size), np.zeros(k * (d + 1)))
 
 
-def _weights_rows(layout: _Layout, f: np.ndarray, g: np.ndarray, targets: np.ndarray, scale: float):
-    """COO of -scale * sum_i g_ij . dx_i in row r for target targets[r], and b = scale sum_i f_ij."""
+def _weights_rows(layout: _Layout, f: np.ndarray, g: np.ndarray, targets: np.ndarray, scale: float,
+                  pull: np.ndarray | None = None):
+    """COO of -scale * sum_i g_ij . dx_i in row r for target targets[r], and b = scale sum_i f_ij
+    (pull: g's nonzero pattern (n, len(targets)) where the caller has it)."""
     sub = g[:, targets, :]
-    agents, rows = np.nonzero(np.any(sub != 0.0, axis=2))  # the pulls only (most agents see no target)
+    agents, rows = np.nonzero(np.any(sub != 0.0, axis=2) if pull is None else pull)  # most agents see no target
     r, c, v = layout.terms(agents, -scale * sub[agents, rows], rows)
     return r, c, v, scale * f[:, targets].sum(axis=0)
 
@@ -128,7 +131,7 @@ def _coverage(prog: Program, layout: _Layout, data: StepData, shape, t: int) -> 
     if shape.coverage_ks is not None:
         _sum_smallest(prog, layout, data, shape.coverage_ks, t)
     else:  # t <= (1/n) sum_i (f + g . dx_i)_j: b - A x >= 0 with A = [-g/n, +1 at t]
-        r, c, v, b = _weights_rows(layout, data.at.f, data.at.g, np.arange(m), 1.0 / data.n)
+        r, c, v, b = _weights_rows(layout, data.at.f, data.at.g, np.arange(m), 1.0 / data.n, layout.at_pull)
         prog.nonneg(np.concatenate([r, np.arange(m)]), np.concatenate([c, np.full(m, t)]),
                     np.concatenate([v, np.ones(m)]), b)
     if data.coverage_on:
@@ -143,7 +146,7 @@ def _sum_smallest(prog: Program, layout: _Layout, data: StepData, ks, t: int) ->
     """t (n - k_j + 1) <= sum_smallest(w_j(dx), n - k_j + 1) per target (module docstring)."""
     f, g, n = data.at.f, data.at.g, data.n
     for j, k in enumerate(ks):
-        active = np.flatnonzero((f[:, j] != 0.0) | np.any(g[:, j, :] != 0.0, axis=1))
+        active = np.flatnonzero((f[:, j] != 0.0) | layout.at_pull[:, j])
         if int(k) == 2:
             _all_but_largest(prog, layout, f[active, j], g[active, j, :], active, n, t)
         else:
