@@ -19,12 +19,13 @@ import numpy as np
 
 from swarm.errors import (MISSING, Fields, ScenarioError, check_choice, check_integer, check_number,
                           check_points, toml_error)
+from swarm.measurement import MODELS as MEASUREMENT_MODELS, MeasurementModel
 # the [[targets]] part lives in swarm.scenario_targets; its public names are re-exported here
 from swarm.scenario_targets import MOTION_PARAMS, MOTIONS, Point, TargetSpec, parse_targets  # noqa: F401
 
 DIMS = (2, 3)
 FORMULATIONS = ("sdp", "socp")
-OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion")
+OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion", "min_trace_covariance")
 COVERAGE_METHODS = ("combinations", "sum_smallest")
 NETWORK_METHODS = ("lmi", "spanning_tree")
 GAMMA_RULES = ("paper", "scale_free")
@@ -32,7 +33,8 @@ SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 _TOP_KEYS = ("name", "description", "dim", "dt", "steps", "seed", "formulation", "objective",
              "margin", "max_backtracks", "sensing", "network", "coverage", "collision", "agents",
-             "targets", "solver")
+             "targets", "solver", "measurement", "estimation")
+_MEASUREMENT_KEYS = ("model", "sigma_position", "sigma_range", "sigma_bearing", "detection")
 _SENSING_KEYS = ("standoff", "tolerance", "tolerance_low", "tolerance_high", "gamma",
                  "agent_agent", "agent_standoff", "agent_tolerance", "cutoff", "acquire_tails",
                  "track_tails")
@@ -87,6 +89,16 @@ class CollisionSpec:
     """Agents keep at least d_min (length) apart."""
 
     d_min: float
+
+
+@dataclass(frozen=True)
+class EstimationSpec:
+    """The coordinator's filter per target (issue #15): a constant-velocity model with white
+    acceleration of spectral density process_noise (length^2/s^3), started from the first fix
+    with a prior std of initial_sigma (length; velocity: initial_sigma per second)."""
+
+    process_noise: float = 0.05
+    initial_sigma: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -153,8 +165,15 @@ class Scenario:
     agents: AgentsSpec
     targets: tuple[TargetSpec, ...]
     solver: SolverSpec
+    measurement: MeasurementModel | None = None  # None: the targets are known (the paper's setting)
+    estimation: EstimationSpec | None = None  # set exactly when measurement is
     source: str = "<string>"
     text: str = field(default="", repr=False, compare=False)
+
+    @property
+    def estimating(self) -> bool:
+        """The agents measure the targets and the coordinator plans from its estimates."""
+        return self.measurement is not None
 
     @property
     def n_agents(self) -> int:
@@ -247,11 +266,39 @@ def _build(top: Fields, text: str) -> Scenario:
     agents = _agents(top.table("agents", ("speed", "positions", "random"), required=True), dim, seed)
     targets = parse_targets(top, dim)
     coverage = _coverage(top.table("coverage", ("k", "method")), len(agents.speeds), len(targets))
+    measurement, estimation = _estimation(top, objective)
     return Scenario(name=name, description=description, dim=dim, dt=dt, steps=steps, seed=seed,
                     formulation=formulation, objective=objective, margin=margin,
                     max_backtracks=max_backtracks, sensing=sensing, network=network, coverage=coverage,
                     collision=collision, agents=agents, targets=targets,
-                    solver=_solver(top.table("solver", ("name", "options"))), source=top.src, text=text)
+                    solver=_solver(top.table("solver", ("name", "options"))), measurement=measurement,
+                    estimation=estimation, source=top.src, text=text)
+
+
+def _estimation(top: Fields, objective: str) -> tuple[MeasurementModel | None, EstimationSpec | None]:
+    m = top.table("measurement", _MEASUREMENT_KEYS)
+    e = top.table("estimation", ("process_noise", "initial_sigma"))
+    if m is None:
+        if e is not None:
+            raise ScenarioError(top.src, "measurement", "a [measurement] table (the [estimation] table needs one)",
+                                MISSING)
+        if objective == "min_trace_covariance":
+            raise ScenarioError(top.src, "measurement",
+                                "a [measurement] table (objective min_trace_covariance needs sensors)", MISSING)
+        return None, None
+    d = MeasurementModel()
+    model = MeasurementModel(model=m.choice("model", MEASUREMENT_MODELS),
+                             sigma_position=m.num("sigma_position", d.sigma_position, positive=True),
+                             sigma_range=m.num("sigma_range", d.sigma_range, positive=True),
+                             sigma_bearing=m.num("sigma_bearing", d.sigma_bearing, positive=True),
+                             detection=m.num("detection", d.detection, lo=0.0, hi=1.0))
+    if model.detection <= 0.0:
+        raise ScenarioError(top.src, "measurement.detection", "a probability in (0, 1]", model.detection)
+    est = EstimationSpec()
+    if e is not None:
+        est = EstimationSpec(process_noise=e.num("process_noise", est.process_noise, lo=0.0),
+                             initial_sigma=e.num("initial_sigma", est.initial_sigma, positive=True))
+    return model, est
 
 
 def _sensing(t: Fields) -> SensingSpec:
