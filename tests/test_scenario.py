@@ -320,7 +320,9 @@ def test_scenario_kinematics_errors_are_pure_leaves() -> None:
     allowed = {"__future__", "math", "re", "tomllib", "dataclasses", "pathlib", "numpy", "swarm.errors"}
     for name in ("swarm/scenario_targets.py", "swarm/kinematics.py", "swarm/errors.py"):
         assert imported_modules(root / name) <= allowed, name
-    assert imported_modules(root / "swarm/scenario.py") <= allowed | {"swarm.scenario_targets"}
+    assert imported_modules(root / "swarm/scenario.py") <= allowed | {"swarm.scenario_targets", "swarm.measurement"}
+    # the sensor models: numpy and the band formulas, no process code
+    assert imported_modules(root / "swarm/measurement.py") <= allowed | {"swarm.visibility"}
     for name in ("worldsim/motion.py", "worldsim/world.py"):
         mods = imported_modules(root / name)
         assert not {m.split(".")[0] for m in mods} & {"zenoh", "cvxpy", "coordinator"}, name
