@@ -2,7 +2,7 @@
 """Write zenoh configs for a locked-down swarmtrack bus: a router with access control and
 one client config per role identity.
 
-    python deploy/gen_acl.py N RUN [-o DIR] [--auth usrpwd|cert] [--tls]
+    python deploy/gen_acl.py N RUN [-o DIR] [--auth usrpwd|cert] [--tls] [--estimation]
                              [--listen EP]... [--connect EP] [--certs DIR]
 
 Under the policy (zenoh 1.x ``access_control``, ``default_permission: deny``), with P the
@@ -15,6 +15,12 @@ run prefix ``swarm/RUN``:
 - only ``coordinator`` may put ``P/agent/*/waypoint`` (and ``P/coordinator/report``);
 - only ``worldsim`` may put ``P/world/targets`` and ``P/world/clock``; it (the recorder)
   and the coordinator may subscribe to everything under ``P``;
+- ``--estimation`` (a scenario with a [measurement] table, issue #15): agent ``i`` also puts
+  ``P/agent/i/measurement`` and receives ``P/world/targets`` (its sensor's stand-in for a
+  sensor driver); the coordinator puts ``P/coordinator/estimates`` and may subscribe only
+  to the poses, the measurements, the world clock and its own keys: never the targets'
+  true states (``P/world/targets``) nor the world-sim's ``P/world/truth``, which only the
+  world-sim puts;
 - each role may declare liveliness tokens only under its own identity,
   ``P/alive/{role}/{id}`` and the id-claim tokens ``P/claim/{role}/{id}/*`` that
   swarm.transport declares before taking an id; all of them may watch and query
@@ -91,20 +97,28 @@ def _rule(rule_id: str, messages: Sequence[str], flow: str, keys: Sequence[str])
     }
 
 
-def _role_rules(ident: Identity, prefix: str) -> list[dict]:
+def _role_rules(ident: Identity, prefix: str, estimation: bool = False) -> list[dict]:
     """The allow rules of one identity (ids are unique per identity)."""
     n = ident.name
     if ident.role == "agent":
         i = ident.agent_id
         puts_in = [f"{prefix}/agent/{i}/pose"]
         reads = [f"{prefix}/agent/{i}/waypoint"]
+        if estimation:
+            puts_in.append(f"{prefix}/agent/{i}/measurement")
+            reads.append(f"{prefix}/world/targets")
         tokens = [f"{prefix}/alive/agent/{i}", f"{prefix}/claim/agent/{i}/*"]
     elif ident.role == "coordinator":
         puts_in = [f"{prefix}/agent/*/waypoint", f"{prefix}/coordinator/report"]
         reads = [f"{prefix}/**"]
+        if estimation:  # estimates only: the truth is never forwarded to it
+            puts_in.append(f"{prefix}/coordinator/estimates")
+            reads = [f"{prefix}/agent/*/pose", f"{prefix}/agent/*/measurement", f"{prefix}/world/clock",
+                     f"{prefix}/coordinator/**"]
         tokens = [f"{prefix}/alive/coordinator/*", f"{prefix}/claim/coordinator/*/*"]
     elif ident.role == "worldsim":
-        puts_in = [f"{prefix}/world/targets", f"{prefix}/world/clock"]
+        puts_in = [f"{prefix}/world/targets", f"{prefix}/world/clock"] + (
+            [f"{prefix}/world/truth"] if estimation else [])
         reads = [f"{prefix}/**"]  # the recorder records every message of the run
         tokens = [f"{prefix}/alive/worldsim/*", f"{prefix}/claim/worldsim/*/*"]
     else:  # pragma: no cover - Identity is built by identities()
@@ -143,8 +157,10 @@ def _shared_rules(prefix: str) -> list[dict]:
     ]
 
 
-def acl_block(n_agents: int, run: str, *, auth: str = "usrpwd", enabled: bool = True) -> dict:
-    """The router's ``access_control`` section for ``n_agents`` agents in run ``run``."""
+def acl_block(n_agents: int, run: str, *, auth: str = "usrpwd", enabled: bool = True,
+              estimation: bool = False) -> dict:
+    """The router's ``access_control`` section for ``n_agents`` agents in run ``run``
+    (``estimation``: the policy of an estimation run, module doc)."""
     _check_run(run)
     if auth not in AUTH_MODES:
         raise ValueError(f"auth: expected one of {AUTH_MODES}, got {auth!r}")
@@ -154,7 +170,7 @@ def acl_block(n_agents: int, run: str, *, auth: str = "usrpwd", enabled: bool = 
     subjects, policies = [], []
     match_field = "usernames" if auth == "usrpwd" else "cert_common_names"
     for ident in identities(n_agents):
-        own = _role_rules(ident, prefix)
+        own = _role_rules(ident, prefix, estimation)
         rules += own
         subjects.append({"id": ident.name, match_field: [ident.name]})
         policies.append(
@@ -187,6 +203,7 @@ def router_config(
     dictionary_file: str | None = None,
     certs: str = DEFAULT_CERTS,
     enabled: bool = True,
+    estimation: bool = False,
 ) -> dict:
     """A complete zenoh router config (a dict to dump as JSON/JSON5).
 
@@ -202,7 +219,7 @@ def router_config(
         "listen": {"endpoints": endpoints},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {},
-        "access_control": acl_block(n_agents, run, auth=auth, enabled=enabled),
+        "access_control": acl_block(n_agents, run, auth=auth, enabled=enabled, estimation=estimation),
     }
     if auth == "usrpwd":
         if not dictionary_file:
@@ -281,13 +298,15 @@ def write_bundle(
     connect: str = DEFAULT_CONNECT,
     certs: str = DEFAULT_CERTS,
     passwords: dict[str, str] | None = None,
+    estimation: bool = False,
 ) -> dict[str, Path]:
     """Write router.json5 (+ dictionary.txt for usrpwd) and one NAME.json5 client config
     per identity into ``out_dir``. Returns {name: path} with "router" and, for usrpwd,
     "dictionary". Files holding passwords are mode 0600."""
     out = Path(out_dir)
     names = [i.name for i in identities(n_agents)]
-    header = f"generated by deploy/gen_acl.py {n_agents} {run} --auth {auth}" + (" --tls" if tls else "")
+    header = (f"generated by deploy/gen_acl.py {n_agents} {run} --auth {auth}" + (" --tls" if tls else "")
+              + (" --estimation" if estimation else ""))
     written: dict[str, Path] = {}
     dict_path = None
     if auth == "usrpwd":
@@ -306,6 +325,7 @@ def write_bundle(
         listen=listen,
         dictionary_file=str(dict_path) if dict_path else None,
         certs=certs,
+        estimation=estimation,
     )
     written["router"] = out / "router.json5"
     _write(written["router"], header, router, secret=False)
@@ -339,16 +359,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--connect", default=DEFAULT_CONNECT, help="endpoint in the client configs (default: %(default)s)")
     p.add_argument("--certs", default=DEFAULT_CERTS,
                    help="folder of deploy/gen-certs.sh output, as the processes will see it (default: %(default)s)")
+    p.add_argument("--estimation", action="store_true",
+                   help="the policy of an estimation run: agents measure the targets, the coordinator never "
+                        "receives their true states")
     p.add_argument("--print-acl", action="store_true", help="only print the access_control block as JSON")
     a = p.parse_args(argv)
     try:
         if a.print_acl:
-            json.dump(acl_block(a.n_agents, a.run, auth=a.auth), sys.stdout, indent=2)
+            json.dump(acl_block(a.n_agents, a.run, auth=a.auth, estimation=a.estimation), sys.stdout, indent=2)
             print()
             return 0
         written = write_bundle(
             a.out_dir, a.n_agents, a.run, auth=a.auth, tls=a.tls,
-            listen=a.listen or [DEFAULT_LISTEN], connect=a.connect, certs=a.certs,
+            listen=a.listen or [DEFAULT_LISTEN], connect=a.connect, certs=a.certs, estimation=a.estimation,
         )
     except ValueError as e:
         print(f"gen_acl.py: {e}", file=sys.stderr)

@@ -109,6 +109,28 @@ def _rows(mt: str, field: str, v: Any) -> tuple[tuple[float, ...], ...]:
     return rows
 
 
+def _vectors(*sizes: int) -> Check:
+    """Rows of finite floats, every row of one length, that length in `sizes`."""
+    def check(mt: str, field: str, v: Any) -> tuple[tuple[float, ...], ...]:
+        rows = tuple(_floats(mt, f"{field}[{i}]", r, dims=sizes) for i, r in enumerate(_seq(mt, field, v)))
+        if len({len(r) for r in rows}) > 1:
+            _fail(mt, field, f"rows all of one length ({' or '.join(map(str, sizes))})", v)
+        return rows
+    return check
+
+
+def _optional_floats(lo: float | None = None) -> Check:
+    """A sequence of finite floats (>= lo) or None (nil: not defined, e.g. before a first fix)."""
+    def check(mt: str, field: str, v: Any) -> tuple[float | None, ...]:
+        return tuple(None if x is None else _real(mt, f"{field}[{i}]", x, lo)
+                     for i, x in enumerate(_seq(mt, field, v)))
+    return check
+
+
+def _bools(mt: str, field: str, v: Any) -> tuple[bool, ...]:
+    return tuple(_bool(mt, f"{field}[{i}]", x) for i, x in enumerate(_seq(mt, field, v)))
+
+
 def _id_list(mt: str, field: str, v: Any) -> tuple[int, ...]:
     check = _int(0)
     return tuple(check(mt, f"{field}[{i}]", x) for i, x in enumerate(_seq(mt, field, v)))

@@ -24,6 +24,12 @@ coordinator falls behind). The tick is slow on purpose: on a VM a bare wake-up o
 thread costs ~0.1 ms of CPU, and 100 agents ticking at 10 Hz for nothing cost a tenth of a
 core.
 
+SENSING (estimation runs, issue #15): an agent with a sensor (swarm.sensor) reads the
+world-sim's truth (TargetStates, in simulation the stand-in for a sensor driver) and
+publishes a Measurement of each step: lockstep, once it is at step k and has targets(k),
+from its pose(k), stamped like pose(k) (re-sent with the heartbeat: the same bytes);
+realtime, on every targets message, from where it is then, stamped with the wall clock.
+
 Both: no new waypoint for ``waypoint_timeout_s`` => hold position (no drift), logged once.
 ``Waypoint.hold`` only marks a planner fallback; its position is still the one to follow.
 Waypoints are handled on the bus thread that delivers them (one wake-up per step, not two),
@@ -46,7 +52,8 @@ import numpy as np
 from swarm import protocol
 from swarm.bus import Bus, close_all
 from swarm.kinematics import step_toward
-from swarm.protocol import RUN_MODES, AgentPose, ProtocolError, Waypoint
+from swarm.protocol import RUN_MODES, AgentPose, Measurement, ProtocolError, TargetStates, Waypoint
+from swarm.sensor import Sensor
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +63,7 @@ class AgentNode:
 
     def __init__(self, agent_id: int, position: Sequence[float], speed: float, dt: float,
                  mode: str = "lockstep", waypoint_timeout_s: float = 2.0,
-                 now_s: float = 0.0) -> None:
+                 now_s: float = 0.0, sensor: Sensor | None = None) -> None:
         if mode not in RUN_MODES:
             raise ValueError(f"mode: expected one of {RUN_MODES}, got {mode!r}")
         if not (math.isfinite(dt) and dt > 0):
@@ -74,6 +81,9 @@ class AgentNode:
         self.last_waypoint_s = self.last_tick_s = now_s
         self.holding = False
         self.dropped: collections.Counter[str] = collections.Counter()
+        self.sensor = sensor
+        self.truth: TargetStates | None = None  # the sensor's reading of the world (lockstep: of one step)
+        self.measured: Measurement | None = None  # the latest measurement made
 
     @property
     def can_publish(self) -> bool:
@@ -124,6 +134,33 @@ class AgentNode:
             log.info("agent %d: waypoints resumed at step %d", self.agent_id, wp.step)
             self.holding = False
         return True
+
+    def on_truth(self, truth: TargetStates, now_s: float) -> Measurement | None:
+        """The sensor's reading of the world: the measurement to publish now, if any."""
+        if self.sensor is None:
+            return None
+        if any(len(row) != len(self.position) for row in truth.positions):
+            self.drop("dimension", f"targets of dimension {len(truth.positions[0])}")
+            return None
+        if self.mode == "lockstep":
+            if self.truth is not None and truth.step < self.truth.step:
+                return None  # an older step's re-send
+            self.truth = truth
+            return self.measure()
+        self._integrate(now_s)
+        self.truth = truth
+        self.measured = self.sensor.measure(self.agent_id, truth.step, time.time_ns(), self.position, truth)
+        return self.measured
+
+    def measure(self) -> Measurement | None:
+        """lockstep: the measurement of step k, once the agent is at step k (its pose known to
+        the run's clock) and has targets(k); None if not yet, or if made already."""
+        t = self.truth
+        if (self.sensor is None or t is None or t.step != self.step or not self.can_publish
+                or (self.measured is not None and self.measured.step == self.step)):
+            return None
+        self.measured = self.sensor.measure(self.agent_id, self.step, self.pose().t_ns, self.position, t)
+        return self.measured
 
     def _fits(self, wp: Waypoint) -> bool:
         if wp.agent_id != self.agent_id:
@@ -177,14 +214,19 @@ class AgentLink:
         self.last_publish_s = -math.inf
         self.ended, self.wake = threading.Event(), wake or threading.Event()
         self.publisher = bus.publisher(protocol.pose_key(run, node.agent_id))
+        self.sensor_pub = (None if node.sensor is None
+                           else bus.publisher(protocol.measurement_key(run, node.agent_id)))
         self.handles = [
             bus.subscribe(protocol.waypoint_key(run, node.agent_id),
                           lambda _key, data: self.on_waypoint(data)),
             bus.watch_tokens(protocol.alive_prefix(run, "worldsim"), self._on_world_token)]
+        if node.sensor is not None:  # the sensor driver's stand-in: the world's truth
+            self.handles.append(bus.subscribe(protocol.targets_key(run), lambda _key, data: self.on_truth(data)))
 
     def close(self) -> None:
         close_all(self.handles)  # no waypoint after this
         self.handles = []
+        close_all([p for p in (self.sensor_pub,) if p is not None])
 
     def _on_world_token(self, key: str, alive: bool) -> None:  # a bus thread
         if not alive:
@@ -199,10 +241,27 @@ class AgentLink:
                 if self.node.set_start(start):
                     self._publish(time.monotonic())
 
-    def _publish(self, now_s: float) -> None:
+    def _publish(self, now_s: float, resend: bool = False) -> None:
+        """The pose, then (lockstep) the step's measurement once it can be made; a heartbeat
+        (resend) repeats the latest one (the same bytes)."""
         if self.node.can_publish:
             self.publisher.put(self.node.pose().encode())
             self.last_publish_s = now_s
+            if self.sensor_pub is not None and self.node.mode == "lockstep":
+                fresh = self.node.measure()
+                if fresh is not None or (resend and self.node.measured is not None):
+                    self.sensor_pub.put(self.node.measured.encode())
+
+    def on_truth(self, data: bytes) -> None:  # a bus thread
+        with self.lock:
+            try:
+                truth = protocol.decode(data, TargetStates)
+            except ProtocolError as exc:
+                self.node.drop(exc.reason, exc)
+                return
+            made = self.node.on_truth(truth, time.monotonic())
+            if made is not None and (self.node.mode == "realtime" or self.node.can_publish):
+                self.sensor_pub.put(made.encode())
 
     def start(self) -> None:
         """Publish the first pose (lockstep: when the start time is known already)."""
@@ -235,5 +294,5 @@ class AgentLink:
                 self.node.advance(now)
                 # lockstep: a heartbeat every tick; realtime: only when no waypoint made one
                 if self.node.mode == "lockstep" or now - self.last_publish_s >= 0.99 * period_s:
-                    self._publish(now)
+                    self._publish(now, resend=True)
             next_tick = max(next_tick + period_s, now)

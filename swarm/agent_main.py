@@ -19,6 +19,7 @@ from typing import Callable, Sequence
 from swarm import membership, protocol, transport
 from swarm.agent import AgentLink, AgentNode
 from swarm.protocol import RUN_MODES
+from swarm.sensor import Sensor
 
 log = logging.getLogger(__name__)
 
@@ -30,13 +31,15 @@ def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
               start_position: Sequence[float] = (0.0, 0.0), speed: float = 1.0,
               dt: float = 0.1, mode: str = "lockstep", waypoint_timeout_s: float = 2.0, *,
               placement: Placement | None = None, rate_hz: float | None = None,
-              heartbeat_s: float = 0.05, stop: threading.Event | None = None) -> AgentNode:
+              heartbeat_s: float = 0.05, stop: threading.Event | None = None,
+              sensor: Sensor | None = None) -> AgentNode:
     """Join run ``run`` as agent ``agent_id`` (None: the lowest free id) until done or stop.
 
     ``placement(id) -> (position, speed)`` overrides start_position/speed once the id is
     known (``--scenario`` with ``--id auto``). Raises DuplicateIdError if the id is taken,
     TransportError if the router cannot be reached. Returns the final node. ``rate_hz``
-    (realtime ticks) defaults to min(1/dt, 2 Hz).
+    (realtime ticks) defaults to min(1/dt, 2 Hz). ``sensor``: the agent measures the targets
+    (estimation runs; ``--scenario`` gives the scenario's).
     """
     stop = stop or threading.Event()
     protocol.run_prefix(run)  # validate everything we can before any I/O
@@ -54,7 +57,7 @@ def run_agent(opts: transport.TransportOptions, run: str, agent_id: int | None,
             if placement is not None:
                 start_position, speed = placement(my_id)
             node = AgentNode(my_id, start_position, speed, dt, mode, waypoint_timeout_s,
-                             now_s=time.monotonic())
+                             now_s=time.monotonic(), sensor=sensor)
             link = AgentLink(node, bus, run, wake=stop)
             log.info("agent %d joined run %r at %s (%s, speed %g)", my_id, run,
                      node.position, mode, node.speed)
@@ -107,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _scenario_placement(ns: argparse.Namespace) -> tuple[Placement, float]:
+def _scenario_placement(ns: argparse.Namespace) -> tuple[Placement, float, Sensor | None]:
     from swarm.scenario import find_scenario, load_scenario  # lazy: only with --scenario
 
     scenario = load_scenario(find_scenario(ns.scenario))
@@ -122,7 +125,7 @@ def _scenario_placement(ns: argparse.Namespace) -> tuple[Placement, float]:
         position = ns.position if ns.position is not None else agents.initial_positions[agent_id]
         speed = ns.speed if ns.speed is not None else agents.speeds[agent_id]
         return tuple(position), speed
-    return placement, scenario.dt
+    return placement, scenario.dt, Sensor.of(scenario)
 
 
 def _given(value, default):
@@ -140,10 +143,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     transport.install_stop_signals(stop)
     try:
         opts = transport.options_from_args(ns)
-        placement, dt = _scenario_placement(ns) if ns.scenario else (None, 0.1)
+        placement, dt, sensor = _scenario_placement(ns) if ns.scenario else (None, 0.1, None)
         run_agent(opts, ns.run, ns.agent_id, _given(ns.position, (0.0, 0.0)),
                   _given(ns.speed, 1.0), _given(ns.dt, dt), ns.mode, ns.waypoint_timeout,
-                  placement=placement, rate_hz=ns.rate, stop=stop)
+                  placement=placement, rate_hz=ns.rate, stop=stop, sensor=sensor)
     except transport.DuplicateIdError as exc:
         log.error("refusing to start: %s", exc)
         return EXIT_DUPLICATE

@@ -20,10 +20,11 @@ from typing import Any, ClassVar, NoReturn, Sequence
 
 import msgpack
 from swarm._fields import (  # noqa: F401 - ProtocolError is part of this module's API
-    _ID, _STEP, _T_NS, Check, ProtocolError, _bool, _choice, _fail, _float, _floats, _id_list,
-    _int, _is_int, _pairs, _position, _rows, _str,
+    _ID, _STEP, _T_NS, Check, ProtocolError, _bool, _bools, _choice, _fail, _float, _floats, _id_list,
+    _int, _is_int, _optional_floats, _pairs, _position, _rows, _str, _vectors,
 )
 from swarm.arrays import as_points
+from swarm.measurement import MODELS as MEASUREMENT_MODELS, MeasurementModel
 
 PROTOCOL_VERSION = 1
 RUN_MODES = ("lockstep", "realtime")  # how a run keeps time (DESIGN §2); the one list of them
@@ -183,10 +184,92 @@ class StepReport(_Message):
                   f"{len(self.waypoints)} rows")
 
 
+@dataclasses.dataclass(frozen=True)
+class Measurement(_Message):
+    """What agent ``agent_id``'s sensor measured at step ``step`` from ``position`` (the pose it
+    measured from): one row of ``values`` per target in ``target_ids`` (swarm.measurement: the
+    model's z, angles in radians). An empty measurement says "I looked and saw nothing"."""
+
+    agent_id: int
+    step: int
+    t_ns: int
+    position: tuple[float, ...]
+    model: str
+    target_ids: tuple[int, ...]
+    values: tuple[tuple[float, ...], ...]
+
+    SPEC: ClassVar[dict[str, Check]] = {
+        "agent_id": _ID, "step": _STEP, "t_ns": _T_NS, "position": _position,
+        "model": _choice(*MEASUREMENT_MODELS), "target_ids": _id_list, "values": _vectors(1, 2, 3),
+    }
+
+    def _check_whole(self, name: str) -> None:
+        if len(self.values) != len(self.target_ids):
+            _fail(name, "values", f"{len(self.target_ids)} rows (one per target id)", f"{len(self.values)} rows")
+        if len(set(self.target_ids)) != len(self.target_ids):
+            _fail(name, "target_ids", "distinct target ids", self.target_ids)
+        size = MeasurementModel(self.model).size(len(self.position))
+        if self.values and len(self.values[0]) != size:
+            _fail(name, "values", f"rows of {size} (a {self.model} measurement in R^{len(self.position)})",
+                  f"rows of {len(self.values[0])}")
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetEstimates(_Message):
+    """The coordinator's filter after step ``step``'s measurements, one row per target (in the
+    scenario's target order): ``tracked`` (False before the first fix: the row is zeros), the
+    estimated position and velocity, and the state covariance ([position, velocity], 2d x 2d,
+    row-major)."""
+
+    step: int
+    t_ns: int
+    tracked: tuple[bool, ...]
+    positions: tuple[tuple[float, ...], ...]
+    velocities: tuple[tuple[float, ...], ...]
+    covariances: tuple[tuple[float, ...], ...]
+
+    SPEC: ClassVar[dict[str, Check]] = {
+        "step": _STEP, "t_ns": _T_NS, "tracked": _bools, "positions": _rows, "velocities": _rows,
+        "covariances": _vectors(16, 36),
+    }
+
+    def _check_whole(self, name: str) -> None:
+        m = len(self.tracked)
+        for f in ("positions", "velocities", "covariances"):
+            if len(getattr(self, f)) != m:
+                _fail(name, f, f"{m} rows (one per target)", f"{len(getattr(self, f))} rows")
+        if m and len(self.covariances[0]) != (2 * len(self.positions[0])) ** 2:
+            _fail(name, "covariances", f"rows of {(2 * len(self.positions[0])) ** 2}", len(self.covariances[0]))
+
+
+@dataclasses.dataclass(frozen=True)
+class TruthReport(_Message):
+    """What the world-sim measured of step ``step`` on the truth (estimation runs): coverage
+    with the coordinator's planned positions (the report's waypoints) and the true targets,
+    k included; the observers per target; per target, the distance between the coordinator's
+    estimate and the truth, the trace of its position covariance and the position NEES (None
+    before the first fix)."""
+
+    step: int
+    t_ns: int
+    coverage: bool
+    observers: tuple[int, ...]
+    estimate_error: tuple[float | None, ...]
+    trace_covariance: tuple[float | None, ...]
+    nees: tuple[float | None, ...]
+
+    SPEC: ClassVar[dict[str, Check]] = {
+        "step": _STEP, "t_ns": _T_NS, "coverage": _bool, "observers": _id_list,
+        "estimate_error": _optional_floats(0.0), "trace_covariance": _optional_floats(0.0),
+        "nees": _optional_floats(0.0),
+    }
+
+
 MESSAGE_TYPES: dict[str, type[_Message]] = {
-    cls.__name__: cls for cls in (AgentPose, Waypoint, TargetStates, Clock, StepReport)
+    cls.__name__: cls for cls in (AgentPose, Waypoint, TargetStates, Clock, StepReport, Measurement,
+                                  TargetEstimates, TruthReport)
 }
-Message = AgentPose | Waypoint | TargetStates | Clock | StepReport
+Message = AgentPose | Waypoint | TargetStates | Clock | StepReport | Measurement | TargetEstimates | TruthReport
 
 
 # --------------------------------------------------------------------------- decoding
@@ -255,12 +338,13 @@ def encode_waypoints(step: int, t_ns: int, agent_ids: Sequence[int], positions: 
 
 # --------------------------------------------------------------------------- keys
 _NAME = re.compile(r"[A-Za-z0-9_-]+")
-_KEY = re.compile(r"swarm/[A-Za-z0-9_-]+/(?:agent/(0|[1-9][0-9]{0,17})/(pose|waypoint)"
-                  r"|alive/agent/(0|[1-9][0-9]{0,17})|(world/targets|world/clock"
-                  r"|coordinator/report))")
+_KEY = re.compile(r"swarm/[A-Za-z0-9_-]+/(?:agent/(0|[1-9][0-9]{0,17})/(pose|waypoint|measurement)"
+                  r"|alive/agent/(0|[1-9][0-9]{0,17})|(world/targets|world/clock|world/truth"
+                  r"|coordinator/report|coordinator/estimates))")
 _KEY_TYPES: dict[str, type[_Message]] = {
-    "pose": AgentPose, "waypoint": Waypoint, "world/targets": TargetStates,
-    "world/clock": Clock, "coordinator/report": StepReport,
+    "pose": AgentPose, "waypoint": Waypoint, "measurement": Measurement, "world/targets": TargetStates,
+    "world/clock": Clock, "world/truth": TruthReport, "coordinator/report": StepReport,
+    "coordinator/estimates": TargetEstimates,
 }
 
 
@@ -289,10 +373,16 @@ def waypoint_key(run: str, agent_id: int) -> str:
     return f"{run_prefix(run)}/agent/{_member(agent_id)}/waypoint"
 
 
+def measurement_key(run: str, agent_id: int) -> str:
+    """Agent ``agent_id``'s sensor: its Measurement of each step (estimation runs)."""
+    return f"{run_prefix(run)}/agent/{_member(agent_id)}/measurement"
+
+
 def all_agents_key(run: str, kind: str) -> str:
-    """``swarm/{run}/agent/*/{kind}``: every agent's pose or waypoint (a subscriber's wildcard)."""
-    if kind not in ("pose", "waypoint"):
-        _fail("key", "kind", "'pose' or 'waypoint'", kind)
+    """``swarm/{run}/agent/*/{kind}``: every agent's pose, waypoint or measurement (a
+    subscriber's wildcard)."""
+    if kind not in ("pose", "waypoint", "measurement"):
+        _fail("key", "kind", "'pose', 'waypoint' or 'measurement'", kind)
     return f"{run_prefix(run)}/agent/*/{kind}"
 
 
@@ -310,6 +400,16 @@ def clock_key(run: str) -> str:
 
 def report_key(run: str) -> str:
     return f"{run_prefix(run)}/coordinator/report"
+
+
+def estimates_key(run: str) -> str:
+    """The coordinator's TargetEstimates of each step (estimation runs)."""
+    return f"{run_prefix(run)}/coordinator/estimates"
+
+
+def truth_key(run: str) -> str:
+    """The world-sim's TruthReport of each step (estimation runs)."""
+    return f"{run_prefix(run)}/world/truth"
 
 
 def run_prefix_key(run: str) -> str:

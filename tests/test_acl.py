@@ -484,3 +484,55 @@ def test_real_agent_process_under_the_policy(tmp_path, sessions):
                 p.kill()
                 p.wait()
         router.close()
+
+
+# --- the estimation policy (issue #15): the coordinator never receives the truth ---------
+
+@pytest.fixture(scope="module")
+def estimation_router(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("acl-estimation")
+    dictionary = tmp / "dictionary.txt"
+    dictionary.write_text(gen_acl.dictionary_text(PASSWORDS))
+    r = Router(gen_acl.router_config(N_AGENTS, RUN, dictionary_file=str(dictionary), estimation=True), tmp)
+    yield r
+    r.close()
+
+
+def test_estimation_policy_denies_the_coordinator_the_truth(estimation_router, sessions):
+    def role(name):
+        return sessions(estimation_router.endpoint, user=name, password=PASSWORDS[name])
+
+    coord, world, a0 = role("coordinator"), role("worldsim"), role("agent-0")
+    at_coord, at_a0, recorded = Inbox(), Inbox(), Inbox()
+    # what the coordinator node subscribes to in an estimation run, and two it must not get
+    for key in ("agent/*/pose", "agent/*/measurement", "world/clock", "world/targets", "world/truth", "**"):
+        coord.declare_subscriber(f"{P}/{key}", at_coord)
+    a0.declare_subscriber(f"{P}/world/targets", at_a0)
+    world.declare_subscriber(f"{P}/**", recorded)
+    _settle()
+    pubs = {"targets": world.declare_publisher(f"{P}/world/targets"),
+            "truth": world.declare_publisher(f"{P}/world/truth"),
+            "clock": world.declare_publisher(f"{P}/world/clock"),
+            "measurement": a0.declare_publisher(f"{P}/agent/0/measurement"),
+            "estimates": coord.declare_publisher(f"{P}/coordinator/estimates")}
+    _settle()
+    for name, pub in pubs.items():
+        pub.put(f"{name}-1")
+    a0.put(f"{P}/coordinator/estimates", "estimates-forged-by-agent-0")
+    assert at_a0.wait_for("targets-1"), "agent 0's sensor did not get the truth"
+    assert at_coord.wait_for("measurement-1") and at_coord.wait_for("clock-1")
+    for p in ("targets-1", "truth-1", "clock-1", "measurement-1", "estimates-1"):
+        assert recorded.wait_for(p), f"the recorder missed {p}"
+    time.sleep(GRACE_S)
+    assert "targets-1" not in at_coord.payloads() and "truth-1" not in at_coord.payloads()
+    assert "estimates-forged-by-agent-0" not in recorded.payloads()
+
+
+def test_estimation_policy_rules_read_no_truth_for_the_coordinator():
+    block = gen_acl.acl_block(N_AGENTS, RUN, estimation=True)
+    reads = {k for r in block["rules"] if r["id"] == "coordinator: receive" for k in r["key_exprs"]}
+    assert reads and not any(k in (f"{P}/**", f"{P}/world/targets", f"{P}/world/truth", f"{P}/world/**")
+                             for k in reads)
+    # without estimation the coordinator reads the targets (the paper's setting)
+    plain = gen_acl.acl_block(N_AGENTS, RUN)
+    assert {k for r in plain["rules"] if r["id"] == "coordinator: receive" for k in r["key_exprs"]} == {f"{P}/**"}

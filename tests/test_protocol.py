@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 
 from swarm import protocol
 from swarm.protocol import (MAX_MESSAGE_BYTES, MESSAGE_TYPES, PROTOCOL_VERSION, AgentPose,
-                            Clock, ProtocolError, StepReport, TargetStates, Waypoint, decode)
+                            Clock, Measurement, ProtocolError, StepReport, TargetEstimates, TargetStates,
+                            TruthReport, Waypoint, decode)
 
 POSE = AgentPose(agent_id=3, step=7, t_ns=1_700_000_000_123_456_789,
                  position=(0.1, -2.5e-17), waypoint_step=6, speed=0.35)
@@ -282,6 +283,22 @@ def _message(cls, rng: random.Random):
         return Clock(ints(), ints(), ints(1), rng.choice(["lockstep", "realtime"]),
                      rng.random() < 0.5)
     n = rng.randint(0, 4)
+    if cls is Measurement:
+        model = rng.choice(["position", "range_bearing", "bearing"])
+        size = d - 1 if model == "bearing" else d
+        return Measurement(ints(), ints(), ints(), _point(rng, d), model, tuple(rng.sample(range(100), n)),
+                           tuple(_point(rng, size) for _ in range(n)))
+    if cls is TargetEstimates:
+        return TargetEstimates(ints(), ints(), tuple(rng.random() < 0.5 for _ in range(n)),
+                               tuple(_point(rng, d) for _ in range(n)), tuple(_point(rng, d) for _ in range(n)),
+                               tuple(_point(rng, 4 * d * d) for _ in range(n)))
+    if cls is TruthReport:
+        opt0 = lambda: None if rng.random() < 0.3 else abs(_float(rng))  # noqa: E731
+        return TruthReport(ints(), ints(), rng.random() < 0.5, tuple(ints() for _ in range(n)),
+                           tuple(opt0() for _ in range(n)), tuple(opt0() for _ in range(n)),
+                           tuple(opt0() for _ in range(n)))
+    if cls is not StepReport:
+        raise AssertionError(f"no generator for {cls.__name__}")
     opt = lambda: None if rng.random() < 0.3 else _float(rng)  # noqa: E731
     return StepReport(
         ints(), ints(), rng.choice(["optimal", "infeasible", "hold", "x" * 256]), opt(), opt(),
@@ -384,6 +401,17 @@ VALID = {
             agents=tuple(range(len(wps))), waypoints=wps),
         ids, st.text(min_size=1, max_size=12), st.none() | finite,
         st.lists(st.tuples(finite, finite), max_size=4).map(tuple), st.booleans()),
+    Measurement: st.builds(
+        lambda i, pos, zs: Measurement(i, i, i, pos, "bearing", tuple(range(len(zs))),
+                                       tuple(z[:len(pos) - 1] for z in zs)),
+        ids, position, st.lists(st.tuples(finite, finite), max_size=4).map(tuple)),
+    TargetEstimates: st.builds(
+        lambda i, ps: TargetEstimates(i, i, tuple(True for _ in ps), ps, ps,
+                                      tuple(tuple(float(v) for v in range(4 * len(p) ** 2)) for p in ps)),
+        ids, rows),
+    TruthReport: st.builds(
+        lambda i, ok, es: TruthReport(i, i, ok, tuple(range(len(es))), es, es, es),
+        ids, st.booleans(), st.lists(st.none() | st.floats(min_value=0, max_value=1e9), max_size=4).map(tuple)),
 }
 junk = st.recursive(
     st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats()
@@ -405,7 +433,9 @@ def test_structured_valid_round_trip_and_wrong_values(cls, data):
     try:
         back = decode(msgpack.packb(payload, use_bin_type=True), cls)
     except ProtocolError as err:  # agents and waypoints are checked together
-        paired = {"agents", "waypoints"} if key in ("agents", "waypoints") else set()
+        together = [{"agents", "waypoints"}, {"target_ids", "values", "position", "model"},
+                    {"tracked", "positions", "velocities", "covariances"}]
+        paired = set().union(*(g for g in together if key in g))
         assert err.field.split("[")[0] in {key, "payload"} | paired
     else:
         assert decode(back.encode()) == back
@@ -422,7 +452,8 @@ def test_protocol_imports_no_zenoh_and_nothing_else_of_ours():  # but its field 
     import sys
     code = ("import sys, swarm.protocol; bad = [m for m in sys.modules if m == 'zenoh' or "
             "(m.split('.')[0] in ('swarm', 'coordinator', 'worldsim') and "
-            "m not in ('swarm', 'swarm.protocol', 'swarm._fields', 'swarm.arrays', 'swarm.errors'))]; sys.exit(str(bad) if bad else 0)")
+            "m not in ('swarm', 'swarm.protocol', 'swarm._fields', 'swarm.arrays', 'swarm.errors', "
+            "'swarm.measurement', 'swarm.visibility'))]; sys.exit(str(bad) if bad else 0)")
     from conftest import REPO, python_env
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=python_env(),
                           capture_output=True, text=True, timeout=60)

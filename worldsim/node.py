@@ -11,6 +11,9 @@ realtime: advances every dt of wall-clock time given the latest agent poses (one
 ring per agent, drained at the tick, so poses are not decoded one by one as they come), and
 gives up when the coordinator has been silent for ``timeout_s`` seconds. Wall-clock
 stamps and log times (worldsim.steplog.WallLog).
+Estimation runs (issue #15): step k also ends only once the coordinator's TargetEstimates(k)
+are in; the world-sim then publishes its TruthReport(k) (worldsim.truth: coverage and the
+estimates' errors measured on the truth) before it advances.
 After the last step it declares the run-ended token (protocol.run_done_key), which ends
 the agents, and publishes a clock with done = True.
 """
@@ -30,6 +33,7 @@ from swarm.inbox import DropCounter
 from swarm.scenario import Scenario
 from worldsim.recorder import Recorder
 from worldsim.steplog import StepLog, WallLog
+from worldsim.truth import truth_report
 from worldsim.viewer import ViewerModel
 from worldsim.world import World
 
@@ -45,7 +49,7 @@ class WorldNode:
         self.world = World(scenario)
         self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
         self.log = None if recorder is None else (
-            StepLog(recorder, run, self.start_ns, self.world.dt_ns) if mode == "lockstep"
+            StepLog(recorder, run, self.start_ns, self.world.dt_ns, scenario.estimating) if mode == "lockstep"
             else WallLog(recorder))
         self.recorder = recorder
         self.viewer = ViewerModel(scenario) if recorder else None
@@ -56,6 +60,12 @@ class WorldNode:
         self.targets_pub = bus.publisher(P.targets_key(run))
         self.clock_pub = bus.publisher(P.clock_key(run))
         self.subs = [bus.subscribe(P.report_key(run), self._on_report)]
+        self.estimates: dict[int, P.TargetEstimates] = {}
+        self.truths: dict[int, P.TruthReport] = {}  # estimation: what this world-sim reported, by step
+        self.truth_pub = None
+        if scenario.estimating:
+            self.truth_pub = bus.publisher(P.truth_key(run), reliable=True)
+            self.subs.append(bus.subscribe(P.estimates_key(run), self._on_estimates))
         self.rings: dict[int, Latest] = {}
         self.last_report_s = time.monotonic()
         if mode == "realtime":
@@ -76,6 +86,32 @@ class WorldNode:
             self.reports.setdefault(msg.step, msg)
             self.last_report_s = time.monotonic()
             self.cond.notify_all()
+
+    def _on_estimates(self, _key: str, data: bytes) -> None:
+        msg = self.drops.decode(data, P.TargetEstimates)
+        if msg is None:
+            return
+        if len(msg.tracked) != self.sc.n_targets or (msg.positions and len(msg.positions[0]) != self.sc.dim):
+            self.drops.drop("bad_shape", "estimates of the wrong shape")
+            return
+        with self.cond:
+            self.estimates.setdefault(msg.step, msg)
+            self.cond.notify_all()
+
+    def _step_in(self, k: int) -> bool:
+        """Report(k) is in (and, estimating, the estimates of step k)."""
+        return k in self.reports and (self.truth_pub is None or k in self.estimates)
+
+    def _report_truth(self, report: P.StepReport, truth: np.ndarray) -> None:
+        """Estimation: the step's TruthReport, published (and kept for the run's summary)."""
+        if self.truth_pub is None:
+            return
+        with self.cond:
+            est = self.estimates.pop(report.step, None)
+        msg = truth_report(self.sc, report.step, report.t_ns, np.array(report.waypoints, dtype=float),
+                           truth, est)
+        self.truths[report.step] = msg
+        self.truth_pub.put(msg.encode())
 
     def _drain_rings(self) -> None:
         for ring in self.rings.values():
@@ -112,10 +148,11 @@ class WorldNode:
     def poll(self, k: int) -> bool:
         """lockstep: if report(k) is in, end step k (advance, publish step k+1); True then."""
         with self.cond:
-            report = self.reports.get(k)
+            report = self.reports.get(k) if self._step_in(k) else None
         if report is None:
             return False
         before = self.world.targets()
+        self._report_truth(report, before)
         agents = np.array(report.waypoints, dtype=float) if report.waypoints else np.zeros((0, self.sc.dim))
         self.world.advance(agents)
         self.publish_state()  # step k+1 may start; recording step k is off its path
@@ -132,8 +169,8 @@ class WorldNode:
                 if self.stop.is_set():
                     return k
                 with self.cond:
-                    self.cond.wait_for(lambda: k in self.reports or self.stop.is_set(), RESEND_S)
-                if k not in self.reports:
+                    self.cond.wait_for(lambda: self._step_in(k) or self.stop.is_set(), RESEND_S)
+                if not self._step_in(k):
                     self.publish_state()  # a re-send: the same bytes, logged once
         return steps
 
@@ -156,6 +193,7 @@ class WorldNode:
             before = self.world.targets()
             self.world.advance(agents)
             for report in new:
+                self._report_truth(report, before)
                 if self.log is not None:
                     self.log.end_step(report.step, report.agents, self._extras(report, before))
                 recorded = report.step + 1
@@ -178,7 +216,8 @@ class WorldNode:
             self.log.end_step(self.world.step, self.last_agents, report=False)
 
     def close(self) -> None:
-        close_all((*self.subs, *self.rings.values(), self.targets_pub, self.clock_pub))
+        close_all((*self.subs, *self.rings.values(), self.targets_pub, self.clock_pub,
+                   *([self.truth_pub] if self.truth_pub is not None else [])))
         if self.log is not None:
             self.log.close()
         close_all(self.tokens)

@@ -2,11 +2,13 @@
 
 ``StepLog`` (sim and lockstep): the messages of step k are logged at start_ns + k * dt_ns,
 the time stamped inside them, and in the order of a step: clock, targets, the poses by
-agent id, the waypoints by agent id, the report, anything else as it came; then the
+agent id, the measurements by agent id (estimation runs), the waypoints by agent id, the
+estimates, the report, the world's truth report, anything else as it came; then the
 step's viewer records (/scene, /report). A message belongs to the step it names (its
 ``step`` field); one without (garbage) or for a step already written goes to the step in
 progress. A step is written once the world has ended it and its report, and every
-planned agent's pose and waypoint, are in (zenoh does not order messages from different
+planned agent's pose and waypoint (and, estimating, its measurement, the estimates and the
+truth report), are in (zenoh does not order messages from different
 processes), or when the next step ends, whichever comes first. So the in-process run
 (swarm sim) and the distributed lockstep run write the same log, message for message.
 
@@ -33,7 +35,9 @@ from worldsim.recorder import Recorder
 log = logging.getLogger(__name__)
 
 Extras = Callable[[int], None]  # records a step's viewer messages at the given log time
-_RANK = {P.Clock: 0, P.TargetStates: 1, P.AgentPose: 2, P.Waypoint: 3, P.StepReport: 4}
+_RANK = {P.Clock: 0, P.TargetStates: 1, P.AgentPose: 2, P.Measurement: 3, P.Waypoint: 4,
+         P.TargetEstimates: 5, P.StepReport: 6, P.TruthReport: 7}
+_BY_AGENT = (P.AgentPose, P.Measurement, P.Waypoint)
 _OTHER = len(_RANK)
 
 
@@ -72,7 +76,7 @@ def _order(key: str) -> tuple[int, int]:
     kind = P.message_type_for_key(key)
     if kind is None:
         return _OTHER, -1
-    agent = P.parse_agent_id(key) if kind in (P.AgentPose, P.Waypoint) else -1
+    agent = P.parse_agent_id(key) if kind in _BY_AGENT else -1
     return _RANK[kind], agent
 
 
@@ -87,8 +91,9 @@ class _Step:
 class StepLog:
     """sim and lockstep: step k at start_ns + k * dt_ns, in the order of a step (module doc)."""
 
-    def __init__(self, recorder: Recorder, run: str, start_ns: int, dt_ns: int) -> None:
+    def __init__(self, recorder: Recorder, run: str, start_ns: int, dt_ns: int, estimating: bool = False) -> None:
         self.recorder, self.run, self.start_ns, self.dt_ns = recorder, run, start_ns, dt_ns
+        self.estimating = estimating
         self._lock = threading.Condition()
         self._resends = _Resends()
         self._steps: defaultdict[int, _Step] = defaultdict(_Step)
@@ -121,6 +126,9 @@ class StepLog:
             keys.add(P.clock_key(self.run) + DONE)
         else:
             keys |= {P.waypoint_key(self.run, i) for i in agents} | {P.report_key(self.run)}
+            if self.estimating:
+                keys |= {P.measurement_key(self.run, i) for i in agents}
+                keys |= {P.estimates_key(self.run), P.truth_key(self.run)}
         with self._lock:
             if k < self._open:  # written already (cannot happen in step order): extras only
                 if extras is not None:

@@ -35,7 +35,8 @@ def _sim(ns: argparse.Namespace) -> int:
         print(f"swarm sim: stopped by {name} after {len(result.reports)} steps"
               + (f"; the log {ns.log} is complete" if ns.log else ""), file=sys.stderr)
         return 128 + signum
-    summary = summarize(sc, result.reports, result.agent_positions, result.target_positions)
+    summary = summarize(sc, result.reports, result.agent_positions, result.target_positions,
+                        truths=result.truths)
     print_summary(summary, ns.json, ns.log)
     return 0
 

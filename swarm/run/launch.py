@@ -103,10 +103,12 @@ class Follower:
     def __init__(self, bus: Bus, run: str) -> None:
         self.reports: dict[int, P.StepReport] = {}
         self.targets: P.TargetStates | None = None
+        self.truths: dict[int, P.TruthReport] = {}  # estimation runs: the world-sim's, by step
         self.drops = DropCounter()
         self.cond = threading.Condition()
         self.subs = [bus.subscribe(P.report_key(run), self._on_report),
-                     bus.subscribe(P.targets_key(run), self._on_targets)]
+                     bus.subscribe(P.targets_key(run), self._on_targets),
+                     bus.subscribe(P.truth_key(run), self._on_truth)]
 
     def close(self) -> None:
         close_all(self.subs)
@@ -117,6 +119,12 @@ class Follower:
             with self.cond:
                 self.reports.setdefault(msg.step, msg)
                 self.cond.notify_all()
+
+    def _on_truth(self, _key: str, data: bytes) -> None:
+        msg = self.drops.decode(data, P.TruthReport)
+        if msg is not None:
+            with self.cond:
+                self.truths.setdefault(msg.step, msg)
 
     def _on_targets(self, _key: str, data: bytes) -> None:
         msg = self.drops.decode(data, P.TargetStates)
@@ -243,8 +251,9 @@ def _summary(sc: Scenario, follower: Follower, mode: str) -> dict | None:
     with follower.cond:
         reports = [follower.reports[k] for k in sorted(follower.reports)]
         targets = follower.targets
+        truths = dict(follower.truths)
     if not reports:
         return None
     agents = np.array(reports[-1].waypoints, dtype=float)
     tpos = np.array(targets.positions, dtype=float) if targets else sc.initial_target_positions()
-    return summarize(sc, reports, agents, tpos, mode=mode)
+    return summarize(sc, reports, agents, tpos, mode=mode, truths=truths)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -28,6 +28,7 @@ from swarm.agent import AgentLink, AgentNode
 from swarm.bus import LocalBus, close_all
 from swarm.run.progress import Progress
 from swarm.scenario import Scenario
+from swarm.sensor import Sensor
 from worldsim.node import WorldNode
 from worldsim.recorder import Recorder
 
@@ -40,6 +41,7 @@ class SimResult:
     reports: list[P.StepReport]
     agent_positions: np.ndarray  # (n, d) after the last step
     target_positions: np.ndarray  # (m, d) after the last step
+    truths: dict[int, P.TruthReport] = field(default_factory=dict)  # estimation runs, by step
 
 
 class _Swarm:
@@ -52,9 +54,10 @@ class _Swarm:
         self.world = WorldNode(self.bus, sc, run, "lockstep", never, recorder, start_ns)
         self.coordinator = CoordinatorNode(self.bus, sc, run, "lockstep", never)
         self.agents, self.tokens = [], []
+        sensor = Sensor.of(sc)
         for i, (position, speed) in enumerate(zip(sc.initial_agent_positions(), sc.agent_speeds())):
             self.tokens.append(membership.declare_alive(self.bus, run, "agent", i))
-            node = AgentNode(i, tuple(float(v) for v in position), float(speed), sc.dt)
+            node = AgentNode(i, tuple(float(v) for v in position), float(speed), sc.dt, sensor=sensor)
             self.agents.append(AgentLink(node, self.bus, run))
 
     def positions(self) -> np.ndarray:
@@ -69,10 +72,11 @@ class _Swarm:
                                "every message was delivered")
         res = self.coordinator.step(k, snap)
         self.bus.drain()
+        truth = self.world.world.targets()  # the targets of step k (the world's, not the coordinator's)
         if not self.world.poll(k):
             raise RuntimeError(f"step {k}: the world-sim got no report")
         self.bus.drain()
-        return res, np.array(snap[2].positions, dtype=float)
+        return res, truth
 
     def close(self) -> None:
         for link in self.agents:
@@ -121,4 +125,4 @@ def _run(swarm: _Swarm, sc: Scenario, on_step: StepCallback | None, bar: Progres
     swarm.world.finish()
     swarm.bus.drain()
     return SimResult(reports=reports, agent_positions=swarm.positions(),
-                     target_positions=swarm.world.world.targets())
+                     target_positions=swarm.world.world.targets(), truths=dict(swarm.world.truths))

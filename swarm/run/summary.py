@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.protocol import StepReport
+from swarm.protocol import StepReport, TruthReport
 from swarm.scenario import Scenario
 
 HISTORY_FIELDS = ("step", "objective", "lambda2_visibility", "lambda2_network", "lambda2_targets",
@@ -17,7 +17,10 @@ HISTORY_FIELDS = ("step", "objective", "lambda2_visibility", "lambda2_network", 
 TIMING_FIELDS = ("solve_ms",)  # the only fields that differ between two identical runs
 
 
-def history_entry(report: StepReport) -> dict[str, Any]:
+def history_entry(report: StepReport, truth: TruthReport | None = None) -> dict[str, Any]:
+    """One step of the history; in an estimation run (``truth``: the world-sim's TruthReport
+    of the step) also estimate_error, trace_covariance and nees per target (null before the
+    first fix) and coverage_truth (bool), observers_truth."""
     d = report.to_dict()
     entry = {name: d[name] for name in HISTORY_FIELDS}
     entry["guarantees"] = dict(report.guarantees)
@@ -29,12 +32,21 @@ def history_entry(report: StepReport) -> dict[str, Any]:
         entry["data_age_ms"] = report.data_age_ms
     if report.network_certificate:
         entry["network_certificate"] = report.network_certificate
+    if truth is not None:
+        entry["estimate_error"] = list(truth.estimate_error)
+        entry["trace_covariance"] = list(truth.trace_covariance)
+        entry["nees"] = list(truth.nees)
+        entry["coverage_truth"] = truth.coverage
+        entry["observers_truth"] = list(truth.observers)
     return entry
 
 
 def summarize(sc: Scenario, reports: list[StepReport], agent_positions: np.ndarray,
-              target_positions: np.ndarray, *, mode: str = "sim") -> dict[str, Any]:
-    """One JSON-able object: scenario, sizes, final state, per-step history, guarantee counts."""
+              target_positions: np.ndarray, *, mode: str = "sim",
+              truths: dict[int, TruthReport] | None = None) -> dict[str, Any]:
+    """One JSON-able object: scenario, sizes, final state, per-step history, guarantee counts.
+    truths: the world-sim's TruthReports by step (estimation runs)."""
+    truths = truths or {}
     last = reports[-1] if reports else None
     counts: dict[str, dict[str, int]] = {}
     for rep in reports:
@@ -56,7 +68,7 @@ def summarize(sc: Scenario, reports: list[StepReport], agent_positions: np.ndarr
             "agent_positions": np.asarray(agent_positions, dtype=float).tolist(),
             "target_positions": np.asarray(target_positions, dtype=float).tolist(),
         },
-        "history": [history_entry(r) for r in reports],
+        "history": [history_entry(r, truths.get(r.step)) for r in reports],
         "guarantees": counts,
     }
 
