@@ -14,7 +14,7 @@ LEAVES = ["swarm/protocol.py", "swarm/bus.py", "swarm/scenario.py", "swarm/scena
 PURE = ["coordinator/weights.py", "coordinator/graph.py", "coordinator/config.py", "coordinator/objectives.py",
         "swarm/protocol.py", "swarm/scenario.py", "swarm/scenario_targets.py", "swarm/kinematics.py",
         "worldsim/motion.py", "worldsim/world.py", "swarm/bus.py", "swarm/visibility.py", "worldsim/viewer.py",
-        "swarm/arrays.py"]
+        "swarm/arrays.py", "coordinator/estimation.py"]
 # zenoh only in the transport and the process entry points: the transport modules import it;
 # the entry points (modules that are nothing but a process's edge, and functions named
 # main/build_parser elsewhere) reach it through swarm.transport; every node and the
