@@ -10,6 +10,13 @@ realtime: every dt of wall-clock time with the latest data; its age goes in the 
   coordinator never works through a backlog (each pose decoded in a callback, 100 agents,
   was 10-25 % of a core and let the data age grow to seconds).
 Membership is by liveliness: a lost agent is reported and planning goes on without it.
+
+Estimation runs (the scenario has a [measurement] table, issue #15): the coordinator never
+subscribes to the targets' true states. Step k starts with clock(k); it is planned once
+every live agent's pose(k) and Measurement(k) are in; the measurements go to the filter
+(coordinator.tracking.Tracker), the planner plans from its estimates, and the step's
+TargetEstimates go out before the report. Realtime: the newest measurement of each agent
+since the last tick (one ring per agent), like the poses.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coordinator.stepper import RunPlanner, StepResult
+from coordinator.tracking import Tracker
 from swarm import protocol as P
 from swarm import membership
 from swarm.bus import Bus, Latest, close_all
@@ -35,10 +43,18 @@ log = logging.getLogger(__name__)
 @dataclass
 class _State:
     poses: dict[int, P.AgentPose]
-    targets: P.TargetStates | None = None
+    targets: P.TargetStates | None = None  # known targets: the step's truth; estimation: None
+    clock: P.Clock | None = None  # estimation: the step's clock
+    measurements: dict[int, P.Measurement] | None = None  # estimation: the newest per agent
+
+    @property
+    def frame(self) -> P.TargetStates | P.Clock | None:
+        """What says step k has begun (its step and t_ns): targets(k), or clock(k) when estimating."""
+        return self.clock if self.measurements is not None else self.targets
 
 
-Snapshot = tuple[tuple[int, ...], list[P.AgentPose], P.TargetStates]  # ids, poses, targets
+# ids, poses, the step's frame (targets(k) or clock(k)), the measurements (estimation) or None
+Snapshot = tuple[tuple[int, ...], list[P.AgentPose], "P.TargetStates | P.Clock", "list[P.Measurement] | None"]
 
 
 class CoordinatorNode:
@@ -47,7 +63,8 @@ class CoordinatorNode:
         self.planner = RunPlanner(scenario, time_limit_s=0.8 * scenario.dt if mode == "realtime" else None)
         self.drops = DropCounter()
         self.cond = threading.Condition()
-        self.state = _State(poses={})
+        self.tracker = Tracker(scenario, self.drops) if scenario.estimating else None
+        self.state = _State(poses={}, measurements={} if self.tracker else None)
         self.ever_alive: set[int] = set()
         self.alive_now: set[int] = set()
         self.sent: dict[int, tuple[int, np.ndarray]] = {}  # realtime: last waypoint per agent
@@ -58,8 +75,17 @@ class CoordinatorNode:
         self.waypoint_pubs = {i: bus.publisher(P.waypoint_key(run, i)) for i in range(scenario.n_agents)}
         # reliable: the launcher and the recorder count reports; one must never be dropped.
         self.report_pub = bus.publisher(P.report_key(run), reliable=True)
-        self.subs = [bus.subscribe(P.targets_key(run), self._on_targets)]
         self.rings: dict[int, Latest] = {}
+        self.sensor_rings: dict[int, Latest] = {}
+        if self.tracker is None:
+            self.subs = [bus.subscribe(P.targets_key(run), self._on_targets)]
+        else:  # the truth is never subscribed to: the clock, and the agents' measurements
+            self.estimates_pub = bus.publisher(P.estimates_key(run), reliable=True)
+            self.subs = [bus.subscribe(P.clock_key(run), self._on_clock)]
+            if mode == "realtime":
+                self.sensor_rings = {i: bus.latest(P.measurement_key(run, i)) for i in range(scenario.n_agents)}
+            else:
+                self.subs.append(bus.subscribe(P.all_agents_key(run, "measurement"), self._on_measurement))
         if mode == "realtime":
             self.rings = {i: bus.latest(P.pose_key(run, i)) for i in range(scenario.n_agents)}
         else:
@@ -129,6 +155,34 @@ class CoordinatorNode:
             self.state.targets = msg
             self.cond.notify_all()
 
+    def _on_clock(self, _key: str, data: bytes) -> None:
+        msg = self.drops.decode(data, P.Clock)
+        if msg is None or msg.done:
+            return
+        with self.cond:
+            if self.state.clock is None or msg.step >= self.state.clock.step:
+                self.state.clock = msg
+                self.cond.notify_all()
+
+    def _checked_measurement(self, key: str, data: bytes) -> P.Measurement | None:
+        msg = self.drops.decode(data, P.Measurement)
+        if msg is None:
+            return None
+        if msg.agent_id >= self.sc.n_agents or _key_agent(key) != msg.agent_id:
+            self.drops.drop("unknown_agent", f"measurement of agent {msg.agent_id} on {key}")
+            return None
+        return msg
+
+    def _on_measurement(self, key: str, data: bytes) -> None:
+        msg = self._checked_measurement(key, data)
+        if msg is None:
+            return
+        with self.cond:
+            old = self.state.measurements.get(msg.agent_id)
+            if old is None or msg.step > old.step:
+                self.state.measurements[msg.agent_id] = msg
+                self.cond.notify_all()
+
     def _on_gone(self, member) -> None:
         log.warning("agent %s lost", member)
         with self.cond:
@@ -146,14 +200,20 @@ class CoordinatorNode:
                                      timeout_s)
 
     def ready_snapshot(self, k: int) -> Snapshot | None:
-        """lockstep: targets(k) and pose(k) of every live agent, if all are in (else None)."""
+        """lockstep: targets(k) (estimation: clock(k)) and pose(k) of every live agent (and its
+        measurement of step k), if all are in (else None)."""
         with self.cond:
             ids = self.live_agents()
-            t = self.state.targets
+            t = self.state.frame
             poses = [self.state.poses.get(i) for i in ids]
-            if (self._team_ok(ids) and t is not None and t.step == k
+            if not (self._team_ok(ids) and t is not None and t.step == k
                     and all(self._ready(i, p, k) for i, p in zip(ids, poses))):
-                return ids, poses, t
+                return None
+            if self.tracker is None:
+                return ids, poses, t, None
+            ms = [self.state.measurements.get(i) for i in ids]
+            if all(m is not None and m.step == p.step for m, p in zip(ms, poses)):
+                return ids, poses, t, ms
         return None
 
     def snapshot_lockstep(self, k: int) -> Snapshot | None:
@@ -186,17 +246,23 @@ class CoordinatorNode:
     def first_step(self, timeout_s: float) -> int:
         """lockstep: the world's current step (0 for a new run, later for a restarted coordinator)."""
         with self.cond:
-            self.cond.wait_for(lambda: self.state.targets is not None or self.stop.is_set(), timeout_s)
-            return 0 if self.state.targets is None else self.state.targets.step
+            self.cond.wait_for(lambda: self.state.frame is not None or self.stop.is_set(), timeout_s)
+            return 0 if self.state.frame is None else self.state.frame.step
 
     def snapshot_realtime(self) -> Snapshot | None:
         self._drain_rings()
+        fresh = []  # estimation: the newest measurement of each agent since the last tick
+        for i, ring in self.sensor_rings.items():
+            sample = ring.take()
+            if sample is not None and (msg := self._checked_measurement(*sample)) is not None:
+                fresh.append(msg)
         with self.cond:
             self.alive_now = set(self.live_agents())
             ids = tuple(i for i in sorted(self.alive_now) if i in self.state.poses)
-            if not self._team_ok(ids) or self.state.targets is None:
+            if not self._team_ok(ids) or self.state.frame is None:
                 return None
-            return ids, [self.state.poses[i] for i in ids], self.state.targets
+            ms = None if self.tracker is None else sorted(fresh, key=lambda m: m.agent_id)
+            return ids, [self.state.poses[i] for i in ids], self.state.frame, ms
 
     def predicted(self, poses: list[P.AgentPose], now_ns: int) -> np.ndarray:
         """realtime: where each agent is at ``now_ns``, from its last pose and the waypoint it
@@ -218,7 +284,7 @@ class CoordinatorNode:
 
     def step(self, k: int, snap: Snapshot) -> StepResult:
         """Plan step k from ``snap``; publish one waypoint per agent, then the report."""
-        ids, poses, targets = snap
+        ids, poses, frame, measurements = snap
         if self.mode == "realtime":
             positions = self.predicted(poses, time.time_ns())
         else:
@@ -229,14 +295,22 @@ class CoordinatorNode:
         age = None
         if self.mode == "realtime":
             age = max(0.0, (time.time_ns() - min(p.t_ns for p in poses)) / 1e6)
-        t_ns = targets.t_ns if self.mode == "lockstep" else time.time_ns()
-        res = self.planner.plan(k, t_ns, ids, positions, np.array(targets.positions, dtype=float),
+        t_ns = frame.t_ns if self.mode == "lockstep" else time.time_ns()
+        covariances = None
+        if self.tracker is None:
+            targets = np.array(frame.positions, dtype=float)
+        else:
+            self.tracker.update(frame.t_ns if self.mode == "lockstep" else t_ns, measurements)
+            _tracked, targets, covariances = self.tracker.plan_inputs()
+        res = self.planner.plan(k, t_ns, ids, positions, targets, covariances=covariances,
                                 lost=lost, data_age_ms=age, dropped=self.drops.snapshot())
         hold = res.plan.status.startswith("hold")
         for i, data in zip(ids, P.encode_waypoints(k, t_ns, ids, res.waypoints, hold)):
             self.waypoint_pubs[i].put(data)
         if self.mode == "realtime":
             self.sent.update((i, (k, wp)) for i, wp in zip(ids, res.waypoints))
+        if self.tracker is not None:  # before the report: the world-sim ends the step on it
+            self.estimates_pub.put(self.tracker.message(k, t_ns).encode())
         self.report_pub.put(res.report.encode())
         self.last_planned = frozenset(ids)
         return res
@@ -262,7 +336,8 @@ class CoordinatorNode:
         return steps
 
     def close(self) -> None:
-        close_all((*self.subs, *self.rings.values(), *self.waypoint_pubs.values(), self.report_pub))
+        close_all((*self.subs, *self.rings.values(), *self.sensor_rings.values(), *self.waypoint_pubs.values(),
+                   self.report_pub, *([self.estimates_pub] if self.tracker is not None else [])))
         self.watcher.close()
         self.token.close()
 

@@ -41,11 +41,14 @@ class RunPlanner:
         self.speeds = np.asarray(scenario.agent_speeds(), dtype=float)
 
     def plan(self, step: int, t_ns: int, agent_ids: tuple[int, ...], positions: np.ndarray,
-             targets: np.ndarray, *, lost: tuple[int, ...] = (), data_age_ms: float | None = None,
-             dropped: tuple[tuple[str, int], ...] = ()) -> StepResult:
-        """Plan step `step` for the agents `agent_ids` (increasing) at `positions` (n, d)."""
+             targets: np.ndarray, *, covariances: np.ndarray | None = None, lost: tuple[int, ...] = (),
+             data_age_ms: float | None = None, dropped: tuple[tuple[str, int], ...] = ()) -> StepResult:
+        """Plan step `step` for the agents `agent_ids` (increasing) at `positions` (n, d);
+        covariances (m, d, d): the targets' prior position covariance for the next step
+        (estimation runs; the objective min_trace_covariance needs it)."""
         speeds = self.speeds[list(agent_ids)]
-        plan = self.planner.step(positions, targets, speeds=speeds)
+        plan = self.planner.step(positions, targets, speeds=speeds, **(
+            {} if covariances is None else {"covariances": covariances}))
         # clip to the reachable set so an ideal agent lands on the waypoint bit for bit
         waypoints = step_toward_all(positions, plan.waypoints, speeds * self.config.dt)
         report = to_message(step, t_ns, plan.report, agent_ids, waypoints, lost, data_age_ms, dropped)

@@ -34,7 +34,10 @@ class TargetSpec:
     resolved velocity pointing away from the targets' initial centroid); speed (length/s):
     waypoints, evasive, diverging; waypoints and loop: waypoints; flee_radius (length, inf =
     always flee): evasive; sigma (length/sqrt(s)): random_walk; bounds ((lo...), (hi...)):
-    any model, the target reflects at the box.
+    any model, the target reflects at the box; acceleration_noise (length^2/s^3, default 0):
+    any model, a white-noise acceleration of that spectral density added to the model's
+    motion (the constant-velocity filter's own process model: with [estimation]
+    process_noise equal to it, the filter's model is the truth's, issue #15).
     """
 
     position: Point
@@ -46,6 +49,7 @@ class TargetSpec:
     flee_radius: float = math.inf
     sigma: float | None = None
     bounds: tuple[Point, Point] | None = None
+    acceleration_noise: float = 0.0
 
 
 def parse_targets(top: Fields, dim: int) -> tuple[TargetSpec, ...]:
@@ -59,7 +63,7 @@ def parse_targets(top: Fields, dim: int) -> tuple[TargetSpec, ...]:
 
 def _target(t: Fields, dim: int) -> TargetSpec:
     motion = t.choice("motion", MOTIONS, "static")
-    t.only(("position", "motion", "bounds") + MOTION_PARAMS[motion])
+    t.only(("position", "motion", "bounds", "acceleration_noise") + MOTION_PARAMS[motion])
     position, bounds = t.vec("position", dim), _bounds(t, dim)
     kw: dict[str, object] = {}
     if motion == "constant_velocity":
@@ -81,6 +85,8 @@ def _target(t: Fields, dim: int) -> TargetSpec:
         kw["flee_radius"] = t.num("flee_radius", positive=True)
     if motion == "random_walk":
         kw["sigma"] = t.num("sigma", positive=True)
+    if "acceleration_noise" in t:
+        kw["acceleration_noise"] = t.num("acceleration_noise", lo=0.0)
     if bounds is not None:
         _inside(t, "position", position, bounds)
         for i, w in enumerate(kw.get("waypoints", ())):

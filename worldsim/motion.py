@@ -5,7 +5,11 @@ A model is built from a swarm.scenario.TargetSpec and advanced one step at a tim
     model = make_motion(spec)
     new_position = model.step(position, StepContext(j, k, dt, targets, agents, rng))
 
-Every model is deterministic given its Generator: only random_walk draws from it. A model
+Every model is deterministic given its Generator: only random_walk draws from it, and any
+model with ``acceleration_noise`` q > 0 (a white-noise acceleration added to its motion: a
+perturbation [p, v] that evolves as the constant-velocity model, F = [[I, dt I], [0, I]],
+with the increment drawn from N(0, Q), Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]] --
+exactly the process model of the coordinator's filter, coordinator/estimation.py). A model
 may keep state (the waypoint it is heading for, a velocity flipped by a wall), so build one
 per target per run. Targets with `bounds` reflect at the box (specular: a velocity component
 that hits a wall changes sign). Units: lengths, seconds, length/s; rows are agents/targets.
@@ -59,10 +63,13 @@ class MotionModel:
     def __init__(self, spec: TargetSpec) -> None:
         self.spec = spec
         self._bounds = None if spec.bounds is None else tuple(np.asarray(b, dtype=float) for b in spec.bounds)
+        self._drift = np.zeros(len(spec.position))  # acceleration_noise: the perturbation's velocity
 
     def step(self, position: np.ndarray, ctx: StepContext) -> np.ndarray:
         """The target's position at step k + 1 (a new (d,) array)."""
         moved = self._move(np.asarray(position, dtype=float), ctx)
+        if self.spec.acceleration_noise > 0.0:
+            moved = moved + self._perturb(ctx)
         if self._bounds is None:
             return moved
         folded, flipped = reflect(moved, *self._bounds)
@@ -72,6 +79,17 @@ class MotionModel:
 
     def _move(self, position: np.ndarray, ctx: StepContext) -> np.ndarray:
         return position.copy()
+
+    def _perturb(self, ctx: StepContext) -> np.ndarray:
+        """The white-noise acceleration's share of this step's displacement: dt * v + w_p, and
+        v += w_v, with (w_p, w_v) per axis drawn from N(0, q [[dt^3/3, dt^2/2], [dt^2/2, dt]])."""
+        q, dt = self.spec.acceleration_noise, ctx.dt
+        chol = np.linalg.cholesky(q * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]]))
+        w = ctx.rng.standard_normal((2, len(self._drift)))
+        wp, wv = chol @ w
+        step = dt * self._drift + wp
+        self._drift = self._drift + wv
+        return step
 
     def _on_bounce(self, flipped: np.ndarray) -> None:
         """Called with the coordinates whose direction a wall reversed."""

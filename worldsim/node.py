@@ -102,14 +102,15 @@ class WorldNode:
         """Report(k) is in (and, estimating, the estimates of step k)."""
         return k in self.reports and (self.truth_pub is None or k in self.estimates)
 
-    def _report_truth(self, report: P.StepReport, truth: np.ndarray) -> None:
-        """Estimation: the step's TruthReport, published (and kept for the run's summary)."""
+    def _report_truth(self, report: P.StepReport, truth: np.ndarray, truth_next: np.ndarray) -> None:
+        """Estimation: the step's TruthReport (the targets at step k and k + 1), published (and
+        kept for the run's summary)."""
         if self.truth_pub is None:
             return
         with self.cond:
             est = self.estimates.pop(report.step, None)
         msg = truth_report(self.sc, report.step, report.t_ns, np.array(report.waypoints, dtype=float),
-                           truth, est)
+                           truth, truth_next, est)
         self.truths[report.step] = msg
         self.truth_pub.put(msg.encode())
 
@@ -152,9 +153,9 @@ class WorldNode:
         if report is None:
             return False
         before = self.world.targets()
-        self._report_truth(report, before)
         agents = np.array(report.waypoints, dtype=float) if report.waypoints else np.zeros((0, self.sc.dim))
         self.world.advance(agents)
+        self._report_truth(report, before, self.world.targets())
         self.publish_state()  # step k+1 may start; recording step k is off its path
         self.last_agents = report.agents
         if self.log is not None:
@@ -193,7 +194,7 @@ class WorldNode:
             before = self.world.targets()
             self.world.advance(agents)
             for report in new:
-                self._report_truth(report, before)
+                self._report_truth(report, before, self.world.targets())
                 if self.log is not None:
                     self.log.end_step(report.step, report.agents, self._extras(report, before))
                 recorded = report.step + 1

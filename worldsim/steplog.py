@@ -141,8 +141,11 @@ class StepLog:
             self._write_ready()
 
     def wait_poses(self, k: int, agents: tuple[int, ...], timeout_s: float) -> bool:
-        """Block until every agent's pose naming step k is in (False after the timeout)."""
+        """Block until every agent's pose naming step k is in (estimating: and its measurement
+        of the final targets) (False after the timeout)."""
         keys = {P.pose_key(self.run, i) for i in agents}
+        if self.estimating:
+            keys |= {P.measurement_key(self.run, i) for i in agents}
 
         def arrived() -> bool:
             entry = self._steps.get(k)

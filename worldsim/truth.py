@@ -1,11 +1,12 @@
 """What the world-sim measures on the truth in an estimation run (issue #15), next to the
 coordinator's view on its estimates: a TruthReport per step.
 
-Step k's report compares the coordinator's TargetEstimates(k) with the true targets at step
-k, and counts coverage with the positions the coordinator planned for the agents (the
-report's waypoints: where they are at the end of step k) against the true targets of step
-k -- the same pairing the coordinator's own coverage guarantee uses on its estimates, with
-the truth in their place. A target is covered when at least k of the agents see it inside
+Step k's report compares the coordinator's TargetEstimates(k) (the filter after step k's
+measurements) with the true targets at step k, and counts coverage where it happens: the
+positions the coordinator planned for the agents (the report's waypoints, where they are
+at time k + 1) against the true targets at time k + 1 -- the coordinator plans against its
+estimates predicted to k + 1, so this is its own coverage guarantee with the truth in the
+place of the prediction. A target is covered when at least k of the agents see it inside
 the band (eq. 8; k = 1 without a [coverage] table). Per target: the distance between the
 estimate and the truth, the trace of the estimate's position covariance, and the position
 NEES e^T P^-1 e (dof = dim); None before the first fix. Pure numpy.
@@ -21,11 +22,13 @@ from swarm.visibility import distances, in_band
 
 
 def truth_report(sc: Scenario, step: int, t_ns: int, agents: np.ndarray, truth: np.ndarray,
-                 estimates: P.TargetEstimates | None) -> P.TruthReport:
-    """The TruthReport of step ``step``: agents (n, d) the planned positions, truth (m, d)."""
+                 truth_next: np.ndarray, estimates: P.TargetEstimates | None) -> P.TruthReport:
+    """The TruthReport of step ``step``: agents (n, d) the planned positions, truth (m, d)
+    the targets at step k, truth_next (m, d) at step k + 1."""
     s, m, d = sc.sensing, len(truth), sc.dim
     agents = np.asarray(agents, dtype=float).reshape(-1, d)
-    seen = in_band(distances(agents, truth), s.standoff, s.tolerance_low, s.tolerance_high)
+    seen = in_band(distances(agents, np.asarray(truth_next, dtype=float).reshape(m, d)),
+                   s.standoff, s.tolerance_low, s.tolerance_high)
     observers = seen.sum(axis=0).astype(int)
     ks = np.asarray(sc.coverage.k if sc.coverage is not None else (1,) * m)
     error: list[float | None] = [None] * m
