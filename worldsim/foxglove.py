@@ -15,6 +15,23 @@ One scene update holds five entities, each replaced every step (same ``id``):
   z = target z (for R^3 runs too: the ring is the band's equator); the ring's points are
   around the origin and its pose is at the target.
 
+Estimation runs (issue #15, an ``EstimationScene`` given) add three entities, present every
+step (empty when there is nothing to show, so the previous step's picture is replaced):
+
+- ``estimates``: the coordinator's estimated position of every *tracked* target, a purple
+  sphere (the true targets are red cubes), and a LINE_LIST from each estimate to its true
+  target (the estimation error);
+- ``covariance``: the 2-sigma region of each tracked target's position covariance P_pos
+  (the [pos, pos] block of the filter's state covariance): semi-axes 2 sqrt(lambda_i) along
+  the eigenvectors of P_pos (``covariance_axes``). R^2: a LINE_LOOP ellipse (points in the
+  world frame); R^3: a translucent ellipsoid, a SpherePrimitive whose ``size`` is the
+  diameters 4 sqrt(lambda_i) and whose pose's orientation is the eigenvector rotation
+  (``rotation_quaternions``);
+- ``measurements``: this step's sensor readings from the pose each agent measured from: a
+  LINE_LIST segment per reading -- a bearing is a ray of fixed length (the band's outer
+  radius, so it passes the target it saw), a range-bearing or position reading a segment to
+  the measured point, which is also marked by a small sphere.
+
 Positions are metres; R^2 runs are drawn at z = 0. ``scene_schema()`` is the part of the
 upstream Foxglove JSON schema these messages use (same structure and types, descriptions
 dropped); the tests check it against the vendored upstream file and validate every message
@@ -25,6 +42,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
@@ -45,6 +63,11 @@ TARGET_COLOR = (0.84, 0.15, 0.16)
 VISIBILITY_COLOR = (0.17, 0.63, 0.17)
 NETWORK_COLOR = (1.0, 0.5, 0.05)
 BAND_COLOR = (0.58, 0.40, 0.74)
+ESTIMATE_COLOR = (0.55, 0.0, 0.55)
+COVARIANCE_COLOR = (0.80, 0.25, 0.80)
+MEASUREMENT_COLOR = (0.09, 0.75, 0.81)
+SIGMAS = 2.0  # the covariance regions drawn: 2-sigma
+ELLIPSE_POINTS = 48
 
 # Numeric StepReport fields charted by Foxglove's plot panel (null when not computed).
 REPORT_NUMBERS = (
@@ -211,6 +234,169 @@ def band_rings(targets: np.ndarray, band: tuple[float, float] | None,
     return [_joined(template, len(o)) % tuple(poses.ravel().tolist())]
 
 
+# --------------------------------------------------------------------------- estimation
+@dataclass(frozen=True)
+class EstimationScene:
+    """What an estimation run's scene shows of one step (module doc); lengths in metres.
+
+    tracked (m,) bool, positions (m, d) the estimates, covariances (m, d, d) their position
+    covariance blocks (rows of untracked targets are ignored); the measurement segments
+    ray_starts / ray_ends (k, d) and the measured points (p, d)."""
+
+    tracked: np.ndarray
+    positions: np.ndarray
+    covariances: np.ndarray
+    ray_starts: np.ndarray
+    ray_ends: np.ndarray
+    points: np.ndarray
+
+    @classmethod
+    def empty(cls, dim: int) -> EstimationScene:
+        """Nothing to show (no estimates, no measurements yet): the entities are emptied."""
+        rows = np.zeros((0, dim))
+        return cls(np.zeros(0, dtype=bool), rows, np.zeros((0, dim, dim)), rows, rows, rows)
+
+
+def covariance_axes(covariances: Any, sigmas: float = SIGMAS) -> tuple[np.ndarray, np.ndarray]:
+    """The ``sigmas``-sigma ellipse (ellipsoid) of each covariance (..., d, d): semi-axes
+    (..., d), largest first, ``sigmas * sqrt(lambda_i)`` (negative round-off eigenvalues count
+    as 0), and the axes (..., d, d) whose column i is the unit direction of semi-axis i, a
+    proper rotation (det +1). Vectorised: one ``eigh`` over the stack."""
+    c = np.asarray(covariances, dtype=float)
+    if c.ndim < 2 or c.shape[-1] != c.shape[-2] or c.shape[-1] not in (2, 3):
+        raise ValueError(f"covariances: expected shape (..., d, d) with d in (2, 3), got {c.shape}")
+    if not np.isfinite(c).all():
+        raise ValueError("covariances: expected finite values")
+    values, vectors = np.linalg.eigh(0.5 * (c + np.swapaxes(c, -1, -2)))
+    values, vectors = values[..., ::-1], vectors[..., ::-1].copy()
+    flip = np.linalg.det(vectors) < 0
+    vectors[flip, :, -1] *= -1.0  # a reflection: turn the last axis round
+    return sigmas * np.sqrt(np.clip(values, 0.0, None)), vectors
+
+
+def rotation_quaternions(rotations: Any) -> np.ndarray:
+    """Unit quaternions (k, 4) as (x, y, z, w), w >= 0, of rotation matrices (k, 3, 3) or
+    (k, 2, 2) (a rotation about z). Shepperd's method, vectorised: each row uses the
+    largest of w, x, y, z to divide by, so no case loses precision."""
+    r = np.asarray(rotations, dtype=float)
+    if r.ndim != 3 or r.shape[1:] not in ((2, 2), (3, 3)):
+        raise ValueError(f"rotations: expected shape (k, 3, 3) or (k, 2, 2), got {r.shape}")
+    if r.shape[1] == 2:
+        full = np.zeros((len(r), 3, 3))
+        full[:, :2, :2], full[:, 2, 2] = r, 1.0
+        r = full
+    m00, m11, m22 = r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]
+    big = np.stack([m00 + m11 + m22, m00 - m11 - m22, m11 - m00 - m22, m22 - m00 - m11], axis=1)
+    case = np.argmax(big, axis=1)
+    s = 2.0 * np.sqrt(np.maximum(1.0 + big[np.arange(len(r)), case], 1e-300))
+    a, b, c = r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]
+    d, e, f = r[:, 0, 1] + r[:, 1, 0], r[:, 0, 2] + r[:, 2, 0], r[:, 1, 2] + r[:, 2, 1]
+    quarter = s / 4.0
+    # rows (w, x, y, z) of each case: the largest component is s/4, the others from a..f / s
+    cases = np.stack([np.stack([quarter, a / s, b / s, c / s], axis=1),
+                      np.stack([a / s, quarter, d / s, e / s], axis=1),
+                      np.stack([b / s, d / s, quarter, f / s], axis=1),
+                      np.stack([c / s, e / s, f / s, quarter], axis=1)], axis=1)
+    wxyz = cases[np.arange(len(r)), case]
+    wxyz /= np.linalg.norm(wxyz, axis=1, keepdims=True)
+    wxyz[wxyz[:, 0] < 0] *= -1.0
+    return wxyz[:, [1, 2, 3, 0]]
+
+
+_CIRCLE = np.stack([np.cos(np.linspace(0.0, 2 * math.pi, ELLIPSE_POINTS, endpoint=False)),
+                    np.sin(np.linspace(0.0, 2 * math.pi, ELLIPSE_POINTS, endpoint=False))], axis=1)
+
+
+def ellipse_points(centres: Any, covariances: Any, sigmas: float = SIGMAS,
+                   count: int = ELLIPSE_POINTS) -> np.ndarray:
+    """(k, count, 2): points of the ``sigmas``-sigma ellipse of each 2x2 covariance around its
+    centre (k, 2): c + V diag(semi) [cos t, sin t] (every point p has
+    (p - c)^T P^-1 (p - c) = sigmas^2)."""
+    semi, axes = covariance_axes(covariances, sigmas)
+    t = np.linspace(0.0, 2 * math.pi, count, endpoint=False)
+    circle = _CIRCLE if count == ELLIPSE_POINTS else np.stack([np.cos(t), np.sin(t)], axis=1)
+    local = circle[None, :, :] * semi[:, None, :]  # (k, count, 2) along the principal axes
+    return np.asarray(centres, dtype=float)[:, None, :] + np.einsum("kij,knj->kni", axes, local)
+
+
+_ELLIPSOID = ('{"pose":{"position":%s,"orientation":{"x":%%.9g,"y":%%.9g,"z":%%.9g,"w":%%.9g}},'
+              '"size":{"x":%%.9g,"y":%%.9g,"z":%%.9g},"color":%s}')
+_LOOP = ('{"type":1,"pose":' + _ORIGIN + ',"thickness":%r,"scale_invariant":false,'
+         '"points":[%s],"color":%s,"indices":[]}')
+_PAIRS = ('{"type":2,"pose":' + _ORIGIN + ',"thickness":%r,"scale_invariant":false,'
+          '"points":[%s],"color":%s,"indices":[]}')
+
+
+def _segments(starts: np.ndarray, ends: np.ndarray, rgb: tuple[float, float, float],
+              alpha: float, thickness: float) -> list[str]:
+    """One LINE_LIST primitive of the segments start_i -> end_i (none when there are none)."""
+    if len(starts) == 0:
+        return []
+    pairs = np.stack([starts, ends], axis=1).reshape(-1, starts.shape[1])
+    return [_PAIRS % (thickness, _points(pairs), _color(rgb, alpha))]
+
+
+def covariance_primitives(positions: np.ndarray, covariances: np.ndarray,
+                          thickness: float) -> tuple[str, list[str]]:
+    """The 2-sigma regions: ("lines", LINE_LOOP ellipses) in R^2, ("spheres", ellipsoids)
+    in R^3; ``positions`` (k, d) and ``covariances`` (k, d, d) of the tracked targets."""
+    dim = positions.shape[1]
+    if dim == 2:
+        if len(positions) == 0:
+            return "lines", []
+        loops = ellipse_points(positions, covariances)
+        template = _LOOP % (thickness, _joined(_POINT2, ELLIPSE_POINTS), _color(COVARIANCE_COLOR, 0.9))
+        return "lines", [_joined(template, len(loops)) % tuple(loops.ravel().tolist())]
+    if len(positions) == 0:
+        return "spheres", []
+    semi, axes = covariance_axes(covariances)
+    quats = rotation_quaternions(axes)
+    template = _ELLIPSOID % (_POINT3, _color(COVARIANCE_COLOR, 0.3))
+    rows = np.concatenate([positions, quats, 2.0 * semi], axis=1)  # size = the diameters
+    return "spheres", [_joined(template, len(rows)) % tuple(rows.ravel().tolist())]
+
+
+def estimation_entities(step: int, t_ns: int, view: EstimationScene, targets: np.ndarray,
+                        marker_size: float) -> list[str]:
+    """The ``estimates``, ``covariance`` and ``measurements`` entities of one step."""
+    dim = targets.shape[1]
+    tracked = np.asarray(view.tracked, dtype=bool)
+    est = np.asarray(view.positions, dtype=float).reshape(-1, dim)
+    cov = np.asarray(view.covariances, dtype=float).reshape(-1, dim, dim)
+    if not (len(tracked) == len(est) == len(cov)):
+        raise ValueError(f"estimation: tracked, positions and covariances need one row per "
+                         f"target, got {len(tracked)}, {len(est)}, {len(cov)}")
+    est, cov = est[tracked], cov[tracked]
+    thin = marker_size / 5.0
+    marks = _solids(est, 0.6 * marker_size, ESTIMATE_COLOR)
+    errors = (_segments(est, targets[tracked], ESTIMATE_COLOR, 0.8, thin / 2)
+              if len(targets) == len(tracked) else [])
+    kind, regions = covariance_primitives(est, cov, thin / 2)
+    starts = np.asarray(view.ray_starts, dtype=float).reshape(-1, dim)
+    ends = np.asarray(view.ray_ends, dtype=float).reshape(-1, dim)
+    points = np.asarray(view.points, dtype=float).reshape(-1, dim)
+    return [
+        _entity_parts("estimates", step, t_ns, (("spheres", marks), ("lines", errors))),
+        _entity_parts("covariance", step, t_ns, ((kind, regions),)),
+        _entity_parts("measurements", step, t_ns, (
+            ("lines", _segments(starts, ends, MEASUREMENT_COLOR, 0.6, thin / 2)),
+            ("spheres", _solids(points, 0.4 * marker_size, MEASUREMENT_COLOR)))),
+    ]
+
+
+_ENTITY_HEAD = ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"' + FRAME_ID + '","id":"%s",'
+                '"lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
+                '"metadata":[{"key":"step","value":"%d"}]')
+
+
+def _entity_parts(name: str, step: int, t_ns: int,
+                  parts: tuple[tuple[str, list[str]], ...]) -> str:
+    """An entity with several primitive arrays (kind, primitives)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    body = "".join(f',"{kind}":[{",".join(prims)}]' for kind, prims in parts)
+    return _ENTITY_HEAD % (sec, nsec, name, int(step)) + body + "}"
+
+
 def _entity(name: str, step: int, t_ns: int, kind: str, primitives: list[str]) -> str:
     sec, nsec = divmod(int(t_ns), 1_000_000_000)
     return _ENTITY % (sec, nsec, name, int(step), kind, ",".join(primitives))
@@ -218,11 +404,13 @@ def _entity(name: str, step: int, t_ns: int, kind: str, primitives: list[str]) -
 
 def scene_json(step: int, t_ns: int, agents: Any, targets: Any, visibility_weights: Any,
                network_weights: Any, sensing_band: tuple[float, float] | None,
-               marker_size: float) -> bytes:
+               marker_size: float, estimation: EstimationScene | None = None) -> bytes:
     """The ``foxglove.SceneUpdate`` of step ``step`` as compact JSON bytes.
 
     agents (n, d) and targets (m, d) in metres, d in {2, 3}; weights in [0, 1] or None;
-    sensing_band (r_lo, r_hi) in metres or None; marker_size is the sphere/cube edge (m).
+    sensing_band (r_lo, r_hi) in metres or None; marker_size is the sphere/cube edge (m);
+    estimation: an estimation run's estimates and measurements (None: not one, and the
+    scene is the five entities only).
     """
     if int(t_ns) < 0:
         raise ValueError(f"t_ns: expected int nanoseconds >= 0, got {t_ns!r}")
@@ -239,15 +427,17 @@ def scene_json(step: int, t_ns: int, agents: Any, targets: Any, visibility_weigh
                 network_lines(x, network_weights, thin, xs)),
         _entity("sensing_band", step, t_ns, "lines", band_rings(o, sensing_band, thin)),
     ]
+    if estimation is not None:
+        entities += estimation_entities(step, t_ns, estimation, o, size)
     return ('{"deletions":[],"entities":[' + ",".join(entities) + "]}").encode()
 
 
 def scene_update(step: int, t_ns: int, agents: Any, targets: Any, visibility_weights: Any,
                  network_weights: Any, sensing_band: tuple[float, float] | None,
-                 marker_size: float) -> dict:
+                 marker_size: float, estimation: EstimationScene | None = None) -> dict:
     """``scene_json`` as a dict (same arguments)."""
     return json.loads(scene_json(step, t_ns, agents, targets, visibility_weights,
-                                 network_weights, sensing_band, marker_size))
+                                 network_weights, sensing_band, marker_size, estimation))
 
 
 def scene_schema() -> dict:

@@ -7,7 +7,8 @@ Layout of a swarmtrack log (see DESIGN §5):
   ``{"key": key, "message_type": "AgentPose" | ... | ""}``. Messages are the bytes exactly as
   received, so ``worldsim.replay`` re-publishes the same bytes on the same keys;
 - ``/scene``: JSON, schema ``foxglove.SceneUpdate`` (agents, targets, visibility and network
-  edges, sensing band); see ``worldsim.foxglove``;
+  edges, sensing band; in estimation runs also the estimates, their 2-sigma covariance
+  ellipses or ellipsoids and the step's measurements); see ``worldsim.foxglove``;
 - ``/report``: JSON, schema ``swarmtrack.StepReport`` (plain JSON schema), one per step;
 - a metadata record ``swarmtrack``: scenario name and text, run, recorder format, the run's
   clock (``clock``: ``sim`` for sim and lockstep runs, whose times are ``start_ns`` +
@@ -257,11 +258,14 @@ class Recorder:
                       target_positions: Any, visibility_weights: Any = None,
                       network_weights: Any = None,
                       sensing_band: tuple[float, float] | None = None, *,
-                      log_time_ns: int | None = None) -> None:
+                      log_time_ns: int | None = None,
+                      estimation: foxglove.EstimationScene | None = None) -> None:
         """One ``foxglove.SceneUpdate`` on ``/scene``: agents (n, d), targets (m, d) in
         metres, weights (n, m) and (n, n) in [0, 1] or None, band (r_lo, r_hi) or None.
         ``t_ns`` stamps the entities; the MCAP log time is ``log_time_ns`` (default t_ns):
-        pass the clock the raw messages are logged with, so that one timeline holds both."""
+        pass the clock the raw messages are logged with, so that one timeline holds both.
+        ``estimation``: an estimation run's estimates and measurements of the step
+        (worldsim.viewer.ViewerModel.estimation); None for a run with known targets."""
         agents = _rows(agent_positions, "agent_positions")
         targets = _rows(target_positions, "target_positions",
                         dim=agents.shape[1] if len(agents) else None)
@@ -271,7 +275,7 @@ class Recorder:
             self._marker_size = _auto_marker_size(agents, targets, sensing_band)
         self._record_json(SCENE_TOPIC, foxglove.scene_json(
             step, t_ns, agents, targets, visibility_weights, network_weights, sensing_band,
-            self._marker_size), t_ns if log_time_ns is None else log_time_ns)
+            self._marker_size, estimation), t_ns if log_time_ns is None else log_time_ns)
 
     def record_report_json(self, report_dict: dict[str, Any], t_ns: int) -> None:
         """A step report (``StepReport.to_dict()``) as JSON on ``/report``, logged at
