@@ -13,7 +13,9 @@ gives up when the coordinator has been silent for ``timeout_s`` seconds. Wall-cl
 stamps and log times (worldsim.steplog.WallLog).
 Estimation runs (issue #15): step k also ends only once the coordinator's TargetEstimates(k)
 are in; the world-sim then publishes its TruthReport(k) (worldsim.truth: coverage and the
-estimates' errors measured on the truth) before it advances.
+estimates' errors measured on the truth) before it advances. When recording, the step's
+/scene also shows those estimates (the ones the TruthReport judged) and the agents'
+Measurements of the step (kept by step until the scene is recorded).
 After the last step it declares the run-ended token (protocol.run_done_key), which ends
 the agents, and publishes a clock with done = True.
 """
@@ -63,9 +65,12 @@ class WorldNode:
         self.estimates: dict[int, P.TargetEstimates] = {}
         self.truths: dict[int, P.TruthReport] = {}  # estimation: what this world-sim reported, by step
         self.truth_pub = None
+        self.measured: dict[int, dict[int, P.Measurement]] = {}  # recording: step -> agent -> reading
         if scenario.estimating:
             self.truth_pub = bus.publisher(P.truth_key(run), reliable=True)
             self.subs.append(bus.subscribe(P.estimates_key(run), self._on_estimates))
+            if recorder is not None:  # for the scene; before the log's subscription, which may record it
+                self.subs.append(bus.subscribe(P.all_agents_key(run, "measurement"), self._on_measurement))
         self.rings: dict[int, Latest] = {}
         self.last_report_s = time.monotonic()
         if mode == "realtime":
@@ -98,20 +103,37 @@ class WorldNode:
             self.estimates.setdefault(msg.step, msg)
             self.cond.notify_all()
 
+    def _on_measurement(self, _key: str, data: bytes) -> None:
+        msg = self.drops.decode(data, P.Measurement)
+        if msg is None:
+            return
+        with self.cond:
+            self.measured.setdefault(msg.step, {})[msg.agent_id] = msg
+
+    def _take_measurements(self, step: int) -> list[P.Measurement]:
+        """The step's measurements by agent id (those of earlier steps are let go)."""
+        with self.cond:
+            for k in [k for k in self.measured if k < step]:
+                del self.measured[k]
+            found = self.measured.pop(step, {})
+        return [found[i] for i in sorted(found)]
+
     def _step_in(self, k: int) -> bool:
         """Report(k) is in (and, estimating, the estimates of step k)."""
         return k in self.reports and (self.truth_pub is None or k in self.estimates)
 
-    def _report_truth(self, report: P.StepReport, truth: np.ndarray) -> None:
-        """Estimation: the step's TruthReport, published (and kept for the run's summary)."""
+    def _report_truth(self, report: P.StepReport, truth: np.ndarray) -> P.TargetEstimates | None:
+        """Estimation: the step's TruthReport, published (and kept for the run's summary); the
+        step's estimates it judged (None: none came), which the step's scene shows."""
         if self.truth_pub is None:
-            return
+            return None
         with self.cond:
             est = self.estimates.pop(report.step, None)
         msg = truth_report(self.sc, report.step, report.t_ns, np.array(report.waypoints, dtype=float),
                            truth, est)
         self.truths[report.step] = msg
         self.truth_pub.put(msg.encode())
+        return est
 
     def _drain_rings(self) -> None:
         for ring in self.rings.values():
@@ -133,14 +155,19 @@ class WorldNode:
         if not done:
             self.targets_pub.put(P.TargetStates(step=w.step, t_ns=t_ns, positions=rows).encode())
 
-    def _extras(self, report: P.StepReport, targets_before: np.ndarray):
-        """What records the step's viewer messages (/scene, /report) at a given log time."""
+    def _extras(self, report: P.StepReport, targets_before: np.ndarray,
+                estimates: P.TargetEstimates | None = None):
+        """What records the step's viewer messages (/scene, /report) at a given log time;
+        estimating, the scene shows ``estimates`` and the step's measurements (taken when
+        the step is recorded: by then the log has them too)."""
         agents = np.array(report.waypoints, dtype=float)
 
         def record(log_time_ns: int) -> None:
             vis, net = self.viewer.weights(agents, targets_before)
+            view = (self.viewer.estimation(estimates, self._take_measurements(report.step))
+                    if self.sc.estimating else None)
             self.recorder.record_viewer(report.step, report.t_ns, agents, targets_before, vis, net,
-                                        self.viewer.band, log_time_ns=log_time_ns)
+                                        self.viewer.band, log_time_ns=log_time_ns, estimation=view)
             self.recorder.record_report_json(report.to_dict(), log_time_ns)
         return record if report.waypoints else None
 
@@ -152,13 +179,13 @@ class WorldNode:
         if report is None:
             return False
         before = self.world.targets()
-        self._report_truth(report, before)
+        estimates = self._report_truth(report, before)
         agents = np.array(report.waypoints, dtype=float) if report.waypoints else np.zeros((0, self.sc.dim))
         self.world.advance(agents)
         self.publish_state()  # step k+1 may start; recording step k is off its path
         self.last_agents = report.agents
         if self.log is not None:
-            self.log.end_step(k, report.agents, self._extras(report, before))
+            self.log.end_step(k, report.agents, self._extras(report, before, estimates))
         return True
 
     def run_lockstep(self, steps: int) -> int:
@@ -193,9 +220,9 @@ class WorldNode:
             before = self.world.targets()
             self.world.advance(agents)
             for report in new:
-                self._report_truth(report, before)
+                estimates = self._report_truth(report, before)
                 if self.log is not None:
-                    self.log.end_step(report.step, report.agents, self._extras(report, before))
+                    self.log.end_step(report.step, report.agents, self._extras(report, before, estimates))
                 recorded = report.step + 1
             if recorded >= steps:
                 return steps
