@@ -7,8 +7,9 @@ the file; the CLI prints it and exits with status 2.
 
 - ``iter_messages(path)``: messages of a *complete* log (a file without footer raises
   LogError telling the user to run ``swarm log recover``);
-- ``log_info(path)``: channels with message counts, start/end/duration, scenario, metadata;
-  works on truncated files too (``complete`` is then False);
+- ``log_info(path)``: channels with message counts and the protocol message type each raw
+  channel carries (its metadata ``message_type``), messages per type, start/end/duration,
+  scenario, metadata; works on truncated files too (``complete`` is then False);
 - ``recover(in_path, out_path)``: copies every record up to the first truncated or corrupt
   one (chunks are CRC-checked) into a new, valid MCAP file.
 """
@@ -20,6 +21,7 @@ import json
 import logging
 import os
 import sys
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from struct import error as StructError
@@ -36,6 +38,7 @@ log = logging.getLogger(__name__)
 
 MAGIC = b"\x89MCAP0\r\n"
 METADATA_NAME = "swarmtrack"  # the recorder's metadata record
+ESTIMATION_TYPES = ("Measurement", "TargetEstimates", "TruthReport")  # issue #15's messages
 _CHUNK_SIZE = 32 * 1024
 
 
@@ -213,10 +216,15 @@ def log_info(path: str | os.PathLike) -> dict[str, Any]:
         elif isinstance(record, Metadata) and record.name == METADATA_NAME:
             metadata = dict(record.metadata)
     channels = [{"topic": c.topic, "message_encoding": c.message_encoding,
-                 "schema": scan.schema_name(c), "messages": counts.get(c.id, 0)}
+                 "schema": scan.schema_name(c), "message_type": c.metadata.get("message_type", ""),
+                 "messages": counts.get(c.id, 0)}
                 for c in scan.channels.values()]
+    by_type: dict[str, int] = {}
+    for channel in channels:
+        if channel["message_type"]:
+            by_type[channel["message_type"]] = by_type.get(channel["message_type"], 0) + channel["messages"]
     return {"path": str(path), "complete": not scan.stopped, "stopped": scan.stopped,
-            "channels": channels, "messages": sum(counts.values()),
+            "channels": channels, "messages": sum(counts.values()), "message_types": by_type,
             "start_ns": start, "end_ns": end,
             "duration_s": (end - start) / 1e9 if start is not None else 0.0,
             "scenario_name": metadata.get("scenario_name", ""),
@@ -296,6 +304,16 @@ def _clock_note(metadata: dict[str, str]) -> str:
     return " of wall-clock time" if clock == "wall" else ""
 
 
+def _measurement_model(scenario_text: str) -> str:
+    """The [measurement] model of the logged scenario text ("" if none or unreadable)."""
+    try:
+        table = tomllib.loads(scenario_text).get("measurement")
+    except tomllib.TOMLDecodeError:
+        return ""
+    model = table.get("model") if isinstance(table, dict) else None
+    return model if isinstance(model, str) else ""
+
+
 def format_info(info: dict[str, Any]) -> str:
     """``log_info`` as the text ``swarm log info`` prints."""
     state = "complete" if info["complete"] else f"TRUNCATED ({info['stopped']})"
@@ -303,10 +321,19 @@ def format_info(info: dict[str, Any]) -> str:
              f"scenario {info['scenario_name'] or '?'}, run {info['run'] or '?'}",
              f"{info['messages']} messages over {info['duration_s']:.3f} s"
              f"{_clock_note(info['metadata'])}"]
+    types = info.get("message_types") or {}
+    if types:
+        lines.append("by message type: " + ", ".join(f"{k} {v}" for k, v in sorted(types.items())))
+    estimation = [k for k in ESTIMATION_TYPES if k in types]
+    if estimation:
+        model = _measurement_model(info["metadata"].get("scenario_text", ""))
+        lines.append(f"estimation run ({model + ' sensors' if model else 'sensor model unknown'}): "
+                     + ", ".join(f"{types[k]} {k}" for k in estimation))
     for channel in info["channels"]:
         schema = f" [{channel['schema']}]" if channel["schema"] else ""
+        kind = f" {channel['message_type']}" if channel.get("message_type") else ""
         lines.append(f"  {channel['messages']:8d}  {channel['topic']}  "
-                     f"({channel['message_encoding']}){schema}")
+                     f"({channel['message_encoding']}){schema}{kind}")
     versions = {k[len("version."):]: v for k, v in info["metadata"].items()
                 if k.startswith("version.")}
     if versions:
