@@ -14,8 +14,8 @@ stamps and log times (worldsim.steplog.WallLog).
 Estimation runs (issue #15): step k also ends only once the coordinator's TargetEstimates(k)
 are in; the world-sim then publishes its TruthReport(k) (worldsim.truth: coverage and the
 estimates' errors measured on the truth) before it advances. When recording, the step's
-/scene also shows those estimates (the ones the TruthReport judged) and the agents'
-Measurements of the step (kept by step until the scene is recorded).
+/scene also shows the step's estimates and the agents' Measurements of the step (kept by
+step until the scene of the step is recorded).
 After the last step it declares the run-ended token (protocol.run_done_key), which ends
 the agents, and publishes a clock with done = True.
 """
@@ -65,11 +65,12 @@ class WorldNode:
         self.estimates: dict[int, P.TargetEstimates] = {}
         self.truths: dict[int, P.TruthReport] = {}  # estimation: what this world-sim reported, by step
         self.truth_pub = None
-        self.measured: dict[int, dict[int, P.Measurement]] = {}  # recording: step -> agent -> reading
+        # recording an estimation run: what the step's scene shows, by step (until it is recorded)
+        self.viewed: dict[int, tuple[P.TargetEstimates | None, dict[int, P.Measurement]]] = {}
         if scenario.estimating:
             self.truth_pub = bus.publisher(P.truth_key(run), reliable=True)
             self.subs.append(bus.subscribe(P.estimates_key(run), self._on_estimates))
-            if recorder is not None:  # for the scene; before the log's subscription, which may record it
+            if recorder is not None:  # before the log's subscription, which may record the step
                 self.subs.append(bus.subscribe(P.all_agents_key(run, "measurement"), self._on_measurement))
         self.rings: dict[int, Latest] = {}
         self.last_report_s = time.monotonic()
@@ -101,6 +102,9 @@ class WorldNode:
             return
         with self.cond:
             self.estimates.setdefault(msg.step, msg)
+            if self.recorder is not None:  # the scene's copy: the first of the step, as above
+                est, readings = self.viewed.get(msg.step, (None, {}))
+                self.viewed[msg.step] = (est or msg, readings)
             self.cond.notify_all()
 
     def _on_measurement(self, _key: str, data: bytes) -> None:
@@ -108,32 +112,31 @@ class WorldNode:
         if msg is None:
             return
         with self.cond:
-            self.measured.setdefault(msg.step, {})[msg.agent_id] = msg
+            self.viewed.setdefault(msg.step, (None, {}))[1][msg.agent_id] = msg
 
-    def _take_measurements(self, step: int) -> list[P.Measurement]:
-        """The step's measurements by agent id (those of earlier steps are let go)."""
+    def _take_viewed(self, step: int) -> tuple[P.TargetEstimates | None, list[P.Measurement]]:
+        """The step's estimates (None: none came) and measurements by agent id, for its
+        scene; what earlier steps left is let go."""
         with self.cond:
-            for k in [k for k in self.measured if k < step]:
-                del self.measured[k]
-            found = self.measured.pop(step, {})
-        return [found[i] for i in sorted(found)]
+            for k in [k for k in self.viewed if k < step]:
+                del self.viewed[k]
+            est, readings = self.viewed.pop(step, (None, {}))
+        return est, [readings[i] for i in sorted(readings)]
 
     def _step_in(self, k: int) -> bool:
         """Report(k) is in (and, estimating, the estimates of step k)."""
         return k in self.reports and (self.truth_pub is None or k in self.estimates)
 
-    def _report_truth(self, report: P.StepReport, truth: np.ndarray) -> P.TargetEstimates | None:
-        """Estimation: the step's TruthReport, published (and kept for the run's summary); the
-        step's estimates it judged (None: none came), which the step's scene shows."""
+    def _report_truth(self, report: P.StepReport, truth: np.ndarray) -> None:
+        """Estimation: the step's TruthReport, published (and kept for the run's summary)."""
         if self.truth_pub is None:
-            return None
+            return
         with self.cond:
             est = self.estimates.pop(report.step, None)
         msg = truth_report(self.sc, report.step, report.t_ns, np.array(report.waypoints, dtype=float),
                            truth, est)
         self.truths[report.step] = msg
         self.truth_pub.put(msg.encode())
-        return est
 
     def _drain_rings(self) -> None:
         for ring in self.rings.values():
@@ -155,17 +158,15 @@ class WorldNode:
         if not done:
             self.targets_pub.put(P.TargetStates(step=w.step, t_ns=t_ns, positions=rows).encode())
 
-    def _extras(self, report: P.StepReport, targets_before: np.ndarray,
-                estimates: P.TargetEstimates | None = None):
+    def _extras(self, report: P.StepReport, targets_before: np.ndarray):
         """What records the step's viewer messages (/scene, /report) at a given log time;
-        estimating, the scene shows ``estimates`` and the step's measurements (taken when
-        the step is recorded: by then the log has them too)."""
+        estimating, the scene shows the step's estimates and measurements (taken when the
+        step is recorded: the log has them by then, or the next step has ended)."""
         agents = np.array(report.waypoints, dtype=float)
 
         def record(log_time_ns: int) -> None:
             vis, net = self.viewer.weights(agents, targets_before)
-            view = (self.viewer.estimation(estimates, self._take_measurements(report.step))
-                    if self.sc.estimating else None)
+            view = self.viewer.estimation(*self._take_viewed(report.step)) if self.sc.estimating else None
             self.recorder.record_viewer(report.step, report.t_ns, agents, targets_before, vis, net,
                                         self.viewer.band, log_time_ns=log_time_ns, estimation=view)
             self.recorder.record_report_json(report.to_dict(), log_time_ns)
@@ -179,13 +180,13 @@ class WorldNode:
         if report is None:
             return False
         before = self.world.targets()
-        estimates = self._report_truth(report, before)
+        self._report_truth(report, before)
         agents = np.array(report.waypoints, dtype=float) if report.waypoints else np.zeros((0, self.sc.dim))
         self.world.advance(agents)
         self.publish_state()  # step k+1 may start; recording step k is off its path
         self.last_agents = report.agents
         if self.log is not None:
-            self.log.end_step(k, report.agents, self._extras(report, before, estimates))
+            self.log.end_step(k, report.agents, self._extras(report, before))
         return True
 
     def run_lockstep(self, steps: int) -> int:
@@ -220,9 +221,9 @@ class WorldNode:
             before = self.world.targets()
             self.world.advance(agents)
             for report in new:
-                estimates = self._report_truth(report, before)
+                self._report_truth(report, before)
                 if self.log is not None:
-                    self.log.end_step(report.step, report.agents, self._extras(report, before, estimates))
+                    self.log.end_step(report.step, report.agents, self._extras(report, before))
                 recorded = report.step + 1
             if recorded >= steps:
                 return steps
