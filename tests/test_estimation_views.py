@@ -425,7 +425,7 @@ def test_plot_of_an_estimation_log_has_the_estimation_panels(tmp_path, est_log):
                                    rtol=1e-9)
         np.testing.assert_allclose(trace.lines[j].get_ydata(), truth_series("trace_covariance", j), rtol=1e-9)
         np.testing.assert_allclose(_lines(nees)[f"target {j}"], truth_series("nees", j), rtol=1e-6)
-    assert trace.get_yscale() == "log"
+    assert err.get_yscale() == trace.get_yscale() == nees.get_yscale() == "log"
     held_truth = sum(t.coverage for t in truths.values())
     assert cover.get_title() == (f"coverage held: coordinator {sum(k % 5 != 4 for k in range(STEPS))}/{STEPS}, "
                                  f"truth {held_truth}/{STEPS}")

@@ -11,7 +11,8 @@ and per target, over the steps,
   from TargetEstimates and TargetStates) with its 2σ bound 2·sqrt(tr P_pos,j) (dashed):
   E‖e‖² = tr P_pos, so the bound is twice the RMS error the filter expects; for a
   consistent filter with isotropic P_pos ‖e‖ exceeds it with probability e^-4 ≈ 1.8 % in
-  R² (χ²₂ > 8) and 0.7 % in R³ (χ²₃ > 12);
+  R² (χ²₂ > 8) and 0.7 % in R³ (χ²₃ > 12); log scale (the first fix's prior is
+  orders of magnitude above the tracked error);
 - tr P_pos, the trace of the position covariance block (log scale);
 - the position NEES e^T P_pos^-1 e with the two-sided 95 % interval of χ²_d (log scale);
 - coverage held per step: the coordinator's own (its report's ``coverage`` guarantee, on
@@ -264,7 +265,7 @@ def _draw_estimation(err: Any, trace: Any, nees: Any, est: EstimationSeries, dim
         ax.grid(True, alpha=0.3)
         if m and m <= 8:
             ax.legend(loc="best", fontsize="small")
-    for ax, values in ((trace, est.trace), (nees, est.nees)):
+    for ax, values in ((err, est.error), (trace, est.trace), (nees, est.nees)):
         if (np.isfinite(values) & (values > 0)).any():
             ax.set_yscale("log")
 
