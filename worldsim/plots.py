@@ -177,6 +177,8 @@ def build_figure(series: RunSeries, width_px: int = 1600, height_px: int = 1000,
         traj = fig.add_subplot(grid[:, 0], projection="3d" if three_d else None)
         est = estimation_series(series)
         _draw_tracks(traj, series, three_d, est)
+        if three_d:  # a narrower column: keep the z label off the next column
+            traj.set_box_aspect(None, zoom=0.85)
         lam = fig.add_subplot(grid[0, 1])
         ms = fig.add_subplot(grid[1, 1], sharex=lam)
         _draw_reports(lam, ms, series.reports)
