@@ -13,7 +13,9 @@ gives up when the coordinator has been silent for ``timeout_s`` seconds. Wall-cl
 stamps and log times (worldsim.steplog.WallLog).
 Estimation runs (issue #15): step k also ends only once the coordinator's TargetEstimates(k)
 are in; the world-sim then publishes its TruthReport(k) (worldsim.truth: coverage and the
-estimates' errors measured on the truth) before it advances.
+estimates' errors measured on the truth) before it advances. When recording, the step's
+/scene also shows the step's estimates and the agents' Measurements of the step (kept by
+step until the scene of the step is recorded).
 After the last step it declares the run-ended token (protocol.run_done_key), which ends
 the agents, and publishes a clock with done = True.
 """
@@ -63,9 +65,13 @@ class WorldNode:
         self.estimates: dict[int, P.TargetEstimates] = {}
         self.truths: dict[int, P.TruthReport] = {}  # estimation: what this world-sim reported, by step
         self.truth_pub = None
+        # recording an estimation run: what the step's scene shows, by step (until it is recorded)
+        self.viewed: dict[int, tuple[P.TargetEstimates | None, dict[int, P.Measurement]]] = {}
         if scenario.estimating:
             self.truth_pub = bus.publisher(P.truth_key(run), reliable=True)
             self.subs.append(bus.subscribe(P.estimates_key(run), self._on_estimates))
+            if recorder is not None:  # before the log's subscription, which may record the step
+                self.subs.append(bus.subscribe(P.all_agents_key(run, "measurement"), self._on_measurement))
         self.rings: dict[int, Latest] = {}
         self.last_report_s = time.monotonic()
         if mode == "realtime":
@@ -96,7 +102,26 @@ class WorldNode:
             return
         with self.cond:
             self.estimates.setdefault(msg.step, msg)
+            if self.recorder is not None:  # the scene's copy: the first of the step, as above
+                est, readings = self.viewed.get(msg.step, (None, {}))
+                self.viewed[msg.step] = (est or msg, readings)
             self.cond.notify_all()
+
+    def _on_measurement(self, _key: str, data: bytes) -> None:
+        msg = self.drops.decode(data, P.Measurement)
+        if msg is None:
+            return
+        with self.cond:
+            self.viewed.setdefault(msg.step, (None, {}))[1][msg.agent_id] = msg
+
+    def _take_viewed(self, step: int) -> tuple[P.TargetEstimates | None, list[P.Measurement]]:
+        """The step's estimates (None: none came) and measurements by agent id, for its
+        scene; what earlier steps left is let go."""
+        with self.cond:
+            for k in [k for k in self.viewed if k < step]:
+                del self.viewed[k]
+            est, readings = self.viewed.pop(step, (None, {}))
+        return est, [readings[i] for i in sorted(readings)]
 
     def _step_in(self, k: int) -> bool:
         """Report(k) is in (and, estimating, the estimates of step k)."""
@@ -135,13 +160,16 @@ class WorldNode:
             self.targets_pub.put(P.TargetStates(step=w.step, t_ns=t_ns, positions=rows).encode())
 
     def _extras(self, report: P.StepReport, targets_before: np.ndarray):
-        """What records the step's viewer messages (/scene, /report) at a given log time."""
+        """What records the step's viewer messages (/scene, /report) at a given log time;
+        estimating, the scene shows the step's estimates and measurements (taken when the
+        step is recorded: the log has them by then, or the next step has ended)."""
         agents = np.array(report.waypoints, dtype=float)
 
         def record(log_time_ns: int) -> None:
             vis, net = self.viewer.weights(agents, targets_before)
+            view = self.viewer.estimation(*self._take_viewed(report.step)) if self.sc.estimating else None
             self.recorder.record_viewer(report.step, report.t_ns, agents, targets_before, vis, net,
-                                        self.viewer.band, log_time_ns=log_time_ns)
+                                        self.viewer.band, log_time_ns=log_time_ns, estimation=view)
             self.recorder.record_report_json(report.to_dict(), log_time_ns)
         return record if report.waypoints else None
 
