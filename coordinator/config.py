@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from coordinator.errors import ConfigError
 # One vocabulary with the scenario file: the solver's dataclass (and its default, "auto") and
 # the gamma rules are the scenario's own (swarm.scenario, swarm.visibility: pure leaves).
+from swarm.measurement import MeasurementModel
 from swarm.scenario import SensingSpec
 from swarm.scenario import SolverSpec as SolverConfig  # noqa: F401  (re-exported)
 from swarm.visibility import GAMMA_RULES, resolve_gamma  # noqa: F401  (re-exported)
@@ -168,6 +169,8 @@ class PlannerConfig:
     link_cap_rounds  how many times a rejected step that lost radio links (past q_max) or
                  tracks (past the band's edge) is re-solved with those pairs capped, before
                  it is shrunk instead.
+    measurement  the agents' sensor model (the scenario's [measurement] table); the objective
+                 min_trace_covariance needs it (coordinator.information), the others ignore it.
     """
 
     dim: int = 2
@@ -187,6 +190,7 @@ class PlannerConfig:
     accept_ratio: float = 0.1
     min_scale: float = 1.0 / 256.0
     link_cap_rounds: int = 3
+    measurement: MeasurementModel | None = None
 
     def __post_init__(self) -> None:
         if self.dim not in (2, 3):
@@ -212,6 +216,9 @@ class PlannerConfig:
 
         if self.objective not in OBJECTIVES:
             raise ConfigError(f"objective: expected one of {sorted(OBJECTIVES)}, got {self.objective!r}")
+        if self.objective == "min_trace_covariance" and not isinstance(self.measurement, MeasurementModel):
+            raise ConfigError("measurement: objective min_trace_covariance needs a sensor model "
+                              f"(a swarm.measurement.MeasurementModel, the scenario's [measurement] table), got {self.measurement!r}")
 
     def speeds_for(self, n: int) -> tuple[float, ...]:
         if isinstance(self.speeds, (int, float)):

@@ -20,7 +20,7 @@ def planner_config(sc: Scenario) -> PlannerConfig:
     config = PlannerConfig(dim=sc.dim, dt=sc.dt, speeds=tuple(sc.agent_speeds()), formulation=sc.formulation,
                          objective=sc.objective, sensing=sensing, network=network, coverage=coverage,
                          collision=collision, solver=SolverConfig(sc.solver.name, tuple(sc.solver.options)),
-                         margin=sc.margin, max_backtracks=sc.max_backtracks)
+                         margin=sc.margin, max_backtracks=sc.max_backtracks, measurement=sc.measurement)
     from coordinator.planner import Planner  # the size guard asks the planner which backend it would build
 
     try:

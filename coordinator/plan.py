@@ -55,6 +55,7 @@ class _Model:
     obj: Weights  # agent-target weights of the objective's graph (the same object unless split)
     aa: Weights | None  # None where no graph with agent-agent edges is evaluated (SOCP, large)
     net: Weights | None
+    info: object | None = None  # information.Expansion at x (min_trace_covariance), else None
 
 
 @dataclass
@@ -81,6 +82,7 @@ class _Ladder:
     status: str = "hold"
     ratio: float = 1.0  # exact / predicted gain of the last judged candidate
     judged: tuple | None = None  # (new positions, their assessment) of the last judged candidate
+    trace: float | None = None  # min_trace_covariance: the exact sum_j tr(P+_j) at the last judged candidate
 
 
 def _array(name: str, value: object, dim: int) -> np.ndarray:

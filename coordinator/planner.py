@@ -15,9 +15,10 @@ One step:
      the linearisation cannot see) and was rejected: cap those pairs (exact cones, see
      formulation/caps.py) and re-solve, up to `link_cap_rounds` times;
    - a promised guarantee fails, or (trust region, while tracking an ascent objective) the
-     exact metric gains less than `accept_ratio` of the linearised gain: shrink the step bound
-     and re-solve (`max_backtracks` times); a linearised gain of ~0 is a stationary point:
-     hold ("converged");
+     exact metric gains less than `accept_ratio` of the linearised gain (a descent objective,
+     min_trace_covariance: the exact decrease less than that share of the model's): shrink the
+     step bound and re-solve (`max_backtracks` times); a predicted gain of ~0 is a stationary
+     point: hold ("converged");
    - the solver fails (error, infeasible, non-finite): re-solve once with the step shrunk;
    - else hold position (always safe: every guarantee that holds now holds at dx = 0).
 It never raises for an infeasible or failed solve and never returns a non-finite waypoint.
@@ -26,11 +27,13 @@ The trust-region fraction and the link caps are remembered per team shape betwee
 
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
-from coordinator import graph, size, step_rows
+from coordinator import graph, information, size, step_rows
 from coordinator.config import PlannerConfig
 from coordinator.errors import ConfigError, InputError
 from coordinator.objectives import OBJECTIVES
@@ -77,6 +80,7 @@ class Planner:
         self._memory: dict[tuple[int, int], _Memory] = {}
         self._speeds: dict[int, np.ndarray] = {}
         self._last_metric: tuple[object, float] = (None, 0.0)
+        self.trace = OBJECTIVES[c.objective].descent  # min_trace_covariance: the step needs the prior covariances
 
     def problem_for(self, n: int, m: int):
         """The step's backend for n agents and m targets, built once per team shape:
@@ -127,11 +131,14 @@ class Planner:
                             band_caps=c.formulation == "sdp", link_cones=c.network is not None)
 
     def step(self, agent_positions: np.ndarray, target_positions: np.ndarray,
-             speeds: np.ndarray | None = None) -> Plan:
+             speeds: np.ndarray | None = None, covariances: np.ndarray | None = None) -> Plan:
         """Plan the next step. agents (n, d), targets (m, d); speeds (n,) overrides the
-        configured speeds (e.g. live agents). Returns the waypoints (n, d) and a report."""
+        configured speeds (e.g. live agents); covariances (m, d, d): the targets' PRIOR position
+        covariances for the step's measurements (required by min_trace_covariance, ignored by
+        the other objectives). Returns the waypoints (n, d) and a report."""
         start = time.perf_counter()
         x, o = self._check(agent_positions, target_positions)
+        prior = information.prior_information(covariances, o.shape[0], x.shape[1]) if self.trace else None
         n, m = x.shape[0], o.shape[0]
         rho_full = self._rho(n, speeds)
         memory = self._memory_for(n, m)
@@ -143,6 +150,8 @@ class Planner:
         now = graph.assess(self.config, x, o, band=band, diagnostics=False, net=net, tree=memory.tree)
         promised = {k: v for k, v in now.guarantees().items() if v}
         model = self._model(x, o, tracking=now.coverage, band=band[0], net=net)
+        if prior is not None:
+            model = replace(model, info=information.expand(x, o, band[0], prior, self.config.measurement))
         self._remember(memory, x, rho_full)  # caps remembered from an earlier step must still apply here
         ladder, outcome = self._descend(x, o, model, now, promised, rho_full, memory, band[0])
         held = outcome is None or ladder.judged is None
@@ -157,6 +166,8 @@ class Planner:
         extra = {"step_scale": ladder.scale if outcome is not None else 0.0,
                  "capped_links": int(memory.capped[0].size), "solves": ladder.solves, "trust_scale": memory.scale,
                  "network_certificate": new.network_certificate}
+        if model.info is not None:  # the exact sum_j tr(P+_j) at the plan
+            extra["trace"] = model.info.value if held else ladder.trace
         return self._plan(x, new_x, dx, model, outcome, ladder, (now.coverage, new), promised, start, extra)
 
     def _net_weights(self, x: np.ndarray) -> Weights | None:
@@ -181,7 +192,7 @@ class Planner:
         tested = self._trust_tested(now)
         fixed = self._fixed_rows(x, now, rho_full, memory)  # the same for every solve of this step
         ladder = _Ladder(scale=memory.scale if tested else 1.0, tracks=np.zeros((x.shape[0], o.shape[0]), dtype=bool))
-        base = self._metric(model) if tested else None
+        base = None if not tested else model.info.value if model.info is not None else self._metric(model)
         while True:
             rho = rho_full if ladder.scale == 1.0 else rho_full * ladder.scale
             data = self._data(x, o, model, now, rho, band, memory, ladder, fixed)
@@ -232,6 +243,8 @@ class Planner:
         net = self._net_weights(new_x)
         new = graph.assess(self.config, new_x, o, band=band, net=net, tree=memory.tree)
         ladder.judged = (new_x, new)
+        if model.info is not None:  # the exact objective at the candidate (judged and reported)
+            ladder.trace = information.exact_trace(new_x, o, band[0].f, model.info.prior, self.config.measurement)
         holds = new.guarantees()
         broken = [k for k in promised if not holds.get(k, False)]
         if not now.coverage and np.any((np.asarray(now.observers) > 0) & (np.asarray(new.observers) == 0)):
@@ -241,10 +254,10 @@ class Planner:
         elif base is None:
             return "accept", ""
         else:
-            predicted = (outcome.t if outcome.t is not None else base) - base
-            if predicted <= STATIONARY * ladder.scale * max(1.0, abs(base)):
+            predicted, size_ = self._predicted(model, outcome, base)
+            if math.isfinite(predicted) and predicted <= STATIONARY * ladder.scale * size_:
                 return "stationary", ""
-            gained = self._check_metric(new_x, o, band[0]) - base
+            gained = base - ladder.trace if model.info is not None else self._check_metric(new_x, o, band[0]) - base
             ladder.ratio = gained / predicted
             if ladder.ratio >= self.config.accept_ratio:
                 return "accept", ""
@@ -252,6 +265,14 @@ class Planner:
         if self._cap_losses(x, o, new_x, model, net, promised, detail, memory, ladder):
             return "cap", detail
         return verdict, detail
+
+    def _predicted(self, model: _Model, outcome: SolveOutcome, base: float) -> tuple[float, float]:
+        """(the model's predicted gain of the candidate, the scale a stationary gain is measured
+        against): the linearised gain of t (ascent), or the decrease of the trace model (SDP: the
+        linearised information's exact tr_inv; SOCP: the linearised trace), relative to F."""
+        if model.info is not None:
+            return base - model.info.model_value(outcome.dx, self.config.formulation), base
+        return (outcome.t if outcome.t is not None else base) - base, max(1.0, abs(base))
 
     def _cap_losses(self, x, o, new_x, model, net_new, promised, detail, memory, ladder) -> bool:
         """Cap the radio links (network LMI) and (while coverage is promised, SDP) the tracks the
@@ -273,9 +294,11 @@ class Planner:
         return added
 
     def _trust_tested(self, now: graph.Assessment) -> bool:
-        """The trust region applies while tracking (coverage and separation held) an ascent objective."""
+        """The trust region applies while tracking (coverage and separation held) an ascent or
+        descent objective."""
         c = self.config
-        return (c.trust_region and OBJECTIVES[c.objective].ascent and now.coverage
+        objective = OBJECTIVES[c.objective]
+        return (c.trust_region and (objective.ascent or objective.descent) and now.coverage
                 and now.separation is not False)
 
     def _remember(self, memory: _Memory, new_x: np.ndarray, rho_full: np.ndarray) -> None:
@@ -370,11 +393,12 @@ class Planner:
             bands = step_rows.band_caps(x, o, ladder.tracks, s.standoff - s.tolerance_low, s.standoff + s.tolerance_high)
         seen, b_seen = self._seen(band, now)
         aa = model.aa if isinstance(c.sensing.agent_agent, str) and model.aa is not None else None
+        trace = model.info.terms(c.formulation) if model.info is not None and now.coverage else None
         return StepData(rho=rho, at=Linear(model.at.f, model.at.g),
                         b_cov=min(c.margin, 0.5 * self._coverage_value(model)) if now.coverage else OFF,
                         acquire=not now.coverage, obj=Linear(model.obj.f, model.obj.g) if self._split() else None,
                         aa=None if aa is None else PairLinear(aa.f, aa.g), seen=seen, b_seen=b_seen,
-                        network=network, links=links, collision=collision, band=bands)
+                        network=network, links=links, collision=collision, band=bands, trace=trace)
 
     def _seen(self, band: Weights, now: graph.Assessment) -> tuple[Linear | None, np.ndarray | None]:
         """While coverage is acquired, every target seen now stays seen: sum_i f_band(i, j) >=
@@ -418,9 +442,12 @@ class Planner:
         lam_n_lin = None
         if model.net is not None:
             lam_n_lin = graph.lambda2(graph.laplacian(linearised(model.net, dx, dx)))
+        linear = None if outcome is None else outcome.t  # min_trace_covariance: the model's sum tr P+
+        if model.info is not None and outcome is not None:
+            linear = model.info.model_value(outcome.dx, self.config.formulation)
         report = PlanReport(
             status=ladder.status, mode="track" if tracking else "acquire",
-            objective=self._objective_value(new, dx), objective_linear=None if outcome is None else outcome.t,
+            objective=self._objective_value(new, dx, extra.pop("trace", None)), objective_linear=linear,
             lambda2_visibility=new.lambda2_visibility, lambda2_visibility_linear=lam_v_lin,
             lambda2_network=new.lambda2_network, lambda2_network_linear=lam_n_lin,
             lambda2_targets=new.lambda2_targets, observers=new.observers, min_distance=new.min_distance,
@@ -429,9 +456,12 @@ class Planner:
             promised=promised, guarantees=new.guarantees(), **extra)
         return Plan(waypoints=new_x, report=report)
 
-    def _objective_value(self, new: graph.Assessment, dx: np.ndarray) -> float:
-        """The maximised quantity, exact, at the new positions (the paper's -Psi for its objective)."""
+    def _objective_value(self, new: graph.Assessment, dx: np.ndarray, trace: float | None) -> float:
+        """The maximised quantity, exact, at the new positions (the paper's -Psi for its objective);
+        min_trace_covariance: the minimised sum_j tr(P+_j), exact (`trace`)."""
         c = self.config
+        if trace is not None:
+            return trace
         if c.objective == "min_motion":
             return float(np.linalg.norm(dx, axis=1).sum())
         if c.coverage is not None or c.formulation == "socp" or OBJECTIVES[c.objective].metric == "coverage":

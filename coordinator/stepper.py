@@ -42,10 +42,12 @@ class RunPlanner:
 
     def plan(self, step: int, t_ns: int, agent_ids: tuple[int, ...], positions: np.ndarray,
              targets: np.ndarray, *, lost: tuple[int, ...] = (), data_age_ms: float | None = None,
-             dropped: tuple[tuple[str, int], ...] = ()) -> StepResult:
-        """Plan step `step` for the agents `agent_ids` (increasing) at `positions` (n, d)."""
+             dropped: tuple[tuple[str, int], ...] = (), covariances: np.ndarray | None = None) -> StepResult:
+        """Plan step `step` for the agents `agent_ids` (increasing) at `positions` (n, d).
+        covariances (m, d, d): the targets' PRIOR position covariances for the step's
+        measurements (the filter's prediction); required by min_trace_covariance, else ignored."""
         speeds = self.speeds[list(agent_ids)]
-        plan = self.planner.step(positions, targets, speeds=speeds)
+        plan = self.planner.step(positions, targets, speeds=speeds, covariances=covariances)
         # clip to the reachable set so an ideal agent lands on the waypoint bit for bit
         waypoints = step_toward_all(positions, plan.waypoints, speeds * self.config.dt)
         report = to_message(step, t_ns, plan.report, agent_ids, waypoints, lost, data_age_ms, dropped)

@@ -30,6 +30,7 @@ class Context:
     params: dict[str, cp.Parameter] = field(default_factory=dict)
     neutral: dict[str, object] = field(default_factory=dict)
     cp: Any = cp
+    formulation: str = "sdp"  # "sdp" | "socp": what an objective's builder adds (e.g. formulation/trace.py)
 
     def param(self, name: str, shape: tuple[int, ...] | tuple = (), neutral: float | None = None,
               **kw: Any) -> cp.Parameter:

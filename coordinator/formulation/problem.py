@@ -14,7 +14,9 @@ Parameter values every step (DPP: cvxpy compiles it once).
                 sum_i f_V^t(x_i, o_j)(k+1) >= b_seen_j             (acquiring: seen targets stay seen)
 
 b_cov / b_net are the guarantees' bounds (the margin while a guarantee holds, OFF while it is
-being acquired); w_obj / w_acq switch between the scenario's objective and "maximise t".
+being acquired); w_obj / w_acq switch between the scenario's objective and "maximise t" (a
+descent objective, min_trace_covariance, has no w_obj: its own Parameters are zero while
+acquiring, formulation/trace.py).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ class StepProblem:
         self.shape = shape
         n, d = shape.n, shape.d
         ctx = Context(n=n, m=shape.m, d=d, dx=cp.Variable((n, d), name="dx"), t=cp.Variable(name="t"),
-                      rho=cp.Parameter(n, nonneg=True, name="rho"))
+                      rho=cp.Parameter(n, nonneg=True, name="rho"), formulation=shape.formulation)
         ctx.params["rho"] = ctx.rho
         ctx.constraints.append(cp.norm(ctx.dx, 2, axis=1) <= ctx.rho)
         self._add_coverage(ctx)
@@ -54,9 +56,10 @@ class StepProblem:
         if shape.collision:
             collision.add_collision(ctx)
         objective = OBJECTIVES[shape.objective]
-        w_obj = ctx.param("w_obj", nonneg=True)
         w_acq = ctx.param("w_acq", nonneg=True)
-        cost = w_obj * objective.build(ctx) - w_acq * ctx.t + sum(ctx.penalties)
+        # a descent objective's cost is switched off by its own Parameters (objectives.py)
+        own = objective.build(ctx) if objective.descent else ctx.param("w_obj", nonneg=True) * objective.build(ctx)
+        cost = own - w_acq * ctx.t + sum(ctx.penalties)
         self.problem = cp.Problem(cp.Minimize(cost), ctx.constraints)
         self.ctx = ctx
 

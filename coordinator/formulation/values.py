@@ -12,6 +12,7 @@ import numpy as np
 
 from coordinator.formulation.caps import FREE
 from coordinator.formulation.collision import INACTIVE
+from coordinator.formulation.trace import trace_values
 from coordinator.solvers.data import Linear, PairLinear, StepData
 from coordinator.solvers.outcome import OFF
 
@@ -45,6 +46,8 @@ def parameter_values(data: StepData, shape) -> dict[str, object]:
         vals.update(_band(data, n, m, d))
     if shape.collision and data.collision is not None and n > 1:
         vals.update(_collision(data, n, d))
+    if shape.objective == "min_trace_covariance":
+        vals.update(trace_values(data.trace, n, m, d, shape.formulation))
     return vals
 
 

@@ -1,10 +1,13 @@
 """A sparse conic program assembled from vectorised blocks and solved by Clarabel's own API
-(no cvxpy): minimise q . x subject to A x + s = b, s in K, with K a product of nonnegative
-orthants and second-order cones, in the order the blocks were added.
+(no cvxpy): minimise 1/2 x^T P x + q . x subject to A x + s = b, s in K, with K a product of
+nonnegative orthants, second-order cones and PSD cones, in the order the blocks were added.
 
 Blocks are given as COO triplets over (block row, variable column) and are stacked as they
 come; a block of second-order cones of size k holds k consecutive rows per cone
-(s_0 >= ||s_1..k-1||). Building costs O(nonzeros); nothing here is n x n.
+(s_0 >= ||s_1..k-1||); a PSD cone of a k x k matrix S holds its k (k + 1) / 2 upper-triangle
+entries by columns, the off-diagonal ones times sqrt(2) (Clarabel's PSDTriangleConeT; `svec`
+gives the row of each entry). P is given by its upper-triangle entries. Building costs
+O(nonzeros); nothing here is n x n.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ class Program:
 
     size: int = 0
     q: list = field(default_factory=list)  # (column, cost) pairs
+    quad: list = field(default_factory=list)  # (row, column, value) of P's upper triangle
     rows: list = field(default_factory=list)
     cols: list = field(default_factory=list)
     vals: list = field(default_factory=list)
@@ -53,6 +57,14 @@ class Program:
     def cost(self, cols: np.ndarray, values: np.ndarray | float) -> None:
         cols = np.atleast_1d(np.asarray(cols, dtype=np.int64))
         self.q.append((cols, np.broadcast_to(np.asarray(values, dtype=float), cols.shape)))
+
+    def quadratic(self, rows: np.ndarray, cols: np.ndarray, values: np.ndarray) -> None:
+        """Entries of P (the cost's 1/2 x^T P x), upper triangle only (row <= column); repeated
+        entries add up."""
+        rows, cols = np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
+        if np.any(rows > cols):
+            raise ValueError("Program.quadratic: upper-triangle entries only (row <= column)")
+        self.quad.append((rows, cols, np.asarray(values, dtype=float)))
 
     def nonneg(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray) -> None:
         """len(b) rows b - A x >= 0; (rows, cols, vals) the COO entries of A (rows 0-based in
@@ -72,6 +84,13 @@ class Program:
         self._block(rows, cols, vals, b)
         self.cones.append(("q", size, len(b) // size))
 
+    def psd(self, size: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray) -> None:
+        """len(b) / (size (size + 1) / 2) PSD cones of size x size matrices, each in svec order."""
+        if len(b) == 0:
+            return
+        self._block(rows, cols, vals, b)
+        self.cones.append(("s", size, len(b) // (size * (size + 1) // 2)))
+
     def _block(self, rows, cols, vals, b) -> None:
         self.rows.append(np.asarray(rows, dtype=np.int64) + self.height)
         self.cols.append(np.asarray(cols, dtype=np.int64))
@@ -88,7 +107,12 @@ class Program:
         q = np.zeros(self.size)
         for cols, values in self.q:
             np.add.at(q, cols, values)
-        P = sp.csc_matrix((self.size, self.size))
+        if self.quad:
+            P = sp.csc_matrix((np.concatenate([v for *_, v in self.quad]),
+                               (np.concatenate([r for r, *_ in self.quad]), np.concatenate([c for _, c, _ in self.quad]))),
+                              shape=(self.size, self.size))
+        else:
+            P = sp.csc_matrix((self.size, self.size))
         settings = _settings(clarabel, options or {})
         start = time.perf_counter()
         solver = clarabel.DefaultSolver(P, q, A, np.concatenate(self.b), _cones(clarabel, self.cones), settings)
@@ -104,11 +128,21 @@ class Program:
         return _STATUS.get(name, name.lower()), None, seconds
 
 
+def svec(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(row, column, scale) of the entries of a size x size PSD cone's svec, in its order:
+    the upper triangle by columns, off-diagonal entries scaled by sqrt(2)."""
+    c, r = np.nonzero(np.tril(np.ones((size, size), dtype=bool)))  # (col, row) pairs with row <= col, by columns
+    return r, c, np.where(r == c, 1.0, np.sqrt(2.0))
+
+
 def _cones(clarabel, spec) -> list:
     out = []
     for kind, *rest in spec:
         if kind == "l":
             out.append(clarabel.NonnegativeConeT(rest[0]))
+        elif kind == "s":
+            size, count = rest
+            out.extend(clarabel.PSDTriangleConeT(size) for _ in range(count))
         else:
             size, count = rest
             out.extend(clarabel.SecondOrderConeT(size) for _ in range(count))

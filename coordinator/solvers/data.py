@@ -3,7 +3,8 @@ from, typed (frozen dataclasses of numpy arrays), with sparse pair sets (only th
 that can matter within one step have a row: memory O(n + pairs)).
 
     maximise  t                                  (acquire, or an ascent objective)
-    or minimise the objective's J(dx)           (e.g. min_motion: sum_i ||dx_i||)
+    or minimise the objective's J(dx)           (e.g. min_motion: sum_i ||dx_i||;
+                                                 min_trace_covariance: see TraceCost)
     s.t.  ||dx_i|| <= rho_i                                          step cones (eq. 14)
           t <= metric(at + at.g . dx)                                 SOCP / k-coverage / L_V
           t >= b_cov                       (is_on(b_cov): the coverage guarantee is promised)
@@ -104,6 +105,37 @@ class BandCaps:
 
 
 @dataclass(frozen=True)
+class TraceCost:
+    """The objective min_trace_covariance's model (coordinator.information), normalised so that
+    its value at dx = 0 is 1. One of two forms:
+    - SOCP ("linearised trace"): minimise sum_i grad_i . dx_i + 1/2 dx_i^T curv_i dx_i;
+      grad (n, d), curv (n, d, d) PSD (agent-diagonal Gauss-Newton blocks);
+    - SDP ("trace LMIs"): minimise sum_j weight_j tr(T_j) s.t. [[T_j, I], [I, J_j(dx)]] >= 0 with
+      J_j(dx) = j0_j + sum_{p: target_p = j} sum_k dj_p[k] dx_{agent_p, k}; j0 (m, d, d), the
+      pairs agent, target (P,) and dj (P, d, d, d) (symmetric d x d blocks), weight (m,) > 0."""
+
+    grad: np.ndarray | None = None
+    curv: np.ndarray | None = None
+    j0: np.ndarray | None = None
+    agent: np.ndarray | None = None
+    target: np.ndarray | None = None
+    dj: np.ndarray | None = None
+    weight: np.ndarray | None = None
+
+    @property
+    def lmi(self) -> bool:
+        """The SDP's form (Schur-complement LMIs), else the SOCP's linear-quadratic cost."""
+        return self.j0 is not None
+
+    def dense_j(self, n: int) -> np.ndarray:
+        """(m, d, d, n, d): dJ_j / d dx_{i,k} at [j, :, :, i, k] (the cvxpy reference's layout)."""
+        m, d = self.j0.shape[0], self.j0.shape[1]
+        out = np.zeros((m, d, d, n, d))
+        out[self.target, :, :, self.agent, :] = self.dj.transpose(0, 2, 3, 1)
+        return out
+
+
+@dataclass(frozen=True)
 class StepData:
     """One solve of the step (module docstring). acquire: maximise t whatever the objective
     (a guarantee is still being acquired); else the scenario's objective."""
@@ -120,6 +152,7 @@ class StepData:
     links: PairCones | None = None
     collision: PairRows | None = None
     band: BandCaps | None = None
+    trace: TraceCost | None = None  # min_trace_covariance while tracking (None: acquiring, other objectives)
 
     @property
     def n(self) -> int:

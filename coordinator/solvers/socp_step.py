@@ -11,6 +11,12 @@ k-coverage (sum_smallest): sum_smallest(v, s) = max_mu s mu - sum_i max(0, mu - 
 t s <= s mu_j - c_j w_j - sum_{i in S_j} z_ij, z_ij >= 0, z_ij >= mu_j - v_ij(dx), w_j >= 0,
 w_j >= mu_j, where S_j are the agents whose weight for target j is not identically 0 and the
 c_j others (weight 0) share one w_j.
+
+min_trace_covariance (data.TraceCost, while tracking): the SOCP's "linearised trace" is the
+cost grad . dx + 1/2 sum_i dx_i^T C_i dx_i (P's d x d blocks on the agents' columns); the SDP's
+"trace LMIs" (with k-coverage by sum_smallest and no network LMI, the only SDP shape here) are
+per target a PSD cone [[T_j, I], [I, J_j(dx)]] of size 2d with T_j's svec as variables and cost
+sum_j weight_j tr(T_j).
 """
 
 from __future__ import annotations
@@ -19,16 +25,18 @@ import time
 
 import numpy as np
 
-from coordinator.solvers.conic import Program
+from coordinator.solvers.conic import Program, svec
 from coordinator.solvers.data import StepData
 from coordinator.solvers.outcome import OFF, SolveOutcome
 
-OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion")
+OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion", "min_trace_covariance")
+TRACE = "min_trace_covariance"
 
 
 def eligible(shape) -> bool:
-    """Whether the step of this ProblemShape is a cone program without PSD blocks this
-    module builds (no network LMI, no visibility LMI, no combination stars)."""
+    """Whether the step of this ProblemShape is a cone program this module builds: no network
+    LMI, no visibility LMI, no combination stars (the only PSD blocks are min_trace_covariance's
+    small Schur LMIs)."""
     if shape.network or shape.objective not in OBJECTIVES:
         return False
     if shape.coverage_ks is not None:
@@ -70,6 +78,11 @@ class _Layout:
             pulled |= np.any(data.obj.g != 0.0, axis=(1, 2))
         if data.seen is not None and data.seen_rows().size:
             pulled |= np.any(data.seen.g[:, data.seen_rows()] != 0.0, axis=(1, 2))
+        if data.trace is not None:
+            if data.trace.lmi:
+                pulled[data.trace.agent[np.any(data.trace.dj != 0.0, axis=(1, 2, 3))]] = True
+            else:
+                pulled |= np.any(data.trace.grad != 0.0, axis=1)
         for part in (data.links, data.collision):
             if part is not None and part.size:
                 pulled[part.i] = True
@@ -101,9 +114,13 @@ class _Layout:
 
 
 def _objective(prog: Program, layout: _Layout, data: StepData, shape, t: int) -> None:
-    """Cost: -t (maximise t), or sum_i ||dx_i|| (min_motion: epigraph cones)."""
-    if data.acquire or shape.objective != "min_motion":
+    """Cost: -t (maximise t), sum_i ||dx_i|| (min_motion: epigraph cones), or min_trace_covariance's."""
+    if data.acquire or shape.objective not in ("min_motion", TRACE):
         prog.cost(t, -1.0)
+        return
+    if shape.objective == TRACE:
+        if data.trace is not None:
+            (_trace_lmis if data.trace.lmi else _trace_cost)(prog, layout, data.trace)
         return
     k, d = layout.agents.size, layout.d
     s = prog.var(k)
@@ -113,6 +130,43 @@ def _objective(prog: Program, layout: _Layout, data: StepData, shape, t: int) ->
     r = np.concatenate([rows, (rows[:, None] + 1 + np.arange(d)).reshape(-1)])
     c = np.concatenate([s + np.arange(k), cols.reshape(-1)])
     prog.soc(d + 1, r, c, -np.ones(r.size), np.zeros(k * (d + 1)))
+
+
+def _trace_cost(prog: Program, layout: _Layout, trace) -> None:
+    """The linearised trace: grad . dx + 1/2 sum_i dx_i^T C_i dx_i on the moving agents."""
+    a, d = layout.agents, layout.d
+    cols = layout.col[a, None] + np.arange(d)  # (k, d)
+    prog.cost(cols.reshape(-1), trace.grad[a].reshape(-1))
+    r, c = np.triu_indices(d)
+    prog.quadratic(cols[:, r].reshape(-1), cols[:, c].reshape(-1), trace.curv[a][:, r, c].reshape(-1))
+
+
+def _trace_lmis(prog: Program, layout: _Layout, trace) -> None:
+    """Per target [[T_j, I], [I, J_j(dx)]] in the PSD cone (svec rows), cost weight_j tr(T_j)."""
+    m, d = trace.j0.shape[0], trace.j0.shape[1]
+    tri = d * (d + 1) // 2
+    rows, cols, scale = svec(2 * d)
+    size = rows.size
+    top = (rows < d) & (cols < d)  # T_j's entries, in svec order: T's own svec
+    low = rows >= d  # the J block (rows <= cols, so cols >= d too)
+    tcol = prog.var(m * tri)
+    diag = np.flatnonzero(rows[top] == cols[top])
+    prog.cost((tcol + np.arange(m)[:, None] * tri + diag).reshape(-1), np.repeat(trace.weight, d))
+    b = np.zeros((m, size))
+    b[:, (rows < d) & (cols >= d)] = np.where(rows[(rows < d) & (cols >= d)] == cols[(rows < d) & (cols >= d)] - d,
+                                              np.sqrt(2.0), 0.0)
+    ja, jb = rows[low] - d, cols[low] - d
+    b[:, low] = trace.j0[:, ja, jb] * scale[low]
+    # s = b - A x: T entries with A = -scale; J entries with A = -scale * dj[k] at agent's column k
+    r_t = (np.arange(m)[:, None] * size + np.flatnonzero(top)).reshape(-1)
+    c_t = (tcol + np.arange(m)[:, None] * tri + np.arange(tri)).reshape(-1)
+    v_t = np.tile(-scale[top], m)
+    lrows = np.flatnonzero(low)  # (L,)
+    coef = trace.dj[:, :, ja, jb] * scale[low]  # (P, d_k, L)
+    r_j, c_j, v_j = layout.terms(np.repeat(trace.agent, lrows.size),
+                                 -coef.transpose(0, 2, 1).reshape(-1, d),
+                                 (trace.target[:, None] * size + lrows).reshape(-1))
+    prog.psd(2 * d, np.concatenate([r_t, r_j]), np.concatenate([c_t, c_j]), np.concatenate([v_t, v_j]), b.reshape(-1))
 
 
 def _weights_rows(layout: _Layout, f: np.ndarray, g: np.ndarray, targets: np.ndarray, scale: float,

@@ -1,0 +1,236 @@
+"""The expected information of the next step's measurements and the objective
+min_trace_covariance (issue #15). Pure numpy.
+
+The model (an expected-information model). Agent i measures target j with the sensor model
+`model` (swarm.measurement.MeasurementModel) when the target is inside its sensing band, with
+the model's detection probability p_d; the band weight f_ij (eq. 9 with the cutoff, the weight
+the guarantees count: exactly 0 outside the band whatever `sensing.cutoff` says, since no
+measurement happens there) makes the count smooth inside the band. The information about
+target j's position after the step is
+
+    J_j(x) = P_j^-1 + p_d sum_i f_ij(x_i) I_ij(x_i),   I_ij = H^T R^-1 H at o_j - x_i,
+
+with P_j the PRIOR covariance (the filter's prediction to the step's measurements), and the
+objective is F(x) = sum_j tr(J_j(x)^-1), the expected sum of the posterior covariances' traces.
+
+The planner's two models of F in the step dx (see docs/planner.md):
+- SDP ("trace LMIs"): J_j linearised in dx as L is in eq. 12-13,
+      J_j(dx) = J_j + sum_i sum_k dx_ik D_ijk,   D_ijk = p_d d(f_ij I_ij)/dx_ik,
+  and sum_j tr(J_j(dx)^-1) minimised exactly (convex: tr_inv of an affine matrix), as
+  min sum_j tr(T_j) s.t. [[T_j, I], [I, J_j(dx)]] >= 0 (Schur complement).
+- SOCP ("linearised trace"): the second-order expansion of that model at dx = 0 with the
+  cross-agent terms dropped:  F + grad . dx + 1/2 sum_i dx_i^T C_i dx_i, where
+      grad_ik = -sum_j tr(P+_j^2 D_ijk)   (P+_j = J_j^-1; the exact gradient of F)
+      C_i[k, l] = 2 sum_j tr(P+_j D_ijk P+_j D_ijl P+_j)   (Gauss-Newton, PSD)
+  a linear cost and one d x d quadratic block per agent: the sparse cone program keeps its size.
+
+Everything is computed on the agent-target pairs inside the band only (f_ij > 0): O(pairs d^3).
+Derivatives: d(f I)/dx_i = (grad_i f) I - f dI/drel (rel = o_j - x_i), with dI/drel from the
+Hessians of the measurement function h (range, azimuth, elevation): for I = sum_c w_c a_c a_c^T,
+a_c = grad h_c, dI/drel_k = sum_c w_c (A_c[:, k] a_c^T + a_c A_c[k, :]), A_c = hess h_c.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coordinator.errors import InputError
+from coordinator.solvers.data import TraceCost
+from coordinator.weights import target_offsets
+
+# Offsets shorter than this (and, in R^3, horizontal offsets shorter than this share of the
+# range: the azimuth's pole) are clamped in the derivatives: the sensor models are singular
+# there, and the band keeps every measured pair away from them in any sane configuration.
+TINY = 1e-9
+
+
+def prior_information(covariances: object, m: int, d: int) -> np.ndarray:
+    """P^-1 (m, d, d) of the prior covariances (m, d, d): finite, symmetric, positive definite;
+    an InputError naming `covariances` otherwise."""
+    expect = f"({m}, {d}, {d}) finite symmetric positive definite prior covariances"
+    if covariances is None:
+        raise InputError(f"covariances: expected {expect} (objective min_trace_covariance), got None")
+    try:
+        p = np.array(covariances, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"covariances: expected {expect}, got {type(covariances).__name__}") from None
+    if p.shape != (m, d, d):
+        raise InputError(f"covariances: expected {expect}, got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise InputError(f"covariances: expected {expect}, got non-finite entries")
+    scale = np.abs(p).max(axis=(1, 2))
+    if np.any(np.abs(p - p.transpose(0, 2, 1)).max(axis=(1, 2)) > 1e-9 * np.maximum(scale, 1e-300)):
+        raise InputError(f"covariances: expected {expect}, got a non-symmetric matrix")
+    p = 0.5 * (p + p.transpose(0, 2, 1))
+    try:
+        chol = np.linalg.cholesky(p)
+    except np.linalg.LinAlgError:
+        raise InputError(f"covariances: expected {expect}, got a matrix that is not positive definite") from None
+    eye = np.broadcast_to(np.eye(d), p.shape)
+    inv_l = np.linalg.solve(chol, eye)
+    info = np.einsum("jka,jkb->jab", inv_l, inv_l)  # P^-1 = L^-T L^-1
+    if not np.all(np.isfinite(info)):
+        raise InputError(f"covariances: expected {expect}, got a matrix too close to singular")
+    return info
+
+
+def measurement_derivatives(model, rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(I (P, d, d), dI (P, d, d, d)): the information H^T R^-1 H of one measurement at offsets
+    rel = target - sensor (P, d), and dI[p, k] = dI/drel_k (the derivative in the TARGET's
+    position; the sensor's is -dI)."""
+    rel = np.asarray(rel, dtype=float)
+    P, d = rel.shape
+    if model.model == "position":
+        return (np.broadcast_to(np.eye(d) / model.sigma_position**2, (P, d, d)).copy(), np.zeros((P, d, d, d)))
+    grads, hesses = _components(model, rel)
+    w = 1.0 / model.noise_std(d) ** 2
+    a, h = np.stack(grads, axis=1), np.stack(hesses, axis=1)  # (P, c, d), (P, c, d, d)
+    info = np.einsum("pca,c,pcb->pab", a, w, a)
+    half = np.einsum("pcak,c,pcb->pkab", h, w, a)
+    return info, half + half.transpose(0, 1, 3, 2)
+
+
+def _components(model, rel: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Gradients (P, d) and Hessians (P, d, d) of the components of h, in the model's order
+    ([range,] azimuth[, elevation]), w.r.t. rel; offsets clamped at TINY."""
+    P, d = rel.shape
+    r = np.maximum(np.linalg.norm(rel, axis=1), TINY)
+    u = rel / r[:, None]
+    eye = np.eye(d)
+    grads, hesses = [], []
+    if model.model == "range_bearing":
+        grads.append(u)
+        hesses.append((eye - u[:, :, None] * u[:, None, :]) / r[:, None, None])
+    x, y = rel[:, 0], rel[:, 1]
+    rho = np.maximum(np.hypot(x, y), TINY * r if d == 3 else TINY)
+    rho2 = rho * rho
+    az = np.zeros((P, d))
+    az[:, 0], az[:, 1] = -y / rho2, x / rho2
+    haz = np.zeros((P, d, d))
+    rho4 = rho2 * rho2
+    haz[:, 0, 0], haz[:, 1, 1] = 2.0 * x * y / rho4, -2.0 * x * y / rho4
+    haz[:, 0, 1] = haz[:, 1, 0] = (y * y - x * x) / rho4
+    grads.append(az)
+    hesses.append(haz)
+    if d == 3:  # elevation theta = atan2(z, rho): through (rho, z)
+        z = rel[:, 2]
+        r2 = rho2 + z * z
+        t_rho, t_z = -z / r2, rho / r2
+        t_rr, t_zz, t_rz = 2.0 * z * rho / (r2 * r2), -2.0 * z * rho / (r2 * r2), (z * z - rho2) / (r2 * r2)
+        g_rho = np.zeros((P, 3))
+        g_rho[:, 0], g_rho[:, 1] = x / rho, y / rho
+        h_rho = np.zeros((P, 3, 3))
+        h_rho[:, :2, :2] = (np.eye(2) - g_rho[:, :2, None] * g_rho[:, None, :2]) / rho[:, None, None]
+        ez = np.zeros((P, 3))
+        ez[:, 2] = 1.0
+        grads.append(t_rho[:, None] * g_rho + t_z[:, None] * ez)
+        cross = g_rho[:, :, None] * ez[:, None, :]
+        hesses.append(t_rr[:, None, None] * g_rho[:, :, None] * g_rho[:, None, :]
+                      + t_rz[:, None, None] * (cross + cross.transpose(0, 2, 1))
+                      + t_zz[:, None, None] * ez[:, :, None] * ez[:, None, :] + t_rho[:, None, None] * h_rho)
+    return grads, hesses
+
+
+def exact_trace(x: np.ndarray, o: np.ndarray, band_f: np.ndarray, prior_info: np.ndarray, model) -> float:
+    """F(x) = sum_j tr(J_j(x)^-1) at agents x (n, d) with the band weights band_f (n, m) at x."""
+    agent, target = np.nonzero(band_f > 0.0)
+    info = prior_info.copy()
+    if agent.size:
+        w = model.detection * band_f[agent, target]
+        i_p = model.information(o[target] - x[agent])
+        _add_at(info, target, w[:, None, None] * i_p)
+    return float(np.trace(_inv_spd(info), axis1=1, axis2=2).sum())
+
+
+@dataclass(frozen=True)
+class Expansion:
+    """The expected information at x and its derivatives (module docstring)."""
+
+    value: float  # F(x) = sum_j tr(P+_j)
+    prior: np.ndarray  # (m, d, d) the prior information P_j^-1
+    j0: np.ndarray  # (m, d, d) J_j(x)
+    post: np.ndarray  # (m, d, d) P+_j = J_j^-1
+    agent: np.ndarray  # (P,) the pairs inside the band
+    target: np.ndarray  # (P,)
+    dj: np.ndarray  # (P, d, d, d) dj[p, k] = p_d d(f I)/dx_{agent_p, k}
+    grad: np.ndarray  # (n, d) dF/dx
+    curv: np.ndarray  # (n, d, d) the Gauss-Newton blocks C_i
+
+    def linear_j(self, dx: np.ndarray) -> np.ndarray:
+        """J_j(dx) (m, d, d), the information linearised in dx (n, d)."""
+        out = self.j0.copy()
+        if self.agent.size:
+            _add_at(out, self.target, np.einsum("pkab,pk->pab", self.dj, dx[self.agent]))
+        return out
+
+    def model_value(self, dx: np.ndarray, formulation: str) -> float:
+        """The formulation's model of F at the step dx: sum_j tr(J_j(dx)^-1) (SDP; inf where a
+        J_j(dx) is not positive definite) or F + grad . dx + 1/2 sum_i dx_i^T C_i dx_i (SOCP)."""
+        if formulation == "socp":
+            return float(self.value + np.sum(self.grad * dx) + 0.5 * np.einsum("ik,ikl,il->", dx, self.curv, dx))
+        j = self.linear_j(dx)
+        j = 0.5 * (j + j.transpose(0, 2, 1))
+        if np.any(np.linalg.eigvalsh(j)[:, 0] <= 0.0):
+            return float("inf")
+        return float(np.trace(np.linalg.inv(j), axis1=1, axis2=2).sum())
+
+    def terms(self, formulation: str) -> TraceCost:
+        """The solvers' record (coordinator.solvers.data.TraceCost), normalised by F(x): the
+        SOCP's grad / F and C / F; the SDP's J_j and D_ijk scaled by s_j = tr(J_j) / d (each
+        J_j(dx) ~ I) with cost weights 1 / (s_j F), so the cost at dx = 0 is 1."""
+        d = self.j0.shape[1]
+        if formulation == "socp":
+            return TraceCost(grad=self.grad / self.value, curv=self.curv / self.value)
+        s = np.trace(self.j0, axis1=1, axis2=2) / d
+        return TraceCost(j0=self.j0 / s[:, None, None], agent=self.agent, target=self.target,
+                         dj=self.dj / s[self.target, None, None, None], weight=1.0 / (s * self.value))
+
+
+def expand(x: np.ndarray, o: np.ndarray, band, prior_info: np.ndarray, model) -> Expansion:
+    """The Expansion at agents x (n, d), targets o (m, d); band: the band weights at x with
+    their gradient (coordinator.weights.Weights, f (n, m), g (n, m, d))."""
+    n, d = x.shape
+    agent, target = np.nonzero(band.f > 0.0)
+    j0 = prior_info.copy()
+    dj = np.zeros((agent.size, d, d, d))
+    if agent.size:
+        f = band.f[agent, target]
+        g = band.g[agent, target]  # (P, d)
+        info, dinfo = measurement_derivatives(model, o[target] - x[agent])
+        _add_at(j0, target, model.detection * f[:, None, None] * info)
+        # d(f I)/dx_i = g I - f dI/drel
+        dj = model.detection * (g[:, :, None, None] * info[:, None] - f[:, None, None, None] * dinfo)
+    post = _inv_spd(j0)
+    grad = np.zeros((n, d))
+    curv = np.zeros((n, d, d))
+    if agent.size:
+        p = post[target]
+        p2 = p @ p
+        _add_at(grad, agent, -np.einsum("pab,pkba->pk", p2, dj))
+        pdp = np.einsum("pab,pkbc,pcd->pkad", p, dj, p)  # P+ D_k P+
+        _add_at(curv, agent, 2.0 * np.einsum("pkab,plba->pkl", pdp, dj @ p[:, None]))
+    value = float(np.trace(post, axis1=1, axis2=2).sum())
+    return Expansion(value=value, prior=prior_info, j0=j0, post=post, agent=agent, target=target, dj=dj, grad=grad,
+                     curv=0.5 * (curv + curv.transpose(0, 2, 1)))
+
+
+def _inv_spd(a: np.ndarray) -> np.ndarray:
+    """Inverses of symmetric positive definite matrices (m, d, d), symmetrised."""
+    inv = np.linalg.inv(a)
+    return 0.5 * (inv + inv.transpose(0, 2, 1))
+
+
+def _add_at(out: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
+    """out[index[p]] += values[p] (repeated indices add up); faster than np.add.at for few rows."""
+    if index.size == 0:
+        return
+    if out.shape[0] <= 16:
+        for j in np.unique(index):
+            out[j] += values[index == j].sum(axis=0)
+    else:
+        flat = out.reshape(out.shape[0], -1)
+        vals = values.reshape(values.shape[0], -1)
+        for c in range(flat.shape[1]):
+            flat[:, c] += np.bincount(index, weights=vals[:, c], minlength=out.shape[0])
