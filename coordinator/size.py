@@ -4,13 +4,17 @@ in one line that names the scenario fields that make it large and says what woul
 
 Which backend a configuration gets decides its size (coordinator.planner.problem_for):
 - the sparse cone program (solvers/socp_step.py) and the SOCP dual Newton: O(n m + pairs),
-  always fits;
+  always fits (min_trace_covariance's Schur LMIs there are m cones of 2d x 2d);
 - the structured SDP interior point (solvers/sdp_step.py): the Schur complement in the
   p = d n + 1 variables and the LMIs' n x n blocks; its time grows as n^3 per iteration;
 - the cvxpy reference (formulation/, for what no fast path covers, or an explicit solver
   name): carries every agent pair; cvxpy's compiled parameter map grows as the rows of each
   constraint times its parameter entries. Measured: 8.8 GB resident for the SOCP with
-  collision at 150 agents, killed past 24 GB with the network LMI.
+  collision at 150 agents, killed past 24 GB with the network LMI. Its time (Clarabel): a PSD
+  block of size k puts a dense (k(k+1)/2)^2 block into Clarabel's KKT system, so each LMI that
+  grows with the team costs ~(k(k+1)/2)^3 (measured for min_trace_covariance, which has no
+  interior-point path yet: 0.9 s at 30 agents, 2.3 s at 40, 8.5 s at 50, 25 s at 60 with the
+  SDP's two visibility LMIs; the network LMI and combination stars alike).
 Pure.
 """
 
@@ -27,6 +31,9 @@ TIME_LIMIT_S = 120.0
 # cvxpy's DPP map: bytes per (row x parameter entry) of one constraint (fitted to the two
 # measurements in the module docstring: 8.8 GB at P = 11,175 pairs; > 24 GB for a 150 x 150 LMI).
 CVXPY_BYTES = 16.0
+# Clarabel (through cvxpy): seconds per (k(k+1)/2)^3 of each PSD block of size k (fitted to the
+# measurements in the module docstring, 1.1-1.5e-9 from 40 agents on).
+CVXPY_PSD_SECONDS = 1.5e-9
 # The SDP interior point: ~40 iterations of 12 d^2 n^3 flops per LMI, at the rate that gives
 # the measured 0.5-0.6 s per step at 150 agents (network LMI + collision + k = 2).
 SDP_FLOPS = 1e10
@@ -49,7 +56,27 @@ def cvxpy_bytes(config, n: int, m: int) -> float:
     if config.coverage is not None and config.coverage.method == "combinations":
         q = max(math.comb(n, n - k + 1) for k in config.coverage.k_per_target(m))
         parts.append((m * (q + 1) ** 2, n * m * (d + 1)))
+    if config.objective == "min_trace_covariance":
+        if config.formulation == "sdp":  # per target a (2d)^2 Schur LMI on J_j0 (d^2) and dJ_j/d dx (d^2 n d)
+            parts.append((m * (2 * d) ** 2, d * d * (n * d + 1)))
+        else:  # the linearised trace: one cost row on n d gradient and n d^2 Gauss-Newton entries
+            parts.append((1 + d, n * d * (d + 1)))
     return CVXPY_BYTES * sum(r * p for r, p in parts)
+
+
+def cvxpy_seconds(config, n: int, m: int) -> float:
+    """The cvxpy reference program's expected step time with Clarabel (s): its LMIs that grow
+    with the team (visibility, network, combination stars); another solver: not estimated (0)."""
+    if config.solver.name.upper() not in ("AUTO", "FAST", "CLARABEL"):
+        return 0.0
+    sizes = []
+    if config.formulation == "sdp" and config.coverage is None:
+        sizes += [n + m] * (2 if config.sensing.track_tails > 0 or not config.sensing.cutoff else 1)
+    if config.network is not None and config.network.method == "lmi":
+        sizes.append(n)
+    if config.coverage is not None and config.coverage.method == "combinations":
+        sizes += [math.comb(n, n - k + 1) + 1 for k in config.coverage.k_per_target(m)]
+    return CVXPY_PSD_SECONDS * sum((k * (k + 1) / 2) ** 3 for k in sizes)
 
 
 def sdp_seconds(config, n: int) -> float:
@@ -68,6 +95,12 @@ def check(config, n: int, m: int, backend: str) -> None:
             fit = _largest(lambda k: cvxpy_bytes(config, k, m) <= MEMORY_LIMIT, n)
             raise ConfigError(f"{_fields(config, n)}: the step's program (cvxpy, every agent pair) would "
                               f"need ~{need / 2**30:.0f} GiB (limit {MEMORY_LIMIT / 2**30:.0f} GiB); "
+                              f"at most {fit} agents fit, or {_instead(config)}")
+        need = cvxpy_seconds(config, n, m)
+        if need > TIME_LIMIT_S:
+            fit = _largest(lambda k: cvxpy_seconds(config, k, m) <= TIME_LIMIT_S, n)
+            raise ConfigError(f"{_fields(config, n)}: one step of the program (cvxpy + Clarabel, its LMIs dense in "
+                              f"Clarabel's KKT system) would take ~{need:.0f} s (limit {TIME_LIMIT_S:.0f} s); "
                               f"at most {fit} agents fit, or {_instead(config)}")
     elif backend == "newton" and 8.0 * m * m * n > MEMORY_LIMIT:  # solver FAST named explicitly
         raise ConfigError(f"{_fields(config, n)}, targets: {m}: the SOCP's dual Newton keeps an m x m matrix "
@@ -91,6 +124,8 @@ def _largest(fits, n: int) -> int:
 
 def _fields(config, n: int) -> str:
     parts = [f"agents: {n}", f"formulation = {config.formulation!r}"]
+    if config.objective == "min_trace_covariance":
+        parts.append(f"objective = {config.objective!r}")
     if config.network is not None:
         parts.append(f"network.method = {config.network.method!r}")
     if config.collision is not None:
@@ -106,6 +141,11 @@ def _instead(config) -> str:
     """What would make the same team fit."""
     if config.solver.name.upper() not in ("AUTO", "FAST"):
         return "solver.name = 'auto' (the sparse fast paths)"
+    if config.objective == "min_trace_covariance" and config.formulation == "sdp":  # no interior point for it yet
+        change = [] if config.network is None or config.network.method != "lmi" else ["network.method = 'spanning_tree'"]
+        if config.coverage is None or config.coverage.method != "sum_smallest":
+            change.append("[coverage] method = 'sum_smallest'")
+        return f"{' and '.join(change)} (the sparse cone program with the trace LMIs), or formulation = 'socp'"
     if config.network is not None and config.network.method == "lmi":
         return "network.method = 'spanning_tree' with formulation = 'socp' (O(n) per step)"
     if config.coverage is not None and config.coverage.method == "combinations":
