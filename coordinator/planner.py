@@ -51,6 +51,8 @@ from coordinator.weights import (Weights, agent_weights, linearised, network_wei
 # the step bound is at least s times the gain at the full bound (the model is convex and dx = 0
 # is feasible), so gain / s bounds the full-step gain from above.
 STATIONARY = 1e-7
+# The collision rows ask for this share of d_min more than d_min, where dx = 0 still meets them.
+ROW_SLACK = 1e-6
 # A step whose exact gain is at least this share of the predicted gain grows the trust region.
 GROW_RATIO = 0.75
 # The SOCP's dual Newton keeps an m x m Gram matrix per agent (m targets): past this many bytes
@@ -369,6 +371,9 @@ class Planner:
         collision = tree = None
         if c.collision is not None and x.shape[0] > 1:
             collision = step_rows.collision_rows(x, rho_full, c.collision.d_min, push=now.separation is False)
+            # a binding row leaves a pair at d_min less the solver's tolerance, below what the exact
+            # check accepts (d_min (1 - 1e-9)): ask for ROW_SLACK more wherever dx = 0 keeps it
+            collision = replace(collision, rhs=np.minimum(collision.rhs + ROW_SLACK * c.collision.d_min, 0.0))
         if self.tree_method and x.shape[0] > 1:
             tree = step_rows.tree_cones(memory.tree, x, rho_full, c.network.q_max)
         return collision, tree
