@@ -217,8 +217,9 @@ class PlannerConfig:
         if self.objective not in OBJECTIVES:
             raise ConfigError(f"objective: expected one of {sorted(OBJECTIVES)}, got {self.objective!r}")
         if self.objective == "min_trace_covariance" and not isinstance(self.measurement, MeasurementModel):
-            raise ConfigError("measurement: objective min_trace_covariance needs a sensor model "
-                              f"(a swarm.measurement.MeasurementModel, the scenario's [measurement] table), got {self.measurement!r}")
+            raise ConfigError("measurement: objective min_trace_covariance needs a sensor model (a "
+                              "swarm.measurement.MeasurementModel, the scenario's [measurement] table), "
+                              f"got {self.measurement!r}")
 
     def speeds_for(self, n: int) -> tuple[float, ...]:
         if isinstance(self.speeds, (int, float)):

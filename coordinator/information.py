@@ -64,16 +64,10 @@ def prior_information(covariances: object, m: int, d: int) -> np.ndarray:
     if np.any(np.abs(p - p.transpose(0, 2, 1)).max(axis=(1, 2)) > 1e-9 * np.maximum(scale, 1e-300)):
         raise InputError(f"covariances: expected {expect}, got a non-symmetric matrix")
     p = 0.5 * (p + p.transpose(0, 2, 1))
-    try:
-        chol = np.linalg.cholesky(p)
-    except np.linalg.LinAlgError:
-        raise InputError(f"covariances: expected {expect}, got a matrix that is not positive definite") from None
-    eye = np.broadcast_to(np.eye(d), p.shape)
-    inv_l = np.linalg.solve(chol, eye)
-    info = np.einsum("jka,jkb->jab", inv_l, inv_l)  # P^-1 = L^-T L^-1
-    if not np.all(np.isfinite(info)):
-        raise InputError(f"covariances: expected {expect}, got a matrix too close to singular")
-    return info
+    low, high = np.linalg.eigvalsh(p)[:, [0, -1]].T
+    if np.any(low <= 1e-12 * high) or np.any(high <= 0.0):  # a condition number past 1e12 is singular here
+        raise InputError(f"covariances: expected {expect}, got a matrix that is not positive definite")
+    return _inv_spd(p)
 
 
 def measurement_derivatives(model, rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -206,11 +200,12 @@ def expand(x: np.ndarray, o: np.ndarray, band, prior_info: np.ndarray, model) ->
     grad = np.zeros((n, d))
     curv = np.zeros((n, d, d))
     if agent.size:
-        p = post[target]
-        p2 = p @ p
-        _add_at(grad, agent, -np.einsum("pab,pkba->pk", p2, dj))
-        pdp = np.einsum("pab,pkbc,pcd->pkad", p, dj, p)  # P+ D_k P+
-        _add_at(curv, agent, 2.0 * np.einsum("pkab,plba->pkl", pdp, dj @ p[:, None]))
+        p = post[target][:, None]  # (P, 1, d, d)
+        _add_at(grad, agent, -(dj * (p @ p)).sum(axis=(2, 3)))  # -tr(P+^2 D_k), D_k and P+ symmetric
+        pdp = p @ dj @ p  # P+ D_k P+
+        dp = dj @ p  # D_l P+
+        # tr(P+ D_k P+ D_l P+) = sum_ab (P+ D_k P+)_ab (D_l P+)_ba
+        _add_at(curv, agent, 2.0 * np.einsum("pkab,plba->pkl", pdp, dp))
     value = float(np.trace(post, axis1=1, axis2=2).sum())
     return Expansion(value=value, prior=prior_info, j0=j0, post=post, agent=agent, target=target, dj=dj, grad=grad,
                      curv=0.5 * (curv + curv.transpose(0, 2, 1)))

@@ -142,7 +142,8 @@ def _instead(config) -> str:
     if config.solver.name.upper() not in ("AUTO", "FAST"):
         return "solver.name = 'auto' (the sparse fast paths)"
     if config.objective == "min_trace_covariance" and config.formulation == "sdp":  # no interior point for it yet
-        change = [] if config.network is None or config.network.method != "lmi" else ["network.method = 'spanning_tree'"]
+        lmi = config.network is not None and config.network.method == "lmi"
+        change = ["network.method = 'spanning_tree'"] if lmi else []
         if config.coverage is None or config.coverage.method != "sum_smallest":
             change.append("[coverage] method = 'sum_smallest'")
         return f"{' and '.join(change)} (the sparse cone program with the trace LMIs), or formulation = 'socp'"

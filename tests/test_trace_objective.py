@@ -90,7 +90,8 @@ def test_derivatives_match_finite_differences(model, dim):
     sensing = SensingConfig(standoff=0.3, tolerance_low=0.2, tolerance_high=0.2, gamma="scale_free")
     o = rng.normal(0.0, 0.2, (2, dim))
     x = o[rng.integers(0, 2, 6)] + rng.normal(0.0, 0.2, (6, dim))
-    p_inv = information.prior_information(np.stack([np.eye(dim) * 0.01, np.diag(np.arange(1.0, dim + 1)) * 0.005]), 2, dim)
+    cov = np.stack([np.eye(dim) * 0.01, np.diag(np.arange(1.0, dim + 1)) * 0.005])
+    p_inv = information.prior_information(cov, 2, dim)
 
     def trace_at(y):
         return information.exact_trace(y, o, target_band(y, o, sensing, gradient=False)[0].f, p_inv, model)

@@ -108,9 +108,8 @@ class Program:
         for cols, values in self.q:
             np.add.at(q, cols, values)
         if self.quad:
-            P = sp.csc_matrix((np.concatenate([v for *_, v in self.quad]),
-                               (np.concatenate([r for r, *_ in self.quad]), np.concatenate([c for _, c, _ in self.quad]))),
-                              shape=(self.size, self.size))
+            r, c, v = (np.concatenate(part) for part in zip(*self.quad))
+            P = sp.csc_matrix((v, (r, c)), shape=(self.size, self.size))
         else:
             P = sp.csc_matrix((self.size, self.size))
         settings = _settings(clarabel, options or {})
