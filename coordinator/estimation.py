@@ -2,16 +2,17 @@
 
 Model. State x = [position (d), velocity (d)], constant velocity driven by continuous white
 acceleration of spectral density q = EstimationSpec.process_noise: over dt,
-F = [[I, dt I], [0, I]], Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]]. The measurements
-are swarm.measurement's (z = h(target - sensor), R diagonal, H = [H_pos, 0]). The update
-stacks ALL of a target's measurements of the step into one vector (block-diagonal R),
-linearised at the predicted state, with angles wrapped in the residual; it is done in
-information form for every target at once:
-    Y = sum H^T R^-1 H,  y = sum H^T R^-1 r   (per target, position block only)
-    M = I + Y P_pp,  G = P[:, :d] M^-1,  x+ = x- + G y,  P+ = P- - G Y P[:d, :]
-(the push-through form of (P^-1 + E Y E^T)^-1 with E = [I; 0]: one d x d solve per target,
-no inverse of P), then P+ is symmetrised. A measurement whose linearisation is not finite
-(a predicted target on its sensor) is skipped and counted in ``skipped``.
+F = [[I, dt I], [0, I]], Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]]; dt = 0: no predict.
+The measurements are swarm.measurement's (z = h(target - sensor), R diagonal, H = [H_pos, 0]).
+The update stacks ALL of a target's measurements of the step into one vector (block-diagonal
+R), linearised at the predicted state, angles wrapped in the residual. Done for every target
+at once from the information sums (one bincount over all measurements):
+    Y = sum H^T R^-1 H,  y = sum H^T R^-1 r                 (per target, position block)
+    G = P[:, :d] (I + Y P_pp)^-1     (K = G H^T R^-1; a d x d inverse per target, no P^-1)
+    x+ = x- + G y,  P+ = A P- A^T + G Y G^T,  A = I - G Y E^T,  E = [I; 0]
+i.e. the stacked EKF gain K = P H^T S^-1 (K H = G Y E^T, K R K^T = G Y G^T) in Joseph form,
+then symmetrised. A measurement whose linearisation is not finite (a predicted target on its
+sensor, or straight above it for an angle) is skipped and counted in ``skipped``.
 
 Initialisation ("it starts from the first fix"), prior P0 = initial_sigma^2 I (velocity:
 initial_sigma per second), velocity 0:
@@ -44,6 +45,7 @@ from swarm.scenario import EstimationSpec
 
 PARALLEL_DEG = 5.0
 _SIN2_PARALLEL = math.sin(math.radians(PARALLEL_DEG)) ** 2
+_TWO_PI = 2.0 * math.pi
 
 
 def _fail(name: str, expected: str, got: object) -> None:
@@ -52,20 +54,9 @@ def _fail(name: str, expected: str, got: object) -> None:
 
 def unit(bearing: np.ndarray) -> np.ndarray:
     """(k, d) unit lines of sight of bearings (k, d - 1): azimuth [, elevation]."""
-    az = bearing[:, 0]
-    if bearing.shape[1] == 1:
-        return np.stack([np.cos(az), np.sin(az)], axis=1)
-    el = bearing[:, 1]
-    c = np.cos(el)
-    return np.stack([c * np.cos(az), c * np.sin(az), np.sin(el)], axis=1)
-
-
-def motion(dt: float, q: float, dim: int) -> tuple[np.ndarray, np.ndarray]:
-    """F and Q (2d, 2d) of the constant-velocity model over dt."""
-    eye = np.eye(dim)
-    f = np.block([[eye, dt * eye], [0 * eye, eye]])
-    qm = q * np.block([[dt**3 / 3 * eye, dt**2 / 2 * eye], [dt**2 / 2 * eye, dt * eye]])
-    return f, qm
+    az, el = bearing[:, 0], bearing[:, 1] if bearing.shape[1] == 2 else None
+    c = 1.0 if el is None else np.cos(el)
+    return np.stack([c * np.cos(az), c * np.sin(az)] + ([] if el is None else [np.sin(el)]), axis=1)
 
 
 class TargetFilter:
@@ -90,18 +81,22 @@ class TargetFilter:
         m, n = int(n_targets), 2 * dim
         self.size = model.size(dim)
         self.tracked = np.zeros(m, dtype=bool)
+        self._all_tracked = m == 0
         self.mean = np.zeros((m, n))
         self.cov = np.zeros((m, n, n))
         self.t_s: float | None = None
         self.skipped = 0
         self._prior = spec.initial_sigma**2 * np.eye(n)
-        self._rinv = 1.0 / model.noise_std(dim) ** 2
-        self._eye_d = np.eye(dim)
-        self._dt = None
-        self._qm = None
-        self._eye_n = np.eye(n)
-        self._cols = np.arange(dim * (dim + 1))
-        self._joseph = np.broadcast_to(np.eye(n), (m, n, n)).copy()  # its right columns stay I
+        self._w = 1.0 / model.noise_std(dim)                          # whitening: rows / sigma
+        self._rot = np.eye(dim, k=1) - np.eye(dim, k=-1)              # rel @ rot = (-y, x, 0)
+        if dim == 3:
+            self._rot[1:, 2] = self._rot[2, 1:] = 0.0
+        self._eye_d, self._eye_n = np.eye(dim), np.eye(n)
+        self._f_basis = np.stack([self._eye_n, np.eye(n, k=dim)]).reshape(2, n * n)      # F = I + dt S
+        self._q_basis = np.stack([np.kron(b, self._eye_d) for b in (np.diag([1.0, 0.0]), 1.0 - np.eye(2),
+                                                                    np.diag([0.0, 1.0]))]).reshape(3, n * n)
+        self._entry = m * np.arange(dim * (dim + 1))[:, None]          # bincount bins: entry * m + target
+        self._joseph = np.broadcast_to(self._eye_n, (m, n, n)).copy()  # its right columns stay I
         # pending bearings of untracked targets: sensor (p, d), z (p, size), target (p,), time (p,)
         self._pend = (np.zeros((0, dim)), np.zeros((0, self.size)), np.zeros(0, dtype=np.intp), np.zeros(0))
 
@@ -119,8 +114,7 @@ class TargetFilter:
         if not (isinstance(dt, (int, float, np.floating, np.integer)) and math.isfinite(dt) and dt >= 0):
             _fail("dt", "a finite number of seconds >= 0", dt)
         d, p = self.dim, self.cov
-        pv = p[:, :d, d:]
-        out = p[:, :d, :d] + dt * (pv + pv.transpose(0, 2, 1)) + dt * dt * p[:, d:, d:]
+        out = p[:, :d, :d] + dt * (p[:, :d, d:] + p[:, d:, :d]) + dt * dt * p[:, d:, d:]
         out += (self.spec.process_noise * dt**3 / 3) * self._eye_d
         out[~self.tracked] = 0.0
         return out
@@ -135,12 +129,14 @@ class TargetFilter:
         if self.t_s is not None and t_s > self.t_s:
             self._predict(t_s - self.t_s)
         self.t_s = t_s
-        if len(self._pend[2]) or (self.tracked < (counts > 0)).any():
+        if len(self._pend[2]) or (not self._all_tracked and (self.tracked < (counts > 0)).any()):
             use = self._initialise(t_s, sensors, targets, z)
             sensors, targets, z = sensors[use], targets[use], z[use]
         self.skipped = 0
         if len(targets):
-            self._update(sensors, targets, z)
+            self._update(sensors, targets, z)                         # ends symmetrised
+        else:
+            self.cov = 0.5 * (self.cov + self.cov.transpose(0, 2, 1))
 
     def _check(self, t_s, sensors, targets, z):
         if isinstance(t_s, bool) or not isinstance(t_s, (int, float, np.floating, np.integer)) \
@@ -165,34 +161,31 @@ class TargetFilter:
             _fail("sensors", f"shape ({k}, {d})", sensors.shape)
         if z.shape != (k, s):
             _fail("z", f"shape ({k}, {s}) for the {self.model.model} model", z.shape)
-        with np.errstate(over="ignore", invalid="ignore"):
-            if not math.isfinite(sensors.sum() + z.sum()):  # one sum; the full check if it fails
-                for name, a in (("sensors", sensors), ("z", z)):
-                    if not np.isfinite(a).all():
-                        _fail(name, "finite values", f"a non-finite entry in row {np.argwhere(~np.isfinite(a))[0, 0]}")
-        try:
-            counts = np.bincount(targets, minlength=m)
-        except ValueError:
-            counts = None
-        if counts is None or len(counts) > m:
+        for name, a in (("sensors", sensors), ("z", z)):
+            if not np.isfinite(a).all():
+                _fail(name, "finite values", f"a non-finite entry in row {np.argwhere(~np.isfinite(a))[0, 0]}")
+        if k and (targets.min() < 0 or targets.max() >= m):
             _fail("targets", f"indices in [0, {m})", f"{targets.min()}..{targets.max()}")
-        return t_s, sensors, targets, z, counts
+        return t_s, sensors, targets, z, np.bincount(targets, minlength=m)
 
     def _predict(self, dt: float) -> None:
-        if dt != self._dt or self._qm is None:
-            if dt != self._dt:
-                self._dt = dt
-                self._f, self._q = motion(dt, self.spec.process_noise, self.dim)
-                self._ft = self._f.T.copy()
-            self._qm = self._q * self.tracked[:, None, None]
-        self.mean = self.mean @ self._ft
-        self.cov = self._f @ self.cov @ self._ft + self._qm
+        """x = F x, P = F P F^T + Q; untracked rows stay zero."""
+        coef = np.array([1.0, dt, dt**3 / 3, dt**2 / 2, dt])
+        n = 2 * self.dim
+        f = (coef[:2] @ self._f_basis).reshape(n, n)                  # I + dt [[0, I], [0, 0]]
+        q = ((self.spec.process_noise * coef[2:]) @ self._q_basis).reshape(n, n)  # q [[dt^3/3, dt^2/2], [dt^2/2, dt]]
+        ft = f.T.copy()
+        self.mean, p = self.mean @ ft, f @ self.cov @ ft + q
+        if not self._all_tracked:
+            p[~self.tracked] = 0.0
+        self.cov = p
 
     def _start(self, idx: np.ndarray, pos: np.ndarray) -> None:
         self.tracked[idx] = True
+        self._all_tracked = bool(self.tracked.all())
         self.mean[idx] = np.concatenate([pos, np.zeros_like(pos)], axis=1)
         self.cov[idx] = self._prior
-        self._qm = None
+
     def _initialise(self, t_s, sensors, targets, z) -> np.ndarray:
         """Start what can be started; return the mask of measurements left for the update."""
         new = ~self.tracked[targets]
@@ -257,48 +250,66 @@ class TargetFilter:
         return a, b, pos
 
     def _information(self, rel: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """(k, d, d + 1) [H^T R^-1 H | H^T R^-1 r] of each measurement, linearised at rel."""
-        k, d, s = len(rel), self.dim, self.size
+        """(d, d + 1, k) [H^T R^-1 H | H^T R^-1 r] of each measurement, linearised at rel
+        (k, d). Measurements run along the last axis: every per-measurement number is one
+        contiguous row, so each numpy call works on k numbers at once."""
+        k, d, w = len(rel), self.dim, self._w
+        rel, z = rel.T.copy(), z.T                                    # (d, k), (size, k)
         if self.model.model == "position":
-            out = np.empty((k, d, d + 1))
-            out[:, :, :d] = self._eye_d * self._rinv[0]
-            out[:, :, d] = (z - rel) * self._rinv[0]
+            out = np.zeros((d, d + 1, k))
+            out[range(d), range(d)] = w[0] ** 2
+            np.multiply(z - rel, w[0] ** 2, out=out[:, d])
             return out
-        hr = np.empty((k, s, d + 1))                                  # [H | r] row by row
-        x, y = rel[:, 0], rel[:, 1]
+        x, y = rel[0], rel[1]
         q2 = x * x + y * y
+        if q2.min() > 0.0:
+            hr = self._rows(rel, z, q2)
+        else:                                                         # a target on its sensor
+            with np.errstate(divide="ignore", invalid="ignore"):
+                hr = self._rows(rel, z, q2)
+        return np.einsum("sik,sjk->ijk", hr[:, :d], hr)              # sum over the rows of z
+
+    def _rows(self, rel, z, q2) -> np.ndarray:
+        """(size, d + 1, k) the whitened rows [H | r] / sigma of each measurement."""
+        d, w = self.dim, self._w
+        hr = np.empty((self.size, d + 1, rel.shape[1]))
+        x, y = rel[0], rel[1]
+        rho2 = q2 + rel[2] * rel[2] if d == 3 else q2
         row = 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            if self.model.model == "range_bearing":
-                rho2 = q2 + rel[:, 2] ** 2 if d == 3 else q2
-                rho = np.sqrt(rho2)
-                hr[:, 0, :d] = rel / rho[:, None]
-                hr[:, 0, d] = z[:, 0] - rho
-                row = 1
-            hr[:, row, 0] = -y / q2
-            hr[:, row, 1] = x / q2
-            hr[:, row, d] = z[:, row] - np.arctan2(y, x)
-            if d == 3:
-                hr[:, row, 2] = 0.0
-                rxy = np.sqrt(q2)
-                rho2 = q2 + rel[:, 2] ** 2
-                c = rel[:, 2] / (rho2 * rxy)
-                hr[:, row + 1, 0] = -x * c
-                hr[:, row + 1, 1] = -y * c
-                hr[:, row + 1, 2] = rxy / rho2
-                hr[:, row + 1, d] = z[:, row + 1] - np.arctan2(rel[:, 2], rxy)
-        hr[:, row:, d] = np.remainder(hr[:, row:, d] + np.pi, 2 * np.pi) - np.pi     # wrap angles
-        return (hr[:, :, :d].transpose(0, 2, 1) * self._rinv) @ hr
+        if self.model.model == "range_bearing":
+            rho = np.sqrt(rho2)
+            np.multiply(rel, w[0] / rho, out=hr[0, :d])              # rel / rho
+            np.multiply(z[0] - rho, w[0], out=hr[0, d])
+            row = 1
+        g = w[row] / q2                                              # azimuth: (-y, x, 0) / q2
+        np.multiply(y, -g, out=hr[row, 0])
+        np.multiply(x, g, out=hr[row, 1])
+        r = hr[row:, d]                                               # the angle residuals
+        np.arctan2(y, x, out=r[0])
+        if d == 3:
+            hr[row, 2] = 0.0
+            rxy = np.sqrt(q2)                                         # elevation
+            c = w[row + 1] / rho2
+            e = -c * rel[2] / rxy
+            np.multiply(x, e, out=hr[row + 1, 0])
+            np.multiply(y, e, out=hr[row + 1, 1])
+            np.multiply(rxy, c, out=hr[row + 1, 2])
+            np.arctan2(rel[2], rxy, out=r[1])
+        np.subtract(z[row:], r, out=r)
+        r -= _TWO_PI * np.rint(r * (1 / _TWO_PI))                     # wrapped to [-pi, pi]
+        r *= w[row:, None]
+        return hr
 
     def _update(self, sensors, targets, z) -> None:
         d, m = self.dim, len(self.tracked)
         vals = self._information(self.mean[targets, :d] - sensors, z)
         if not math.isfinite(vals.sum()):                             # a target on its sensor
-            bad = ~np.isfinite(vals).all(axis=(1, 2))
+            bad = ~np.isfinite(vals).all(axis=(0, 1))
             self.skipped = int(bad.sum())
-            vals[bad] = 0.0
-        c = d * (d + 1)                                               # sum per target: one bincount
-        acc = np.bincount((targets[:, None] * c + self._cols).ravel(), vals.ravel(), m * c).reshape(m, d, d + 1)
+            vals[:, :, bad] = 0.0
+        # the sums per target: one bincount over (entry, measurement) -> (entry, target)
+        acc = np.bincount((targets + self._entry).ravel(), vals.ravel(), self._entry.size * m)
+        acc = acc.reshape(d, d + 1, m).transpose(2, 0, 1)
         info, y = acc[:, :, :d], acc[:, :, d:]
         p = self.cov
         b = p[:, :, :d]                                               # P E (m, 2d, d)

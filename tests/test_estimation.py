@@ -163,6 +163,7 @@ def test_agrees_with_filterpy_at_every_step(name, dim, seed):
         ours.step(t, sensors, targets, z)
         ref.step(t, sensors, targets, z)
         assert ours.t_s == t
+        np.testing.assert_array_equal(ours.cov, ours.cov.transpose(0, 2, 1))    # symmetrised
         assert ours.tracked.tolist() == [e is not None for e in ref.ekfs]
         for j, ekf in enumerate(ref.ekfs):
             if ekf is None:
