@@ -125,11 +125,11 @@ class TargetFilter:
         measurements: sensors (k, d) the poses measured from, targets (k,) target indices,
         z (k, size) the measurements, in the order given. Targets not yet tracked are
         initialised here (see the module's docstring)."""
-        t_s, sensors, targets, z, counts = self._check(t_s, sensors, targets, z)
+        t_s, sensors, targets, z = self._check(t_s, sensors, targets, z)
         if self.t_s is not None and t_s > self.t_s:
             self._predict(t_s - self.t_s)
         self.t_s = t_s
-        if len(self._pend[2]) or (not self._all_tracked and (self.tracked < (counts > 0)).any()):
+        if len(self._pend[2]) or not (self._all_tracked or self.tracked[targets].all()):
             use = self._initialise(t_s, sensors, targets, z)
             sensors, targets, z = sensors[use], targets[use], z[use]
         self.skipped = 0
@@ -166,7 +166,7 @@ class TargetFilter:
                 _fail(name, "finite values", f"a non-finite entry in row {np.argwhere(~np.isfinite(a))[0, 0]}")
         if k and (targets.min() < 0 or targets.max() >= m):
             _fail("targets", f"indices in [0, {m})", f"{targets.min()}..{targets.max()}")
-        return t_s, sensors, targets, z, np.bincount(targets, minlength=m)
+        return t_s, sensors, targets, z
 
     def _predict(self, dt: float) -> None:
         """x = F x, P = F P F^T + Q; untracked rows stay zero."""
@@ -250,11 +250,11 @@ class TargetFilter:
         return a, b, pos
 
     def _information(self, rel: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """(d, d + 1, k) [H^T R^-1 H | H^T R^-1 r] of each measurement, linearised at rel
-        (k, d). Measurements run along the last axis: every per-measurement number is one
-        contiguous row, so each numpy call works on k numbers at once."""
-        k, d, w = len(rel), self.dim, self._w
-        rel, z = rel.T.copy(), z.T                                    # (d, k), (size, k)
+        """(d, d + 1, k) [H^T R^-1 H | H^T R^-1 r] of each measurement, linearised at the
+        offsets rel (d, k). Measurements run along the last axis: every per-measurement number
+        is one contiguous row, so each numpy call works on k numbers at once."""
+        d, k, w = *rel.shape, self._w
+        z = z.T                                                       # (size, k)
         if self.model.model == "position":
             out = np.zeros((d, d + 1, k))
             out[range(d), range(d)] = w[0] ** 2
@@ -302,7 +302,8 @@ class TargetFilter:
 
     def _update(self, sensors, targets, z) -> None:
         d, m = self.dim, len(self.tracked)
-        vals = self._information(self.mean[targets, :d] - sensors, z)
+        rel = np.subtract(self.mean[targets, :d].T, sensors.T, out=np.empty((d, len(targets))))
+        vals = self._information(rel, z)
         if not math.isfinite(vals.sum()):                             # a target on its sensor
             bad = ~np.isfinite(vals).all(axis=(0, 1))
             self.skipped = int(bad.sum())
