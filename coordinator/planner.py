@@ -335,10 +335,13 @@ class Planner:
 
     def _split(self) -> bool:
         """The objective's visibility graph has weights of its own (a second LMI, see
-        ProblemShape.objective_tails): SDP, no k-coverage, visibility metric, tails kept."""
+        ProblemShape.objective_tails): SDP, no k-coverage, visibility metric, tails kept (while
+        tracking an ascent objective: track_tails; the others leave t unused while tracking, and
+        acquiring, one LMI on the acquisition's weights is the same program)."""
         c = self.config
+        tails = c.sensing.track_tails > 0.0 and OBJECTIVES[c.objective].ascent
         return (c.formulation == "sdp" and c.coverage is None and OBJECTIVES[c.objective].metric == "visibility"
-                and (c.sensing.track_tails > 0.0 or not c.sensing.cutoff))
+                and (tails or not c.sensing.cutoff))
 
     def _model(self, x: np.ndarray, o: np.ndarray, tracking: bool, network: bool = True,
                band: Weights | None = None, check: bool = False, net: Weights | None = None) -> _Model:

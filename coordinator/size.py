@@ -44,7 +44,7 @@ def cvxpy_bytes(config, n: int, m: int) -> float:
     d, pairs = config.dim, n * (n - 1) / 2
     parts = [(m + n * (d + 1), n * m * (d + 1))]  # coverage rows, step cones
     if config.formulation == "sdp" and config.coverage is None:
-        parts.append(((n + m) ** 2, n * m * (d + 1) * (2 if config.sensing.track_tails > 0 else 1)))
+        parts.append(((n + m) ** 2, n * m * (d + 1) * _visibility_lmis(config)))
     if config.network is not None:
         if config.network.method == "lmi":
             parts.append((n * n, n * n * (d + 1)))
@@ -71,12 +71,21 @@ def cvxpy_seconds(config, n: int, m: int) -> float:
         return 0.0
     sizes = []
     if config.formulation == "sdp" and config.coverage is None:
-        sizes += [n + m] * (2 if config.sensing.track_tails > 0 or not config.sensing.cutoff else 1)
+        sizes += [n + m] * _visibility_lmis(config)
     if config.network is not None and config.network.method == "lmi":
         sizes.append(n)
     if config.coverage is not None and config.coverage.method == "combinations":
         sizes += [math.comb(n, n - k + 1) + 1 for k in config.coverage.k_per_target(m)]
     return CVXPY_PSD_SECONDS * sum((k * (k + 1) / 2) ** 3 for k in sizes)
+
+
+def _visibility_lmis(config) -> int:
+    """The SDP's visibility LMIs without k-coverage: two where the objective's graph keeps tails
+    of its own (Planner._split), else one."""
+    from coordinator.objectives import OBJECTIVES  # pure; late, as config.py does
+
+    tails = config.sensing.track_tails > 0 and OBJECTIVES[config.objective].ascent
+    return 2 if tails or not config.sensing.cutoff else 1
 
 
 def sdp_seconds(config, n: int) -> float:
