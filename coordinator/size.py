@@ -13,8 +13,9 @@ Which backend a configuration gets decides its size (coordinator.planner.problem
   collision at 150 agents, killed past 24 GB with the network LMI. Its time (Clarabel): a PSD
   block of size k puts a dense (k(k+1)/2)^2 block into Clarabel's KKT system, so each LMI that
   grows with the team costs ~(k(k+1)/2)^3 (measured for min_trace_covariance, which has no
-  interior-point path yet: 0.9 s at 30 agents, 2.3 s at 40, 8.5 s at 50, 25 s at 60 with the
-  SDP's two visibility LMIs; the network LMI and combination stars alike).
+  interior-point path yet, with two (n + 3)-sized visibility LMIs: 0.9 s at 30 agents, 2.3 s at
+  40, 8.5 s at 50, 25 s at 60; with one, 5-6 s at 60; the network LMI and combination stars
+  alike).
 Pure.
 """
 
