@@ -70,6 +70,17 @@ def prior_information(covariances: object, m: int, d: int) -> np.ndarray:
     return _inv_spd(p)
 
 
+def measurement_information(model, rel: np.ndarray) -> np.ndarray:
+    """H^T R^-1 H (P, d, d) at offsets rel (P, d): the model's information (MeasurementModel.
+    information) with the offsets clamped at TINY, so it is finite at the models' poles."""
+    rel = np.asarray(rel, dtype=float)
+    P, d = rel.shape
+    if model.model == "position":
+        return np.broadcast_to(np.eye(d) / model.sigma_position**2, (P, d, d)).copy()
+    a = np.stack(_components(model, rel, hessians=False)[0], axis=1)
+    return np.einsum("pca,c,pcb->pab", a, 1.0 / model.noise_std(d) ** 2, a)
+
+
 def measurement_derivatives(model, rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(I (P, d, d), dI (P, d, d, d)): the information H^T R^-1 H of one measurement at offsets
     rel = target - sensor (P, d), and dI[p, k] = dI/drel_k (the derivative in the TARGET's
@@ -77,7 +88,7 @@ def measurement_derivatives(model, rel: np.ndarray) -> tuple[np.ndarray, np.ndar
     rel = np.asarray(rel, dtype=float)
     P, d = rel.shape
     if model.model == "position":
-        return (np.broadcast_to(np.eye(d) / model.sigma_position**2, (P, d, d)).copy(), np.zeros((P, d, d, d)))
+        return measurement_information(model, rel), np.zeros((P, d, d, d))
     grads, hesses = _components(model, rel)
     w = 1.0 / model.noise_std(d) ** 2
     a, h = np.stack(grads, axis=1), np.stack(hesses, axis=1)  # (P, c, d), (P, c, d, d)
@@ -86,9 +97,10 @@ def measurement_derivatives(model, rel: np.ndarray) -> tuple[np.ndarray, np.ndar
     return info, half + half.transpose(0, 1, 3, 2)
 
 
-def _components(model, rel: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def _components(model, rel: np.ndarray, hessians: bool = True) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Gradients (P, d) and Hessians (P, d, d) of the components of h, in the model's order
-    ([range,] azimuth[, elevation]), w.r.t. rel; offsets clamped at TINY."""
+    ([range,] azimuth[, elevation]), w.r.t. rel; offsets clamped at TINY (hessians=False: the
+    gradients only)."""
     P, d = rel.shape
     r = np.maximum(np.linalg.norm(rel, axis=1), TINY)
     u = rel / r[:, None]
@@ -96,18 +108,20 @@ def _components(model, rel: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarr
     grads, hesses = [], []
     if model.model == "range_bearing":
         grads.append(u)
-        hesses.append((eye - u[:, :, None] * u[:, None, :]) / r[:, None, None])
+        if hessians:
+            hesses.append((eye - u[:, :, None] * u[:, None, :]) / r[:, None, None])
     x, y = rel[:, 0], rel[:, 1]
     rho = np.maximum(np.hypot(x, y), TINY * r if d == 3 else TINY)
     rho2 = rho * rho
     az = np.zeros((P, d))
     az[:, 0], az[:, 1] = -y / rho2, x / rho2
-    haz = np.zeros((P, d, d))
-    rho4 = rho2 * rho2
-    haz[:, 0, 0], haz[:, 1, 1] = 2.0 * x * y / rho4, -2.0 * x * y / rho4
-    haz[:, 0, 1] = haz[:, 1, 0] = (y * y - x * x) / rho4
     grads.append(az)
-    hesses.append(haz)
+    if hessians:
+        haz = np.zeros((P, d, d))
+        rho4 = rho2 * rho2
+        haz[:, 0, 0], haz[:, 1, 1] = 2.0 * x * y / rho4, -2.0 * x * y / rho4
+        haz[:, 0, 1] = haz[:, 1, 0] = (y * y - x * x) / rho4
+        hesses.append(haz)
     if d == 3:  # elevation theta = atan2(z, rho): through (rho, z)
         z = rel[:, 2]
         r2 = rho2 + z * z
@@ -120,6 +134,8 @@ def _components(model, rel: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarr
         ez = np.zeros((P, 3))
         ez[:, 2] = 1.0
         grads.append(t_rho[:, None] * g_rho + t_z[:, None] * ez)
+        if not hessians:
+            return grads, hesses
         cross = g_rho[:, :, None] * ez[:, None, :]
         hesses.append(t_rr[:, None, None] * g_rho[:, :, None] * g_rho[:, None, :]
                       + t_rz[:, None, None] * (cross + cross.transpose(0, 2, 1))
@@ -133,7 +149,7 @@ def exact_trace(x: np.ndarray, o: np.ndarray, band_f: np.ndarray, prior_info: np
     info = prior_info.copy()
     if agent.size:
         w = model.detection * band_f[agent, target]
-        i_p = model.information(o[target] - x[agent])
+        i_p = measurement_information(model, o[target] - x[agent])
         _add_at(info, target, w[:, None, None] * i_p)
     return float(np.trace(_inv_spd(info), axis1=1, axis2=2).sum())
 

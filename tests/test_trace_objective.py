@@ -345,6 +345,43 @@ def test_large_socp_team_with_every_constraint():
     assert reports[-1].objective < reports[0].objective
 
 
+def test_no_exception_and_finite_plans_on_hard_instances():
+    """Random small teams in every model, dimension and combination, with coincident agents,
+    agents on a target's vertical (the azimuth's pole in R^3), detection down to 0.05 and priors
+    from 1e-8 to 1e2: the planner never raises and every plan and objective is finite."""
+    rng = np.random.default_rng(123)
+    for _ in range(60):
+        dim, n, m = int(rng.choice([2, 3])), int(rng.integers(2, 7)), int(rng.integers(1, 3))
+        network, coverage = rng.choice([None, "lmi", "spanning_tree"]), rng.choice([None, "combinations", "sum_smallest"])
+        cfg = config(str(rng.choice(["sdp", "socp"])), rng.choice([None, 0.02]), network, coverage, dim,
+                     measurement=MeasurementModel(model=str(rng.choice(["position", "range_bearing", "bearing"])),
+                                                  detection=float(rng.uniform(0.05, 1.0))))
+        o = rng.normal(0.0, 0.2, (m, dim))
+        x = o[rng.integers(0, m, n)] + rng.normal(0.0, 0.2, (n, dim)) * rng.choice([0.0, 0.01, 1.0], size=(n, 1))
+        if dim == 3 and rng.random() < 0.3:
+            x[0] = o[0] + np.array([0.0, 0.0, 0.2])
+        if rng.random() < 0.2:
+            x[1] = x[0]
+        cov = np.stack([np.eye(dim) * 10.0 ** rng.uniform(-8, 2) for _ in range(m)])
+        planner = Planner(cfg)
+        for _ in range(2):
+            plan = planner.step(x, o, covariances=cov)
+            assert np.all(np.isfinite(plan.waypoints)) and np.isfinite(plan.report.objective), plan.report
+            x = plan.waypoints
+
+
+def test_a_bearing_sensor_on_the_vertical_of_its_target_is_finite():
+    """R^3 bearing: an agent straight above its target (azimuth undefined) measures elevation
+    only; the exact trace and the step stay finite."""
+    cfg = config(dim=3)
+    o = np.zeros((1, 3))
+    x = np.array([[0.0, 0.0, 0.2], [0.2, 0.0, 0.0], [0.0, 0.2, 0.0]])
+    cov = prior(1, 3)
+    assert np.isfinite(exact(cfg, x, o, cov)) and exact(cfg, x, o, cov) < np.trace(cov[0])
+    plan = Planner(cfg).step(x, o, covariances=cov)
+    assert np.all(np.isfinite(plan.waypoints)) and np.isfinite(plan.report.objective)
+
+
 # -- errors and plumbing ------------------------------------------------------------------------
 
 @pytest.mark.parametrize("cov,detail", [
