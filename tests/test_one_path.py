@@ -69,7 +69,7 @@ def test_lockstep_log_equals_sim_log(tmp_path, name):
     assert_same_log(tmp_path / "sim.mcap", tmp_path / "up.mcap")
     assert_one_pose_per_step(tmp_path / "up.mcap", sc.n_agents, sc.steps)
     # and `swarm up --json` prints the summary `swarm sim --json` prints
-    ref = strip_timing(summarize(sc, sim.reports, sim.agent_positions, sim.target_positions))
+    ref = strip_timing(summarize(sc, sim.reports, sim.agent_positions, sim.target_positions, truths=sim.truths))
     got = strip_timing(up_summary)
     assert not differences(got, json.loads(json.dumps(ref)), atol=1e-9)
     np.testing.assert_allclose(got["final"]["agent_positions"], sim.agent_positions, rtol=0, atol=1e-9)

@@ -10,8 +10,9 @@ from the --json summaries `swarm sim` prints (swarm.run.summary), nothing else.
 - mean tr P (position covariance) and RMSE (estimate error) over every seed, target and
   step after the first fixes.
 
-"After the first fixes" is from the first step at which every target of every seed has an
-estimate on.
+"After the first fixes" is from the step after the first one at which every target of every
+seed has an estimate: the step of a fix reports the filter's prior around it (initial_sigma),
+not an estimate that has seen a measurement since.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ def evaluate(summaries: list[dict]) -> Evaluation:
     tracked = np.all(np.isfinite(nees), axis=(0, 2))
     if not tracked.any():
         raise ValueError("no step at which every target of every seed has an estimate")
-    first = int(np.argmax(tracked))
+    first = int(np.argmax(tracked)) + 1
     n = len(summaries)
     lo, hi = chi2.ppf([0.025, 0.975], n * dim) / n
     avg = np.nanmean(nees[:, first:, :], axis=0)  # (steps, targets)
