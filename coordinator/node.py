@@ -302,8 +302,12 @@ class CoordinatorNode:
         else:
             self.tracker.update(frame.t_ns if self.mode == "lockstep" else t_ns, measurements)
             _tracked, targets, covariances = self.tracker.plan_inputs()
-        res = self.planner.plan(k, t_ns, ids, positions, targets, covariances=covariances,
-                                lost=lost, data_age_ms=age, dropped=self.drops.snapshot())
+        if len(targets):
+            res = self.planner.plan(k, t_ns, ids, positions, targets, covariances=covariances,
+                                    lost=lost, data_age_ms=age, dropped=self.drops.snapshot())
+        else:  # estimation: no target has had its first fix yet
+            res = self.planner.hold(k, t_ns, ids, positions, "no_estimates", lost=lost, data_age_ms=age,
+                                    dropped=self.drops.snapshot())
         hold = res.plan.status.startswith("hold")
         for i, data in zip(ids, P.encode_waypoints(k, t_ns, ids, res.waypoints, hold)):
             self.waypoint_pubs[i].put(data)

@@ -54,6 +54,20 @@ class RunPlanner:
         return StepResult(waypoints=waypoints, report=report, plan=plan.report)
 
 
+    def hold(self, step: int, t_ns: int, agent_ids: tuple[int, ...], positions: np.ndarray, why: str, *,
+             lost: tuple[int, ...] = (), data_age_ms: float | None = None,
+             dropped: tuple[tuple[str, int], ...] = ()) -> StepResult:
+        """Every agent holds its position (status "hold:<why>"), without a solve: what a step is
+        when there is nothing to plan for (an estimation run before any target's first fix)."""
+        plan = PlanReport(status=f"hold:{why}", mode="acquire", objective=None, objective_linear=None,
+                          lambda2_visibility=None, lambda2_visibility_linear=None, lambda2_network=None,
+                          lambda2_network_linear=None, lambda2_targets=(), observers=(), min_distance=None,
+                          solve_ms=0.0, solver_ms=None, backtracks=0)
+        waypoints = np.array(positions, dtype=float)
+        report = to_message(step, t_ns, plan, agent_ids, waypoints, lost, data_age_ms, dropped)
+        return StepResult(waypoints=waypoints, report=report, plan=plan)
+
+
 def with_time_limit(config, time_limit_s: float | None):
     """Add Clarabel's time_limit (s) to the solver options, unless the scenario set one.
     With "auto"/"FAST" the options go to the Clarabel fallback, so they get it too."""

@@ -1,0 +1,121 @@
+"""Estimation runs end to end (issue #15) on the real nodes: the agents' sensors, the
+coordinator's filter, the world-sim's truth report, the --json history, and the coordinator
+never touching the truth. (The filter itself: test_estimation.py; the objective:
+test_trace_objective.py; lockstep == sim: test_one_path.py; the ACL: test_acl.py.)"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import numpy as np
+import pytest
+
+from swarm import protocol as P
+from swarm.bus import LocalBus
+from swarm.run.sim import run_sim
+from swarm.run.summary import summarize
+from swarm.scenario import load_scenario, parse_scenario, shipped_scenarios
+from swarm.sensor import Sensor
+
+ESTIMATION = [n for n in shipped_scenarios() if load_scenario(n).estimating]
+
+
+def test_four_estimation_scenarios_are_shipped():
+    models = {load_scenario(n).measurement.model for n in ESTIMATION}
+    dims = {load_scenario(n).dim for n in ESTIMATION}
+    assert len(ESTIMATION) >= 4 and {"bearing", "range_bearing"} <= models and dims == {2, 3}
+    bearing_k2 = [n for n in ESTIMATION if load_scenario(n).measurement.model == "bearing"
+                  and load_scenario(n).coverage and min(load_scenario(n).coverage.k) == 2]
+    assert bearing_k2, "the paper's camera case: bearing-only with k = 2"
+
+
+@pytest.mark.parametrize("name", ESTIMATION)
+def test_json_history_has_the_estimation_fields(name):
+    done = subprocess.run([sys.executable, "-m", "swarm.run.cli", "sim", name, "--steps", "6", "--json"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    s = json.loads(done.stdout)
+    m = s["targets"]
+    for h in s["history"]:
+        for f in ("estimate_error", "trace_covariance", "nees", "observers_truth"):
+            assert len(h[f]) == m, (f, h[f])
+        assert isinstance(h["coverage_truth"], bool)
+    last = s["history"][-1]
+    assert all(isinstance(v, float) and v >= 0 for f in ("estimate_error", "trace_covariance", "nees")
+               for v in last[f]), last
+    # the error is small next to the band (the filter tracks), and consistent with tr P
+    assert max(last["estimate_error"]) < 0.2 * load_scenario(name).sensing.standoff
+
+
+def test_truth_report_matches_the_truth_and_the_estimates():
+    sc = load_scenario("track-bearing").with_overrides(steps=5)
+    r = run_sim(sc, progress=False)
+    assert sorted(r.truths) == list(range(5))
+    for k, t in r.truths.items():
+        assert t.step == k and len(t.estimate_error) == sc.n_targets
+        assert t.coverage == all(o >= 2 for o in t.observers)  # k = 2 in track-bearing
+    hist = summarize(sc, r.reports, r.agent_positions, r.target_positions, truths=r.truths)["history"]
+    assert [h["coverage_truth"] for h in hist] == [r.truths[k].coverage for k in range(5)]
+
+
+def test_the_coordinator_never_subscribes_to_the_truth(monkeypatch):
+    keys: list[str] = []
+    real = LocalBus.subscribe
+
+    def spy(self, key_expr, callback):
+        keys.append(key_expr)
+        return real(self, key_expr, callback)
+
+    from coordinator import node as cnode
+    monkeypatch.setattr(LocalBus, "subscribe", spy)
+    sc = load_scenario("track-evaders").with_overrides(steps=2)
+    bus = LocalBus()
+    import threading
+    coord = cnode.CoordinatorNode(bus, sc, "t", "lockstep", threading.Event())
+    try:
+        assert P.targets_key("t") not in keys and P.truth_key("t") not in keys
+        assert P.clock_key("t") in keys and P.all_agents_key("t", "measurement") in keys
+    finally:
+        coord.close()
+    keys.clear()
+    plain = cnode.CoordinatorNode(bus, load_scenario("fig7"), "u", "lockstep", threading.Event())
+    try:
+        assert P.targets_key("u") in keys  # the paper's setting: the targets are known
+    finally:
+        plain.close()
+
+
+def test_no_fix_yet_holds_every_agent():
+    text = (load_scenario("track-evaders").text
+            .replace("positions = [[-0.15, 0.0], [-0.09, 0.0], [-0.03, 0.0], [0.03, 0.0], [0.09, 0.0], [0.15, 0.0]]",
+                     "positions = [[-2.0, 0.0], [-2.1, 0.0], [-2.2, 0.0], [2.0, 0.0], [2.1, 0.0], [2.2, 0.0]]"))
+    sc = parse_scenario(text).with_overrides(steps=3)
+    r = run_sim(sc, progress=False)
+    assert [rep.status for rep in r.reports] == ["hold:no_estimates"] * 3
+    np.testing.assert_array_equal(r.agent_positions, sc.initial_agent_positions())
+    assert all(v is None for t in r.truths.values() for v in t.estimate_error)
+
+
+def test_bad_measurements_are_dropped_and_counted():
+    sc = load_scenario("track-evaders")
+    import threading
+    from coordinator.node import CoordinatorNode
+    bus = LocalBus()
+    coord = CoordinatorNode(bus, sc, "t", "lockstep", threading.Event())
+    try:
+        good = Sensor.of(sc).measure(0, 0, 0, (0.0, 0.0), P.TargetStates(0, 0, ((0.05, 0.0),) * 3))
+        bus.put(P.measurement_key("t", 1), good.encode())  # agent 0's measurement on agent 1's key
+        bus.put(P.measurement_key("t", 0), b"\x93garbage")
+        wrong = P.Measurement(agent_id=0, step=0, t_ns=0, position=(0.0, 0.0), model="bearing",
+                              target_ids=(0,), values=((0.1,),))
+        bus.put(P.measurement_key("t", 0), wrong.encode())
+        bus.drain()
+        dropped = dict(coord.drops.snapshot())
+        assert dropped.get("unknown_agent") == 1 and sum(dropped.values()) >= 2, dropped
+        assert coord.state.measurements.get(1) is None
+        # a measurement of another model is taken in but refused by the tracker, counted
+        assert not coord.tracker.usable(wrong)
+        assert dict(coord.drops.snapshot()).get("measurement_model") == 1
+    finally:
+        coord.close()
