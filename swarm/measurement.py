@@ -10,9 +10,20 @@ Models (angles in radians, wrapped to [-pi, pi)):
   reported pose back), R = sigma_position^2 I;
 - ``range_bearing``: z = [range, azimuth] in R^2, [range, azimuth, elevation] in R^3;
 - ``bearing``: z = [azimuth] in R^2, [azimuth, elevation] in R^3 (a camera);
-azimuth = atan2(ry, rx), elevation = atan2(rz, hypot(rx, ry)); R = diag(sigma_range^2,
-sigma_bearing^2, ...). A target inside the sensing band (swarm.visibility.in_band) is
-measured with probability ``detection``.
+azimuth = atan2(ry, rx), elevation = atan2(rz, hypot(rx, ry)). R is diagonal:
+sigma_range^2 for the range, sigma_bearing^2 for an angle, except the azimuth in R^3: its
+standard deviation is sigma_bearing / cos(elevation) = sigma_bearing r / rho_xy (r = |rel|,
+rho_xy = hypot(rx, ry)), so the angular error is isotropic on the sphere, as a camera's is
+(DESIGN §4): one sigma_bearing in every direction across the line of sight, and the two
+angles' information is H^T R^-1 H = (I - u u^T) / (sigma_bearing^2 r^2), u = rel / r, with no
+pole on the vertical through the target (one sigma for both angles would make the azimuth's
+information grow as 1 / rho_xy^2 there). R in R^3 therefore depends on the offset:
+``noise_std(dim, rel)`` / ``noise_cov(dim, rel)``; without rel they give the nominal diagonal
+(sigma_bearing for the azimuth). At the pole (rho_xy < POLE r) cos(elevation) is clamped at
+POLE, so the azimuth's std is huge but finite there, and ``information`` (the closed form) is
+finite. R^2: one azimuth, isotropic already, R constant.
+A target inside the sensing band (swarm.visibility.in_band) is measured with probability
+``detection``.
 
 Noise is seeded per (scenario seed, agent id, step): ``sensor_rng``; the same step of the same
 agent draws the same noise in `swarm sim` and in a process, whatever the message timing.
@@ -30,6 +41,9 @@ from swarm.visibility import in_band
 
 MODELS = ("position", "range_bearing", "bearing")
 ANGLE = "angle"
+# The smallest cos(elevation) the R^3 azimuth's noise uses (its pole: a target straight above
+# or below the sensor, or on it): the azimuth's std is at most sigma_bearing / POLE.
+POLE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -56,16 +70,34 @@ class MeasurementModel:
             out[:] = True
         return out
 
-    def noise_std(self, dim: int) -> np.ndarray:
-        """(size,) the standard deviation of each component of z."""
+    def noise_std(self, dim: int, rel: np.ndarray | None = None) -> np.ndarray:
+        """The standard deviation of each component of z. Without rel: the nominal (size,)
+        (sigma_position, sigma_range, sigma_bearing per component; in R^3 the azimuth's at the
+        horizon). With offsets rel (..., d): (..., size) at those offsets, where in R^3 the
+        azimuth's is sigma_bearing / cos(elevation), cos(elevation) = rho_xy / r clamped at
+        POLE (the module's docstring); every other component is its nominal value."""
         if self.model == "position":
-            return np.full(dim, self.sigma_position)
-        bearings = np.full(dim - 1, self.sigma_bearing)
-        return bearings if self.model == "bearing" else np.concatenate(([self.sigma_range], bearings))
+            std = np.full(dim, self.sigma_position)
+        else:
+            bearings = np.full(dim - 1, self.sigma_bearing)
+            std = bearings if self.model == "bearing" else np.concatenate(([self.sigma_range], bearings))
+        if rel is None:
+            return std
+        rel = np.asarray(rel, dtype=float)
+        if rel.shape[-1] != dim:
+            raise ValueError(f"rel: expected offsets (..., {dim}), got shape {rel.shape}")
+        out = np.broadcast_to(std, rel.shape[:-1] + std.shape).copy()
+        if dim == 3 and self.model != "position":
+            out[..., 0 if self.model == "bearing" else 1] = self.sigma_bearing / cos_elevation(rel)
+        return out
 
-    def noise_cov(self, dim: int) -> np.ndarray:
-        """R (size, size), diagonal."""
-        return np.diag(self.noise_std(dim) ** 2)
+    def noise_cov(self, dim: int, rel: np.ndarray | None = None) -> np.ndarray:
+        """R, diagonal: (size, size) nominal without rel; (..., size, size) at offsets rel
+        (..., d) with rel (see noise_std)."""
+        std = self.noise_std(dim, rel)
+        if rel is None:
+            return np.diag(std ** 2)
+        return std[..., :, None] ** 2 * np.eye(std.shape[-1])
 
     def predict(self, rel: np.ndarray) -> np.ndarray:
         """h(rel) (..., size): the noiseless measurement of offsets rel (..., d)."""
@@ -107,22 +139,43 @@ class MeasurementModel:
 
     def information(self, rel: np.ndarray) -> np.ndarray:
         """H^T R^-1 H (..., d, d): the Fisher information one measurement gives about the
-        target's position, at offsets rel (..., d)."""
+        target's position, at offsets rel (..., d). In R^3 the angles' part is the closed form
+        (I - u u^T) / (sigma_bearing^2 r^2) (finite on the azimuth's pole; r = 0, a target on
+        its sensor, is outside every angle model's domain), range_bearing adds
+        u u^T / sigma_range^2."""
         rel = np.asarray(rel, dtype=float)
         d = rel.shape[-1]
         if self.model == "position":
             return np.broadcast_to(np.eye(d) / self.sigma_position**2, rel.shape[:-1] + (d, d)).copy()
+        if d == 3:
+            r2 = np.einsum("...i,...i->...", rel, rel)[..., None, None]
+            outer = rel[..., :, None] * rel[..., None, :]
+            info = (r2 * np.eye(3) - outer) / (self.sigma_bearing**2 * r2 * r2)
+            if self.model == "range_bearing":
+                info = info + outer / (self.sigma_range**2 * r2)
+            return info
         h = self.jacobian(rel)
         w = 1.0 / self.noise_std(d) ** 2
         return np.einsum("...ki,k,...kj->...ij", h, w, h)
 
     def sample(self, rel: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """A noisy measurement (..., size) of offsets rel (..., d), angles wrapped."""
+        """A noisy measurement (..., size) of offsets rel (..., d), angles wrapped; the noise
+        has the std noise_std(d, rel) at these (the true) offsets."""
         rel = np.asarray(rel, dtype=float)
         d = rel.shape[-1]
-        z = self.predict(rel) + self.noise_std(d) * rng.standard_normal(rel.shape[:-1] + (self.size(d),))
+        std = self.noise_std(d, rel) if d == 3 else self.noise_std(d)
+        z = self.predict(rel) + std * rng.standard_normal(rel.shape[:-1] + (self.size(d),))
         mask = self.angles(d)
         return np.where(mask, wrap(z), z)
+
+
+def cos_elevation(rel: np.ndarray) -> np.ndarray:
+    """(...,) cos(elevation) = rho_xy / r of offsets rel (..., 3), clamped at POLE (also for
+    rel = 0)."""
+    rel = np.asarray(rel, dtype=float)
+    rho_xy = np.hypot(rel[..., 0], rel[..., 1])
+    r = np.hypot(rho_xy, rel[..., 2])
+    return np.maximum(rho_xy / np.maximum(r, np.finfo(float).tiny), POLE)
 
 
 def wrap(a: np.ndarray) -> np.ndarray:
