@@ -5,7 +5,10 @@ acceleration of spectral density q = EstimationSpec.process_noise: over dt,
 F = [[I, dt I], [0, I]], Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]]; dt = 0: no predict.
 The measurements are swarm.measurement's (z = h(target - sensor), R diagonal, H = [H_pos, 0]).
 The update stacks ALL of a target's measurements of the step into one vector (block-diagonal
-R), linearised at the predicted state, angles wrapped in the residual. Done for every target
+R), linearised at the predicted state, angles wrapped in the residual. R is evaluated there
+too: in R^3 the azimuth's std is sigma_bearing / cos(elevation) of the predicted offset
+(MeasurementModel.noise_std(dim, rel): isotropic angular noise), the standard EKF with a
+state-dependent R; every other R is constant. Done for every target
 at once from the information sums (one bincount over all measurements):
     Y = sum H^T R^-1 H,  y = sum H^T R^-1 r                 (per target, position block)
     G = P[:, :d] (I + Y P_pp)^-1     (K = G H^T R^-1; a d x d inverse per target, no P^-1)
@@ -87,7 +90,7 @@ class TargetFilter:
         self.t_s: float | None = None
         self.skipped = 0
         self._prior = spec.initial_sigma**2 * np.eye(n)
-        self._w = 1.0 / model.noise_std(dim)                          # whitening: rows / sigma
+        self._w = 1.0 / model.noise_std(dim)      # whitening: rows / sigma (nominal; the R^3 azimuth's in _rows)
         self._rot = np.eye(dim, k=1) - np.eye(dim, k=-1)              # rel @ rot = (-y, x, 0)
         if dim == 3:
             self._rot[1:, 2] = self._rot[2, 1:] = 0.0
@@ -276,20 +279,25 @@ class TargetFilter:
         x, y = rel[0], rel[1]
         rho2 = q2 + rel[2] * rel[2] if d == 3 else q2
         row = 0
-        if self.model.model == "range_bearing":
+        if d == 3 or self.model.model == "range_bearing":
             rho = np.sqrt(rho2)
+        if self.model.model == "range_bearing":
             np.multiply(rel, w[0] / rho, out=hr[0, :d])              # rel / rho
             np.multiply(z[0] - rho, w[0], out=hr[0, d])
             row = 1
-        g = w[row] / q2                                              # azimuth: (-y, x, 0) / q2
+        if d == 2:
+            g = w[row] / q2                                          # azimuth: (-y, x) / q2
+        else:                                                         # R at the linearisation point:
+            rxy = np.sqrt(q2)                                         # the azimuth's 1/std is
+            wa = w[row] * rxy / rho                                   # cos(elevation) / sigma
+            g = w[row] / (rho * rxy)                                  # = wa / q2
         np.multiply(y, -g, out=hr[row, 0])
         np.multiply(x, g, out=hr[row, 1])
         r = hr[row:, d]                                               # the angle residuals
         np.arctan2(y, x, out=r[0])
         if d == 3:
             hr[row, 2] = 0.0
-            rxy = np.sqrt(q2)                                         # elevation
-            c = w[row + 1] / rho2
+            c = w[row + 1] / rho2                                     # elevation
             e = -c * rel[2] / rxy
             np.multiply(x, e, out=hr[row + 1, 0])
             np.multiply(y, e, out=hr[row + 1, 1])
@@ -297,7 +305,11 @@ class TargetFilter:
             np.arctan2(rel[2], rxy, out=r[1])
         np.subtract(z[row:], r, out=r)
         r -= _TWO_PI * np.rint(r * (1 / _TWO_PI))                     # wrapped to [-pi, pi]
-        r *= w[row:, None]
+        if d == 2:
+            r *= w[row:, None]
+        else:
+            r[0] *= wa
+            r[1] *= w[row + 1]
         return hr
 
     def _update(self, sensors, targets, z) -> None:

@@ -1,7 +1,8 @@
 """coordinator/estimation.py: the filter per target against filterpy, its initialisation rules,
 its consistency (NEES), its errors. Real code throughout: the sequences are drawn with
 swarm.measurement's models and a seeded rng; the reference is one filterpy
-ExtendedKalmanFilter per target with its own predict and update, started by an independent
+ExtendedKalmanFilter per target with its own predict and update (R evaluated at the predicted
+state, as the R^3 angles' R depends on the offset), started by an independent
 re-implementation (plain loops) of the module's initialisation rules."""
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.linalg import block_diag
 
 from coordinator.estimation import PARALLEL_DEG, TargetFilter, nees
 from swarm.measurement import MeasurementModel
@@ -125,7 +127,8 @@ class Reference:
             def hx(x, s_rows=s_rows):
                 return mdl.predict(x[:d, 0] - s_rows).reshape(-1, 1)
 
-            r = np.kron(np.eye(len(rows)), mdl.noise_cov(d))
+            # R at the predicted state (in R^3 the azimuth's std depends on the offset), block-diagonal
+            r = block_diag(*mdl.noise_cov(d, self.ekfs[j].x[:d, 0] - s_rows))
             self.ekfs[j].update(z[rows].reshape(-1, 1), jac, hx, R=r, residual=wrapped(mdl, d))
 
 
