@@ -25,9 +25,18 @@ The planner's two models of F in the step dx (see docs/planner.md):
   a linear cost and one d x d quadratic block per agent: the sparse cone program keeps its size.
 
 Everything is computed on the agent-target pairs inside the band only (f_ij > 0): O(pairs d^3).
-Derivatives: d(f I)/dx_i = (grad_i f) I - f dI/drel (rel = o_j - x_i), with dI/drel from the
-Hessians of the measurement function h (range, azimuth, elevation): for I = sum_c w_c a_c a_c^T,
-a_c = grad h_c, dI/drel_k = sum_c w_c (A_c[:, k] a_c^T + a_c A_c[k, :]), A_c = hess h_c.
+Derivatives: d(f I)/dx_i = (grad_i f) I - f dI/drel (rel = o_j - x_i). The information I per
+model (swarm.measurement: the R^3 angle noise is isotropic on the sphere):
+- position: I / sigma_p^2, constant;
+- R^2 bearing / range_bearing: I = sum_c w_c a_c a_c^T over the components of h (range,
+  azimuth), a_c = grad h_c, w_c = 1 / sigma_c^2, and dI/drel_k = sum_c w_c (A_c[:, k] a_c^T +
+  a_c A_c[k, :]) with A_c = hess h_c;
+- R^3 bearing: the closed form I = (I - u u^T) / (sigma_b^2 r^2) = (r^2 I - r r^T) /
+  (sigma_b^2 r^4) (azimuth and elevation together: every direction across the line of sight,
+  no pole on the target's vertical), dI/drel_k = [2 r_k I - (e_k r^T + r e_k^T)] /
+  (sigma_b^2 r^4) - 4 r_k (r^2 I - r r^T) / (sigma_b^2 r^6); R^3 range_bearing adds
+  r r^T / (sigma_r^2 r^2), derivative (e_k r^T + r e_k^T) / (sigma_r^2 r^2) -
+  2 r_k r r^T / (sigma_r^2 r^4).
 """
 
 from __future__ import annotations
@@ -40,9 +49,9 @@ from coordinator.errors import InputError
 from coordinator.solvers.data import TraceCost
 from coordinator.weights import target_offsets
 
-# Offsets shorter than this (and, in R^3, horizontal offsets shorter than this share of the
-# range: the azimuth's pole) are clamped in the derivatives: the sensor models are singular
-# there, and the band keeps every measured pair away from them in any sane configuration.
+# Offsets shorter than this (and, in R^2, an azimuth's offset) are clamped: the sensor models
+# are singular there, and the band keeps every measured pair away from them in any sane
+# configuration. (The R^3 closed forms have no other pole.)
 TINY = 1e-9
 
 
@@ -77,6 +86,8 @@ def measurement_information(model, rel: np.ndarray) -> np.ndarray:
     P, d = rel.shape
     if model.model == "position":
         return np.broadcast_to(np.eye(d) / model.sigma_position**2, (P, d, d)).copy()
+    if d == 3:
+        return _sphere(model, rel, derivatives=False)[0]
     a = np.stack(_components(model, rel, hessians=False)[0], axis=1)
     return np.einsum("pca,c,pcb->pab", a, 1.0 / model.noise_std(d) ** 2, a)
 
@@ -89,6 +100,8 @@ def measurement_derivatives(model, rel: np.ndarray) -> tuple[np.ndarray, np.ndar
     P, d = rel.shape
     if model.model == "position":
         return measurement_information(model, rel), np.zeros((P, d, d, d))
+    if d == 3:
+        return _sphere(model, rel, derivatives=True)
     grads, hesses = _components(model, rel)
     w = 1.0 / model.noise_std(d) ** 2
     a, h = np.stack(grads, axis=1), np.stack(hesses, axis=1)  # (P, c, d), (P, c, d, d)
@@ -97,9 +110,34 @@ def measurement_derivatives(model, rel: np.ndarray) -> tuple[np.ndarray, np.ndar
     return info, half + half.transpose(0, 1, 3, 2)
 
 
+def _sphere(model, rel: np.ndarray, derivatives: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """R^3 angle models in closed form, r = |rel| clamped at TINY: the two angles' (isotropic)
+    information A = (r^2 I - r r^T) / (sigma_b^2 r^4) = (I - u u^T) / (sigma_b^2 r^2), plus
+    for range_bearing B = r r^T / (sigma_r^2 r^2); and (derivatives) their derivatives in rel_k,
+        dA_k = [2 r_k I - (e_k r^T + r e_k^T)] / (sigma_b^2 r^4) - 4 r_k A / r^2,
+        dB_k = (e_k r^T + r e_k^T) / (sigma_r^2 r^2) - 2 r_k B / r^2.
+    (info (P, 3, 3), dinfo (P, 3, 3, 3) or None)."""
+    eye = np.eye(3)
+    r2 = np.maximum(np.einsum("pi,pi->p", rel, rel), TINY * TINY)[:, None, None]
+    outer = rel[:, :, None] * rel[:, None, :]
+    sb2 = model.sigma_bearing**2
+    ang = (r2 * eye - outer) / (sb2 * r2 * r2)
+    rng = outer / (model.sigma_range**2 * r2) if model.model == "range_bearing" else None
+    info = ang if rng is None else ang + rng
+    if not derivatives:
+        return info, None
+    rk = rel[:, :, None, None]  # (P, k, 1, 1)
+    sym = eye[None, :, :, None] * rel[:, None, None, :] + rel[:, None, :, None] * eye[None, :, None, :]  # e_k r^T + r e_k^T
+    r2k = r2[:, None]  # (P, 1, 1, 1)
+    dinfo = (2.0 * rk * eye - sym) / (sb2 * r2k * r2k) - 4.0 * rk * ang[:, None] / r2k
+    if rng is not None:
+        dinfo += sym / (model.sigma_range**2 * r2k) - 2.0 * rk * rng[:, None] / r2k
+    return info, dinfo
+
+
 def _components(model, rel: np.ndarray, hessians: bool = True) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Gradients (P, d) and Hessians (P, d, d) of the components of h, in the model's order
-    ([range,] azimuth[, elevation]), w.r.t. rel; offsets clamped at TINY (hessians=False: the
+    """R^2: gradients (P, 2) and Hessians (P, 2, 2) of the components of h, in the model's
+    order ([range,] azimuth), w.r.t. rel; offsets clamped at TINY (hessians=False: the
     gradients only)."""
     P, d = rel.shape
     r = np.maximum(np.linalg.norm(rel, axis=1), TINY)
@@ -111,7 +149,7 @@ def _components(model, rel: np.ndarray, hessians: bool = True) -> tuple[list[np.
         if hessians:
             hesses.append((eye - u[:, :, None] * u[:, None, :]) / r[:, None, None])
     x, y = rel[:, 0], rel[:, 1]
-    rho = np.maximum(np.hypot(x, y), TINY * r if d == 3 else TINY)
+    rho = np.maximum(np.hypot(x, y), TINY)
     rho2 = rho * rho
     az = np.zeros((P, d))
     az[:, 0], az[:, 1] = -y / rho2, x / rho2
@@ -122,24 +160,6 @@ def _components(model, rel: np.ndarray, hessians: bool = True) -> tuple[list[np.
         haz[:, 0, 0], haz[:, 1, 1] = 2.0 * x * y / rho4, -2.0 * x * y / rho4
         haz[:, 0, 1] = haz[:, 1, 0] = (y * y - x * x) / rho4
         hesses.append(haz)
-    if d == 3:  # elevation theta = atan2(z, rho): through (rho, z)
-        z = rel[:, 2]
-        r2 = rho2 + z * z
-        t_rho, t_z = -z / r2, rho / r2
-        t_rr, t_zz, t_rz = 2.0 * z * rho / (r2 * r2), -2.0 * z * rho / (r2 * r2), (z * z - rho2) / (r2 * r2)
-        g_rho = np.zeros((P, 3))
-        g_rho[:, 0], g_rho[:, 1] = x / rho, y / rho
-        h_rho = np.zeros((P, 3, 3))
-        h_rho[:, :2, :2] = (np.eye(2) - g_rho[:, :2, None] * g_rho[:, None, :2]) / rho[:, None, None]
-        ez = np.zeros((P, 3))
-        ez[:, 2] = 1.0
-        grads.append(t_rho[:, None] * g_rho + t_z[:, None] * ez)
-        if not hessians:
-            return grads, hesses
-        cross = g_rho[:, :, None] * ez[:, None, :]
-        hesses.append(t_rr[:, None, None] * g_rho[:, :, None] * g_rho[:, None, :]
-                      + t_rz[:, None, None] * (cross + cross.transpose(0, 2, 1))
-                      + t_zz[:, None, None] * ez[:, :, None] * ez[:, None, :] + t_rho[:, None, None] * h_rho)
     return grads, hesses
 
 

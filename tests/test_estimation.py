@@ -154,6 +154,98 @@ def record(model: MeasurementModel, dim: int, seed: int, m: int = 4, n: int = 5,
     return steps
 
 
+# -- the sensor model: isotropic angular noise in R^3 ------------------------------------------------
+def offsets_3d(rng, n=200):
+    """Random R^3 offsets at every elevation, and some at or next to the azimuth's pole
+    (rho_xy / r from 0 to 1e-3), straight above and below."""
+    rel = rng.normal(size=(n, 3)) * rng.uniform(0.05, 3.0, (n, 1))
+    near = rng.normal(size=(40, 3))
+    near[:, :2] *= np.logspace(-16, -3, 40)[:, None] * rng.choice([0.0, 1.0], (40, 1), p=[0.25, 0.75])
+    return np.concatenate([rel, near, [[0.0, 0.0, 0.3], [0.0, 0.0, -2.0]]])
+
+
+@pytest.mark.parametrize("name", ["bearing", "range_bearing"])
+def test_r3_angle_information_is_isotropic_on_the_sphere(name):
+    """(a) In R^3 the two angles' information is (I - u u^T) / (sigma^2 r^2) at every offset,
+    the pole included (finite there, of rank 2 for the angles), the planner's the same; it is
+    H^T R^-1 H with R = noise_cov(3, rel) (the azimuth's std sigma / cos(elevation)) wherever
+    the azimuth is defined; no NaN from noise_std, noise_cov, information, sample."""
+    from coordinator.information import measurement_derivatives, measurement_information
+
+    sb, sr = 0.03, 0.05
+    mdl = MeasurementModel(model=name, sigma_bearing=sb, sigma_range=sr)
+    rng = np.random.default_rng(15)
+    rel = offsets_3d(rng)
+    r = np.linalg.norm(rel, axis=1)
+    u = rel / r[:, None]
+    uu = u[:, :, None] * u[:, None, :]
+    want = (np.eye(3) - uu) / (sb * r)[:, None, None] ** 2
+    if name == "range_bearing":
+        want = want + uu / sr**2
+    scale = np.abs(want).max(axis=(1, 2))[:, None, None]
+    for got in (mdl.information(rel), measurement_information(mdl, rel), measurement_derivatives(mdl, rel)[0]):
+        assert np.isfinite(got).all()
+        np.testing.assert_allclose(got / scale, want / scale, rtol=0, atol=1e-12)
+    assert np.isfinite(measurement_derivatives(mdl, rel)[1]).all()
+    std, cov = mdl.noise_std(3, rel), mdl.noise_cov(3, rel)
+    assert std.shape == (len(rel), 3 if name == "range_bearing" else 2) and cov.shape == std.shape + std.shape[-1:]
+    assert np.isfinite(std).all() and np.isfinite(cov).all() and np.isfinite(mdl.sample(rel, rng)).all()
+    np.testing.assert_array_equal(cov, np.stack([np.diag(s * s) for s in std]))
+    az = 0 if name == "bearing" else 1
+    cos_el = np.hypot(rel[:, 0], rel[:, 1]) / r
+    np.testing.assert_allclose(std[:, az], sb / np.maximum(cos_el, 1e-9), rtol=1e-12)
+    np.testing.assert_array_equal(np.delete(std, az, axis=1), np.broadcast_to(np.delete(mdl.noise_std(3), az),
+                                                                                (len(rel), std.shape[1] - 1)))
+    off = cos_el > 1e-6                                       # the azimuth defined: H^T R^-1 H
+    h = mdl.jacobian(rel[off])
+    fisher = np.einsum("pki,pkl,plj->pij", h, np.linalg.inv(cov[off]), h)
+    np.testing.assert_allclose(fisher / scale[off], want[off] / scale[off], rtol=0, atol=1e-9)
+    assert np.all(np.linalg.eigvalsh(mdl.information(rel[-2:]))[:, 1:] > 0)   # on the pole: both angles inform
+
+
+@pytest.mark.parametrize("name", ["bearing", "range_bearing"])
+@pytest.mark.parametrize("elevation_deg", [0.0, 60.0, 80.0, -84.0])
+def test_r3_sampled_azimuth_noise_has_std_sigma_over_cos_elevation(name, elevation_deg):
+    """(b) The truth's azimuth noise at elevation el has the std sigma / cos(el) (the R the
+    filter assumes), the elevation's sigma, the range's sigma_range: 40000 draws, each std
+    within 3 % (its standard error is 0.35 %; a factor 2, or the old constant sigma at 60
+    degrees and up, is far outside)."""
+    sb, sr = 0.02, 0.01
+    mdl = MeasurementModel(model=name, sigma_bearing=sb, sigma_range=sr)
+    el, az = math.radians(elevation_deg), 0.7
+    rel = 0.4 * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    n = 40000
+    z = mdl.sample(np.broadcast_to(rel, (n, 3)), np.random.default_rng(3))
+    err = mdl.residual(z, np.broadcast_to(mdl.predict(rel), z.shape))
+    want = ([sr] if name == "range_bearing" else []) + [sb / math.cos(el), sb]
+    np.testing.assert_allclose(err.std(axis=0), want, rtol=0.03)
+    assert np.all(np.abs(err.mean(axis=0)) < 4 * np.array(want) / math.sqrt(n)), err.mean(axis=0)
+    np.testing.assert_allclose(mdl.noise_std(3, rel), want, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["position", "range_bearing", "bearing"])
+def test_r2_sensor_model_is_unchanged(name):
+    """(c) R^2 keeps its constant diagonal R (its one azimuth is isotropic already): noise_std
+    and noise_cov at any offsets are the nominal ones, the information is H^T R^-1 H with the
+    nominal R, and a sample is h(rel) + nominal std x the same standard normals, bit for bit."""
+    mdl = MeasurementModel(model=name, sigma_position=0.05, sigma_range=0.04, sigma_bearing=0.03)
+    rng = np.random.default_rng(4)
+    rel = rng.normal(size=(50, 2))
+    nominal = {"position": [0.05, 0.05], "range_bearing": [0.04, 0.03], "bearing": [0.03]}[name]
+    np.testing.assert_array_equal(mdl.noise_std(2), nominal)
+    np.testing.assert_array_equal(mdl.noise_cov(2), np.diag(np.square(nominal)))
+    np.testing.assert_array_equal(mdl.noise_std(2, rel), np.broadcast_to(nominal, (50, len(nominal))))
+    np.testing.assert_array_equal(mdl.noise_cov(2, rel), np.broadcast_to(np.diag(np.square(nominal)),
+                                                                         (50, len(nominal), len(nominal))))
+    h = mdl.jacobian(rel)
+    np.testing.assert_array_equal(mdl.information(rel),
+                                  np.einsum("pki,k,pkj->pij", h, 1.0 / np.square(nominal), h))
+    noise = np.random.default_rng(5).standard_normal((50, len(nominal)))
+    z = mdl.predict(rel) + np.array(nominal) * noise
+    z = np.where(mdl.angles(2), (z + np.pi) % (2 * np.pi) - np.pi, z)
+    np.testing.assert_array_equal(mdl.sample(rel, np.random.default_rng(5)), z)
+
+
 # -- against filterpy ------------------------------------------------------------------------------
 @pytest.mark.parametrize("name,dim", CASES)
 @pytest.mark.parametrize("seed", [1, 2])

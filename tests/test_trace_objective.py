@@ -122,6 +122,29 @@ def test_derivatives_match_finite_differences(model, dim):
         assert richardson == pytest.approx(v[i] @ ex.curv[i] @ v[i], rel=1e-5)
 
 
+@pytest.mark.parametrize("model", MODELS[1:], ids=lambda m: m.model)
+def test_r3_derivatives_on_and_near_the_pole_match_finite_differences(model):
+    """R^3 angle models: the closed form (I - u u^T)/(sigma^2 r^2) [+ u u^T/sigma_r^2] and its
+    derivative have no pole on the target's vertical: on it, next to it and at elevations up
+    to 89.9 degrees they are finite and agree with central differences of model.information."""
+    rng = np.random.default_rng(7)
+    rel = np.array([[0.0, 0.0, 0.2], [0.0, 0.0, -1.3], [1e-12, 0.0, 0.5], [1e-7, -2e-7, -0.2]])
+    tilt = np.radians(rng.uniform(80.0, 89.9, 6)) * rng.choice([-1.0, 1.0], 6)
+    az = rng.uniform(-np.pi, np.pi, 6)
+    rel = np.concatenate([rel, 0.3 * np.c_[np.cos(tilt) * np.cos(az), np.cos(tilt) * np.sin(az), np.sin(tilt)]])
+    info, dinfo = information.measurement_derivatives(model, rel)
+    assert np.isfinite(info).all() and np.isfinite(dinfo).all()
+    np.testing.assert_allclose(info, model.information(rel), rtol=1e-12, atol=1e-12 * np.abs(info).max())
+    np.testing.assert_allclose(information.measurement_information(model, rel), info, rtol=1e-12,
+                               atol=1e-12 * np.abs(info).max())
+    h = 1e-6
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = h
+        num = (model.information(rel + e) - model.information(rel - e)) / (2 * h)
+        np.testing.assert_allclose(dinfo[:, k], num, rtol=1e-5, atol=1e-6 * np.abs(info).max())
+
+
 def test_exact_trace_is_the_definition():
     """exact_trace against a plain loop over targets and agents."""
     rng = np.random.default_rng(5)
@@ -371,8 +394,9 @@ def test_no_exception_and_finite_plans_on_hard_instances():
 
 
 def test_a_bearing_sensor_on_the_vertical_of_its_target_is_finite():
-    """R^3 bearing: an agent straight above its target (azimuth undefined) measures elevation
-    only; the exact trace and the step stay finite."""
+    """R^3 bearing: an agent straight above its target (azimuth undefined; the angular noise is
+    isotropic, so its information is (I - u u^T)/(sigma^2 r^2), the horizontal plane) keeps the
+    exact trace and the step finite."""
     cfg = config(dim=3)
     o = np.zeros((1, 3))
     x = np.array([[0.0, 0.0, 0.2], [0.2, 0.0, 0.0], [0.0, 0.2, 0.0]])
