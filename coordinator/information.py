@@ -122,16 +122,17 @@ def _sphere(model, rel: np.ndarray, derivatives: bool) -> tuple[np.ndarray, np.n
     outer = rel[:, :, None] * rel[:, None, :]
     sb2 = model.sigma_bearing**2
     ang = (r2 * eye - outer) / (sb2 * r2 * r2)
-    rng = outer / (model.sigma_range**2 * r2) if model.model == "range_bearing" else None
-    info = ang if rng is None else ang + rng
+    ranged = outer / (model.sigma_range**2 * r2) if model.model == "range_bearing" else None
+    info = ang if ranged is None else ang + ranged
     if not derivatives:
         return info, None
     rk = rel[:, :, None, None]  # (P, k, 1, 1)
-    sym = eye[None, :, :, None] * rel[:, None, None, :] + rel[:, None, :, None] * eye[None, :, None, :]  # e_k r^T + r e_k^T
+    # sym[p, k] = e_k r^T + r e_k^T
+    sym = eye[None, :, :, None] * rel[:, None, None, :] + rel[:, None, :, None] * eye[None, :, None, :]
     r2k = r2[:, None]  # (P, 1, 1, 1)
     dinfo = (2.0 * rk * eye - sym) / (sb2 * r2k * r2k) - 4.0 * rk * ang[:, None] / r2k
-    if rng is not None:
-        dinfo += sym / (model.sigma_range**2 * r2k) - 2.0 * rk * rng[:, None] / r2k
+    if ranged is not None:
+        dinfo += sym / (model.sigma_range**2 * r2k) - 2.0 * rk * ranged[:, None] / r2k
     return info, dinfo
 
 
