@@ -15,7 +15,10 @@ def planner_config(sc: Scenario) -> PlannerConfig:
                             agent_tolerance=s.agent_tolerance, cutoff=s.cutoff,
                             acquire_tails=s.acquire_tails, track_tails=s.track_tails)
     network = NetworkConfig(sc.network.q_min, sc.network.q_max, sc.network.method) if sc.network else None
-    coverage = CoverageConfig(k=tuple(sc.coverage.k), method=sc.coverage.method) if sc.coverage else None
+    coverage = None
+    if sc.coverage:  # one k for every target stays one number: it then holds for any subset of them
+        ks = tuple(sc.coverage.k)
+        coverage = CoverageConfig(k=ks[0] if len(set(ks)) == 1 else ks, method=sc.coverage.method)
     collision = CollisionConfig(sc.collision.d_min) if sc.collision else None
     config = PlannerConfig(dim=sc.dim, dt=sc.dt, speeds=tuple(sc.agent_speeds()), formulation=sc.formulation,
                          objective=sc.objective, sensing=sensing, network=network, coverage=coverage,

@@ -296,15 +296,17 @@ class CoordinatorNode:
         if self.mode == "realtime":
             age = max(0.0, (time.time_ns() - min(p.t_ns for p in poses)) / 1e6)
         t_ns = frame.t_ns if self.mode == "lockstep" else time.time_ns()
-        covariances = None
+        covariances, target_ids = None, None
         if self.tracker is None:
             targets = np.array(frame.positions, dtype=float)
         else:
             self.tracker.update(frame.t_ns if self.mode == "lockstep" else t_ns, measurements)
-            _tracked, targets, covariances = self.tracker.plan_inputs()
+            tracked, targets, covariances = self.tracker.plan_inputs()
+            target_ids = tuple(int(j) for j in tracked)
         if len(targets):
             res = self.planner.plan(k, t_ns, ids, positions, targets, covariances=covariances,
-                                    lost=lost, data_age_ms=age, dropped=self.drops.snapshot())
+                                    target_ids=target_ids, lost=lost, data_age_ms=age,
+                                    dropped=self.drops.snapshot())
         else:  # estimation: no target has had its first fix yet
             res = self.planner.hold(k, t_ns, ids, positions, "no_estimates", lost=lost, data_age_ms=age,
                                     dropped=self.drops.snapshot())

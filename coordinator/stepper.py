@@ -38,16 +38,32 @@ class RunPlanner:
         self.scenario = scenario
         self.config = with_time_limit(planner_config(scenario), time_limit_s)
         self.planner = Planner(self.config)
+        self._subsets: dict[tuple[int, ...], Planner] = {}  # per-target k on a subset of the targets
         self.speeds = np.asarray(scenario.agent_speeds(), dtype=float)
+
+    def _planner_for(self, target_ids: tuple[int, ...] | None) -> Planner:
+        """The planner for these of the scenario's targets (estimation runs plan for the targets
+        fixed so far): the run's own, unless k-coverage gives each target its own k and only
+        some of them are planned for (then one planner per subset, kept)."""
+        cov = self.config.coverage
+        if target_ids is None or cov is None or isinstance(cov.k, int) or len(target_ids) == len(cov.k):
+            return self.planner
+        ks = tuple(cov.k[j] for j in target_ids)
+        if ks not in self._subsets:
+            self._subsets[ks] = Planner(replace(self.config, coverage=replace(cov, k=ks)))
+        return self._subsets[ks]
 
     def plan(self, step: int, t_ns: int, agent_ids: tuple[int, ...], positions: np.ndarray,
              targets: np.ndarray, *, lost: tuple[int, ...] = (), data_age_ms: float | None = None,
-             dropped: tuple[tuple[str, int], ...] = (), covariances: np.ndarray | None = None) -> StepResult:
+             dropped: tuple[tuple[str, int], ...] = (), covariances: np.ndarray | None = None,
+             target_ids: tuple[int, ...] | None = None) -> StepResult:
         """Plan step `step` for the agents `agent_ids` (increasing) at `positions` (n, d).
         covariances (m, d, d): the targets' PRIOR position covariances for the step's
-        measurements (the filter's prediction); required by min_trace_covariance, else ignored."""
+        measurements (the filter's prediction); required by min_trace_covariance, else ignored.
+        target_ids: which of the scenario's targets the rows of `targets` are (None: all)."""
         speeds = self.speeds[list(agent_ids)]
-        plan = self.planner.step(positions, targets, speeds=speeds, covariances=covariances)
+        planner = self._planner_for(target_ids)
+        plan = planner.step(positions, targets, speeds=speeds, covariances=covariances)
         # clip to the reachable set so an ideal agent lands on the waypoint bit for bit
         waypoints = step_toward_all(positions, plan.waypoints, speeds * self.config.dt)
         report = to_message(step, t_ns, plan.report, agent_ids, waypoints, lost, data_age_ms, dropped)

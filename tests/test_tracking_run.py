@@ -119,3 +119,64 @@ def test_bad_measurements_are_dropped_and_counted():
         assert dict(coord.drops.snapshot()).get("measurement_model") == 1
     finally:
         coord.close()
+
+
+def _combo(model: str, dim: int, formulation: str, objective: str, extra: str = "") -> str:
+    z = ", 0.0" if dim == 3 else ""
+    pos = ", ".join(f"[{x}, {y}{z}]" for x, y in ((-0.06, 0.05), (-0.05, -0.05), (0.06, 0.04), (0.05, -0.06)))
+    return f"""name = "combo"
+dim = {dim}
+dt = 0.1
+steps = 4
+formulation = "{formulation}"
+objective = "{objective}"
+[sensing]
+standoff = 0.07
+tolerance = 0.04
+gamma = "scale_free"
+[measurement]
+model = "{model}"
+detection = 0.9
+[estimation]
+process_noise = 0.0001
+initial_sigma = 0.05
+[agents]
+speed = 0.02
+positions = [{pos}]
+[[targets]]
+position = [-0.05, 0.0{z}]
+motion = "constant_velocity"
+velocity = [-0.01, 0.0{z}]
+acceleration_noise = 0.0001
+[[targets]]
+position = [0.05, 0.0{z}]
+motion = "static"
+{extra}"""
+
+
+EXTRAS = {"": "", "k2": '[coverage]\nk = 2\nmethod = "sum_smallest"\n',
+          "network+collision": "[network]\nq_min = 0.1\nq_max = 0.3\n[collision]\nd_min = 0.01\n"}
+
+
+@pytest.mark.parametrize("extra", list(EXTRAS))
+@pytest.mark.parametrize("formulation", ["sdp", "socp"])
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("model", ["position", "range_bearing", "bearing"])
+def test_every_sensor_model_dimension_and_formulation_runs(model, dim, formulation, extra):
+    """Every combination a scenario with sensors allows (model x dimension x formulation x the
+    constraints) runs min_trace_covariance: finite estimates, covariances and waypoints, and
+    every guarantee held on the estimates once the filter has settled (while a fresh fix is
+    still being corrected by millimetres, a promise made on the old estimate can fail on the
+    new one and the planner re-acquires, as for any moved target)."""
+    sc = parse_scenario(_combo(model, dim, formulation, "min_trace_covariance", EXTRAS[extra])).with_overrides(steps=12)
+    r = run_sim(sc, progress=False)
+    for rep in r.reports:
+        assert rep.status.startswith(("optimal", "hold", "converged")), rep.status
+        assert np.all(np.isfinite(np.array(rep.waypoints)))
+    fixed = [k for k, t in r.truths.items() if all(e is not None for e in t.estimate_error)]
+    assert fixed, "no step with every target fixed"
+    for k in fixed[1:]:
+        assert all(np.isfinite(v) for v in r.truths[k].trace_covariance)
+        assert max(r.truths[k].estimate_error) < 0.03
+    settled = [dict(rep.guarantees) for rep in r.reports[8:]]
+    assert all(all(g.values()) for g in settled), settled
