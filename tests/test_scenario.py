@@ -344,3 +344,59 @@ def test_network_method_defaults_by_formulation_and_rejects_others(tmp_path) -> 
     with pytest.raises(ScenarioError) as err:
         load_scenario(path)
     assert "network.method" in str(err.value) and "'tree'" in str(err.value) and "\n" not in str(err.value)
+
+
+ESTIMATION_TABLES = '\n[measurement]\nmodel = "bearing"\nsigma_bearing = 0.03\ndetection = 0.8\n[estimation]\nprocess_noise = 0.01\n'
+
+
+def test_measurement_and_estimation_tables_parse():
+    base = (SCENARIO_DIR / "fig6.toml").read_text()
+    sc = parse_scenario(base + ESTIMATION_TABLES, "s.toml")
+    assert sc.estimating and sc.measurement.model == "bearing" and sc.measurement.sigma_bearing == 0.03
+    assert sc.measurement.detection == 0.8 and sc.estimation.process_noise == 0.01
+    assert sc.estimation.initial_sigma == 0.1  # the pinned default
+    assert not parse_scenario(base, "s.toml").estimating  # without the tables: targets known
+
+
+@pytest.mark.parametrize("extra, field", [
+    ('\n[measurement]\nmodel = "sonar"\n', "measurement.model"),
+    ('\n[measurement]\nmodel = "bearing"\ndetection = 0\n', "measurement.detection"),
+    ('\n[measurement]\nmodel = "bearing"\ndetection = 1.5\n', "measurement.detection"),
+    ('\n[measurement]\nmodel = "position"\nsigma_position = -1\n', "measurement.sigma_position"),
+    ('\n[measurement]\nmodel = "position"\ncolour = 1\n', "measurement.colour"),
+    ('\n[estimation]\nprocess_noise = 0.1\n', "measurement"),
+    ('\n[measurement]\nmodel = "position"\n[estimation]\nprocess_noise = -0.1\n', "estimation.process_noise"),
+])
+def test_measurement_and_estimation_errors_name_the_field(extra, field):
+    base = (SCENARIO_DIR / "fig6.toml").read_text()
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(base + extra, "s.toml")
+    assert str(err.value).startswith(f"s.toml: {field}"), str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_min_trace_covariance_needs_sensors():
+    base = (SCENARIO_DIR / "fig6.toml").read_text().replace('"max_min_coverage"', '"min_trace_covariance"')
+    with pytest.raises(ScenarioError, match="needs sensors"):
+        parse_scenario(base, "s.toml")
+    assert parse_scenario(base + ESTIMATION_TABLES, "s.toml").objective == "min_trace_covariance"
+
+
+def test_acceleration_noise_is_the_filters_process_model():
+    """A static target with acceleration_noise q wanders with the constant-velocity model's
+    covariance: per axis, position variance q t^3 / 3 after t seconds; q = 0 leaves it still."""
+    from worldsim.world import World
+    base = (SCENARIO_DIR / "fig6.toml").read_text()
+    text = base.replace('motion = "diverging"\nvelocity = [-0.01, 0.0]', 'motion = "static"\nacceleration_noise = 0.5')
+    text = text.replace('motion = "diverging"\nvelocity = [0.01, 0.0]', 'motion = "static"')
+    finals = []
+    for seed in range(300):
+        w = World(parse_scenario(text, "s.toml").with_overrides(seed=seed))
+        start = w.targets()
+        for _ in range(10):
+            w.advance(np.zeros((0, 2)))
+        finals.append(w.targets() - start)
+        np.testing.assert_array_equal(finals[-1][1], 0.0)  # q = 0: not moved
+    var = np.var(np.array(finals)[:, 0, :], axis=0)
+    expected = 0.5 * 1.0**3 / 3.0  # t = 10 steps x dt 0.1
+    assert np.all(np.abs(var / expected - 1.0) < 0.25), var / expected
