@@ -64,6 +64,9 @@ class CoordinatorNode:
         self.drops = DropCounter()
         self.cond = threading.Condition()
         self.tracker = Tracker(scenario, self.drops) if scenario.estimating else None
+        # the planner's input of each step, (positions, targets, covariances, target_ids), kept
+        # when a list is given here (`swarm bench --scenario` times the steps of a run on them)
+        self.inputs: list | None = None
         self.state = _State(poses={}, measurements={} if self.tracker else None)
         self.ever_alive: set[int] = set()
         self.alive_now: set[int] = set()
@@ -303,6 +306,8 @@ class CoordinatorNode:
             self.tracker.update(frame.t_ns if self.mode == "lockstep" else t_ns, measurements)
             tracked, targets, covariances = self.tracker.plan_inputs()
             target_ids = tuple(int(j) for j in tracked)
+        if self.inputs is not None:
+            self.inputs.append((positions.copy(), np.array(targets, dtype=float), covariances, target_ids))
         if len(targets):
             res = self.planner.plan(k, t_ns, ids, positions, targets, covariances=covariances,
                                     target_ids=target_ids, lost=lost, data_age_ms=age,

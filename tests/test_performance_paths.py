@@ -269,8 +269,20 @@ def test_scenario_bench_replays_the_lockstep_run():
     assert not np.array_equal(inputs[0][1], inputs[-1][1])  # the targets moved
     planner = Planner(planner_config(sc))
     speeds = np.asarray(sc.agent_speeds(), dtype=float)
-    for (x, o), rep in zip(inputs, reports):
+    for (x, o, cov, ids), rep in zip(inputs, reports):
+        assert cov is None and ids is None  # the targets are known
         got = planner.step(x, o, speeds=speeds).report
+        assert (got.status, got.objective) == (rep.status, rep.objective)
+    # an estimation run: the inputs are the coordinator's (estimates and their covariances)
+    est = load_scenario("track-evaders").with_overrides(steps=6)
+    est_inputs = scenario_inputs(est, progress=False)
+    est_reports = run_sim(est, progress=False).reports
+    planner = Planner(planner_config(est))
+    speeds = np.asarray(est.agent_speeds(), dtype=float)
+    assert len(est_inputs) == 6
+    for (x, o, cov, ids), rep in zip(est_inputs, est_reports):
+        assert cov.shape == (len(o), 2, 2) and ids == tuple(range(len(o)))
+        got = planner.step(x, o, speeds=speeds, covariances=cov).report
         assert (got.status, got.objective) == (rep.status, rep.objective)
     res = subprocess.run([sys.executable, "-m", "swarm.run.cli", "bench", "--scenario", "fig7", "--steps", "5",
                           "--baseline", "--json"], capture_output=True, text=True, timeout=300)

@@ -22,18 +22,15 @@ from swarm.run.sim import run_sim
 from swarm.scenario import load_scenario
 
 
-def scenario_inputs(sc, progress: bool | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Each step's planner input (agent positions, target positions) of a lockstep run of sc
-    (swarm.run.sim: ideal agents reach their waypoints, the world moves the targets)."""
-    inputs, x = [], sc.initial_agent_positions()
-
-    def record(k, res, x_after, targets):
-        nonlocal x
-        inputs.append((np.array(x, dtype=float), np.array(targets, dtype=float)))
-        x = x_after
-
-    run_sim(sc, on_step=record, progress=progress)
-    return inputs
+def scenario_inputs(sc, progress: bool | None = None) -> list[tuple]:
+    """Each step's planner input (agent positions, target positions, and in an estimation run
+    the estimates' prior covariances and which targets they are) of a lockstep run of sc
+    (swarm.run.sim: ideal agents reach their waypoints, the world moves the targets, the
+    coordinator plans from what it has: the truth, or its estimates). Steps with nothing to
+    plan for (no target fixed yet) are left out."""
+    inputs: list = []
+    run_sim(sc, progress=progress, inputs=inputs)
+    return [i for i in inputs if len(i[1])]
 
 
 def run_scenario_bench(ns: argparse.Namespace) -> dict:
@@ -46,9 +43,11 @@ def run_scenario_bench(ns: argparse.Namespace) -> dict:
     inputs = scenario_inputs(sc, progress=False if ns.json else None)
     planner = Planner(config)
     times, solver = [], []
-    for x, o in inputs:
+    if len({len(i[1]) for i in inputs}) > 1:  # the targets fixed so far changed: time the full set only
+        inputs = [i for i in inputs if len(i[1]) == sc.n_targets]
+    for x, o, cov, _ids in inputs:
         t0 = time.perf_counter()
-        plan = planner.step(x, o, speeds=speeds)
+        plan = planner.step(x, o, speeds=speeds, covariances=cov)
         times.append(1e3 * (time.perf_counter() - t0))
         if plan.report.solver_ms is not None:
             solver.append(plan.report.solver_ms)
@@ -61,7 +60,7 @@ def run_scenario_bench(ns: argparse.Namespace) -> dict:
            "solver_median_ms": statistics.median(solver) if solver else None,
            "overhead_total": (sum(times) - sum(solver)) / sum(solver) if solver else None}
     if ns.baseline and config.coverage is None:
-        base = [baseline_step(config, x, o)[1] for x, o in inputs[1:] or inputs]
+        base = [baseline_step(config, x, o)[1] for x, o, _cov, _ids in inputs[1:] or inputs]
         out["baseline_median_ms"] = statistics.median(base)
         out["speedup"] = out["baseline_median_ms"] / out["median_ms"]
     return out

@@ -88,10 +88,12 @@ class _Swarm:
 
 def run_sim(sc: Scenario, *, run: str = "sim", log: str | os.PathLike | None = None,
             on_step: StepCallback | None = None, progress: bool | None = None,
-            stop: threading.Event | None = None, start_ns: int | None = None) -> SimResult:
+            stop: threading.Event | None = None, start_ns: int | None = None,
+            inputs: list | None = None) -> SimResult:
     """Run the scenario in one process; ``log``: record it to this MCAP file (the clock is
     simulated: step k at start_ns + k * dt, start_ns default now). ``stop`` (set from a
-    signal handler, say) ends the run between two steps, so the log stays whole."""
+    signal handler, say) ends the run between two steps, so the log stays whole. ``inputs``: a
+    list that gets the planner's input of every step (coordinator.node.CoordinatorNode.inputs)."""
     start_ns = time.time_ns() if start_ns is None else int(start_ns)
     recorder = None
     if log is not None:
@@ -100,6 +102,7 @@ def run_sim(sc: Scenario, *, run: str = "sim", log: str | os.PathLike | None = N
     swarm = None
     try:
         swarm = _Swarm(sc, run, recorder, start_ns)
+        swarm.coordinator.inputs = inputs
         return _run(swarm, sc, on_step, Progress(sc.steps, sc.name, enabled=progress), stop)
     finally:
         if swarm is not None:
