@@ -180,3 +180,19 @@ def test_every_sensor_model_dimension_and_formulation_runs(model, dim, formulati
         assert max(r.truths[k].estimate_error) < 0.03
     settled = [dict(rep.guarantees) for rep in r.reports[8:]]
     assert all(all(g.values()) for g in settled), settled
+
+
+def test_realtime_run_on_processes_tracks_from_measurements():
+    """`swarm up --mode realtime`: the same nodes on zenoh and the wall clock; the coordinator
+    filters the newest measurement of each agent per tick and the world-sim reports on the
+    truth (the first tick may come before any measurement: a hold, not a crash)."""
+    done = subprocess.run([sys.executable, "-m", "swarm.run.cli", "up", "track-evaders", "--mode", "realtime",
+                           "--steps", "15", "--json"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    s = json.loads(done.stdout)
+    hist = s["history"]
+    assert len(hist) == 15 and all(h["status"].startswith(("optimal", "hold", "converged")) for h in hist)
+    fixed = [h for h in hist if "estimate_error" in h and all(e is not None for e in h["estimate_error"])]
+    assert len(fixed) >= 10, [h.get("estimate_error") for h in hist]
+    assert max(fixed[-1]["estimate_error"]) < 0.02
+    assert sum(h["coverage_truth"] for h in fixed) >= len(fixed) - 2
