@@ -303,7 +303,10 @@ class CoordinatorNode:
         if self.tracker is None:
             targets = np.array(frame.positions, dtype=float)
         else:
-            self.tracker.update(frame.t_ns if self.mode == "lockstep" else t_ns, measurements)
+            if self.mode == "lockstep":
+                self.tracker.update(frame.t_ns, measurements)
+            elif measurements:  # realtime: at the time of the newest state measured
+                self.tracker.update(max(m.t_ns for m in measurements), measurements)
             tracked, targets, covariances = self.tracker.plan_inputs()
             target_ids = tuple(int(j) for j in tracked)
         if self.inputs is not None:

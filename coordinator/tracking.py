@@ -31,6 +31,7 @@ class Tracker:
         self.size = self.model.size(scenario.dim)
         self.filter = TargetFilter(scenario.measurement, scenario.estimation, scenario.dim, scenario.n_targets)
         self.t0_ns: int | None = None
+        self.last_ns: int | None = None  # the filter's time
 
     def usable(self, msg: P.Measurement) -> bool:
         """A measurement the filter can take (else it is counted and dropped)."""
@@ -45,11 +46,22 @@ class Tracker:
         return False
 
     def update(self, t_ns: int, measurements: list[P.Measurement]) -> None:
-        """The filter at time t_ns after these measurements (agent-id order)."""
+        """The filter at time t_ns after these measurements (agent-id order). A measurement of
+        a state older than the filter's (realtime: one that arrived after a newer one was
+        used) is dropped and counted; the filter never goes back in time."""
         if self.t0_ns is None:
             self.t0_ns = int(t_ns)
         d = self.sc.dim
-        rows = [m for m in measurements if m.target_ids and self.usable(m)]
+        last = self.last_ns
+        t_ns = int(t_ns) if last is None else max(int(t_ns), last)
+        fresh = []
+        for m in measurements:
+            if last is not None and m.t_ns < last:
+                self.drops.drop("stale_measurement", f"agent {m.agent_id} step {m.step}")
+            else:
+                fresh.append(m)
+        self.last_ns = t_ns
+        rows = [m for m in fresh if m.target_ids and self.usable(m)]
         if rows:
             sensors = np.concatenate([np.tile(np.asarray(m.position, dtype=float), (len(m.target_ids), 1))
                                       for m in rows])

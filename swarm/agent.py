@@ -28,7 +28,8 @@ SENSING (estimation runs, issue #15): an agent with a sensor (swarm.sensor) read
 world-sim's truth (TargetStates, in simulation the stand-in for a sensor driver) and
 publishes a Measurement of each step: lockstep, once it is at step k and has targets(k),
 from its pose(k), stamped like pose(k) (re-sent with the heartbeat: the same bytes);
-realtime, on every targets message, from where it is then, stamped with the wall clock.
+realtime, on every targets message, from where it is then, stamped with the targets' time
+(the time of the state it measured).
 
 Both: no new waypoint for ``waypoint_timeout_s`` => hold position (no drift), logged once.
 ``Waypoint.hold`` only marks a planner fallback; its position is still the one to follow.
@@ -149,7 +150,8 @@ class AgentNode:
             return self.measure()
         self._integrate(now_s)
         self.truth = truth
-        self.measured = self.sensor.measure(self.agent_id, truth.step, time.time_ns(), self.position, truth)
+        # stamped with the truth's time: the time of the state it measured (the world's tick)
+        self.measured = self.sensor.measure(self.agent_id, truth.step, truth.t_ns, self.position, truth)
         return self.measured
 
     def measure(self) -> Measurement | None:

@@ -196,3 +196,22 @@ def test_realtime_run_on_processes_tracks_from_measurements():
     assert len(fixed) >= 10, [h.get("estimate_error") for h in hist]
     assert max(fixed[-1]["estimate_error"]) < 0.02
     assert sum(h["coverage_truth"] for h in fixed) >= len(fixed) - 2
+
+
+def test_tracker_drops_a_measurement_older_than_the_filter():
+    """Realtime: a measurement of an older state than the one the filter is at (it arrived
+    late) is counted and dropped; the filter never goes back in time."""
+    from coordinator.tracking import Tracker
+    from swarm.inbox import DropCounter
+    sc = load_scenario("track-evaders")
+    drops = DropCounter()
+    tr = Tracker(sc, drops)
+    sensor = Sensor.of(sc)
+    truth = P.TargetStates(0, 0, ((0.06, 0.0), (1.0, 1.0), (2.0, 2.0)))
+    first = sensor.measure(0, 5, 500_000_000, (0.0, 0.0), truth)
+    tr.update(first.t_ns, [first])
+    assert tr.filter.tracked[0]
+    late = sensor.measure(1, 4, 400_000_000, (0.0, 0.0), truth)
+    tr.update(late.t_ns, [late])  # would go back 0.1 s
+    assert dict(drops.snapshot()).get("stale_measurement") == 1
+    assert tr.last_ns == 500_000_000 and tr.filter.t_s == 0.0
