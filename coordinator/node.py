@@ -111,13 +111,21 @@ class CoordinatorNode:
             self.state.poses[msg.agent_id] = msg
             self.cond.notify_all()
 
-    def _checked_pose(self, key: str, data: bytes) -> P.AgentPose | None:
-        """The pose in ``data`` if it decodes and fits the scenario, else None (counted)."""
-        msg = self.drops.decode(data, P.AgentPose)
+    def _from_agent(self, key: str, data: bytes, kind: type, what: str):
+        """The message of type ``kind`` in ``data`` if it decodes and comes from an agent of the
+        scenario on that agent's own key, else None (counted)."""
+        msg = self.drops.decode(data, kind)
         if msg is None:
             return None
         if msg.agent_id >= self.sc.n_agents or _key_agent(key) != msg.agent_id:
-            self.drops.drop("unknown_agent", f"pose of agent {msg.agent_id} on {key}")
+            self.drops.drop("unknown_agent", f"{what} of agent {msg.agent_id} on {key}")
+            return None
+        return msg
+
+    def _checked_pose(self, key: str, data: bytes) -> P.AgentPose | None:
+        """The pose in ``data`` if it decodes and fits the scenario, else None (counted)."""
+        msg = self._from_agent(key, data, P.AgentPose, "pose")
+        if msg is None:
             return None
         if len(msg.position) != self.sc.dim:
             self.drops.drop("bad_dim", f"agent {msg.agent_id}: {len(msg.position)}-D position")
@@ -168,13 +176,7 @@ class CoordinatorNode:
                 self.cond.notify_all()
 
     def _checked_measurement(self, key: str, data: bytes) -> P.Measurement | None:
-        msg = self.drops.decode(data, P.Measurement)
-        if msg is None:
-            return None
-        if msg.agent_id >= self.sc.n_agents or _key_agent(key) != msg.agent_id:
-            self.drops.drop("unknown_agent", f"measurement of agent {msg.agent_id} on {key}")
-            return None
-        return msg
+        return self._from_agent(key, data, P.Measurement, "measurement")
 
     def _on_measurement(self, key: str, data: bytes) -> None:
         msg = self._checked_measurement(key, data)

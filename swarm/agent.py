@@ -254,12 +254,17 @@ class AgentLink:
                 if fresh is not None or (resend and self.node.measured is not None):
                     self.sensor_pub.put(self.node.measured.encode())
 
+    def _decoded(self, data: bytes, kind: type):
+        """The message in ``data`` (of type ``kind``), or None: counted and dropped."""
+        try:
+            return protocol.decode(data, kind)
+        except ProtocolError as exc:
+            self.node.drop(exc.reason, exc)
+            return None
+
     def on_truth(self, data: bytes) -> None:  # a bus thread
         with self.lock:
-            try:
-                truth = protocol.decode(data, TargetStates)
-            except ProtocolError as exc:
-                self.node.drop(exc.reason, exc)
+            if (truth := self._decoded(data, TargetStates)) is None:
                 return
             made = self.node.on_truth(truth, time.monotonic())
             if made is not None and (self.node.mode == "realtime" or self.node.can_publish):
@@ -272,10 +277,7 @@ class AgentLink:
 
     def on_waypoint(self, data: bytes) -> None:  # a bus thread
         with self.lock:
-            try:
-                wp = protocol.decode(data, Waypoint)
-            except ProtocolError as exc:
-                self.node.drop(exc.reason, exc)
+            if (wp := self._decoded(data, Waypoint)) is None:
                 return
             now = time.monotonic()
             if self.node.on_waypoint(wp, now):

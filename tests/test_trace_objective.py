@@ -22,6 +22,7 @@ from coordinator.solvers.outcome import OFF
 from coordinator.solvers.socp_step import ConicStep
 from coordinator.weights import target_band
 from swarm.measurement import MeasurementModel
+from test_fast_paths_agree import instance  # the same two-target instance
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 
@@ -42,16 +43,9 @@ def config(formulation="sdp", collision=None, network=None, coverage=None, dim=2
 
 
 def two_targets(rng, dim, n=6):
-    """Two targets 0.3 apart; agents in arcs at about the standoff (every target seen twice)."""
-    o = np.zeros((2, dim))
-    o[1, 0] = 0.3
-    angle = rng.uniform(-0.6, 0.6, n) + np.where(np.arange(n) % 2 == 0, np.pi, 0.0)
-    x = o[np.arange(n) % 2].copy()
-    x[:, 0] += 0.2 * np.cos(angle) * rng.uniform(0.9, 1.1, n)
-    x[:, 1] += 0.2 * np.sin(angle)
-    if dim == 3:
-        x[:, 2] = rng.normal(0.0, 0.02, n)
-    return x, o
+    """Two targets 0.3 apart; agents in arcs at about the standoff (every target seen twice):
+    test_fast_paths_agree's instance."""
+    return instance(rng, dim, n)
 
 
 def prior(m, dim, sigma=0.02):
