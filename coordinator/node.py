@@ -38,6 +38,7 @@ from swarm.kinematics import step_toward_all
 from swarm.scenario import Scenario
 
 log = logging.getLogger(__name__)
+STOP_POLL_S = 0.05  # how often a wait looks at the stop event (SIGTERM / SIGINT)
 
 
 @dataclass
@@ -200,9 +201,19 @@ class CoordinatorNode:
         return tuple(sorted(alive))
 
     def wait_for_team(self, timeout_s: float) -> bool:
-        """Wait until every agent of the scenario is alive (or the timeout, then go on)."""
-        return self.watcher.wait_for(lambda s: len({a for a in s if isinstance(a, int)}) >= self.sc.n_agents,
-                                     timeout_s)
+        """Wait until every agent of the scenario is alive (or the timeout, then go on; or the
+        stop event: a SIGTERM while waiting ends the wait at once)."""
+        def full(alive) -> bool:
+            return len({a for a in alive if isinstance(a, int)}) >= self.sc.n_agents
+
+        deadline = time.monotonic() + timeout_s
+        while not self.stop.is_set():
+            left = deadline - time.monotonic()
+            if self.watcher.wait_for(full, max(min(left, STOP_POLL_S), 0.0)):
+                return True
+            if left <= STOP_POLL_S:
+                return False
+        return False
 
     def ready_snapshot(self, k: int) -> Snapshot | None:
         """lockstep: targets(k) (estimation: clock(k)) and pose(k) of every live agent (and its
@@ -250,8 +261,10 @@ class CoordinatorNode:
 
     def first_step(self, timeout_s: float) -> int:
         """lockstep: the world's current step (0 for a new run, later for a restarted coordinator)."""
-        with self.cond:
-            self.cond.wait_for(lambda: self.state.frame is not None or self.stop.is_set(), timeout_s)
+        deadline = time.monotonic() + timeout_s
+        with self.cond:  # the stop event does not notify the condition: poll it
+            while self.state.frame is None and not self.stop.is_set() and time.monotonic() < deadline:
+                self.cond.wait(STOP_POLL_S)
             return 0 if self.state.frame is None else self.state.frame.step
 
     def snapshot_realtime(self) -> Snapshot | None:
