@@ -123,15 +123,34 @@ def options_from_args(ns: argparse.Namespace) -> TransportOptions:
         open_timeout_s=ns.connect_timeout)
 
 
+# What a router needs for a large fleet (issue #17), on top of zenoh's defaults:
+FLEET_ROUTER = {
+    # Shared memory off: with it on, eclipse-zenoh 1.10.2 refuses same-host clients past ~350
+    # ("No available SHM counters"), and nothing here needs it (a pose or a waypoint is ~100
+    # bytes, under zenoh's 3 KB threshold for using it anyway).
+    "transport/shared_memory/enabled": False,
+    # Hundreds of agents start at once; the default 100 handshakes in flight refuses the rest
+    # of the burst (they retry, and the team assembles seconds later).
+    "transport/unicast/accept_pending": 1024,
+    # Sessions a router keeps: the default 1000 is below a 1000-agent team plus its roles.
+    "transport/unicast/max_sessions": 4096,
+}
+
+
 def make_config(opts: TransportOptions) -> zenoh.Config:
-    """A zenoh.Config: explicit endpoints, scouting off, the lease from the options."""
+    """A zenoh.Config: explicit endpoints, scouting off, the lease from the options (the link's
+    lease is also how soon a hung or partitioned process is seen gone); a router also gets
+    FLEET_ROUTER. Shared memory is off for every session (see FLEET_ROUTER)."""
     settings: dict[str, Any] = {
         "mode": opts.mode,
         "scouting/multicast/enabled": opts.multicast_scouting,
         "scouting/gossip/enabled": False,
         "transport/link/tx/lease": opts.lease_ms,
         "transport/link/tx/keep_alive": 4,  # keep-alives per lease (zenoh's default)
+        "transport/shared_memory/enabled": False,
     }
+    if opts.mode == "router":
+        settings.update(FLEET_ROUTER)
     if opts.connect or opts.config_file is None:
         settings["connect/endpoints"] = list(opts.connect)
     if opts.listen or opts.config_file is None:

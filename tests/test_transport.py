@@ -242,3 +242,26 @@ def test_zenoh_bus_is_the_bus_the_nodes_take(router):
         assert tokens[-1] == ("t7/alive/x", False) and a.id != b.id
         for handle in (sub, ring, pub, watch):
             handle.close()
+
+
+def test_routers_get_the_fleet_settings_and_the_deploy_file_matches():
+    """A router (embedded or `swarm router`) is configured for a large fleet (issue #17): shared
+    memory off (zenoh 1.10.2 refuses same-host clients past ~350 with it on), a burst of
+    handshakes accepted, sessions past 1000; deploy/zenoh/router-fleet.json5 says the same."""
+    import json
+    from pathlib import Path
+
+    import zenoh
+
+    from swarm.transport import FLEET_ROUTER, TransportOptions, make_config
+
+    router = make_config(TransportOptions(connect=(), listen=("tcp/127.0.0.1:0",), mode="router"))
+    client = make_config(TransportOptions(connect=("tcp/127.0.0.1:7447",)))
+    for key, value in FLEET_ROUTER.items():
+        assert json.loads(router.get_json(key)) == value, key
+    assert json.loads(client.get_json("transport/shared_memory/enabled")) is False
+    assert json.loads(client.get_json("transport/unicast/accept_pending")) == 100  # a client: zenoh's default
+    shipped = zenoh.Config.from_file(str(Path(__file__).resolve().parents[1] / "deploy/zenoh/router-fleet.json5"))
+    for key, value in FLEET_ROUTER.items():
+        assert json.loads(shipped.get_json(key)) == value, key
+    assert json.loads(shipped.get_json("transport/link/tx/lease")) == TransportOptions().lease_ms
