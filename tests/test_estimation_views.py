@@ -39,7 +39,7 @@ from worldsim.replay import replay
 from worldsim.viewer import measurement_segments
 
 ROOT = Path(__file__).resolve().parents[1]
-SCHEMA = json.loads((ROOT / "tests" / "data" / "foxglove_schemas" / "SceneUpdate.json").read_text())
+SCHEMA = foxglove.official_schema("foxglove.SceneUpdate")
 T0 = 1_800_000_000_000_000_000
 RUN = "est"
 STEPS = 15
@@ -313,7 +313,7 @@ def test_scene_shows_ellipses_of_tracked_targets_estimates_and_measurements(est_
             assert error_lines == []
         if d == 2:
             loops = entities["covariance"]["lines"]
-            assert "spheres" not in entities["covariance"] and len(loops) == len(tracked)
+            assert not entities["covariance"]["spheres"] and len(loops) == len(tracked)
             for loop, j in zip(loops, tracked):
                 assert loop["type"] == 1 and len(loop["points"]) == foxglove.ELLIPSE_POINTS
                 rel = np.array([xyz(p)[:2] for p in loop["points"]]) - positions[j]
@@ -321,7 +321,7 @@ def test_scene_shows_ellipses_of_tracked_targets_estimates_and_measurements(est_
                 np.testing.assert_allclose(maha, 4.0, rtol=1e-3)  # on the 2σ ellipse
         else:
             shells = entities["covariance"]["spheres"]
-            assert "lines" not in entities["covariance"] and len(shells) == len(tracked)
+            assert not entities["covariance"]["lines"] and len(shells) == len(tracked)
             for shell, j in zip(shells, tracked):
                 np.testing.assert_allclose(xyz(shell["pose"]["position"]), positions[j], atol=1e-6)
                 o = shell["pose"]["orientation"]
@@ -463,7 +463,7 @@ def test_log_info_lists_and_decodes_the_estimation_channels(est_log, capsys):
     text = logtools.format_info(info)
     assert f"estimation run ({sc.measurement.model} sensors): {readings} Measurement, " \
            f"{STEPS} TargetEstimates, {STEPS} TruthReport" in text
-    assert re.search(rf"\b{STEPS + 1}\s+{re.escape(P.measurement_key(RUN, 0))}\s+\(msgpack\) Measurement$", text, re.M)
+    assert re.search(rf"\b{STEPS + 1}\s+{re.escape(P.measurement_key(RUN, 0))}\s+\(json\) \[swarmtrack\.Measurement\] Measurement$", text, re.M)
     assert logtools.main(["info", "--json", str(path)]) == 0
     assert json.loads(capsys.readouterr().out)["message_types"]["TruthReport"] == STEPS
     decoded = 0

@@ -17,17 +17,18 @@ import time
 from pathlib import Path
 
 import jsonschema
+import msgpack
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from swarm import protocol as P
-from worldsim import foxglove, logtools
+from worldsim import foxglove, logcheck, logtools, twins
 from worldsim.logtools import LogError
-from worldsim.recorder import REPORT_TOPIC, SCENE_TOPIC, McapWriter, Recorder
+from worldsim.recorder import (AGENTS_TOPIC, REPORT_TOPIC, SCENE_TOPIC, TARGETS_TOPIC, McapWriter,
+                               Recorder)
 
-SCHEMA_DIR = Path(__file__).parent / "data" / "foxglove_schemas"
 RUN = "t1"
 DT_NS = 50_000_000  # 50 ms between steps
 T0_NS = 1_700_000_000_000_000_000
@@ -98,59 +99,82 @@ def log2d(tmp_path_factory) -> tuple[Path, list]:
 def test_every_raw_message_present_byte_identical_in_order(log2d):
     path, recorded = log2d
     messages = read_all(path)
-    raw = [(ch.topic, msg.data, msg.log_time) for _, ch, msg in messages
-           if ch.message_encoding == "msgpack"]
-    assert raw == recorded
+    twinned = [(ch.topic, msg, s, ch) for s, ch, msg in messages if ch.metadata.get("wire_encoding")]
+    assert [(topic, twins.wire(msg.data), msg.log_time) for topic, msg, _, _ in twinned] == recorded
     assert len(recorded) == 20 * (1 + 3 + 3 + 1)
-    for _, ch, msg in messages:
-        if ch.message_encoding == "msgpack":
-            assert ch.schema_id == 0
-            kind = P.message_type_for_key(ch.topic)
-            assert ch.metadata["message_type"] == kind.__name__
-            assert isinstance(P.decode(msg.data, expected=kind), kind)
+    for topic, msg, schema, ch in twinned:
+        kind = P.message_type_for_key(topic)
+        assert ch.message_encoding == "json" and ch.metadata["wire_encoding"] == "msgpack"
+        assert ch.metadata["message_type"] == kind.__name__
+        assert schema.name == f"swarmtrack.{kind.__name__}" and schema.encoding == "jsonschema"
+        twin = json.loads(msg.data)
+        jsonschema.validate(twin, twins.strict_schema(kind.__name__))
+        decoded = P.decode(twins.wire(msg.data), expected=kind)
+        assert twin["step"] == decoded.step
+        assert twin["timestamp"]["sec"] * 10**9 + twin["timestamp"]["nsec"] == decoded.t_ns
+    # what every reader gets: the bus messages as they went over the wire
+    assert [(m.topic, m.data, m.log_time) for m in logtools.iter_messages(path)
+            if m.message_encoding == "msgpack"] == recorded
 
 
-def test_viewer_channels_validate_against_vendored_foxglove_schema(log2d):
+def test_twins_are_foxglove_parsable_and_plot_ready():
+    for kind in (*twins.FIELDS, ""):
+        assert logcheck.parser_problems(twins.schema(kind)) == []
+        jsonschema.Draft202012Validator.check_schema(twins.strict_schema(kind))
+    assert logcheck.parser_problems(foxglove.report_schema()) == []
+    report = P.StepReport(3, 2**62 + 5, "optimal", objective=None, lambda2_visibility=0.5,
+                          guarantees=(("coverage", True), ("separation", False)),
+                          dropped=(("bad_AgentPose", 2), ("stale_step", 1)), agents=(0, 1),
+                          waypoints=((0.0, 1.0), (2.0, 3.0)))
+    twin = json.loads(twins.twin("StepReport", report.encode()))
+    assert "objective" not in twin and twin["lambda2_visibility"] == 0.5
+    assert twin["timestamp"] == {"sec": (2**62 + 5) // 10**9, "nsec": (2**62 + 5) % 10**9}
+    assert twin["guarantees"] == {"coverage": True, "separation": False}
+    assert twin["dropped"] == [{"reason": "bad_AgentPose", "count": 2},
+                               {"reason": "stale_step", "count": 1}] and twin["dropped_total"] == 3
+    assert twin["waypoints"] == [{"x": 0.0, "y": 1.0}, {"x": 2.0, "y": 3.0}]
+    truth = P.TruthReport(1, 5, True, (2, 1), (None, 0.5), (None, 0.25), (None, 1.5))
+    twin = json.loads(twins.twin("TruthReport", truth.encode()))
+    assert twin["estimate_error"] == [{}, {"value": 0.5}]
+    jsonschema.validate(twin, twins.strict_schema("TruthReport"))
+    # garbage and a type that does not match: the bytes alone, still recoverable
+    for kind, data in (("AgentPose", b"\xc1garbage"), ("Clock", report.encode()), ("", b"x")):
+        assert json.loads(twins.twin(kind, data)).keys() == {"wire"}
+        assert twins.wire(twins.twin(kind, data)) == data
+    nan = P.AgentPose(1, 2, 3, (0.0, 1.0), 1, 1.0).to_dict() | {"position": [float("nan"), 1.0]}
+    assert json.loads(twins.twin("AgentPose", msgpack.packb(nan))).keys() == {"wire"}
+
+
+def test_viewer_channels_validate_against_the_official_schemas(log2d):
     path, _ = log2d
-    upstream = json.loads((SCHEMA_DIR / "SceneUpdate.json").read_text())
-    assert upstream["title"] == "foxglove.SceneUpdate"
-    validator = jsonschema.validators.validator_for(upstream)(upstream)
-    validator.check_schema(upstream)
+    scene_schema = foxglove.official_schema("foxglove.SceneUpdate")
+    poses_schema = foxglove.official_schema("foxglove.PosesInFrame")
+    validator = jsonschema.validators.validator_for(scene_schema)(scene_schema)
+    validator.check_schema(scene_schema)
     scenes = [(s, ch, msg) for s, ch, msg in read_all(path) if ch.topic == SCENE_TOPIC]
     assert len(scenes) == 20
     for schema, channel, message in scenes:
         assert schema.name == "foxglove.SceneUpdate" and schema.encoding == "jsonschema"
+        assert json.loads(schema.data) == scene_schema  # the official schema, embedded
         assert channel.message_encoding == "json"
         scene = json.loads(message.data)
         validator.validate(scene)
         ids = [e["id"] for e in scene["entities"]]
         assert ids == ["agents", "targets", "visibility", "network", "sensing_band"]
+        stamps = {(e["timestamp"]["sec"] * 10**9 + e["timestamp"]["nsec"]) for e in scene["entities"]}
+        assert stamps == {message.log_time}  # one clock per log
     entities = {e["id"]: e for e in json.loads(scenes[0][2].data)["entities"]}
     assert len(entities["agents"]["spheres"]) == 3 and len(entities["targets"]["cubes"]) == 2
     assert len(entities["sensing_band"]["lines"]) == 4  # 2 rings x 2 targets
     assert all(line["type"] == 1 for line in entities["sensing_band"]["lines"])
     assert sum(len(ln["indices"]) for ln in entities["visibility"]["lines"]) == 2 * 3 * 2
-
-
-def _same_structure(ours: dict, upstream: dict, where: str = "") -> None:
-    """Every property and type in ``ours`` exists, with the same type, in ``upstream``."""
-    for key in ("type", "const", "minimum", "maximum"):
-        if key in ours:
-            assert ours[key] == upstream.get(key), f"{where}.{key}"
-    for name, sub in ours.get("properties", {}).items():
-        assert name in upstream["properties"], f"{where}.{name} not upstream"
-        _same_structure(sub, upstream["properties"][name], f"{where}.{name}")
-    if "items" in ours:
-        _same_structure(ours["items"], upstream["items"], f"{where}[]")
-    for i, option in enumerate(ours.get("oneOf", [])):
-        _same_structure(option, upstream["oneOf"][i], f"{where}|{i}")
-
-
-def test_embedded_scene_schema_is_a_subset_of_upstream():
-    upstream = json.loads((SCHEMA_DIR / "SceneUpdate.json").read_text())
-    ours = foxglove.scene_schema()
-    assert ours["title"] == upstream["title"] == foxglove.SCENE_SCHEMA_NAME
-    _same_structure(ours, upstream)
+    poses = [(s, msg) for s, ch, msg in read_all(path) if ch.topic in (AGENTS_TOPIC, TARGETS_TOPIC)]
+    assert len(poses) == 40
+    for schema, message in poses:
+        assert schema.name == "foxglove.PosesInFrame"
+        value = json.loads(message.data)
+        jsonschema.validate(value, poses_schema)
+        assert value["frame_id"] == "world" and len(value["poses"]) in (2, 3)
 
 
 def test_report_channel_is_plottable_json(log2d):
@@ -158,11 +182,31 @@ def test_report_channel_is_plottable_json(log2d):
     reports = [(s, msg) for s, ch, msg in read_all(path) if ch.topic == REPORT_TOPIC]
     assert len(reports) == 20
     schema = json.loads(reports[0][0].data)
+    assert reports[0][0].name == "swarmtrack.Report" and logcheck.parser_problems(schema) == []
     for _, message in reports:
         report = json.loads(message.data)
-        jsonschema.validate(report, schema)
+        jsonschema.validate(report, foxglove.report_schema())
         for key in ("lambda2_visibility", "lambda2_network", "objective", "solve_ms"):
             assert isinstance(report[key], float)
+
+
+def test_a_good_log_checks_clean_and_a_bad_one_does_not(tmp_path, log2d, capsys):
+    path, _ = log2d
+    assert logcheck.problems(path) == []
+    assert logtools.main(["check", str(path)]) == 0
+    # a scene missing required arrays, a report schema Foxglove's parser refuses
+    bad = tmp_path / "bad.mcap"
+    with Recorder(bad, scenario_text="", scenario_name="bad", run=RUN) as rec:
+        rec.record_raw(P.pose_key(RUN, 0), P.AgentPose(0, 0, 5, (0.0, 0.0), -1, 1.0).encode(), 5)
+        rec._record_json(SCENE_TOPIC, b'{"deletions":[],"entities":[{"id":"x"}]}', 6)
+        rec._record_json(REPORT_TOPIC, b'{"step":1}', 4)  # also back in time
+    found = logcheck.problems(bad)
+    assert any("/scene: message 0" in line and "required" in line for line in found)
+    assert any("order" in line for line in found)
+    assert any("/report: message 0" in line for line in found)
+    capsys.readouterr()
+    assert logtools.main(["check", str(bad)]) == 1
+    assert len(capsys.readouterr().out.strip().splitlines()) == len(found)
 
 
 def test_metadata_and_log_info(log2d):
@@ -179,13 +223,13 @@ def test_metadata_and_log_info(log2d):
     assert info["complete"] and info["scenario_name"] == "synthetic"
     counts = {c["topic"]: c["messages"] for c in info["channels"]}
     assert counts[P.pose_key(RUN, 0)] == 20 and counts[SCENE_TOPIC] == 20
-    assert info["messages"] == 20 * 8 + 40
+    assert info["messages"] == 20 * 8 + 20 * 4  # + /scene, /report, /agents, /targets
     assert info["duration_s"] == pytest.approx(19 * DT_NS / 1e9 + 0.003, abs=1e-3)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_scene_variants_validate(dim):
-    upstream = json.loads((SCHEMA_DIR / "SceneUpdate.json").read_text())
+    upstream = foxglove.official_schema("foxglove.SceneUpdate")
     validator = jsonschema.validators.validator_for(upstream)(upstream)
     agents, targets = synthetic_step(4, 5, 3, dim)
     for vis, net, band, m in [(None, None, None, 3), (np.ones((5, 3)), np.ones((5, 5)),
@@ -197,6 +241,7 @@ def test_scene_variants_validate(dim):
         entities = {e["id"]: e for e in scene["entities"]}
         assert entities["agents"]["timestamp"] == {"sec": 1, "nsec": 500_000_001}
         assert len(entities["targets"]["cubes"]) == m
+        assert all(set(foxglove.PRIMITIVE_KINDS) <= set(e) for e in scene["entities"])
         zs = {p["pose"]["position"]["z"] for p in entities["agents"]["spheres"]}
         assert (zs == {0.0}) == (dim == 2)
         if net is not None:  # all 10 pairs, one shade (weight 1)
@@ -209,10 +254,12 @@ def test_report_json_handles_numpy_nan_and_pairs():
     report = {"step": np.int64(3), "t_ns": 5, "status": "optimal", "objective": float("nan"),
               "lambda2_visibility": np.float64(0.25), "lambda2_targets": np.array([0.1, 0.2]),
               "guarantees": [["coverage", True]], "dropped": [["AgentPose.position", 2]]}
-    view = json.loads(foxglove.report_json(report))
+    report = P.StepReport(0, 0, "x").to_dict() | report
+    view = json.loads(foxglove.report_json(report, speeds=np.array([0.5])))
     jsonschema.validate(view, foxglove.report_schema())
-    assert view["objective"] is None and view["lambda2_visibility"] == 0.25
+    assert "objective" not in view and view["lambda2_visibility"] == 0.25  # NaN: left out
     assert view["guarantees"] == {"coverage": True} and view["dropped_total"] == 2
+    assert view["speeds"] == [0.5]
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -282,7 +329,7 @@ def test_every_compression_keeps_the_bytes(tmp_path, compression):
             rec.record_raw(key, data, t)
             if t % 10 == 9:
                 rec.flush()
-    got = [(ch.topic, msg.data, msg.log_time) for _, ch, msg in read_all(path)]
+    got = [(ch.topic, twins.wire(msg.data), msg.log_time) for _, ch, msg in read_all(path)]
     assert got == sent
     assert [(m.topic, m.data, m.log_time) for m in logtools.iter_messages(path)] == sent
     with open(path, "rb") as f:
@@ -298,9 +345,14 @@ def test_scene_log_time_can_follow_the_raw_clock(tmp_path):
     agents, targets = synthetic_step(0, 3, 1, 2)
     with Recorder(path, scenario_text="", scenario_name="s", run="r") as rec:
         rec.record_viewer(0, 100, agents, targets, log_time_ns=T0_NS)
-    [(_, channel, message)] = read_all(path)
-    assert channel.topic == SCENE_TOPIC and message.log_time == T0_NS
-    assert json.loads(message.data)["entities"][0]["timestamp"] == {"sec": 0, "nsec": 100}
+    messages = read_all(path)
+    assert [ch.topic for _, ch, _ in messages] == [SCENE_TOPIC, AGENTS_TOPIC, TARGETS_TOPIC]
+    sec, nsec = divmod(T0_NS, 10**9)
+    for _, _, message in messages:  # the entities and poses on the log's clock too
+        assert message.log_time == T0_NS
+        value = json.loads(message.data)
+        stamp = value["entities"][0]["timestamp"] if "entities" in value else value["timestamp"]
+        assert stamp == {"sec": sec, "nsec": nsec}
 
 
 def test_lifecycle_errors(tmp_path):
@@ -388,14 +440,15 @@ def test_sigkilled_recorder_is_recovered_with_all_but_the_last_step(tmp_path):
     assert result.last_step is not None and result.last_step >= flushed
     steps: dict[int, int] = {}
     for _, channel, message in read_all(fixed):  # valid file: summary present
-        if channel.message_encoding == "msgpack":
-            step = P.decode(message.data).step
+        if channel.metadata.get("wire_encoding") == "msgpack":
+            step = P.decode(twins.wire(message.data)).step
             steps[step] = steps.get(step, 0) + 1
     per_step = 1 + 20 + 20 + 1
     complete = [k for k, count in steps.items() if count == per_step]
     assert sorted(steps) == list(range(len(steps)))  # no gaps
     assert set(range(flushed + 1)) <= set(complete)  # every flushed step whole
     assert len(steps) - len(complete) <= 1  # at most the last one partial
+    assert logcheck.problems(fixed) == []  # and Foxglove reads the recovered file
     assert steps[max(steps)] <= per_step and result.messages >= per_step * (flushed + 1)
 
 
@@ -412,7 +465,7 @@ def test_recover_on_every_truncation_point_yields_a_valid_prefix(tmp_path, log2d
             continue
         assert len(read_all(tmp_path / "out.mcap")) == result.messages >= previous
         previous = result.messages
-    assert logtools.recover(log2d[0], tmp_path / "whole.mcap").messages == 200
+    assert logtools.recover(log2d[0], tmp_path / "whole.mcap").messages == 240
     assert logtools.recover(log2d[0], tmp_path / "whole.mcap").stopped == ""
 
 
@@ -422,12 +475,15 @@ def test_corrupted_chunk_stops_recovery_there(tmp_path, compression):
     write_synthetic_log(whole, compression=compression)
     for eighth in range(2, 7):  # bytes overwritten inside some chunk of the data section
         data = bytearray(whole.read_bytes())
-        at = len(data) * eighth // 8
+        with open(whole, "rb") as f:
+            chunks = make_reader(f).get_summary().chunk_indexes
+        chunk = chunks[len(chunks) * eighth // 8]
+        at = chunk.chunk_start_offset + chunk.chunk_length // 2
         data[at:at + 16] = b"\xff" * 16
         bad = tmp_path / "bad.mcap"
         bad.write_bytes(bytes(data))
         result = logtools.recover(bad, tmp_path / "out.mcap")
-        assert 0 < result.messages < 200 and result.stopped, (eighth, result)
+        assert 0 < result.messages < 240 and result.stopped, (eighth, result)
         assert len(read_all(tmp_path / "out.mcap")) == result.messages
         with pytest.raises(LogError, match="corrupt"):
             list(logtools.iter_messages(bad))
@@ -453,7 +509,7 @@ def test_log_cli_info_and_recover(tmp_path, log2d, capsys):
     out = capsys.readouterr().out
     assert "complete" in out and "foxglove.SceneUpdate" in out and "synthetic" in out
     assert logtools.main(["info", "--json", str(log2d[0])]) == 0
-    assert json.loads(capsys.readouterr().out)["messages"] == 200
+    assert json.loads(capsys.readouterr().out)["messages"] == 240
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(log2d[0].read_bytes()[:20000])
     assert logtools.main(["recover", str(cut), str(tmp_path / "ok.mcap")]) == 0

@@ -44,15 +44,18 @@ import json
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import orjson
 
 from swarm.arrays import as_points
+from worldsim import twins
 
 SCENE_SCHEMA_NAME = "foxglove.SceneUpdate"
-REPORT_SCHEMA_NAME = "swarmtrack.StepReport"
+REPORT_SCHEMA_NAME = "swarmtrack.Report"
+POSES_SCHEMA_NAME = "foxglove.PosesInFrame"
 FRAME_ID = "world"
 EDGE_MIN_WEIGHT = 1e-3
 SHADES = 5
@@ -69,15 +72,6 @@ MEASUREMENT_COLOR = (0.09, 0.75, 0.81)
 SIGMAS = 2.0  # the covariance regions drawn: 2-sigma
 ELLIPSE_POINTS = 48
 
-# Numeric StepReport fields charted by Foxglove's plot panel (null when not computed).
-REPORT_NUMBERS = (
-    "objective", "lambda2_visibility", "lambda2_visibility_linear", "lambda2_network",
-    "lambda2_network_linear", "min_distance", "solve_ms", "data_age_ms",
-)
-REPORT_INTEGERS = ("step", "t_ns", "backtracks", "dropped_total")
-REPORT_PAIRS = ("guarantees", "dropped")  # (name, value) pairs, shown as JSON objects
-
-
 # The scene is written straight to JSON text from templates: a SceneUpdate of 100 agents is
 # ~1,500 points, and json.dumps of the equivalent dicts costs several times more. One
 # %-format call fills all the points of an array (templates joined once, cached), and
@@ -90,13 +84,10 @@ _ORIGIN = '{"position":{"x":0.0,"y":0.0,"z":0.0},"orientation":{"x":0.0,"y":0.0,
 _SOLID = ('{"pose":{"position":%s,"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}},'
           '"size":%s,"color":%s}')
 _LINE = ('{"type":%d,"pose":' + _ORIGIN + ',"thickness":%r,"scale_invariant":false,'
-         '"points":%s,"color":%s,"indices":[%s]}')
+         '"points":%s,"color":%s,"colors":[],"indices":[%s]}')
 _POSED_LINE = ('{"type":%d,"pose":{"position":%s,"orientation":{"x":0.0,"y":0.0,"z":0.0,'
                '"w":1.0}},"thickness":%r,"scale_invariant":false,"points":%s,"color":%s,'
-               '"indices":[]}')
-_ENTITY = ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"' + FRAME_ID + '","id":"%s",'
-           '"lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
-           '"metadata":[{"key":"step","value":"%d"}],"%s":[%s]}')
+               '"colors":[],"indices":[]}')
 LINE_LOOP, LINE_LIST = 1, 2
 
 
@@ -322,9 +313,9 @@ def ellipse_points(centres: Any, covariances: Any, sigmas: float = SIGMAS,
 _ELLIPSOID = ('{"pose":{"position":%s,"orientation":{"x":%%.9g,"y":%%.9g,"z":%%.9g,"w":%%.9g}},'
               '"size":{"x":%%.9g,"y":%%.9g,"z":%%.9g},"color":%s}')
 _LOOP = ('{"type":1,"pose":' + _ORIGIN + ',"thickness":%r,"scale_invariant":false,'
-         '"points":[%s],"color":%s,"indices":[]}')
+         '"points":[%s],"color":%s,"colors":[],"indices":[]}')
 _PAIRS = ('{"type":2,"pose":' + _ORIGIN + ',"thickness":%r,"scale_invariant":false,'
-          '"points":[%s],"color":%s,"indices":[]}')
+          '"points":[%s],"color":%s,"colors":[],"indices":[]}')
 
 
 def _segments(starts: np.ndarray, ends: np.ndarray, rgb: tuple[float, float, float],
@@ -384,6 +375,10 @@ def estimation_entities(step: int, t_ns: int, view: EstimationScene, targets: np
     ]
 
 
+# Every primitive array of a SceneEntity, in the order the official schema lists them: it
+# requires them all, empty or not.
+PRIMITIVE_KINDS = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts",
+                   "models")
 _ENTITY_HEAD = ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"' + FRAME_ID + '","id":"%s",'
                 '"lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
                 '"metadata":[{"key":"step","value":"%d"}]')
@@ -391,15 +386,17 @@ _ENTITY_HEAD = ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"' + FRAME_ID + '"
 
 def _entity_parts(name: str, step: int, t_ns: int,
                   parts: tuple[tuple[str, list[str]], ...]) -> str:
-    """An entity with several primitive arrays (kind, primitives)."""
+    """An entity with its primitives by kind (kind, primitives); every other kind empty."""
     sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    body = "".join(f',"{kind}":[{",".join(prims)}]' for kind, prims in parts)
+    by_kind: dict[str, list[str]] = {}
+    for kind, prims in parts:
+        by_kind.setdefault(kind, []).extend(prims)
+    body = "".join(f',"{kind}":[{",".join(by_kind.get(kind, ()))}]' for kind in PRIMITIVE_KINDS)
     return _ENTITY_HEAD % (sec, nsec, name, int(step)) + body + "}"
 
 
 def _entity(name: str, step: int, t_ns: int, kind: str, primitives: list[str]) -> str:
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    return _ENTITY % (sec, nsec, name, int(step), kind, ",".join(primitives))
+    return _entity_parts(name, step, t_ns, ((kind, primitives),))
 
 
 def scene_json(step: int, t_ns: int, agents: Any, targets: Any, visibility_weights: Any,
@@ -440,86 +437,62 @@ def scene_update(step: int, t_ns: int, agents: Any, targets: Any, visibility_wei
                                  network_weights, sensing_band, marker_size, estimation))
 
 
+SCHEMA_DIR = Path(__file__).with_name("schemas")
+
+
+@lru_cache(maxsize=8)
+def official_schema(name: str) -> dict:
+    """The official JSON schema ``name`` (``foxglove.SceneUpdate``, ``foxglove.PosesInFrame``)
+    as published in the npm package ``@foxglove/schemas`` (worldsim/schemas/, kept current
+    by tests/test_foxglove_official.py). Callers must not modify it."""
+    path = SCHEMA_DIR / f"{name}.json"
+    if not path.is_file():
+        raise ValueError(f"no official Foxglove schema {name!r} in {SCHEMA_DIR.name}/")
+    return json.loads(path.read_text())
+
+
 def scene_schema() -> dict:
-    """The subset of upstream ``foxglove.SceneUpdate`` (JSON schema) these messages use."""
-    num = {"type": "number"}
-    vec = {"type": "object", "properties": {k: dict(num) for k in "xyz"}}
-    quat = {"type": "object", "properties": {k: dict(num) for k in "xyzw"}}
-    pose = {"type": "object", "properties": {"position": vec, "orientation": quat}}
-    color = {"type": "object", "properties": {k: dict(num) for k in "rgba"}}
-    time = {"type": "object", "properties": {
-        "sec": {"type": "integer", "minimum": 0},
-        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}}
-    solid = {"type": "object", "properties": {"pose": pose, "size": vec, "color": color}}
-    line = {"type": "object", "properties": {
-        "type": {"oneOf": [{"const": 0}, {"const": 1}, {"const": 2}]}, "pose": pose,
-        "thickness": num, "scale_invariant": {"type": "boolean"},
-        "points": {"type": "array", "items": vec}, "color": color,
-        "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}}}}
-    entity = {"type": "object", "properties": {
-        "timestamp": time, "frame_id": {"type": "string"}, "id": {"type": "string"},
-        "lifetime": {"type": "object", "properties": {"sec": {"type": "integer"},
-                                                      "nsec": time["properties"]["nsec"]}},
-        "frame_locked": {"type": "boolean"},
-        "metadata": {"type": "array", "items": {"type": "object", "properties": {
-            "key": {"type": "string"}, "value": {"type": "string"}}}},
-        "cubes": {"type": "array", "items": solid},
-        "spheres": {"type": "array", "items": solid},
-        "lines": {"type": "array", "items": line}}}
-    return {"title": SCENE_SCHEMA_NAME, "type": "object", "properties": {
-        "deletions": {"type": "array", "items": {"type": "object"}},
-        "entities": {"type": "array", "items": entity}}}
+    """The ``/scene`` channel's schema: the official ``foxglove.SceneUpdate``."""
+    return official_schema(SCENE_SCHEMA_NAME)
+
+
+def poses_schema() -> dict:
+    """The ``/agents`` and ``/targets`` channels' schema: the official ``foxglove.PosesInFrame``."""
+    return official_schema(POSES_SCHEMA_NAME)
+
+
+_POSE = '{"position":%s,"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}}'
+
+
+def poses_json(t_ns: int, points: Any) -> bytes:
+    """A ``foxglove.PosesInFrame`` in the ``world`` frame: one pose per row of ``points``
+    (n, d) in metres, identity orientation (R^2 at z = 0)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    pts = np.asarray(points, dtype=float)
+    body = (_joined(_POSE % (_POINT3 if pts.ndim == 2 and pts.shape[1] == 3 else _POINT2),
+                    len(pts)) % tuple(pts.ravel().tolist())) if len(pts) else ""
+    return (f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"frame_id":"{FRAME_ID}",'
+            f'"poses":[{body}]}}').encode()
 
 
 def report_schema() -> dict:
-    """Plain JSON schema of the ``/report`` channel (numbers Foxglove can plot)."""
-    props: dict[str, Any] = {k: {"type": ["number", "null"]} for k in REPORT_NUMBERS}
-    props.update({k: {"type": "integer"} for k in REPORT_INTEGERS})
-    props["status"] = {"type": "string"}
-    props["lambda2_targets"] = {"type": "array", "items": {"type": ["number", "null"]}}
-    props["observers"] = {"type": "array", "items": {"type": "integer"}}
-    props["guarantees"] = {"type": "object", "additionalProperties": {"type": "boolean"}}
-    props["dropped"] = {"type": "object", "additionalProperties": {"type": "integer"}}
-    return {"title": REPORT_SCHEMA_NAME, "type": "object", "properties": props}
+    """The ``/report`` channel's schema (``swarmtrack.Report``): a StepReport in the twin's
+    form (worldsim.twins: one type per field, times as {sec, nsec}, no nulls) plus the
+    per-agent ``speeds`` (m/s, in the order of ``agents``) when known."""
+    out = twins.schema("StepReport")
+    out["title"] = REPORT_SCHEMA_NAME
+    del out["properties"][twins.WIRE]
+    out["properties"]["speeds"] = {"type": "array", "items": {"type": "number"}}
+    out["required"] = [k for k in twins.strict_schema("StepReport")["required"] if k != twins.WIRE]
+    return out
 
 
-def report_view(report: dict[str, Any]) -> dict[str, Any]:
-    """A step report for the ``/report`` channel: the (name, value) pair lists as objects
-    (so a plot path reads ``/report.guarantees.coverage``) and ``dropped_total``."""
-    view = dict(report)
-    for key in REPORT_PAIRS:
-        pairs = view.get(key)
-        if isinstance(pairs, (list, tuple)) and all(
-                isinstance(p, (list, tuple)) and len(p) == 2 and isinstance(p[0], str)
-                for p in pairs):
-            view[key] = {name: value for name, value in pairs}
-    dropped = view.get("dropped")
-    if isinstance(dropped, dict):
-        view["dropped_total"] = sum(int(v) for v in dropped.values())
-    return view
-
-
-def report_json(report: dict[str, Any]) -> bytes:
-    """``report_view`` as compact JSON; numpy values become plain JSON, NaN/inf null.
-    orjson writes floats as repr does, ~15x faster than json (waypoints dominate)."""
-    view = report_view(report)
-    try:
-        return orjson.dumps(view, option=orjson.OPT_SERIALIZE_NUMPY)
-    except TypeError:  # orjson.JSONEncodeError: a non-str key or an odd type somewhere
-        return json.dumps(json_ready(view), separators=(",", ":"), allow_nan=False).encode()
-
-
-def json_ready(value: Any) -> Any:
-    """Plain JSON types: numpy scalars/arrays to Python, NaN/inf to None (JSON has neither)."""
-    if isinstance(value, dict):
-        return {str(k): json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [json_ready(v) for v in (value.tolist() if isinstance(value, np.ndarray)
-                                        else value)]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    return value
+def report_json(report: dict[str, Any], speeds: Any = None) -> bytes:
+    """A step report (``StepReport.to_dict()``) as the ``/report`` JSON; ``speeds`` (n,) the
+    agents' speeds over the step, or None. Raises ValueError for a report that is not one."""
+    view = twins.report_fields(report)
+    if speeds is not None:
+        values = [float(v) for v in np.asarray(speeds, dtype=float).ravel()]
+        if all(math.isfinite(v) for v in values):
+            view["speeds"] = values
+    return orjson.dumps(view)

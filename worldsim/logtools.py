@@ -25,7 +25,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from struct import error as StructError
-from typing import IO, Any, Iterator
+from typing import IO, Any, Callable, Iterator
 
 import msgpack
 import zstandard
@@ -33,6 +33,8 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
+
+from worldsim import twins
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +123,7 @@ class _Scan:
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self._footer_seen = False
+        self.on_chunk: Callable[[Chunk, list], None] | None = None  # (chunk, its records)
 
     def records(self) -> Iterator[Any]:
         with _open(self.path) as stream:
@@ -139,6 +142,8 @@ class _Scan:
         for record in reader.records:
             inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) \
                 else [record]
+            if self.on_chunk is not None and isinstance(record, Chunk):
+                self.on_chunk(record, inner)
             for item in inner:
                 if isinstance(item, Schema):
                     self.schemas.setdefault(item.id, item)
@@ -161,19 +166,33 @@ class _Scan:
         return schema.name if schema is not None else ""
 
 
-def iter_messages(path: str | os.PathLike, topics: set[str] | None = None
-                  ) -> Iterator[LogMessage]:
+def is_wire_channel(channel: Channel) -> bool:
+    """A raw channel of a format-2 log: bus messages as twins (JSON with the wire's bytes)."""
+    return channel.message_encoding == "json" and \
+        channel.metadata.get("wire_encoding") == twins.WIRE_ENCODING
+
+
+def iter_messages(path: str | os.PathLike, topics: set[str] | None = None, *,
+                  as_stored: bool = False) -> Iterator[LogMessage]:
     """Messages of a complete log in file (= recording) order, optionally only ``topics``.
 
+    A bus message comes as it went over the wire: encoding ``msgpack``, ``data`` the bytes
+    received (a format-2 log stores them inside each JSON twin, worldsim.twins; a format-1
+    log as they are). ``as_stored``: every message as the file holds it (the twin's JSON).
     Raises LogError if the file is missing, not MCAP, truncated (no footer) or corrupt.
     """
     require_complete(path)
     scan = _Scan(path)
     for channel, message in scan.messages():
         if topics is None or channel.topic in topics:
-            yield LogMessage(channel.topic, channel.message_encoding,
-                             scan.schema_name(channel), message.log_time,
-                             message.publish_time, message.sequence, message.data)
+            encoding, data = channel.message_encoding, message.data
+            if not as_stored and is_wire_channel(channel):
+                try:
+                    encoding, data = twins.WIRE_ENCODING, twins.wire(data)
+                except ValueError as exc:
+                    raise LogError(path, f"{channel.topic}: {exc}") from None
+            yield LogMessage(channel.topic, encoding, scan.schema_name(channel),
+                             message.log_time, message.publish_time, message.sequence, data)
     if scan.stopped:
         raise LogError(path, f"corrupt MCAP ({scan.stopped}); `swarm log recover` can "
                              "salvage the readable part")
@@ -342,7 +361,8 @@ def format_info(info: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``swarm log info LOG [--json]`` and ``swarm log recover IN OUT``; exit 2 on LogError."""
+    """``swarm log info LOG [--json]``, ``swarm log recover IN OUT`` and ``swarm log check
+    LOG`` (worldsim.logcheck: exit 1 when it finds a problem); exit 2 on LogError."""
     parser = argparse.ArgumentParser(prog="swarm log", description="Inspect or repair logs.")
     sub = parser.add_subparsers(dest="command", required=True)
     info = sub.add_parser("info", help="channels, message counts, duration, scenario")
@@ -351,7 +371,13 @@ def main(argv: list[str] | None = None) -> int:
     fix = sub.add_parser("recover", help="rewrite a truncated log into a valid one")
     fix.add_argument("input", metavar="IN")
     fix.add_argument("output", metavar="OUT")
+    check = sub.add_parser("check", help="is every record and message one Foxglove reads?")
+    check.add_argument("log", metavar="LOG")
     ns = parser.parse_args(argv)
+    if ns.command == "check":
+        from worldsim.logcheck import main_check
+
+        return main_check(ns.log)
     try:
         if ns.command == "info":
             found = log_info(ns.log)

@@ -82,6 +82,7 @@ class WorldNode:
         if mode == "lockstep":
             self.tokens.append(bus.declare_token(P.run_start_key(run, self.start_ns)))
         self.last_agents: tuple[int, ...] = ()
+        self.last_waypoints: dict[int, np.ndarray] | None = None  # the viewer's speeds
 
     # -- inputs (bus threads) ------------------------------------------------------------
     def _on_report(self, _key: str, data: bytes) -> None:
@@ -164,14 +165,27 @@ class WorldNode:
         estimating, the scene shows the step's estimates and measurements (taken when the
         step is recorded: the log has them by then, or the next step has ended)."""
         agents = np.array(report.waypoints, dtype=float)
+        speeds = self._speeds(report.agents, agents)
 
         def record(log_time_ns: int) -> None:
             vis, net = self.viewer.weights(agents, targets_before)
             view = self.viewer.estimation(*self._take_viewed(report.step)) if self.sc.estimating else None
             self.recorder.record_viewer(report.step, report.t_ns, agents, targets_before, vis, net,
                                         self.viewer.band, log_time_ns=log_time_ns, estimation=view)
-            self.recorder.record_report_json(report.to_dict(), log_time_ns)
+            self.recorder.record_report_json(report.to_dict(), log_time_ns, speeds)
         return record if report.waypoints else None
+
+    def _speeds(self, ids: tuple[int, ...], waypoints: np.ndarray) -> np.ndarray | None:
+        """Each planned agent's speed over the step (m/s): the distance from its previous
+        waypoint (the scenario's start before the first) to this one, over dt."""
+        if not ids:
+            return None
+        if self.last_waypoints is None:
+            start = self.sc.initial_agent_positions()
+            self.last_waypoints = {i: start[i] for i in range(len(start))}
+        before = np.array([self.last_waypoints.get(i, w) for i, w in zip(ids, waypoints)])
+        self.last_waypoints.update(zip(ids, waypoints))
+        return np.linalg.norm(waypoints - before, axis=1) / self.sc.dt
 
     # -- lockstep ------------------------------------------------------------------------
     def poll(self, k: int) -> bool:

@@ -3,13 +3,17 @@
 Layout of a swarmtrack log (see DESIGN §5):
 
 - one channel per bus key, topic = the zenoh key itself (``swarm/{run}/agent/0/pose`` ...),
-  message encoding ``msgpack``, no schema (schema id 0), channel metadata
-  ``{"key": key, "message_type": "AgentPose" | ... | ""}``. Messages are the bytes exactly as
-  received, so ``worldsim.replay`` re-publishes the same bytes on the same keys;
-- ``/scene``: JSON, schema ``foxglove.SceneUpdate`` (agents, targets, visibility and network
-  edges, sensing band; in estimation runs also the estimates, their 2-sigma covariance
-  ellipses or ellipsoids and the step's measurements); see ``worldsim.foxglove``;
-- ``/report``: JSON, schema ``swarmtrack.StepReport`` (plain JSON schema), one per step;
+  message encoding ``json``, schema ``swarmtrack.<Type>`` (``swarmtrack.Wire`` for a key that
+  carries no message), channel metadata ``{"key": key, "message_type": "AgentPose" | ... |
+  "", "wire_encoding": "msgpack"}``. Each message is the bus message's twin
+  (``worldsim.twins``): its fields in a form Foxglove decodes and plots, and ``wire``, the
+  bytes exactly as received (base64), which ``worldsim.replay`` re-publishes on the same key;
+- ``/scene``: JSON, the official schema ``foxglove.SceneUpdate`` (agents, targets, visibility
+  and network edges, sensing band; in estimation runs also the estimates, their 2-sigma
+  covariance ellipses or ellipsoids and the step's measurements); see ``worldsim.foxglove``;
+- ``/agents``, ``/targets``: JSON, the official ``foxglove.PosesInFrame`` (frame ``world``);
+- ``/report``: JSON, schema ``swarmtrack.Report`` (the report's twin fields and the agents'
+  speeds), one per step;
 - a metadata record ``swarmtrack``: scenario name and text, run, recorder format, the run's
   clock (``clock``: ``sim`` for sim and lockstep runs, whose times are ``start_ns`` +
   k * dt; ``wall`` for realtime runs) and ``start_ns``, package versions
@@ -47,17 +51,20 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from swarm import protocol
-from worldsim import foxglove
+from worldsim import foxglove, twins
 from worldsim.mcap_writer import COMPRESSIONS, McapWriter
 
 log = logging.getLogger(__name__)
 
 CHUNK_SIZE = 32 * 1024
-RAW_ENCODING = "msgpack"
+RAW_ENCODING = twins.WIRE_ENCODING  # the bus messages' bytes (inside each twin's "wire")
+TWIN_ENCODING = "json"  # how a raw channel stores them
 SCENE_TOPIC = "/scene"
 REPORT_TOPIC = "/report"
+AGENTS_TOPIC = "/agents"
+TARGETS_TOPIC = "/targets"
 METADATA_NAME = "swarmtrack"
-FORMAT_VERSION = "1"
+FORMAT_VERSION = "2"  # 1: raw channels were bare msgpack
 VERSIONED_PACKAGES = ("swarmtrack", "eclipse-zenoh", "cvxpy", "clarabel", "numpy", "mcap",
                       "msgpack", "orjson")
 _RESERVED = ("scenario_name", "scenario_text", "run", "format", "clock", "start_ns")
@@ -104,6 +111,10 @@ class _Syncer:
         self._closing = True
         self._wanted.set()
         self._thread.join()
+
+
+def _schema_bytes(schema: dict) -> bytes:
+    return json.dumps(schema, separators=(",", ":"), ensure_ascii=False).encode()
 
 
 def _message_type(key: str) -> str:
@@ -163,7 +174,8 @@ class Recorder:
         self._file: BinaryIO | None = None
         self._writer: McapWriter | None = None
         self._channels: dict[str, int] = {}  # viewer topic -> channel id
-        self._raw: dict[str, int] = {}  # bus key -> channel id
+        self._raw: dict[str, tuple[int, str]] = {}  # bus key -> channel id, message type
+        self._twin_schemas: dict[str, int] = {}  # message type -> schema id
         self._sequence = 0
         self._finished = False
         self.messages = 0
@@ -190,11 +202,18 @@ class Recorder:
         return self
 
     def _register_viewer_channels(self, writer: McapWriter) -> None:
+        poses = None
         for topic, name, schema in (
                 (SCENE_TOPIC, foxglove.SCENE_SCHEMA_NAME, foxglove.scene_schema()),
-                (REPORT_TOPIC, foxglove.REPORT_SCHEMA_NAME, foxglove.report_schema())):
-            schema_id = writer.register_schema(name=name, encoding="jsonschema",
-                                               data=json.dumps(schema).encode())
+                (REPORT_TOPIC, foxglove.REPORT_SCHEMA_NAME, foxglove.report_schema()),
+                (AGENTS_TOPIC, foxglove.POSES_SCHEMA_NAME, foxglove.poses_schema()),
+                (TARGETS_TOPIC, foxglove.POSES_SCHEMA_NAME, None)):
+            if schema is not None:
+                schema_id = writer.register_schema(name=name, encoding="jsonschema",
+                                                   data=_schema_bytes(schema))
+                poses = schema_id if name == foxglove.POSES_SCHEMA_NAME else poses
+            else:
+                schema_id = poses
             self._channels[topic] = writer.register_channel(
                 topic=topic, message_encoding="json", schema_id=schema_id, metadata={})
 
@@ -239,20 +258,31 @@ class Recorder:
 
     # -- records -----------------------------------------------------------------------
     def record_raw(self, key: str, data: bytes, t_ns: int) -> None:
-        """One bus message as received: ``data`` (msgpack bytes) on zenoh key ``key``."""
+        """One bus message as received: ``data`` (msgpack bytes) on zenoh key ``key``,
+        recorded as its twin (worldsim.twins: the fields as JSON and the bytes)."""
         payload = data if type(data) is bytes else bytes(data)
+        found = self._raw.get(key)
+        kind = found[1] if found is not None else _message_type(key)
+        json_data = twins.twin(kind, payload)  # outside the lock: the bus threads overlap
         with self._lock:
             writer, _ = self._require_open()
-            channel = self._raw.get(key)
-            if channel is None:
+            found = self._raw.get(key)
+            if found is None:
                 if not isinstance(key, str) or not key or key.startswith("/"):
                     raise ValueError(f"key: expected a zenoh key like 'swarm/run/...', "
                                      f"got {key!r}")
-                channel = writer.register_channel(
-                    topic=key, message_encoding=RAW_ENCODING, schema_id=0,
-                    metadata={"key": key, "message_type": _message_type(key)})
-                self._raw[key] = channel
-            self._add(writer, channel, payload, t_ns)
+                schema_id = self._twin_schemas.get(kind)
+                if schema_id is None:
+                    schema_id = writer.register_schema(
+                        name=twins.schema_name(kind), encoding="jsonschema",
+                        data=_schema_bytes(twins.schema(kind)))
+                    self._twin_schemas[kind] = schema_id
+                found = (writer.register_channel(
+                    topic=key, message_encoding=TWIN_ENCODING, schema_id=schema_id,
+                    metadata={"key": key, "message_type": kind,
+                              "wire_encoding": RAW_ENCODING}), kind)
+                self._raw[key] = found
+            self._add(writer, found[0], json_data, t_ns)
 
     def record_viewer(self, step: int, t_ns: int, agent_positions: Any,
                       target_positions: Any, visibility_weights: Any = None,
@@ -260,12 +290,14 @@ class Recorder:
                       sensing_band: tuple[float, float] | None = None, *,
                       log_time_ns: int | None = None,
                       estimation: foxglove.EstimationScene | None = None) -> None:
-        """One ``foxglove.SceneUpdate`` on ``/scene``: agents (n, d), targets (m, d) in
-        metres, weights (n, m) and (n, n) in [0, 1] or None, band (r_lo, r_hi) or None.
-        ``t_ns`` stamps the entities; the MCAP log time is ``log_time_ns`` (default t_ns):
-        pass the clock the raw messages are logged with, so that one timeline holds both.
-        ``estimation``: an estimation run's estimates and measurements of the step
-        (worldsim.viewer.ViewerModel.estimation); None for a run with known targets."""
+        """One ``foxglove.SceneUpdate`` on ``/scene`` and the poses on ``/agents`` and
+        ``/targets`` (``foxglove.PosesInFrame``): agents (n, d), targets (m, d) in metres,
+        weights (n, m) and (n, n) in [0, 1] or None, band (r_lo, r_hi) or None. The MCAP log
+        time is ``log_time_ns`` (default t_ns): pass the clock the raw messages are logged
+        with, so that one timeline holds both; the entities and poses are stamped with it
+        too (one clock per log). ``estimation``: an estimation run's estimates and
+        measurements of the step (worldsim.viewer.ViewerModel.estimation); None for a run
+        with known targets."""
         agents = _rows(agent_positions, "agent_positions")
         targets = _rows(target_positions, "target_positions",
                         dim=agents.shape[1] if len(agents) else None)
@@ -273,16 +305,21 @@ class Recorder:
             agents = agents.reshape(0, targets.shape[1])
         if self._marker_size is None:
             self._marker_size = _auto_marker_size(agents, targets, sensing_band)
+        stamp = t_ns if log_time_ns is None else log_time_ns
         self._record_json(SCENE_TOPIC, foxglove.scene_json(
-            step, t_ns, agents, targets, visibility_weights, network_weights, sensing_band,
-            self._marker_size, estimation), t_ns if log_time_ns is None else log_time_ns)
+            step, stamp, agents, targets, visibility_weights, network_weights, sensing_band,
+            self._marker_size, estimation), stamp)
+        self._record_json(AGENTS_TOPIC, foxglove.poses_json(stamp, agents), stamp)
+        self._record_json(TARGETS_TOPIC, foxglove.poses_json(stamp, targets), stamp)
 
-    def record_report_json(self, report_dict: dict[str, Any], t_ns: int) -> None:
+    def record_report_json(self, report_dict: dict[str, Any], t_ns: int,
+                           speeds: Any = None) -> None:
         """A step report (``StepReport.to_dict()``) as JSON on ``/report``, logged at
-        ``t_ns``; see ``foxglove.report_view`` for the (small) changes of form."""
+        ``t_ns``, with the agents' ``speeds`` (m/s, in the report's agent order) if given;
+        see ``foxglove.report_json`` for the changes of form."""
         if not isinstance(report_dict, dict):
             raise ValueError(f"report_dict: expected a dict, got {type(report_dict).__name__}")
-        self._record_json(REPORT_TOPIC, foxglove.report_json(report_dict), t_ns)
+        self._record_json(REPORT_TOPIC, foxglove.report_json(report_dict, speeds), t_ns)
 
     def _record_json(self, topic: str, payload: bytes, t_ns: int) -> None:
         with self._lock:

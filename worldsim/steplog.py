@@ -193,7 +193,8 @@ class WallLog:
     def end_step(self, k: int, agents: tuple[int, ...], extras: Extras | None = None,
                  report: bool = True) -> None:
         if extras is not None:
-            extras(time.time_ns())
+            with self._lock:  # the log's time taken in order with the bus messages' (log check)
+                extras(time.time_ns())
         self.recorder.flush()
 
     def wait_poses(self, k: int, agents: tuple[int, ...], timeout_s: float) -> bool:
