@@ -64,6 +64,9 @@ class LogMessage:
     publish_time: int
     sequence: int
     data: bytes
+    wire: bytes | None = None  # a bus message: the bytes that went over the wire
+    channel: Channel | None = None  # the channel record (topic, metadata)
+    schema: Schema | None = None  # its schema record (None: schemaless)
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,14 +188,19 @@ def iter_messages(path: str | os.PathLike, topics: set[str] | None = None, *,
     scan = _Scan(path)
     for channel, message in scan.messages():
         if topics is None or channel.topic in topics:
-            encoding, data = channel.message_encoding, message.data
-            if not as_stored and is_wire_channel(channel):
+            encoding, data, wire = channel.message_encoding, message.data, None
+            if is_wire_channel(channel):
                 try:
-                    encoding, data = twins.WIRE_ENCODING, twins.wire(data)
+                    wire = twins.wire(data)
                 except ValueError as exc:
                     raise LogError(path, f"{channel.topic}: {exc}") from None
+                if not as_stored:
+                    encoding, data = twins.WIRE_ENCODING, wire
+            elif encoding == twins.WIRE_ENCODING:  # a format-1 log: the bytes as they are
+                wire = data
             yield LogMessage(channel.topic, encoding, scan.schema_name(channel),
-                             message.log_time, message.publish_time, message.sequence, data)
+                             message.log_time, message.publish_time, message.sequence, data,
+                             wire, channel, scan.schemas.get(channel.schema_id))
     if scan.stopped:
         raise LogError(path, f"corrupt MCAP ({scan.stopped}); `swarm log recover` can "
                              "salvage the readable part")

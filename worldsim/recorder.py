@@ -113,6 +113,22 @@ class _Syncer:
         self._thread.join()
 
 
+class _Discard:
+    """The file of a recorder without one (a live view only): writes go nowhere."""
+
+    def write(self, data: bytes) -> int:
+        return len(data)
+
+    def flush(self) -> None:
+        pass
+
+    def fileno(self) -> int:
+        raise OSError("a live-only recorder has no file")
+
+    def close(self) -> None:
+        pass
+
+
 def _schema_bytes(schema: dict) -> bytes:
     return json.dumps(schema, separators=(",", ":"), ensure_ascii=False).encode()
 
@@ -147,11 +163,11 @@ class Recorder:
     RuntimeError.
     """
 
-    def __init__(self, path: str | os.PathLike, *, scenario_text: str, scenario_name: str,
+    def __init__(self, path: str | os.PathLike | None, *, scenario_text: str, scenario_name: str,
                  run: str, metadata: dict[str, str] | None = None,
                  chunk_size: int = CHUNK_SIZE, fsync: str = "background",
                  compression: str = "lz4", marker_size: float | None = None,
-                 clock: str = "wall", start_ns: int | None = None) -> None:
+                 clock: str = "wall", start_ns: int | None = None, live: Any = None) -> None:
         if clock not in CLOCKS:
             raise ValueError(f"clock: expected one of {CLOCKS}, got {clock!r}")
         if fsync not in FSYNC_MODES:
@@ -160,14 +176,16 @@ class Recorder:
             raise ValueError(f"compression: expected one of {tuple(COMPRESSIONS)}, "
                              f"got {compression!r}")
         self._compression = compression
-        self.path = Path(path)
+        self.path = Path(path) if path is not None else None  # None: no file (a live view only)
+        self._live = live  # a worldsim.live.LiveView (or anything with channel and message)
+        self._topics: dict[int, str] = {}  # channel id -> topic, for the live view
         self._info = {"scenario_name": str(scenario_name), "scenario_text": str(scenario_text),
                       "run": str(run), "format": FORMAT_VERSION, "clock": clock}
         if start_ns is not None:
             self._info["start_ns"] = str(int(start_ns))
         self._extra = _check_metadata(metadata or {})
         self._chunk_size = int(chunk_size)
-        self._fsync = fsync
+        self._fsync = fsync if path is not None else "off"
         self._syncer: _Syncer | None = None
         self._marker_size = marker_size
         self._lock = threading.Lock()
@@ -187,7 +205,7 @@ class Recorder:
             if self._writer is not None or self._finished:
                 raise RuntimeError(f"{self.path}: a recorder opens once (already "
                                    f"{'open' if self._writer is not None else 'closed'})")
-            self._file = open(self.path, "wb")
+            self._file = open(self.path, "wb") if self.path is not None else _Discard()
             writer = McapWriter(self._file, self._chunk_size, self._compression)
             writer.start(profile="", library="swarmtrack worldsim.recorder")
             self._writer = writer
@@ -214,8 +232,8 @@ class Recorder:
                 poses = schema_id if name == foxglove.POSES_SCHEMA_NAME else poses
             else:
                 schema_id = poses
-            self._channels[topic] = writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id, metadata={})
+            self._channels[topic] = self._register(writer, topic, schema_id, {}, name,
+                                                   foxglove.poses_schema() if schema is None else schema)
 
     def __enter__(self) -> Recorder:
         return self if self._writer is not None else self.open()
@@ -277,10 +295,9 @@ class Recorder:
                         name=twins.schema_name(kind), encoding="jsonschema",
                         data=_schema_bytes(twins.schema(kind)))
                     self._twin_schemas[kind] = schema_id
-                found = (writer.register_channel(
-                    topic=key, message_encoding=TWIN_ENCODING, schema_id=schema_id,
-                    metadata={"key": key, "message_type": kind,
-                              "wire_encoding": RAW_ENCODING}), kind)
+                found = (self._register(writer, key, schema_id, {
+                    "key": key, "message_type": kind, "wire_encoding": RAW_ENCODING},
+                    twins.schema_name(kind), twins.schema(kind)), kind)
                 self._raw[key] = found
             self._add(writer, found[0], json_data, t_ns)
 
@@ -326,11 +343,24 @@ class Recorder:
             writer, _ = self._require_open()
             self._add(writer, self._channels[topic], payload, t_ns)
 
+    def _register(self, writer: McapWriter, topic: str, schema_id: int, metadata: dict,
+                  schema_name: str, schema: dict) -> int:
+        """A JSON channel in the file (and advertised on the live view, if any)."""
+        channel = writer.register_channel(topic=topic, message_encoding=TWIN_ENCODING,
+                                          schema_id=schema_id, metadata=metadata)
+        self._topics[channel] = topic
+        if self._live is not None:
+            self._live.channel(topic, TWIN_ENCODING, schema_name, "jsonschema",
+                               _schema_bytes(schema), metadata)
+        return channel
+
     def _add(self, writer: McapWriter, channel: int, payload: bytes, t_ns: int) -> None:
         t = t_ns if type(t_ns) is int else int(t_ns)
         if t < 0:
             raise ValueError(f"t_ns: expected int nanoseconds >= 0, got {t_ns!r}")
         writer.add_message(channel, t, payload, self._sequence)
+        if self._live is not None:
+            self._live.message(self._topics[channel], t, payload)
         self._sequence = (self._sequence + 1) & 0xFFFFFFFF
         self.messages += 1
 

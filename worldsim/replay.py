@@ -1,8 +1,8 @@
 """Replay a swarmtrack MCAP log onto the bus, as ``ros2 bag play`` does for a rosbag.
 
-``replay`` re-publishes every raw bus channel (message encoding ``msgpack``; the viewer
-channels ``/scene`` and ``/report`` are not bus traffic and are skipped) with the exact
-recorded bytes, on the recorded key, in recorded order, at the recorded log times scaled
+``replay`` re-publishes every raw bus channel (the bus messages' twins: their ``wire`` bytes,
+worldsim.twins; the viewer channels ``/scene``, ``/report``, ``/agents`` and ``/targets`` are not
+bus traffic and are skipped) with the exact recorded bytes, on the recorded key, in recorded order, at the recorded log times scaled
 by ``1 / rate``. It takes any ``publish(key, data)`` callable, so tests drive it without
 zenoh; ``main`` (the process entry point) is ``swarm replay LOG`` and publishes on the
 zenoh bus (swarm.transport.open_bus).
@@ -11,7 +11,9 @@ Options (rosbag2's names): ``--rate R`` (2 = twice as fast), ``--loop`` (repeat 
 stopped), ``--topics KEY ...`` (exact keys or zenoh patterns with ``*`` = one chunk and
 ``**`` = any number of chunks), ``--start-offset S`` (skip the first S seconds of the log),
 ``--start-paused`` (wait before the first message: press Enter when stdin is a terminal,
-otherwise send the process SIGUSR1; the pid is logged).
+otherwise send the process SIGUSR1; the pid is logged). ``--foxglove [HOST:]PORT`` also serves
+every channel of the log, as recorded and with the same pacing, to Foxglove over its WebSocket
+protocol (worldsim.live).
 """
 
 from __future__ import annotations
@@ -88,22 +90,26 @@ def replay(session_publish: Callable[[str, bytes], None], path: str | os.PathLik
            clock: Callable[[], float] = time.monotonic,
            sleep: Callable[[float], None] = time.sleep, *,
            stop: threading.Event | None = None,
-           wait: Callable[[], None] | None = None) -> ReplayResult:
+           wait: Callable[[], None] | None = None, live: Any = None) -> ReplayResult:
     """Publish the log's bus messages with their recorded timing scaled by ``1 / rate``.
 
     ``clock`` (s) and ``sleep`` are injectable for tests; ``stop`` ends the replay between
     messages (a loop runs until it is set); ``wait`` replaces ``wait_for_start`` when
-    ``start_paused``. Raises LogError for a missing, truncated or corrupt log.
+    ``start_paused``. ``live`` (a worldsim.live.LiveView): every channel of the log (the bus
+    messages' twins, /scene, /report, ...) also goes to it, as recorded, with the same pacing.
+    Raises LogError for a missing, truncated or corrupt log.
     """
     _check_args(rate, start_offset_s)
     wanted = topic_filter(topics)
     logtools.require_complete(path)
     if start_paused:
         (wait or (lambda: wait_for_start(stop)))()
+    if live is not None:
+        _advertise(live, path)
     began, sent, passes = clock(), 0, 0
     while not _stopped(stop):
         sent += _one_pass(session_publish, path, rate, wanted, int(start_offset_s * 1e9),
-                          clock, sleep, stop)
+                          clock, sleep, stop, live)
         passes += 1
         if not loop:
             break
@@ -119,23 +125,55 @@ def _stopped(stop: threading.Event | None) -> bool:
 
 def _one_pass(publish: Callable[[str, bytes], None], path: str | os.PathLike, rate: float,
               wanted: Callable[[str], bool], offset_ns: int, clock: Callable[[], float],
-              sleep: Callable[[float], None], stop: threading.Event | None) -> int:
+              sleep: Callable[[float], None], stop: threading.Event | None,
+              live: Any = None) -> int:
     """One pass over the log; the log's first message time plus the offset is time zero."""
     origin: int | None = None
     wall0 = clock()
     sent = 0
-    for message in logtools.iter_messages(path):
+    for message in logtools.iter_messages(path, as_stored=live is not None):
         if origin is None:
             origin = message.log_time + offset_ns
-        if message.message_encoding != RAW_ENCODING or message.log_time < origin \
-                or not wanted(message.topic):
+        bus = message.wire is not None and wanted(message.topic)
+        if message.log_time < origin or not (bus or live is not None):
             continue
         _wait_until(wall0 + (message.log_time - origin) / 1e9 / rate, clock, sleep, stop)
         if _stopped(stop):
             break
-        publish(message.topic, message.data)
-        sent += 1
+        if live is not None:
+            _to_live(live, message)
+        if bus:
+            publish(message.topic, message.wire)
+            sent += 1
     return sent
+
+
+def _advertise(live: Any, path: str | os.PathLike) -> None:
+    """Every channel of the log on the live view before the first message (from the summary),
+    so a viewer sees them all at once and never subscribes to one still being set up."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    if summary is None:
+        return
+    for channel in summary.channels.values():
+        schema = summary.schemas.get(channel.schema_id)
+        if channel.message_encoding != RAW_ENCODING:  # format 1's bare msgpack: not decodable
+            live.channel(channel.topic, channel.message_encoding, schema.name if schema else "",
+                         schema.encoding if schema else "", schema.data if schema else b"",
+                         dict(channel.metadata))
+
+
+def _to_live(live: Any, message: logtools.LogMessage) -> None:
+    """A recorded message on the live view, on its channel as recorded (advertised once)."""
+    channel, schema = message.channel, message.schema
+    if channel is None or channel.message_encoding == RAW_ENCODING:  # format 1: not decodable
+        return
+    live.channel(message.topic, message.message_encoding, schema.name if schema else "",
+                 schema.encoding if schema else "", schema.data if schema else b"",
+                 dict(channel.metadata))
+    live.message(message.topic, message.log_time, message.data)
 
 
 def _wait_until(target_s: float, clock: Callable[[], float], sleep: Callable[[float], None],
@@ -162,6 +200,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="skip the first S seconds of the log")
     parser.add_argument("--start-paused", action="store_true",
                         help="wait for Enter (terminal) or SIGUSR1 before publishing")
+    parser.add_argument("--foxglove", metavar="[HOST:]PORT",
+                        help="also serve every channel of the log to Foxglove over its WebSocket "
+                             "protocol on 127.0.0.1:PORT (HOST:PORT binds elsewhere)")
     transport.add_transport_arguments(parser)
     return parser
 
@@ -197,17 +238,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     stop = threading.Event()
     transport.install_stop_signals(stop)
+    live = None
     try:
+        if ns.foxglove is not None:
+            from worldsim.live import LiveView, parse_address
+
+            try:
+                live = LiveView(*parse_address(ns.foxglove))
+            except (ValueError, RuntimeError, OSError) as exc:
+                print(f"swarm replay: {exc}", file=sys.stderr)
+                return 2
+            print(f"Foxglove live view: {live.address}", flush=True)
         with transport.open_bus(opts, stop) as bus:
             result = replay(_publisher(bus), ns.log, rate=ns.rate, loop=ns.loop,
                             topics=ns.topics, start_offset_s=ns.start_offset,
-                            start_paused=ns.start_paused, stop=stop)
+                            start_paused=ns.start_paused, stop=stop, live=live)
     except LogError as exc:
         print(f"swarm replay: {exc}", file=sys.stderr)
         return 2
     except transport.TransportError as exc:
         print(f"swarm replay: {exc}", file=sys.stderr)
         return 1
+    finally:
+        if live is not None:
+            live.close()
     print(f"replayed {result.messages} messages in {result.passes} pass(es), "
           f"{result.elapsed_s:.2f} s")
     return 0

@@ -148,7 +148,8 @@ def start_run(sc: Scenario, sc_arg: str, ns: argparse.Namespace, children: Child
     if not wait_port(port, 10.0):
         raise transport.TransportError(f"the router did not start on {endpoint} (port in use?)")
     base = _role_args(sc_arg, run, ns.mode, endpoint, ns)
-    children.spawn("worldsim", ["worldsim", *base, *(["--log", ns.log] if ns.log else [])])
+    live = ["--foxglove", ns.foxglove] if ns.foxglove else []
+    children.spawn("worldsim", ["worldsim", *base, *(["--log", ns.log] if ns.log else []), *live])
     team = ns.team_timeout if ns.team_timeout is not None else team_timeout_s(sc.n_agents)
     children.spawn("coordinator", ["coordinator", *base, "--team-timeout", f"{team:g}"])
     for i in range(sc.n_agents):
@@ -193,6 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
     parser.add_argument("--json", action="store_true", help="print the run summary as one JSON object")
     parser.add_argument("--log", metavar="FILE", help="record the run to this MCAP file (by the world-sim)")
+    parser.add_argument("--foxglove", metavar="[HOST:]PORT",
+                        help="serve the run live to Foxglove over its WebSocket protocol (the world-sim, "
+                             "the log's channels) on 127.0.0.1:PORT, or HOST:PORT; the address is printed")
     parser.add_argument("--run", help="run name (default: a fresh one)")
     parser.add_argument("--port", type=int, help="router port on 127.0.0.1 (default: a free one)")
     parser.add_argument("--agent-nice", type=int, default=19, choices=range(0, 20), metavar="N",
@@ -221,6 +225,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     sc = load_scenario(ns.scenario).with_overrides(steps=ns.steps, seed=ns.seed)
     if ns.log:
         check_log_path(ns.log)
+    if ns.foxglove:
+        from worldsim.live import parse_address
+
+        host, port = parse_address(ns.foxglove)
+        if port == 0:  # the world-sim binds it: choose it here, so the address printed is true
+            port = free_port(host if host not in ("0.0.0.0", "::") else "127.0.0.1")
+        ns.foxglove = f"{host}:{port}"
+        print(f"Foxglove live view: ws://{host}:{port} (Foxglove: Open connection, Foxglove "
+              "WebSocket)", file=sys.stderr, flush=True)
     stop = threading.Event()
     transport.install_stop_signals(stop)
     children = Children(ns.process_logs)

@@ -93,6 +93,9 @@ def _stop_solves_too(stop: threading.Event) -> None:
 def worldsim_parser() -> argparse.ArgumentParser:
     parser = role_parser("swarm worldsim", "Run the world-sim process.")
     parser.add_argument("--log", metavar="FILE", help="record the run to this MCAP file")
+    parser.add_argument("--foxglove", metavar="[HOST:]PORT",
+                        help="serve the log's channels live to Foxglove (its WebSocket protocol) on "
+                             "127.0.0.1:PORT, or HOST:PORT")
     parser.add_argument("--realtime-timeout", type=float, default=120.0, metavar="S",
                         help="realtime: stop when the coordinator has been silent this long "
                              "(from the start or its latest report; default 120)")
@@ -108,12 +111,13 @@ def worldsim_main(argv: Sequence[str] | None = None) -> int:
 
     ns = worldsim_parser().parse_args(argv)
     sc, opts, stop = role_setup(ns)
+    live = _live_view(ns.foxglove)
     start_ns = time.time_ns()  # step 0 of a lockstep run; the log's start in any mode
     recorder = None
-    if ns.log:
+    if ns.log or live is not None:
         recorder = Recorder(ns.log, scenario_text=sc.text, scenario_name=sc.name, run=ns.run,
                             clock="sim" if ns.mode == "lockstep" else "wall",
-                            start_ns=start_ns).open()
+                            start_ns=start_ns, live=live).open()
     try:
         with transport.open_bus(opts, stop) as bus:
             node = WorldNode(bus, sc, ns.run, ns.mode, stop, recorder, start_ns)
@@ -132,4 +136,22 @@ def worldsim_main(argv: Sequence[str] | None = None) -> int:
     finally:
         if recorder is not None:
             recorder.close()
+        if live is not None:
+            live.close()
     return 0
+
+
+def _live_view(spec: str | None):
+    """The Foxglove live view of ``--foxglove [HOST:]PORT`` (None without the flag); its
+    address goes to stdout."""
+    if spec is None:
+        return None
+    from worldsim.live import LiveView, parse_address
+
+    host, port = parse_address(spec)
+    try:
+        live = LiveView(host, port)
+    except RuntimeError as exc:  # the SDK's error for a port in use
+        raise ValueError(f"--foxglove {spec}: cannot serve there ({exc})") from None
+    print(f"Foxglove live view: {live.address}", flush=True)
+    return live
