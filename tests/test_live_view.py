@@ -190,3 +190,23 @@ def test_replay_serves_every_channel_of_the_log(tmp_path):
     assert len(got) == 4 + 8, got
     assert {"/scene", "/report", "/agents", "/targets"} <= set(got)
     assert published[:len(recorded)] == [(k, d) for k, d, _ in recorded]  # the bus: the same bytes
+
+
+def test_the_layout_plots_fields_the_report_has():
+    from pathlib import Path
+
+    from worldsim import foxglove
+
+    layout = json.loads((Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json").read_text())
+    panels, stack = [], [layout["content"]]
+    while stack:
+        node = stack.pop()
+        if node.get("type") == "panel":
+            panels.append(node)
+        stack += [item["content"] for item in node.get("items", [])]
+    assert {p["panelType"] for p in panels} == {"ThreeDee", "Plot"}
+    fields = foxglove.report_schema()["properties"]
+    paths = [s["value"] for p in panels if p["panelType"] == "Plot" for s in p["config"]["paths"]]
+    assert {"/report.lambda2_visibility", "/report.lambda2_network", "/report.solve_ms"} <= set(paths)
+    for path in paths:
+        assert path.split(".")[1].split("[")[0] in fields, path
