@@ -2,7 +2,7 @@
 
 Pure: numpy, orjson and the standard library. The recorder writes what this module builds on
 the MCAP topics ``/scene`` (schema ``foxglove.SceneUpdate``, JSON) and ``/report`` (schema
-``swarmtrack.StepReport``, JSON), so a log opens in Foxglove as it is.
+``swarmtrack.Report``, JSON), so a log opens in Foxglove as it is.
 
 One scene update holds five entities, each replaced every step (same ``id``):
 
@@ -32,10 +32,12 @@ step (empty when there is nothing to show, so the previous step's picture is rep
   radius, so it passes the target it saw), a range-bearing or position reading a segment to
   the measured point, which is also marked by a small sphere.
 
-Positions are metres; R^2 runs are drawn at z = 0. ``scene_schema()`` is the part of the
-upstream Foxglove JSON schema these messages use (same structure and types, descriptions
-dropped); the tests check it against the vendored upstream file and validate every message
-against the upstream schema itself.
+Positions are metres; R^2 runs are drawn at z = 0. Every entity carries every primitive array
+the official schema requires (``PRIMITIVE_KINDS``, empty or not) and every line its ``colors``.
+``scene_schema()`` and ``poses_schema()`` are the official schemas as published in npm
+``@foxglove/schemas`` (worldsim/schemas/), which the log embeds; ``poses_json`` writes the
+``/agents`` and ``/targets`` poses (``foxglove.PosesInFrame``), ``report_json`` the ``/report``
+JSON (the report's twin fields, worldsim.twins, and the agents' speeds).
 """
 
 from __future__ import annotations
