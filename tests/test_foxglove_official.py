@@ -132,3 +132,35 @@ def test_every_shipped_scenario_reads_in_foxglove(node_modules, tmp_path, name):
     [found] = foxglove_read(node_modules, path)
     _check_read(found, path)
     assert logcheck.problems(path) == []
+
+
+@pytest.fixture(scope="module")
+def foxglove_app(tmp_path_factory) -> Path:
+    """The Foxglove app's core package (its JSON-schema parser is inside) and what it needs."""
+    if shutil.which("node") is None or shutil.which("npm") is None:
+        pytest.skip("node and npm are not installed")
+    where = tmp_path_factory.mktemp("npm-app")
+    (where / "package.json").write_text('{"name": "swarmtrack-foxglove-app", "private": true}')
+    try:
+        done = subprocess.run(["npm", "install", "--no-audit", "--no-fund", "--loglevel=error", "--ignore-scripts",
+                               "@foxglove/studio-base@1", "@protobufjs/base64@1", "@mcap/core@2", "@mcap/support@1"],
+                              cwd=where, capture_output=True, text=True, timeout=300)
+    except subprocess.TimeoutExpired:
+        pytest.skip("npm install timed out (is the npm registry reachable?)")
+    if done.returncode != 0:
+        pytest.skip(f"npm install failed (registry unreachable?): {done.stderr.strip()[-300:]}")
+    return where / "node_modules"
+
+
+def test_foxglove_apps_own_parser_takes_every_json_channel(foxglove_app, logs):
+    """The issue's reader: Foxglove's parseJsonSchema (out of the app's published bundle) parses
+    every JSON channel's schema and post-processes every message, on every log."""
+    done = subprocess.run(["node", str(Path(__file__).with_name("foxglove_parse.js")), *map(str, logs.values())],
+                          capture_output=True, text=True, timeout=300, env={**os.environ, "NODE_PATH": str(foxglove_app)})
+    assert done.returncode == 0, done.stderr[-2000:]
+    results = [json.loads(line) for line in done.stdout.splitlines()]
+    assert len(results) == len(logs)
+    for what, found in zip(logs, results):
+        assert found["problems"] == [], (what, found["problems"][:5])
+        info = logtools.log_info(logs[what])
+        assert found["channels"] == len(info["channels"]) and found["messages"] == info["messages"], (what, found)
