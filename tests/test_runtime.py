@@ -66,15 +66,13 @@ def test_realtime_ten_agents_complete_with_data_age(tmp_path):
     assert all(h["agents"] == list(range(10)) for h in summary["history"][1:])
     assert all(isinstance(h.get("data_age_ms"), float) for h in summary["history"])
     # every agent applied waypoints: its poses in the log name the waypoint step it follows
-    from mcap.reader import make_reader
-
     from swarm import protocol as P
+    from worldsim.logtools import iter_messages
     last_wp = {}
-    with open(log, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages():
-            if channel.topic.endswith("/pose"):
-                pose = P.decode(message.data, P.AgentPose)
-                last_wp[pose.agent_id] = max(last_wp.get(pose.agent_id, -1), pose.waypoint_step)
+    for message in iter_messages(log):  # the bus messages as they went over the wire
+        if message.topic.endswith("/pose"):
+            pose = P.decode(message.data, P.AgentPose)
+            last_wp[pose.agent_id] = max(last_wp.get(pose.agent_id, -1), pose.waypoint_step)
     assert sorted(last_wp) == list(range(10))
     assert all(v >= 5 for v in last_wp.values()), last_wp
     assert wait_gone(run) == []
