@@ -164,3 +164,21 @@ def test_foxglove_apps_own_parser_takes_every_json_channel(foxglove_app, logs):
         assert found["problems"] == [], (what, found["problems"][:5])
         info = logtools.log_info(logs[what])
         assert found["channels"] == len(info["channels"]) and found["messages"] == info["messages"], (what, found)
+
+
+UP = [(n, mode) for n in shipped_scenarios() if load_scenario(n).n_agents <= 150 for mode in ("lockstep", "realtime")]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, mode", UP, ids=[f"{n}-{m}" for n, m in UP])
+def test_every_shipped_scenario_from_swarm_up_reads_in_foxglove(node_modules, foxglove_app, tmp_path, name, mode):
+    """The issue's "done when" for the distributed runs: `swarm up` of every shipped scenario that
+    fits this machine as processes (huge-full's 1000 agents do not), lockstep and realtime."""
+    path = tmp_path / f"{name}-{mode}.mcap"
+    _swarm("up", name, "--mode", mode, "--steps", "3", "--log", str(path), timeout=600)
+    [found] = foxglove_read(node_modules, path)
+    _check_read(found, path)
+    assert logcheck.problems(path) == []
+    done = subprocess.run(["node", str(Path(__file__).with_name("foxglove_parse.js")), str(path)],
+                          capture_output=True, text=True, timeout=300, env={**os.environ, "NODE_PATH": str(foxglove_app)})
+    assert done.returncode == 0 and json.loads(done.stdout)["problems"] == [], done.stdout + done.stderr[-1000:]
