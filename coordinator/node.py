@@ -39,6 +39,7 @@ from swarm.scenario import Scenario
 
 log = logging.getLogger(__name__)
 STOP_POLL_S = 0.05  # how often a wait looks at the stop event (SIGTERM / SIGINT)
+FIRST_POSES_S = 2.0  # realtime: how long the first plan waits for a pose of every agent alive
 
 
 @dataclass
@@ -353,10 +354,15 @@ class CoordinatorNode:
             else:
                 next_tick += dt
                 snap = None
-                while snap is None and not self.stop.is_set():
+                first_by = time.monotonic() + FIRST_POSES_S if k == start else 0.0
+                while not self.stop.is_set():
                     snap = self.snapshot_realtime()
-                    if snap is None:
-                        self.stop.wait(0.01)
+                    # the first plan waits (a little) for a pose of every agent alive
+                    if snap is not None and (len(snap[0]) >= len(self.alive_now) or time.monotonic() > first_by):
+                        break
+                    snap = None
+                    self.stop.wait(0.01)
+                next_tick = max(next_tick, time.monotonic())
             if snap is None:
                 return k
             self.step(k, snap)

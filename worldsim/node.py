@@ -220,7 +220,11 @@ class WorldNode:
     # -- realtime ------------------------------------------------------------------------
     def run_realtime(self, steps: int, timeout_s: float) -> int:
         """Tick every dt until the coordinator has reported its last step, or has been
-        silent for ``timeout_s`` (from the start, or from its latest report)."""
+        silent for ``timeout_s`` (from the start, or from its latest report). The clock starts
+        when the coordinator plans (its first report: its team has assembled, or its join
+        timeout passed); until then the targets stay where they start and the state is
+        re-published every dt (issue #17: the targets used to move off while the team joined)."""
+        self.clock_wait_s = self._hold_clock(timeout_s)
         next_tick = time.monotonic()
         self.last_report_s = next_tick
         recorded = 0
@@ -243,6 +247,21 @@ class WorldNode:
             if recorded >= steps:
                 return steps
         return recorded
+
+    def _hold_clock(self, timeout_s: float) -> float:
+        """realtime: publish step 0's state every dt, without moving the targets, until the
+        coordinator's first report (or ``timeout_s``, or stop); the seconds waited."""
+        start = time.monotonic()
+        while not self.stop.is_set() and time.monotonic() - start < timeout_s:
+            with self.cond:
+                if self.reports:
+                    break
+            self.publish_state()
+            with self.cond:
+                self.cond.wait_for(lambda: bool(self.reports) or self.stop.is_set(), self.sc.dt)
+        waited = time.monotonic() - start
+        log.info("realtime clock started after %.2f s (the coordinator's first plan)", waited)
+        return waited
 
     # -- the end -------------------------------------------------------------------------
     def wait_final_poses(self, timeout_s: float = FINAL_POSES_S) -> bool:
