@@ -536,3 +536,36 @@ def test_estimation_policy_rules_read_no_truth_for_the_coordinator():
     # without estimation the coordinator reads the targets (the paper's setting)
     plain = gen_acl.acl_block(N_AGENTS, RUN)
     assert {k for r in plain["rules"] if r["id"] == "coordinator: receive" for k in r["key_exprs"]} == {f"{P}/**"}
+
+
+def test_claim_tokens_only_under_own_identity(bus):
+    """An agent's id-claim tokens (swarm.membership.claim_id: claim/agent/{id}/{stamp}) are
+    accepted under its own id only: agent-1 claiming agent 0's id (the token that would make
+    agent 0 withdraw), an id nobody holds, or a coordinator id is denied by the live router;
+    its claim on its own id, and agent-0's, arrive. (The golden file of the example config
+    was the only test of this rule before issue #18.)"""
+    from swarm import protocol
+
+    coord, a0, a1 = bus("coordinator"), bus("agent-0"), bus("agent-1")
+    own0 = protocol.claim_key(RUN, "agent", 0, "1-a0")
+    own1 = protocol.claim_key(RUN, "agent", 1, "2-a1")
+    forged = [protocol.claim_key(RUN, "agent", 0, "0-forged"),  # an earlier stamp on agent 0's id
+              protocol.claim_key(RUN, "agent", 7, "3-forged"),
+              protocol.claim_key(RUN, "coordinator", 0, "4-forged")]
+    tokens = [a1.liveliness().declare_token(k) for k in forged]  # the forged ones first
+    tokens += [a0.liveliness().declare_token(own0), a1.liveliness().declare_token(own1)]
+    try:
+        want = {own0, own1}
+        seen: set[str] = set()
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline and not want <= seen:
+            seen = {str(r.ok.key_expr) for r in coord.liveliness().get(f"{P}/claim/**", timeout=1.0) if r.ok}
+            time.sleep(0.1)
+        assert want <= seen  # the bus delivers claims
+        time.sleep(GRACE_S)
+        for viewer in (coord, a0):
+            seen = {str(r.ok.key_expr) for r in viewer.liveliness().get(f"{P}/claim/**", timeout=1.0) if r.ok}
+            assert seen == want, seen
+    finally:
+        for t in tokens:
+            t.undeclare()
