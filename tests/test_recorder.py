@@ -350,8 +350,9 @@ CHILD = textwrap.dedent("""
     import numpy as np
     from test_recorder import synthetic_step, step_messages
     from worldsim.recorder import Recorder
+    # chunks larger than the whole run (a step is ~6 KB): only flush() ends one (issue #18)
     with Recorder(sys.argv[1], scenario_text="", scenario_name="kill", run="t1",
-                  chunk_size=4096) as rec:
+                  chunk_size=1 << 26) as rec:
         for k in range(100000):
             agents, targets = synthetic_step(k, 20, 3, 2)
             for key, data, t in step_messages(k, agents, targets):
