@@ -21,6 +21,16 @@ import numpy as np
 
 _MAX_VALUE_REPR = 160  # characters of the offending value shown; long lists are cut
 
+# The sane range of a scenario's coordinates, lengths, speeds and times (issue #18). Outside
+# it the planner's squared distances and Gaussian weights overflow or underflow (a target at
+# 1e300 ran into numpy overflow and ended in a NaN in the step report): the file is refused
+# instead, naming the field. Coordinates and velocities within +-COORD_MAX; lengths, speeds
+# and times in [SCALE_MIN, SCALE_MAX].
+COORD_MAX = 1e6
+SCALE_MIN, SCALE_MAX = 1e-6, 1e6
+COORD_RANGE = f"a number in [-{COORD_MAX:g}, {COORD_MAX:g}] (coordinates are bounded to keep distances finite)"
+SCALE_RANGE = f"a number in [{SCALE_MIN:g}, {SCALE_MAX:g}] (lengths, speeds and times are bounded to keep the weights finite)"
+
 
 def _one_line(text: str) -> str:
     """Collapse any line breaks so that a message always stays on one line."""
@@ -78,9 +88,14 @@ MISSING = _Missing()
 
 
 def check_number(src: str, fld: str, v: object, positive: bool = False, lo: float | None = None,
-                 hi: float | None = None) -> float:
-    """A finite number (bools are not numbers), optionally > 0 or within [lo, hi]."""
-    want = ("a finite number > 0" if positive else
+                 hi: float | None = None, scale: bool = False, coord: bool = False) -> float:
+    """A finite number (bools are not numbers), optionally > 0 or within [lo, hi]; scale: a
+    length, speed or time in [SCALE_MIN, SCALE_MAX]; coord: a coordinate within +-COORD_MAX."""
+    if scale:
+        positive, lo, hi = False, SCALE_MIN, SCALE_MAX
+    elif coord:
+        lo, hi = -COORD_MAX, COORD_MAX
+    want = (SCALE_RANGE if scale else COORD_RANGE if coord else "a finite number > 0" if positive else
             f"a number in [{lo}, {hi}]" if lo is not None and hi is not None else "a finite number")
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
         raise ScenarioError(src, fld, want, v)
@@ -106,10 +121,10 @@ def check_choice(src: str, fld: str, v: object, choices: tuple) -> object:
 
 
 def check_vector(src: str, fld: str, v: object, dim: int) -> tuple[float, ...]:
-    """A list of `dim` finite numbers; a bad entry is named fld[i]."""
+    """A list of `dim` numbers within +-COORD_MAX; a bad entry is named fld[i]."""
     if not isinstance(v, list) or len(v) != dim:
         raise ScenarioError(src, fld, f"a list of {dim} numbers", v)
-    return tuple(check_number(src, f"{fld}[{i}]", x) for i, x in enumerate(v))
+    return tuple(check_number(src, f"{fld}[{i}]", x, coord=True) for i, x in enumerate(v))
 
 
 def check_points(src: str, fld: str, v: object, dim: int) -> tuple[tuple[float, ...], ...]:

@@ -255,7 +255,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
 def _build(top: Fields, text: str) -> Scenario:
     top.only(_TOP_KEYS)
     name, description = top.string("name"), top.string("description", "", nonempty=False)
-    dim, dt, steps = top.choice("dim", DIMS), top.num("dt", positive=True), top.integer("steps", 1)
+    dim, dt, steps = top.choice("dim", DIMS), top.num("dt", scale=True), top.integer("steps", 1)
     seed = top.integer("seed", 0, default=0)
     formulation = top.choice("formulation", FORMULATIONS, "sdp")
     objective = top.choice("objective", OBJECTIVES, "max_lambda2_visibility")
@@ -288,29 +288,29 @@ def _estimation(top: Fields, objective: str) -> tuple[MeasurementModel | None, E
         return None, None
     d = MeasurementModel()
     model = MeasurementModel(model=m.choice("model", MEASUREMENT_MODELS),
-                             sigma_position=m.num("sigma_position", d.sigma_position, positive=True),
-                             sigma_range=m.num("sigma_range", d.sigma_range, positive=True),
-                             sigma_bearing=m.num("sigma_bearing", d.sigma_bearing, positive=True),
+                             sigma_position=m.num("sigma_position", d.sigma_position, scale=True),
+                             sigma_range=m.num("sigma_range", d.sigma_range, scale=True),
+                             sigma_bearing=m.num("sigma_bearing", d.sigma_bearing, scale=True),
                              detection=m.num("detection", d.detection, lo=0.0, hi=1.0))
     if model.detection <= 0.0:
         raise ScenarioError(top.src, "measurement.detection", "a probability in (0, 1]", model.detection)
     est = EstimationSpec()
     if e is not None:
         est = EstimationSpec(process_noise=e.num("process_noise", est.process_noise, lo=0.0),
-                             initial_sigma=e.num("initial_sigma", est.initial_sigma, positive=True))
+                             initial_sigma=e.num("initial_sigma", est.initial_sigma, scale=True))
     return model, est
 
 
 def _sensing(t: Fields) -> SensingSpec:
-    standoff = t.num("standoff", positive=True)
+    standoff = t.num("standoff", scale=True)
     split = "tolerance_low" in t or "tolerance_high" in t
     if "tolerance" in t and split:
         want = "either tolerance or tolerance_low + tolerance_high, not both"
         raise ScenarioError(t.src, t.fld("tolerance"), want, t.data["tolerance"])
     if split:
-        low, high = t.num("tolerance_low", positive=True), t.num("tolerance_high", positive=True)
+        low, high = t.num("tolerance_low", scale=True), t.num("tolerance_high", scale=True)
     elif "tolerance" in t:
-        low = high = t.num("tolerance", positive=True)
+        low = high = t.num("tolerance", scale=True)
     else:
         raise ScenarioError(t.src, t.fld("tolerance"),
                             "a finite number > 0 (or tolerance_low + tolerance_high)", MISSING)
@@ -318,7 +318,7 @@ def _sensing(t: Fields) -> SensingSpec:
     if isinstance(gamma, (str, bool)):
         gamma = check_choice(t.src, t.fld("gamma"), gamma, GAMMA_RULES)
     else:
-        gamma = t.num("gamma", positive=True)
+        gamma = t.num("gamma", scale=True)
     agent_agent = t.data.get("agent_agent", 0.0)
     if isinstance(agent_agent, str):
         agent_agent = check_choice(t.src, t.fld("agent_agent"), agent_agent, ("potential",))
@@ -326,8 +326,8 @@ def _sensing(t: Fields) -> SensingSpec:
         agent_agent = t.num("agent_agent", 0.0, lo=0.0, hi=1.0)
     return SensingSpec(standoff=standoff, tolerance_low=low, tolerance_high=high, gamma=gamma,
                        agent_agent=agent_agent,
-                       agent_standoff=t.num("agent_standoff", standoff, positive=True),
-                       agent_tolerance=t.num("agent_tolerance", 0.5 * (low + high), positive=True),
+                       agent_standoff=t.num("agent_standoff", standoff, scale=True),
+                       agent_tolerance=t.num("agent_tolerance", 0.5 * (low + high), scale=True),
                        cutoff=t.boolean("cutoff", True),
                        acquire_tails=t.num("acquire_tails", SensingSpec.acquire_tails, lo=0.0, hi=1.0),
                        track_tails=t.num("track_tails", SensingSpec.track_tails, lo=0.0, hi=1.0))
@@ -336,7 +336,7 @@ def _sensing(t: Fields) -> SensingSpec:
 def _network(t: Fields | None, formulation: str) -> NetworkSpec | None:
     if t is None:
         return None
-    q_min, q_max = t.num("q_min", positive=True), t.num("q_max", positive=True)
+    q_min, q_max = t.num("q_min", scale=True), t.num("q_max", scale=True)
     if not q_max > q_min:
         raise ScenarioError(t.src, t.fld("q_max"), f"a number > network.q_min = {q_min}", t.data["q_max"])
     method = t.choice("method", NETWORK_METHODS, "lmi" if formulation == "sdp" else "spanning_tree")
@@ -362,7 +362,7 @@ def _coverage(t: Fields | None, n: int, m: int) -> CoverageSpec | None:
 
 
 def _collision(t: Fields | None) -> CollisionSpec | None:
-    return None if t is None else CollisionSpec(t.num("d_min", positive=True))
+    return None if t is None else CollisionSpec(t.num("d_min", scale=True))
 
 
 def _agents(t: Fields, dim: int, seed: int) -> AgentsSpec:
@@ -375,7 +375,7 @@ def _agents(t: Fields, dim: int, seed: int) -> AgentsSpec:
     else:
         r = t.table("random", ("count", "center", "sigma"), required=True)
         random = RandomStart(count=r.integer("count", 1), center=r.vec("center", dim),
-                             sigma=r.num("sigma", positive=True))
+                             sigma=r.num("sigma", scale=True))
         positions = random.draw(seed)
     return AgentsSpec(speeds=_per_agent_speeds(t, len(positions)), initial_positions=positions,
                       random=random)
@@ -384,10 +384,10 @@ def _agents(t: Fields, dim: int, seed: int) -> AgentsSpec:
 def _per_agent_speeds(t: Fields, n: int) -> tuple[float, ...]:
     speed = t.data.get("speed", MISSING)
     if not isinstance(speed, list):
-        return (t.num("speed", positive=True),) * n
+        return (t.num("speed", scale=True),) * n
     if len(speed) != n:
         raise ScenarioError(t.src, t.fld("speed"), f"a number > 0 or a list of {n} (one per agent)", speed)
-    return tuple(check_number(t.src, f"agents.speed[{i}]", s, positive=True) for i, s in enumerate(speed))
+    return tuple(check_number(t.src, f"agents.speed[{i}]", s, scale=True) for i, s in enumerate(speed))
 
 
 def _solver(t: Fields | None) -> SolverSpec:

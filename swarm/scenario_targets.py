@@ -75,16 +75,16 @@ def _target(t: Fields, dim: int) -> TargetSpec:
         if "velocity" in t:
             kw["velocity"] = t.vec("velocity", dim)
         else:
-            kw["speed"] = t.num("speed", positive=True)
+            kw["speed"] = t.num("speed", scale=True)
     elif motion in ("waypoints", "evasive"):
-        kw["speed"] = t.num("speed", positive=True)
+        kw["speed"] = t.num("speed", scale=True)
     if motion == "waypoints":
         kw["waypoints"] = check_points(t.src, t.fld("waypoints"), t.data.get("waypoints", MISSING), dim)
         kw["loop"] = t.boolean("loop", False)
     if motion == "evasive" and "flee_radius" in t:
-        kw["flee_radius"] = t.num("flee_radius", positive=True)
+        kw["flee_radius"] = t.num("flee_radius", scale=True)
     if motion == "random_walk":
-        kw["sigma"] = t.num("sigma", positive=True)
+        kw["sigma"] = t.num("sigma", scale=True)
     if "acceleration_noise" in t:
         kw["acceleration_noise"] = t.num("acceleration_noise", lo=0.0)
     if bounds is not None:
