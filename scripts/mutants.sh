@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# Mutation testing (cosmic-ray, the `dev` extra) of one module with the tests aimed at it.
+# Not part of the default CI run. Scores and survivors: docs/testing.md.
+#
+#   scripts/mutants.sh [MODULE]        e.g. scripts/mutants.sh coordinator/graph.py
+#   scripts/mutants.sh --list          the modules it knows and their tests
+#
+# Mutates the module IN PLACE in this tree, one mutant at a time, and restores it (the
+# module must be committed: it is checked out again on exit). The session (config, sqlite,
+# report) goes to .mutants/ (MUTANTS_DIR). MUTANTS_TIMEOUT: seconds per mutant (default 120).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+
+# module -> "tests|functions to restrict to (empty: the whole module)"
+declare -A TARGETS=(
+  [coordinator/graph.py]="tests/test_weights_graph.py tests/test_guarantee_edges.py|"
+  [swarm/_fields.py]="tests/test_protocol.py|"
+  [swarm/protocol.py]="tests/test_protocol.py|"
+  [deploy/gen_acl.py]="tests/test_deploy.py|"
+  [swarm/bus.py]="tests/test_bus.py tests/test_log_records.py|key_matches _chunks_match"
+  [coordinator/step_rows.py]="tests/test_guarantee_edges.py tests/test_stepper.py|collision_rows"
+  [coordinator/solvers/pairs.py]="tests/test_guarantee_edges.py|"
+  [worldsim/logtools.py]="tests/test_log_records.py tests/test_recorder.py|recover _copy_records"
+)
+
+if [[ ${1:-} == --list ]]; then
+  for m in "${!TARGETS[@]}"; do echo "$m: ${TARGETS[$m]}"; done | sort
+  exit 0
+fi
+module=${1:-coordinator/graph.py}
+spec=${TARGETS[$module]:-}
+[[ -n $spec ]] || { echo "mutants.sh: no tests known for $module (see --list)" >&2; exit 2; }
+tests=${spec%%|*}
+funcs=${spec#*|}
+for t in $tests; do [[ -f $t ]] || { echo "mutants.sh: missing $t" >&2; exit 2; }; done
+git diff --quiet -- "$module" || { echo "mutants.sh: $module has uncommitted changes" >&2; exit 2; }
+trap 'git checkout -- "$module"' EXIT
+
+command -v cosmic-ray >/dev/null || { echo "mutants.sh: pip install -e '.[dev]' (cosmic-ray)" >&2; exit 2; }
+work=${MUTANTS_DIR:-.mutants}
+mkdir -p "$work"
+name=$(echo "${module%.py}" | tr / _)
+cfg=$work/$name.toml
+db=$work/$name.sqlite
+cat > "$cfg" <<CFG
+[cosmic-ray]
+module-path = "$module"
+timeout = ${MUTANTS_TIMEOUT:-120}
+excluded-modules = []
+test-command = "python -m pytest -x -q -p no:cacheprovider $tests"
+
+[cosmic-ray.distributor]
+name = "local"
+CFG
+export PYTHONPATH=$root${PYTHONPATH:+:$PYTHONPATH}  # this tree, not an editable install elsewhere
+cosmic-ray init "$cfg" "$db" --force
+# shellcheck disable=SC2086
+python scripts/mutants_filter.py "$db" "$module" $funcs
+cosmic-ray baseline "$cfg"
+cosmic-ray exec "$cfg" "$db"
+cr-report --show-diff --surviving-only "$db" > "$work/$name.survivors.txt"
+cr-report "$db" | tail -n 4 | tee "$work/$name.score.txt"
+echo "survivors: $work/$name.survivors.txt"
