@@ -52,11 +52,22 @@ test-command = "python -m pytest -x -q -p no:cacheprovider $tests"
 
 [cosmic-ray.distributor]
 name = "local"
+
+# Left out: arithmetic turned into operators no float supports (//, %, **, shifts, bitwise:
+# a TypeError at once, killed by any test that runs the line), "|" (here: type unions in
+# annotations, never evaluated: equivalent) and comparisons turned into is / in.
+[cosmic-ray.filters.operators-filter]
+exclude-operators = [
+  "core/ReplaceBinaryOperator_.*_(FloorDiv|Mod|Pow|RShift|LShift|BitOr|BitAnd|BitXor)$",
+  "core/ReplaceBinaryOperator_BitOr_.*",
+  "core/ReplaceComparisonOperator_.*_(Is|IsNot|In|NotIn)$",
+]
 CFG
 export PYTHONPATH=$root${PYTHONPATH:+:$PYTHONPATH}  # this tree, not an editable install elsewhere
 cosmic-ray init "$cfg" "$db" --force
 # shellcheck disable=SC2086
 python scripts/mutants_filter.py "$db" "$module" $funcs
+cr-filter-operators "$db" "$cfg"
 cosmic-ray baseline "$cfg"
 cosmic-ray exec "$cfg" "$db"
 cr-report --show-diff --surviving-only "$db" > "$work/$name.survivors.txt"
