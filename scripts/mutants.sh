@@ -14,7 +14,7 @@ root=$(pwd)
 
 # module -> "tests|functions to restrict to (empty: the whole module)"
 declare -A TARGETS=(
-  [coordinator/graph.py]="tests/test_weights_graph.py tests/test_guarantee_edges.py|"
+  [coordinator/graph.py]="tests/test_graph_assess.py tests/test_guarantee_edges.py tests/test_weights_graph.py|"
   [swarm/_fields.py]="tests/test_fields.py tests/test_protocol.py|"
   [swarm/protocol.py]="tests/test_protocol.py tests/test_fields.py|"
   [deploy/gen_acl.py]="tests/test_gen_acl.py tests/test_deploy.py|identities _check_run _rule _role_rules _shared_rules acl_block"
