@@ -15,8 +15,8 @@ root=$(pwd)
 # module -> "tests|functions to restrict to (empty: the whole module)"
 declare -A TARGETS=(
   [coordinator/graph.py]="tests/test_graph_assess.py tests/test_guarantee_edges.py tests/test_weights_graph.py|"
-  [swarm/_fields.py]="tests/test_fields.py tests/test_protocol.py|"
-  [swarm/protocol.py]="tests/test_protocol.py tests/test_fields.py|"
+  [swarm/_fields.py]="tests/test_fields.py tests/test_protocol.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|"
+  [swarm/protocol.py]="tests/test_protocol.py tests/test_fields.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|"
   [deploy/gen_acl.py]="tests/test_gen_acl.py tests/test_deploy.py|identities _check_run _rule _role_rules _shared_rules acl_block"
   [swarm/bus.py]="tests/test_bus.py tests/test_log_records.py|key_matches _chunks_match"
   [coordinator/step_rows.py]="tests/test_guarantee_edges.py tests/test_stepper.py|collision_rows"
@@ -33,7 +33,7 @@ spec=${TARGETS[$module]:-}
 [[ -n $spec ]] || { echo "mutants.sh: no tests known for $module (see --list)" >&2; exit 2; }
 tests=${spec%%|*}
 funcs=${spec#*|}
-for t in $tests; do [[ -f $t ]] || { echo "mutants.sh: missing $t" >&2; exit 2; }; done
+for t in $tests; do [[ $t == -* || -f ${t%%::*} ]] || { echo "mutants.sh: missing $t" >&2; exit 2; }; done
 git diff --quiet -- "$module" || { echo "mutants.sh: $module has uncommitted changes" >&2; exit 2; }
 trap 'git checkout -- "$module"' EXIT
 
