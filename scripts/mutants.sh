@@ -3,6 +3,7 @@
 # Not part of the default CI run. Scores and survivors: docs/testing.md.
 #
 #   scripts/mutants.sh [MODULE]        e.g. scripts/mutants.sh coordinator/graph.py
+#   scripts/mutants.sh --survivors MODULE   run the last session's survivors again (new tests)
 #   scripts/mutants.sh --list          the modules it knows and their tests
 #
 # Mutates the module IN PLACE in this tree, one mutant at a time, and restores it (the
@@ -16,7 +17,7 @@ root=$(pwd)
 declare -A TARGETS=(
   [coordinator/graph.py]="tests/test_graph_assess.py tests/test_guarantee_edges.py tests/test_weights_graph.py|"
   [swarm/_fields.py]="tests/test_fields.py tests/test_protocol.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|"
-  [swarm/protocol.py]="tests/test_protocol.py tests/test_fields.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|"
+  [swarm/protocol.py]="tests/test_protocol.py tests/test_fields.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|_Message AgentPose Waypoint TargetStates Clock StepReport Measurement TargetEstimates TruthReport _no_ext decode from_dict"
   [deploy/gen_acl.py]="tests/test_gen_acl.py tests/test_deploy.py|identities _check_run _rule _role_rules _shared_rules acl_block"
   [swarm/bus.py]="tests/test_bus.py tests/test_log_records.py|key_matches _chunks_match"
   [coordinator/step_rows.py]="tests/test_guarantee_edges.py tests/test_stepper.py|collision_rows"
@@ -27,6 +28,11 @@ declare -A TARGETS=(
 if [[ ${1:-} == --list ]]; then
   for m in "${!TARGETS[@]}"; do echo "$m: ${TARGETS[$m]}"; done | sort
   exit 0
+fi
+again=0
+if [[ ${1:-} == --survivors ]]; then  # run only the last session's survivors again (after new tests)
+  again=1
+  shift
 fi
 module=${1:-coordinator/graph.py}
 spec=${TARGETS[$module]:-}
@@ -64,12 +70,17 @@ exclude-operators = [
 ]
 CFG
 export PYTHONPATH=$root${PYTHONPATH:+:$PYTHONPATH}  # this tree, not an editable install elsewhere
-cosmic-ray init "$cfg" "$db" --force
-# shellcheck disable=SC2086
-python scripts/mutants_filter.py "$db" "$module" $funcs
-cr-filter-operators "$db" "$cfg"
+if [[ $again == 1 ]]; then
+  [[ -f $db ]] || { echo "mutants.sh: no session $db to run again" >&2; exit 2; }
+  python scripts/mutants_filter.py --reset-survivors "$db"
+else
+  cosmic-ray init "$cfg" "$db" --force
+  # shellcheck disable=SC2086
+  python scripts/mutants_filter.py "$db" "$module" $funcs
+  cr-filter-operators "$db" "$cfg"
+fi
 cosmic-ray baseline "$cfg"
 cosmic-ray exec "$cfg" "$db"
 cr-report --show-diff --surviving-only "$db" > "$work/$name.survivors.txt"
-cr-report "$db" | tail -n 4 | tee "$work/$name.score.txt"
+python scripts/mutants_score.py "$db" | tee "$work/$name.score.txt"
 echo "survivors: $work/$name.survivors.txt"

@@ -34,7 +34,22 @@ def spans(module: Path, names: list[str]) -> list[tuple[int, int]]:
     return [found[n] for n in names]
 
 
+def reset_survivors(session: str) -> int:
+    """Forget the results of the surviving mutants, so that `cosmic-ray exec` runs them again
+    (after new tests: scripts/mutants.sh --survivors MODULE)."""
+    import sqlite3
+
+    con = sqlite3.connect(session)
+    with con:
+        n = con.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED'").rowcount
+    con.close()
+    print(f"mutants_filter: {n} survivors to run again")
+    return 0
+
+
 def main(argv: list[str]) -> int:
+    if argv[0] == "--reset-survivors":
+        return reset_survivors(argv[1])
     session, module, names = argv[0], Path(argv[1]), argv[2:]
     if not names:
         return 0

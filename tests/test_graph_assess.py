@@ -349,3 +349,152 @@ def test_assess_takes_the_callers_band_and_network_weights():
     zero = type(zero)(f=np.zeros_like(zero.f), g=None)
     assert graph.assess(cfg(network=net), agents, TARGETS, net=zero).connectivity is False
     assert graph.assess(cfg(network=net), agents, TARGETS).connectivity is True
+
+
+# ----------------------------------------------------------------------------- mutation survivors
+# Written against the survivors of scripts/mutants.sh coordinator/graph.py (docs/testing.md).
+# The thresholds are literals here: a test that reads graph.PAIRWISE_MAX cannot see it change.
+
+def test_assessment_is_frozen():
+    out = graph.assess(cfg(), ring(TARGETS, 2), TARGETS)
+    with pytest.raises(AttributeError):
+        out.coverage = False
+
+
+def test_network_lmi_large_team_still_computes_lambda2():
+    n = 70  # above the spanning tree's eigensolve limit (64): the LMI's guarantee is lambda2
+    agents = np.stack([np.arange(n) * 0.1, np.zeros(n)], axis=1)
+    net = NetworkConfig(q_min=0.08, q_max=0.15, method="lmi")
+    out = graph.assess(cfg(network=net), agents, np.array([[0.0, 0.1]]))
+    assert out.lambda2_network == pytest.approx(eig2(lap_of(network_weights(agents, net).f)), rel=1e-9)
+    assert out.connectivity is True and out.network_certificate == "lambda2"
+
+
+@pytest.mark.parametrize("n,computed", [(64, True), (65, False)])
+def test_network_eigensolve_limit_of_the_spanning_tree(n, computed):
+    agents = np.stack([np.arange(n) * 0.1, np.zeros(n)], axis=1)
+    net = NetworkConfig(q_min=0.08, q_max=0.15, method="spanning_tree")
+    out = graph.assess(cfg(formulation="socp", objective="max_min_coverage", network=net), agents,
+                       np.array([[0.0, 0.1]]))
+    assert (out.lambda2_network is not None) is computed and out.connectivity is True
+
+
+def test_a_tree_of_a_larger_team_is_not_used():
+    net = NetworkConfig(q_min=0.08, q_max=0.15, method="spanning_tree")
+    c = cfg(formulation="socp", objective="max_min_coverage", network=net)
+    agents = np.array([[0.0, 0.0], [0.12, 0.0], [0.6, 0.0]])  # agent 2 out of range: not connected
+    bigger = Tree(n=4, i=np.array([0, 0, 1]), j=np.array([1, 1, 1]))  # spanning for 4, links within range here
+    out = graph.assess(c, agents, np.array([[0.1, 0.1]]), tree=bigger)
+    assert out.network_certificate == "components" and out.connectivity is False
+
+
+@pytest.mark.parametrize("n,want", [(2, True), (63, True), (64, True), (65, False)])
+def test_diagnostics_extra_distance_limits(n, want):
+    assert graph.diagnostics_extra(cfg(), n, 1) is want  # the SDP: lambda2(L_V) is the guarantee
+
+
+def test_visibility_limit_is_32():
+    socp = cfg(formulation="socp", objective="max_min_coverage")
+    assert graph.visibility_reported(socp, 30, 2) and not graph.visibility_reported(socp, 31, 2)
+
+
+def test_kcoverage_k2_closed_form_for_large_teams():
+    n = 2100  # C(2100, 2099) = 2100 combinations: only the closed form answers
+    col = np.linspace(0.1, 0.9, n)
+    got = graph.kcoverage_lambda2(col, 2)
+    leaves = (col.sum() - col) / (n - 1)
+    assert got is not None and got == pytest.approx(graph.star_lambda2(leaves), rel=1e-12)
+    assert graph.target_lambda2s(col[:, None], (2,))[0] == pytest.approx(got)
+
+
+@pytest.mark.parametrize("n,computed", [(64, True), (65, False)])
+def test_distance_diagnostic_limit(n, computed):
+    agents = ring(TARGETS[:1], n)
+    out = graph.assess(cfg(formulation="socp", objective="max_min_coverage"), agents, TARGETS[:1])
+    assert (out.min_distance is not None) is computed
+
+
+def test_visibility_limit_counts_targets_not_dimensions():
+    socp = cfg(formulation="socp", objective="max_min_coverage")
+    targets = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])  # m = 3 targets in R^2
+    agents = ring(targets, 10)  # n + m = 33
+    assert graph.assess(socp, agents, targets).lambda2_visibility is None
+    assert graph.assess(socp, agents[:29], targets).lambda2_visibility is not None  # 32
+
+
+def test_tolerances_are_strict_at_their_edge():
+    agents = ring(TARGETS, 2)
+    lam_v = graph.assess(cfg(), agents, TARGETS).lambda2_visibility
+    assert graph.assess(cfg(), agents, TARGETS, tol=lam_v).coverage is False  # lambda2 > tol, not >=
+    net = NetworkConfig(q_min=0.08, q_max=3.0, method="lmi")
+    lam_n = graph.assess(cfg(network=net), agents, TARGETS).lambda2_network
+    assert graph.assess(cfg(network=net), agents, TARGETS, tol=lam_n).connectivity is False
+    # separation: exactly d_min (1 - 1e-9) apart is separated (>=)
+    d = 0.05 * (1 - 1e-9)
+    out = graph.assess(cfg(collision=CollisionConfig(0.05)), np.array([[0.0, 0.0], [d, 0.0]]), TARGETS)
+    assert out.min_distance == d and out.separation is True
+
+
+def test_two_agents_out_of_range_are_not_connected():
+    net = NetworkConfig(q_min=0.08, q_max=0.15, method="spanning_tree")
+    c = cfg(formulation="socp", objective="max_min_coverage", network=net)
+    out = graph.assess(c, np.array([[0.0, 0.0], [0.5, 0.0]]), TARGETS)
+    assert out.connectivity is False and out.network_certificate == "components"
+    assert graph.assess(c, np.array([[0.0, 0.0], [0.1, 0.0]]), TARGETS).connectivity is True
+
+
+def test_agent_potential_counts_inside_its_band_only():
+    s = SensingConfig(standoff=0.1, tolerance_low=0.04, tolerance_high=0.04, agent_agent="potential",
+                      agent_standoff=0.1, agent_tolerance=0.02)
+    c = PlannerConfig(dim=2, sensing=s)
+    agents = np.array([[0.1, 0.0], [-0.1, 0.0], [0.0, 0.1], [0.0, -0.1]])  # pairs at 0.14 and 0.2: outside
+    targets = np.array([[0.0, 0.0]])
+    at, _ = target_band(agents, targets, s)
+    want = eig2(lap_of(graph.visibility_weight_matrix(at.f, agent_weights(agents, s, outside=0.0).f)))
+    assert graph.assess(c, agents, targets).lambda2_visibility == pytest.approx(want, rel=1e-12)
+    assert np.all(agent_weights(agents, s, outside=0.0).f[0] == 0.0)  # no agent-agent weight here
+
+
+def test_kcoverage_lambda2_combination_limit():
+    col = np.linspace(0.1, 0.9, 14)
+    assert graph.kcoverage_lambda2(col, 10) is None  # C(14, 5) = 2002 > 2000
+    got = graph.kcoverage_lambda2(col, 11)  # C(14, 4) = 1001
+    assert got == pytest.approx(star_eig(combos(col, 11)), rel=1e-9)
+    # exactly MAX_COMBINATIONS combinations are materialised
+    col = np.linspace(0.1, 0.9, 2000)
+    assert graph.combination_matrix(2000, 2000).shape == (2000, 2000)
+    assert graph.kcoverage_lambda2(col, 2000) == pytest.approx(graph.star_lambda2(col), rel=1e-12)
+
+
+def _two_leaf(a: float, b: float) -> float:
+    """The root in (a, b) of a/(l - a) + b/(l - b) = 1: l^2 - 2(a + b) l + 3ab = 0 (stable form)."""
+    s = a + b
+    return 3 * a * b / (s + math.sqrt(s * s - 3 * a * b))
+
+
+@pytest.mark.parametrize("a,b", [(1e-17, 1.0), (1e-300, 1.0), (0.3, 0.3 + 1e-13), (2.0, 1e6)])
+def test_star_lambda2_two_leaves_closed_form(a, b):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert graph.star_lambda2(np.array([a, b])) == pytest.approx(_two_leaf(a, b), rel=1e-12)
+        assert graph.star_lambda2(np.array([0.2, 0.2, 0.5])) == 0.2  # equal smallest: no division by 0
+
+
+def test_star_lambda2_many_random_stars():
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        q = int(rng.integers(2, 12))
+        w = rng.uniform(0.01, 1.0, q) * 10.0 ** rng.uniform(-3, 3)
+        assert graph.star_lambda2(w) == pytest.approx(star_eig(w), rel=1e-9)
+
+
+def test_socp_metric_with_a_visibility_objective_if_allowed():
+    try:
+        c = cfg(formulation="socp", objective="max_lambda2_visibility")
+    except Exception:  # noqa: BLE001 - the SOCP may refuse it; then its metric is always coverage
+        pytest.skip("the SOCP takes no visibility objective")
+    rng = np.random.default_rng(5)
+    w_at, w_aa = rng.uniform(0, 1, (4, 2)), np.zeros((4, 4))
+    assert graph.t_metric(c, w_at, w_aa) == pytest.approx(w_at.mean(axis=0).min(), rel=1e-14)
