@@ -210,3 +210,40 @@ def test_pairs():
     assert e.field == "p[0]" and e.expected == "a finite float >= 0.0"
     assert refused(check, ["xy"], field="p").expected == "a sequence"
     assert refused(check, 5, field="p").field == "p"
+
+
+# ----------------------------------------------------------------------------- mutation survivors
+# Literals, not the module's constants: a test that reads F._MAX_STR cannot see it change.
+
+def test_int64_range_in_literals():
+    check = F._int()
+    assert check(MT, "f", -(2**63)) == -(2**63) and check(MT, "f", 2**63 - 1) == 2**63 - 1
+    for bad in (-(2**63) - 1, 2**63, 2**64):
+        assert refused(check, bad).expected == "an int >= -9223372036854775808"
+    assert F._int(0)(MT, "f", 2**63 - 1) == 2**63 - 1
+    refused(F._int(0), 2**63)
+
+
+def test_str_limit_in_literals():
+    assert F._str(MT, "s", "a" * 256) == "a" * 256
+    assert refused(F._str, "a" * 257).expected == "a non-empty str of at most 256 characters"
+
+
+def test_huge_ints_are_not_floats():
+    for v in (2**1023, 2**1023 + 2**1000, 2**1024, -(2**1023) - 1, 10**400):
+        assert refused(F._real, v).expected == "a finite float"
+    assert F._real(MT, "f", 2**1023 - 2**970) == float(2**1023 - 2**970)
+
+
+def test_offending_values_are_shown_bounded():
+    import reprlib
+
+    want = reprlib.Repr()
+    want.maxlevel, want.maxstring, want.maxother, want.maxlist, want.maxtuple = 3, 60, 60, 6, 6
+    for value in (list(range(100)), list(range(6)), list(range(7)), tuple(range(100)), tuple(range(6)),
+                  tuple(range(7)), "s" * 100, "s" * 58, "s" * 59, b"b" * 100, b"b" * 56, b"b" * 57, b"b" * 58,
+                  [[[[1]]]], [[[1]]], ((((1,),),),), {"k": [[[[2]]]]}):
+        e = ProtocolError("M", "f", "x", value)
+        assert str(e) == f"M.f: x, got {want.repr(value)}", value
+    assert str(ProtocolError("M", "f", "x", list(range(100)))) == "M.f: x, got [0, 1, 2, 3, 4, 5, ...]"
+    assert str(ProtocolError("M", "f", "x", [[[[1]]]])) == "M.f: x, got [[[[...]]]]"
