@@ -176,3 +176,12 @@ def test_run_names_of_one_chunk_are_accepted(run):
 def test_unknown_auth_is_refused():
     with pytest.raises(ValueError, match="^auth: expected one of"):
         gen_acl.acl_block(1, RUN, auth="kerberos")
+
+
+def test_defaults_and_keyword_arguments():
+    """The plain run's policy is the default (not the estimation one); the options are keywords."""
+    assert gen_acl.acl_block(3, RUN) == gen_acl.acl_block(3, RUN, auth="usrpwd", enabled=True, estimation=False)
+    assert gen_acl.acl_block(n_agents=3, run=RUN) == gen_acl.acl_block(3, RUN)
+    assert not allowed(gen_acl.acl_block(3, RUN), "agent-1", "put", "ingress", f"{P}/agent/1/measurement")
+    with pytest.raises(TypeError):
+        gen_acl.acl_block(3, RUN, "cert")  # keyword-only
