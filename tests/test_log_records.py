@@ -167,3 +167,58 @@ def test_replay_topic_filter_is_exact():
     assert topic_filter(None)("anything/at/all")
     with pytest.raises(ValueError, match="topics"):
         topic_filter([])
+
+
+# ----------------------------------------------------------------------------- mutation survivors
+
+def test_recover_reports_the_largest_step_and_an_unwritable_output(tmp_path):
+    """last_step is the largest step read, not the last one; an output it cannot create is a
+    LogError naming it (and the input is left alone)."""
+    import json
+
+    src = tmp_path / "steps.mcap"
+    with open(src, "wb") as f:
+        w = Writer(f, compression=CompressionType.NONE)
+        w.start(profile="", library="test")
+        ch = w.register_channel("/report", "json", 0, {})
+        for i, step in enumerate([0, 1, 5, 2, 3]):
+            w.add_message(ch, log_time=i, data=json.dumps({"step": step}).encode(), publish_time=i)
+        w.finish()
+    result = logtools.recover(src, tmp_path / "out.mcap")
+    assert result.last_step == 5 and result.messages == 5
+    with pytest.raises(logtools.LogError, match="cannot write"):
+        logtools.recover(src, tmp_path / "no-such-dir" / "out.mcap")
+
+
+def test_recover_warns_only_when_it_stopped_early(tmp_path, caplog):
+    src = tmp_path / "in.mcap"
+    _write(src)
+    with caplog.at_level("WARNING", logger="worldsim.logtools"):
+        logtools.recover(src, tmp_path / "whole.mcap")
+    assert not [r for r in caplog.records if "stopped reading" in r.getMessage()]
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(src.read_bytes()[: len(src.read_bytes()) // 2])
+    with caplog.at_level("WARNING", logger="worldsim.logtools"):
+        logtools.recover(cut, tmp_path / "half.mcap")
+    assert [r for r in caplog.records if "stopped reading" in r.getMessage()]
+
+
+def test_recover_keeps_a_channel_whose_schema_is_missing_as_schemaless(tmp_path):
+    """A channel naming a schema the file never held (a writer's bug, or a cut before it) is
+    kept without a schema, its messages with it."""
+    src = tmp_path / "orphan.mcap"
+    with open(src, "wb") as f:
+        w = Writer(f, compression=CompressionType.NONE)
+        w.start(profile="", library="test")
+        real = w.register_schema("S", "jsonschema", b"{}")
+        ok = w.register_channel("/ok", "json", real, {})
+        orphan = w.register_channel("/orphan", "json", real + 41, {})
+        w.add_message(ok, log_time=1, data=b"{}", publish_time=1)
+        w.add_message(orphan, log_time=2, data=b"{}", publish_time=2)
+        w.finish()
+    out = tmp_path / "out.mcap"
+    assert logtools.recover(src, out).messages == 2
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    by_topic = {c.topic: c.schema_id for c in summary.channels.values()}
+    assert by_topic["/orphan"] == 0 and summary.schemas[by_topic["/ok"]].name == "S"
