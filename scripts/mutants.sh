@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Mutation testing (cosmic-ray, the `dev` extra) of one module with the tests aimed at it.
+# Not part of the default CI run. Scores and survivors: docs/testing.md.
+#
+#   scripts/mutants.sh [MODULE]        e.g. scripts/mutants.sh coordinator/graph.py
+#   scripts/mutants.sh --survivors MODULE   run the last session's survivors again (new tests)
+#   scripts/mutants.sh --list          the modules it knows and their tests
+#
+# Mutates the module IN PLACE in this tree, one mutant at a time, and restores it (the
+# module must be committed: it is checked out again on exit). The session (config, sqlite,
+# report) goes to .mutants/ (MUTANTS_DIR). MUTANTS_TIMEOUT: seconds per mutant (default 120).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+
+# module -> "tests|functions to restrict to (empty: the whole module)"
+declare -A TARGETS=(
+  [coordinator/graph.py]="tests/test_graph_assess.py tests/test_guarantee_edges.py tests/test_weights_graph.py|"
+  [swarm/_fields.py]="tests/test_fields.py tests/test_protocol.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|"
+  [swarm/protocol.py]="tests/test_protocol.py tests/test_fields.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|_Message AgentPose Waypoint TargetStates Clock StepReport Measurement TargetEstimates TruthReport _no_ext decode from_dict"
+  [deploy/gen_acl.py]="tests/test_gen_acl.py tests/test_deploy.py|identities _check_run _rule _role_rules _shared_rules acl_block"
+  [swarm/bus.py]="tests/test_bus.py tests/test_log_records.py|key_matches _chunks_match"
+  [coordinator/step_rows.py]="tests/test_guarantee_edges.py tests/test_stepper.py|collision_rows"
+  [coordinator/solvers/pairs.py]="tests/test_guarantee_edges.py|"
+  [worldsim/logtools.py]="tests/test_log_records.py tests/test_recorder.py|recover _copy_records"
+)
+
+if [[ ${1:-} == --list ]]; then
+  for m in "${!TARGETS[@]}"; do echo "$m: ${TARGETS[$m]}"; done | sort
+  exit 0
+fi
+again=0
+if [[ ${1:-} == --survivors ]]; then  # run only the last session's survivors again (after new tests)
+  again=1
+  shift
+fi
+module=${1:-coordinator/graph.py}
+spec=${TARGETS[$module]:-}
+[[ -n $spec ]] || { echo "mutants.sh: no tests known for $module (see --list)" >&2; exit 2; }
+tests=${spec%%|*}
+funcs=${spec#*|}
+for t in $tests; do [[ $t == -* || -f ${t%%::*} ]] || { echo "mutants.sh: missing $t" >&2; exit 2; }; done
+git diff --quiet -- "$module" || { echo "mutants.sh: $module has uncommitted changes" >&2; exit 2; }
+trap 'git checkout -- "$module"' EXIT
+
+command -v cosmic-ray >/dev/null || { echo "mutants.sh: pip install -e '.[dev]' (cosmic-ray)" >&2; exit 2; }
+work=${MUTANTS_DIR:-.mutants}
+mkdir -p "$work"
+name=$(echo "${module%.py}" | tr / _)
+cfg=$work/$name.toml
+db=$work/$name.sqlite
+cat > "$cfg" <<CFG
+[cosmic-ray]
+module-path = "$module"
+timeout = ${MUTANTS_TIMEOUT:-120}
+excluded-modules = []
+test-command = "python -m pytest -x -q -p no:cacheprovider $tests"
+
+[cosmic-ray.distributor]
+name = "local"
+
+# Left out: arithmetic turned into operators no float supports (//, %, **, shifts, bitwise:
+# a TypeError at once, killed by any test that runs the line), "|" (here: type unions in
+# annotations, never evaluated: equivalent) and comparisons turned into is / in.
+[cosmic-ray.filters.operators-filter]
+exclude-operators = [
+  "core/ReplaceBinaryOperator_.*_(FloorDiv|Mod|Pow|RShift|LShift|BitOr|BitAnd|BitXor)$",
+  "core/ReplaceBinaryOperator_BitOr_.*",
+  "core/ReplaceComparisonOperator_.*_(Is|IsNot|In|NotIn)$",
+]
+CFG
+export PYTHONPATH=$root${PYTHONPATH:+:$PYTHONPATH}  # this tree, not an editable install elsewhere
+if [[ $again == 1 ]]; then
+  [[ -f $db ]] || { echo "mutants.sh: no session $db to run again" >&2; exit 2; }
+  python scripts/mutants_filter.py --reset-survivors "$db"
+else
+  cosmic-ray init "$cfg" "$db" --force
+  # shellcheck disable=SC2086
+  python scripts/mutants_filter.py "$db" "$module" $funcs
+  cr-filter-operators "$db" "$cfg"
+fi
+cosmic-ray baseline "$cfg"
+cosmic-ray exec "$cfg" "$db"
+cr-report --show-diff --surviving-only "$db" > "$work/$name.survivors.txt"
+python scripts/mutants_score.py "$db" | tee "$work/$name.score.txt"
+echo "survivors: $work/$name.survivors.txt"
