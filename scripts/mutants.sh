@@ -20,8 +20,10 @@ declare -A TARGETS=(
   [swarm/protocol.py]="tests/test_protocol.py tests/test_fields.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|_Message AgentPose Waypoint TargetStates Clock StepReport Measurement TargetEstimates TruthReport _no_ext decode from_dict"
   [deploy/gen_acl.py]="tests/test_gen_acl.py tests/test_deploy.py|identities _check_run _rule _role_rules _shared_rules acl_block"
   [swarm/bus.py]="tests/test_bus.py tests/test_log_records.py|key_matches _chunks_match"
-  [coordinator/step_rows.py]="tests/test_guarantee_edges.py tests/test_stepper.py|collision_rows"
-  [coordinator/solvers/pairs.py]="tests/test_guarantee_edges.py|"
+  [coordinator/step_rows.py]="tests/test_guarantee_edges.py|collision_rows virtual_directions"
+  [coordinator/solvers/socp_fast.py]="tests/test_guarantee_edges.py|_finish _single"
+  [coordinator/solvers/sdp_ipm.py]="tests/test_guarantee_edges.py|_verdict _residuals"
+  [coordinator/solvers/pairs.py]="tests/test_guarantee_edges.py|pairs_within meeting_pairs"
   [worldsim/logtools.py]="tests/test_log_records.py tests/test_recorder.py|recover _copy_records"
 )
 
