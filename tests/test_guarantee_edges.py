@@ -272,3 +272,26 @@ def test_sdp_answer_is_primal_feasible_even_when_the_gap_test_is_switched_off(se
     assert _cone_violation(B, x) <= 1e-7
     x, status, _ = sdp_ipm.solve(B)
     assert status == "optimal" and _cone_violation(B, x) <= 1e-7
+
+
+def test_pairs_within_edges():
+    """Empty teams, no pair in range, exactly one pair, radius 0: (i, j, dist) of length 0 or
+    the pair, with int64 indices."""
+    from coordinator.solvers.pairs import meeting_pairs, pairs_within
+
+    def check_empty(out):
+        i, j, dist = out
+        assert i.shape == j.shape == dist.shape == (0,) and i.dtype == j.dtype == np.int64
+
+    check_empty(pairs_within(np.zeros((0, 2)), 1.0))
+    check_empty(pairs_within(np.zeros((1, 2)), 1.0))
+    check_empty(pairs_within(np.array([[0.0, 0.0], [5.0, 0.0]]), 1.0))  # no pair in range
+    check_empty(pairs_within(np.zeros((3, 2)), 0.0))  # radius 0: nothing, even for coincident agents
+    check_empty(pairs_within(np.zeros((3, 2)), -1.0))
+    i, j, dist = pairs_within(np.array([[0.0, 0.0], [0.5, 0.0], [5.0, 0.0]]), 1.0)  # exactly one pair
+    assert (i.tolist(), j.tolist(), dist.tolist()) == ([0], [1], [0.5]) and i.dtype == np.int64
+    i, j, dist = pairs_within(np.array([[0.0, 0.0], [0.0, 0.3]]), 1.0)  # two agents
+    assert (i.tolist(), j.tolist(), dist.tolist()) == ([0], [1], [0.3])
+    check_empty(meeting_pairs(np.zeros((0, 2)), np.zeros(0), 0.1))
+    i, j, dist = meeting_pairs(np.array([[0.0, 0.0], [0.15, 0.0]]), np.array([0.03, 0.02]), 0.1)
+    assert (i.tolist(), j.tolist()) == ([0], [1])  # 0.15 = 0.1 + 0.03 + 0.02
