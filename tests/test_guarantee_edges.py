@@ -295,3 +295,14 @@ def test_pairs_within_edges():
     check_empty(meeting_pairs(np.zeros((0, 2)), np.zeros(0), 0.1))
     i, j, dist = meeting_pairs(np.array([[0.0, 0.0], [0.15, 0.0]]), np.array([0.03, 0.02]), 0.1)
     assert (i.tolist(), j.tolist()) == ([0], [1])  # 0.15 = 0.1 + 0.03 + 0.02
+
+
+@pytest.mark.parametrize("scale", [1e-3, 0.7, 5.0, 100.0])
+def test_collision_rows_at_every_scale_of_reach(scale):
+    """Steps far longer (or shorter) than d_min: the pairs are still exactly the brute-force ones."""
+    rng = np.random.default_rng(int(scale * 1000))
+    n = 40
+    x = rng.uniform(0.0, 10.0 * scale, (n, 2))
+    rho = rng.uniform(0.0, scale, n)
+    rows = step_rows.collision_rows(x, rho, 0.05, push=False)
+    assert set(zip(rows.i.tolist(), rows.j.tolist())) == _brute_meeting_pairs(x, rho, 0.05)
