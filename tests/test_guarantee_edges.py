@@ -306,3 +306,23 @@ def test_collision_rows_at_every_scale_of_reach(scale):
     rho = rng.uniform(0.0, scale, n)
     rows = step_rows.collision_rows(x, rho, 0.05, push=False)
     assert set(zip(rows.i.tolist(), rows.j.tolist())) == _brute_meeting_pairs(x, rho, 0.05)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_coincident_agents_directions_are_the_documented_circle(d):
+    """Agent a of n on one point sits, for its direction, at angle 2 pi a / n on a circle in
+    the first two axes: pair (i, j) gets the unit vector from j's point to i's, so the one
+    motion 'everybody out along its circle point' separates every pair at once."""
+    n = 4
+    x = np.zeros((n, d))
+    rows = step_rows.collision_rows(x, np.full(n, 0.1), 0.5, push=False)
+    ang = 2 * np.pi * np.arange(n) / n
+    ring = np.zeros((n, d))
+    ring[:, 0], ring[:, 1] = np.cos(ang), np.sin(ang)
+    want = ring[rows.i] - ring[rows.j]
+    want /= np.linalg.norm(want, axis=1, keepdims=True)
+    np.testing.assert_allclose(rows.u, want, atol=1e-12)
+    out = np.einsum("pd,pd->p", rows.u, ring[rows.i] - ring[rows.j])
+    assert np.all(out > 0.5)
+    if d == 3:
+        assert np.all(rows.u[:, 2] == 0.0)
