@@ -326,3 +326,11 @@ def test_coincident_agents_directions_are_the_documented_circle(d):
     assert np.all(out > 0.5)
     if d == 3:
         assert np.all(rows.u[:, 2] == 0.0)
+
+
+def test_soft_rows_only_below_d_min_and_their_weight():
+    x = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.3]])  # (0, 1) at exactly d_min, (0, 2) below it
+    rows = step_rows.collision_rows(x, np.full(3, 0.1), 0.5, push=True)
+    got = {(i, j): k for k, (i, j) in enumerate(zip(rows.i.tolist(), rows.j.tolist()))}
+    assert rows.push[got[(0, 1)]] == OFF and rows.push[got[(0, 2)]] == pytest.approx(0.2)
+    assert rows.w_sep == pytest.approx(20.0)  # 10 / d_min
