@@ -334,3 +334,46 @@ def test_soft_rows_only_below_d_min_and_their_weight():
     got = {(i, j): k for k, (i, j) in enumerate(zip(rows.i.tolist(), rows.j.tolist()))}
     assert rows.push[got[(0, 1)]] == OFF and rows.push[got[(0, 2)]] == pytest.approx(0.2)
     assert rows.w_sep == pytest.approx(20.0)  # 10 / d_min
+
+
+@pytest.mark.parametrize("scale", [0.05, 1.0, 30.0])  # |u_i| below and above 1
+def test_socp_finish_steps_are_the_best_response_to_lam(scale):
+    """_finish at any lam: dx_i = rho_i u_i / |u_i| with u_i = rho_i G_i^T lam (0 where u_i = 0),
+    recomputed here; its s and gap follow from that step."""
+    rng = np.random.default_rng(int(scale * 100))
+    n, m, d = 9, 3, 2
+    f, G, rho = _instance(rng, n, m, d)
+    G *= scale
+    rho[0] = 0.0
+    keep, Gc, _, _ = socp_fast._prepare(G, rho)
+    lam = rng.dirichlet(np.ones(m))
+    dx, s, gap = socp_fast._finish(f.sum(axis=0), n, rho, keep, Gc, lam)
+    u = np.einsum("ijd,j->id", G, lam)
+    want = rho[:, None] * u / np.linalg.norm(u, axis=1, keepdims=True)
+    np.testing.assert_allclose(dx, want, rtol=1e-10, atol=1e-15)
+    assert s == pytest.approx(_primal_value(f, G, dx), rel=1e-12)
+    assert gap == pytest.approx(_dual_function(f, G, rho, lam) - s, rel=1e-9, abs=1e-13)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_socp_one_target_per_agent_certificate(seed):
+    """Every agent pulls on one target (the closed form, _single): the optimum against cvxpy,
+    each moving agent all the way along its pull, the gap recomputed from the dual function."""
+    from coordinator.formulation.socp_reference import solve_socp_cvxpy_rebuild
+
+    rng = np.random.default_rng(200 + seed)
+    n, m, d = int(rng.integers(3, 30)), int(rng.integers(2, 5)), 2
+    own = np.arange(n) % m
+    mask = np.arange(m) == own[:, None]
+    f = rng.uniform(0.0, 1.0, (n, m)) * mask
+    G = rng.normal(size=(n, m, d)) * mask[..., None] * rng.choice([0.05, 3.0])
+    rho = rng.uniform(0.01, 0.1, n)
+    res = solve_socp_fast(f, G, rho)
+    ref = solve_socp_cvxpy_rebuild(f, G, rho, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    assert res.s == pytest.approx(ref.s, abs=1e-7) and res.s == pytest.approx(_primal_value(f, G, res.dx), abs=1e-12)
+    pull = G[np.arange(n), own]
+    np.testing.assert_allclose(res.dx, rho[:, None] * pull / np.linalg.norm(pull, axis=1, keepdims=True), rtol=1e-9)
+    assert np.all(res.lam >= 0) and res.lam.sum() == pytest.approx(1.0)
+    assert res.lam[np.argmin(_target_values := f.sum(axis=0) + np.array(
+        [rho[own == j] @ np.linalg.norm(pull[own == j], axis=1) for j in range(m)]))] == 1.0
+    assert abs(res.gap - max(_dual_function(f, G, rho, res.lam) - res.s, 0.0)) <= 1e-12
