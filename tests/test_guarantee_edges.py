@@ -366,7 +366,7 @@ def test_socp_one_target_per_agent_certificate(seed):
     own = np.arange(n) % m
     mask = np.arange(m) == own[:, None]
     f = rng.uniform(0.0, 1.0, (n, m)) * mask
-    G = rng.normal(size=(n, m, d)) * mask[..., None] * rng.choice([0.05, 3.0])
+    G = rng.normal(size=(n, m, d)) * mask[..., None] * [0.05, 3.0, 100.0, 1000.0][seed]
     rho = rng.uniform(0.01, 0.1, n)
     res = solve_socp_fast(f, G, rho)
     ref = solve_socp_cvxpy_rebuild(f, G, rho, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
@@ -377,3 +377,20 @@ def test_socp_one_target_per_agent_certificate(seed):
     assert res.lam[np.argmin(_target_values := f.sum(axis=0) + np.array(
         [rho[own == j] @ np.linalg.norm(pull[own == j], axis=1) for j in range(m)]))] == 1.0
     assert abs(res.gap - max(_dual_function(f, G, rho, res.lam) - res.s, 0.0)) <= 1e-12
+
+
+def test_socp_finish_agents_without_pull_hold_and_given_steps_stay_in_reach():
+    """At a vertex lam = e_0 an agent pulling only on another target has u_i = 0: it holds (0,
+    not NaN); a given step y of norm > 1 (the interior point's) is scaled back to the reach."""
+    f = np.array([[0.5, 0.2], [0.1, 0.6]])
+    G = np.zeros((2, 2, 2))
+    G[0, 0] = [1.0, 0.0]
+    G[1, 1] = [0.0, 2.0]  # agent 1 pulls on target 1 only
+    rho = np.array([0.1, 0.2])
+    keep, Gc, _, _ = socp_fast._prepare(G, rho)
+    dx, s, gap = socp_fast._finish(f.sum(axis=0), 2, rho, keep, Gc, np.array([1.0, 0.0]))
+    np.testing.assert_array_equal(dx[1], 0.0)
+    np.testing.assert_allclose(dx[0], [0.1, 0.0])
+    y = np.array([[2.0, 0.0], [0.0, 3.0]])  # (d, k): columns are agents, norms 2 and 3
+    dx, s, gap = socp_fast._finish(f.sum(axis=0), 2, rho, keep, Gc, np.array([0.5, 0.5]), y)
+    np.testing.assert_allclose(np.linalg.norm(dx, axis=1), rho)
