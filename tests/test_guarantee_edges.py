@@ -272,3 +272,125 @@ def test_sdp_answer_is_primal_feasible_even_when_the_gap_test_is_switched_off(se
     assert _cone_violation(B, x) <= 1e-7
     x, status, _ = sdp_ipm.solve(B)
     assert status == "optimal" and _cone_violation(B, x) <= 1e-7
+
+
+def test_pairs_within_edges():
+    """Empty teams, no pair in range, exactly one pair, radius 0: (i, j, dist) of length 0 or
+    the pair, with int64 indices."""
+    from coordinator.solvers.pairs import meeting_pairs, pairs_within
+
+    def check_empty(out):
+        i, j, dist = out
+        assert i.shape == j.shape == dist.shape == (0,) and i.dtype == j.dtype == np.int64
+
+    check_empty(pairs_within(np.zeros((0, 2)), 1.0))
+    check_empty(pairs_within(np.zeros((1, 2)), 1.0))
+    check_empty(pairs_within(np.array([[0.0, 0.0], [5.0, 0.0]]), 1.0))  # no pair in range
+    check_empty(pairs_within(np.zeros((3, 2)), 0.0))  # radius 0: nothing, even for coincident agents
+    check_empty(pairs_within(np.zeros((3, 2)), -1.0))
+    i, j, dist = pairs_within(np.array([[0.0, 0.0], [0.5, 0.0], [5.0, 0.0]]), 1.0)  # exactly one pair
+    assert (i.tolist(), j.tolist(), dist.tolist()) == ([0], [1], [0.5]) and i.dtype == np.int64
+    i, j, dist = pairs_within(np.array([[0.0, 0.0], [0.0, 0.3]]), 1.0)  # two agents
+    assert (i.tolist(), j.tolist(), dist.tolist()) == ([0], [1], [0.3])
+    check_empty(meeting_pairs(np.zeros((0, 2)), np.zeros(0), 0.1))
+    i, j, dist = meeting_pairs(np.array([[0.0, 0.0], [0.15, 0.0]]), np.array([0.03, 0.02]), 0.1)
+    assert (i.tolist(), j.tolist()) == ([0], [1])  # 0.15 = 0.1 + 0.03 + 0.02
+
+
+@pytest.mark.parametrize("scale", [1e-3, 0.7, 5.0, 100.0])
+def test_collision_rows_at_every_scale_of_reach(scale):
+    """Steps far longer (or shorter) than d_min: the pairs are still exactly the brute-force ones."""
+    rng = np.random.default_rng(int(scale * 1000))
+    n = 40
+    x = rng.uniform(0.0, 10.0 * scale, (n, 2))
+    rho = rng.uniform(0.0, scale, n)
+    rows = step_rows.collision_rows(x, rho, 0.05, push=False)
+    assert set(zip(rows.i.tolist(), rows.j.tolist())) == _brute_meeting_pairs(x, rho, 0.05)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_coincident_agents_directions_are_the_documented_circle(d):
+    """Agent a of n on one point sits, for its direction, at angle 2 pi a / n on a circle in
+    the first two axes: pair (i, j) gets the unit vector from j's point to i's, so the one
+    motion 'everybody out along its circle point' separates every pair at once."""
+    n = 4
+    x = np.zeros((n, d))
+    rows = step_rows.collision_rows(x, np.full(n, 0.1), 0.5, push=False)
+    ang = 2 * np.pi * np.arange(n) / n
+    ring = np.zeros((n, d))
+    ring[:, 0], ring[:, 1] = np.cos(ang), np.sin(ang)
+    want = ring[rows.i] - ring[rows.j]
+    want /= np.linalg.norm(want, axis=1, keepdims=True)
+    np.testing.assert_allclose(rows.u, want, atol=1e-12)
+    out = np.einsum("pd,pd->p", rows.u, ring[rows.i] - ring[rows.j])
+    assert np.all(out > 0.5)
+    if d == 3:
+        assert np.all(rows.u[:, 2] == 0.0)
+
+
+def test_soft_rows_only_below_d_min_and_their_weight():
+    x = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.3]])  # (0, 1) at exactly d_min, (0, 2) below it
+    rows = step_rows.collision_rows(x, np.full(3, 0.1), 0.5, push=True)
+    got = {(i, j): k for k, (i, j) in enumerate(zip(rows.i.tolist(), rows.j.tolist()))}
+    assert rows.push[got[(0, 1)]] == OFF and rows.push[got[(0, 2)]] == pytest.approx(0.2)
+    assert rows.w_sep == pytest.approx(20.0)  # 10 / d_min
+
+
+@pytest.mark.parametrize("scale", [0.05, 1.0, 30.0])  # |u_i| below and above 1
+def test_socp_finish_steps_are_the_best_response_to_lam(scale):
+    """_finish at any lam: dx_i = rho_i u_i / |u_i| with u_i = rho_i G_i^T lam (0 where u_i = 0),
+    recomputed here; its s and gap follow from that step."""
+    rng = np.random.default_rng(int(scale * 100))
+    n, m, d = 9, 3, 2
+    f, G, rho = _instance(rng, n, m, d)
+    G *= scale
+    rho[0] = 0.0
+    keep, Gc, _, _ = socp_fast._prepare(G, rho)
+    lam = rng.dirichlet(np.ones(m))
+    dx, s, gap = socp_fast._finish(f.sum(axis=0), n, rho, keep, Gc, lam)
+    u = np.einsum("ijd,j->id", G, lam)
+    want = rho[:, None] * u / np.linalg.norm(u, axis=1, keepdims=True)
+    np.testing.assert_allclose(dx, want, rtol=1e-10, atol=1e-15)
+    assert s == pytest.approx(_primal_value(f, G, dx), rel=1e-12)
+    assert gap == pytest.approx(_dual_function(f, G, rho, lam) - s, rel=1e-9, abs=1e-13)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_socp_one_target_per_agent_certificate(seed):
+    """Every agent pulls on one target (the closed form, _single): the optimum against cvxpy,
+    each moving agent all the way along its pull, the gap recomputed from the dual function."""
+    from coordinator.formulation.socp_reference import solve_socp_cvxpy_rebuild
+
+    rng = np.random.default_rng(200 + seed)
+    n, m, d = int(rng.integers(3, 30)), int(rng.integers(2, 5)), 2
+    own = np.arange(n) % m
+    mask = np.arange(m) == own[:, None]
+    f = rng.uniform(0.0, 1.0, (n, m)) * mask
+    G = rng.normal(size=(n, m, d)) * mask[..., None] * [0.05, 3.0, 100.0, 1000.0][seed]
+    rho = rng.uniform(0.01, 0.1, n)
+    res = solve_socp_fast(f, G, rho)
+    ref = solve_socp_cvxpy_rebuild(f, G, rho, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    assert res.s == pytest.approx(ref.s, abs=1e-7) and res.s == pytest.approx(_primal_value(f, G, res.dx), abs=1e-12)
+    pull = G[np.arange(n), own]
+    np.testing.assert_allclose(res.dx, rho[:, None] * pull / np.linalg.norm(pull, axis=1, keepdims=True), rtol=1e-9)
+    assert np.all(res.lam >= 0) and res.lam.sum() == pytest.approx(1.0)
+    assert res.lam[np.argmin(_target_values := f.sum(axis=0) + np.array(
+        [rho[own == j] @ np.linalg.norm(pull[own == j], axis=1) for j in range(m)]))] == 1.0
+    assert abs(res.gap - max(_dual_function(f, G, rho, res.lam) - res.s, 0.0)) <= 1e-12
+
+
+def test_socp_finish_agents_without_pull_hold_and_given_steps_stay_in_reach():
+    """At a vertex lam = e_0 an agent pulling only on another target has u_i = 0: it holds (0,
+    not NaN); a given step y of norm > 1 (the interior point's) is scaled back to the reach."""
+    f = np.array([[0.5, 0.2], [0.1, 0.6]])
+    G = np.zeros((2, 2, 2))
+    G[0, 0] = [1.0, 0.0]
+    G[1, 1] = [0.0, 2.0]  # agent 1 pulls on target 1 only
+    rho = np.array([0.1, 0.2])
+    keep, Gc, _, _ = socp_fast._prepare(G, rho)
+    dx, s, gap = socp_fast._finish(f.sum(axis=0), 2, rho, keep, Gc, np.array([1.0, 0.0]))
+    np.testing.assert_array_equal(dx[1], 0.0)
+    np.testing.assert_allclose(dx[0], [0.1, 0.0])
+    y = np.array([[2.0, 0.0], [0.0, 3.0]])  # (d, k): columns are agents, norms 2 and 3
+    dx, s, gap = socp_fast._finish(f.sum(axis=0), 2, rho, keep, Gc, np.array([0.5, 0.5]), y)
+    np.testing.assert_allclose(np.linalg.norm(dx, axis=1), rho)
