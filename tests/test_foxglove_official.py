@@ -29,21 +29,25 @@ PACKAGES = ("@mcap/core@2", "@mcap/support@1", "@foxglove/schemas@2", "ajv@8")
 ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
 
 
-@pytest.fixture(scope="module")
-def node_modules(tmp_path_factory) -> Path:
-    """The npm packages Foxglove is built on, in a temp dir (skips without node or registry)."""
+def _npm_install(where: Path, packages: tuple[str, ...], timeout_s: float) -> Path:
+    """``npm install packages`` into ``where``; its node_modules (skips without node or registry)."""
     if shutil.which("node") is None or shutil.which("npm") is None:
         pytest.skip("node and npm are not installed")
-    where = tmp_path_factory.mktemp("npm")
     (where / "package.json").write_text('{"name": "swarmtrack-foxglove-check", "private": true}')
     try:
-        done = subprocess.run(["npm", "install", "--no-audit", "--no-fund", "--loglevel=error",
-                               *PACKAGES], cwd=where, capture_output=True, text=True, timeout=120)
+        done = subprocess.run(["npm", "install", "--no-audit", "--no-fund", "--loglevel=error", "--ignore-scripts",
+                               *packages], cwd=where, capture_output=True, text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
         pytest.skip("npm install timed out (is the npm registry reachable?)")
     if done.returncode != 0:
         pytest.skip(f"npm install failed (registry unreachable?): {done.stderr.strip()[-300:]}")
     return where / "node_modules"
+
+
+@pytest.fixture(scope="module")
+def node_modules(tmp_path_factory) -> Path:
+    """The npm packages Foxglove is built on, in a temp dir (skips without node or registry)."""
+    return _npm_install(tmp_path_factory.mktemp("npm"), PACKAGES, 120)
 
 
 def foxglove_read(node_modules: Path, *logs: Path) -> list[dict]:
@@ -137,19 +141,8 @@ def test_every_shipped_scenario_reads_in_foxglove(node_modules, tmp_path, name):
 @pytest.fixture(scope="module")
 def foxglove_app(tmp_path_factory) -> Path:
     """The Foxglove app's core package (its JSON-schema parser is inside) and what it needs."""
-    if shutil.which("node") is None or shutil.which("npm") is None:
-        pytest.skip("node and npm are not installed")
-    where = tmp_path_factory.mktemp("npm-app")
-    (where / "package.json").write_text('{"name": "swarmtrack-foxglove-app", "private": true}')
-    try:
-        done = subprocess.run(["npm", "install", "--no-audit", "--no-fund", "--loglevel=error", "--ignore-scripts",
-                               "@foxglove/studio-base@1", "@protobufjs/base64@1", "@mcap/core@2", "@mcap/support@1"],
-                              cwd=where, capture_output=True, text=True, timeout=300)
-    except subprocess.TimeoutExpired:
-        pytest.skip("npm install timed out (is the npm registry reachable?)")
-    if done.returncode != 0:
-        pytest.skip(f"npm install failed (registry unreachable?): {done.stderr.strip()[-300:]}")
-    return where / "node_modules"
+    return _npm_install(tmp_path_factory.mktemp("npm-app"),
+                        ("@foxglove/studio-base@1", "@protobufjs/base64@1", "@mcap/core@2", "@mcap/support@1"), 300)
 
 
 def test_foxglove_apps_own_parser_takes_every_json_channel(foxglove_app, logs):
