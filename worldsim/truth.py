@@ -37,11 +37,13 @@ def truth_report(sc: Scenario, step: int, t_ns: int, agents: np.ndarray, truth: 
     if estimates is not None and len(estimates.tracked) == m:
         est = np.asarray(estimates.positions, dtype=float).reshape(m, d)
         cov = np.asarray(estimates.covariances, dtype=float).reshape(m, 2 * d, 2 * d)[:, :d, :d]
-        e = est - truth
-        for j in np.flatnonzero(estimates.tracked):
-            error[j] = float(np.linalg.norm(e[j]))
-            trace[j] = float(np.trace(cov[j]))
-            nees[j] = float(max(e[j] @ np.linalg.solve(cov[j], e[j]), 0.0))
+        on = np.flatnonzero(estimates.tracked)
+        e = (est - truth)[on]
+        if len(on):  # every tracked target at once
+            q = np.einsum("ti,ti->t", e, np.linalg.solve(cov[on], e[:, :, None])[:, :, 0])
+            for j, err, tr, ne in zip(on, np.linalg.norm(e, axis=1), np.trace(cov[on], axis1=1, axis2=2),
+                                      np.maximum(q, 0.0)):
+                error[j], trace[j], nees[j] = float(err), float(tr), float(ne)
     return P.TruthReport(step=step, t_ns=t_ns, coverage=bool(np.all(observers >= ks)),
                          observers=tuple(int(o) for o in observers), estimate_error=tuple(error),
                          trace_covariance=tuple(trace), nees=tuple(nees))
