@@ -290,9 +290,11 @@ def open_bus(opts: TransportOptions, stop: threading.Event | None = None) -> Ite
 # --------------------------------------------------------------------------- router
 @contextlib.contextmanager
 def router_session(listen: Sequence[str] = (DEFAULT_ENDPOINT,), *, lease_ms: int = 2000,
-                   config_file: str | None = None) -> Iterator[zenoh.Session]:
-    """An embedded zenoh router listening on ``listen``, closed on exit."""
-    opts = TransportOptions(connect=(), listen=tuple(listen) or (DEFAULT_ENDPOINT,),
+                   config_file: str | None = None,
+                   connect: Sequence[str] = ()) -> Iterator[zenoh.Session]:
+    """An embedded zenoh router listening on ``listen``, closed on exit. ``connect``: the
+    other routers of a mesh (router_config: dialled until they answer, again after a loss)."""
+    opts = TransportOptions(connect=tuple(connect), listen=tuple(listen) or (DEFAULT_ENDPOINT,),
                             mode="router", lease_ms=lease_ms, config_file=config_file)
     try:
         session = zenoh.open(make_config(opts))
@@ -309,11 +311,15 @@ def router_session(listen: Sequence[str] = (DEFAULT_ENDPOINT,), *, lease_ms: int
 
 
 def run_router(listen: Sequence[str] = (DEFAULT_ENDPOINT,), *, lease_ms: int = 2000,
-               config_file: str | None = None, stop: threading.Event | None = None) -> None:
-    """Run a router until ``stop`` is set (or SIGINT/SIGTERM when run from ``main``)."""
+               config_file: str | None = None, stop: threading.Event | None = None,
+               connect: Sequence[str] = ()) -> None:
+    """Run a router until ``stop`` is set (or SIGINT/SIGTERM when run from ``main``);
+    ``connect``: the other routers of a mesh."""
     stop = stop or threading.Event()
-    with router_session(listen, lease_ms=lease_ms, config_file=config_file) as session:
-        log.info("router %s listening on %s", session.zid(), ", ".join(listen))
+    with router_session(listen, lease_ms=lease_ms, config_file=config_file,
+                        connect=connect) as session:
+        log.info("router %s listening on %s%s", session.zid(), ", ".join(listen),
+                 f", meshed with {', '.join(connect)}" if connect else "")
         while not stop.wait(0.2):
             pass
     log.info("router stopped")
@@ -330,6 +336,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="swarm router", description="Run a zenoh router.")
     parser.add_argument("--listen", action="append", metavar="ENDPOINT",
                         help=f"endpoint(s) to listen on (default {DEFAULT_ENDPOINT})")
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT",
+                        help="the other routers of a mesh (repeat, or comma-separate): each is "
+                             "dialled until it answers and again after it is lost")
     parser.add_argument("--lease-ms", type=int, default=2000)
     parser.add_argument("--zenoh-config", metavar="FILE")
     ns = parser.parse_args(argv)
@@ -339,7 +348,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     install_stop_signals(stop)
     try:
         run_router(_endpoint_list(ns.listen) or (DEFAULT_ENDPOINT,), lease_ms=ns.lease_ms,
-                   config_file=ns.zenoh_config, stop=stop)
+                   config_file=ns.zenoh_config, stop=stop, connect=_endpoint_list(ns.connect))
     except (TransportError, ValueError) as exc:
         log.error("%s", exc)
         return 1
