@@ -10,6 +10,10 @@ realtime: every dt of wall-clock time with the latest data; its age goes in the 
   coordinator never works through a backlog (each pose decoded in a callback, 100 agents,
   was 10-25 % of a core and let the data age grow to seconds).
 Membership is by liveliness: a lost agent is reported and planning goes on without it.
+  lockstep: an agent planned for at the last step whose token vanished is waited for
+  REJOIN_GRACE_S first (a router failover: its zenoh client is on another router within
+  milliseconds, issue #17), and a waypoint it missed meanwhile is sent again when its
+  heartbeat shows it is still at that step; so a lost router costs no step.
 
 Estimation runs (the scenario has a [measurement] table, issue #15): the coordinator never
 subscribes to the targets' true states. Step k starts with clock(k); it is planned once
@@ -40,6 +44,8 @@ from swarm.scenario import Scenario
 log = logging.getLogger(__name__)
 STOP_POLL_S = 0.05  # how often a wait looks at the stop event (SIGTERM / SIGINT)
 FIRST_POSES_S = 2.0  # realtime: how long the first plan waits for a pose of every agent alive
+REJOIN_GRACE_S = 0.5  # lockstep: a planned agent whose token vanished is waited for this long
+RESEND_AFTER_S = 0.2  # lockstep: a heartbeat this long after its step's waypoint re-sends it
 
 
 @dataclass
@@ -77,6 +83,8 @@ class CoordinatorNode:
         self.min_team = max(cov.k_per_target(scenario.n_targets)) if cov is not None else 1
         self._waiting_logged = False
         self.last_planned: frozenset[int] = frozenset()
+        self.gone_at: dict[int, float] = {}  # when each agent's token last vanished (monotonic)
+        self.last_sent: dict[int, tuple[int, bytes, float]] = {}  # lockstep: (step, waypoint, when)
         self.waypoint_pubs = {i: bus.publisher(P.waypoint_key(run, i)) for i in range(scenario.n_agents)}
         # reliable: the launcher and the recorder count reports; one must never be dropped.
         self.report_pub = bus.publisher(P.report_key(run), reliable=True)
@@ -106,6 +114,7 @@ class CoordinatorNode:
         with self.cond:
             reason = self._reject(self.state.poses.get(msg.agent_id), msg)
             if reason == "heartbeat":
+                self._resend_missed(msg)
                 return
             if reason:
                 self.drops.drop(reason, f"agent {msg.agent_id} step {msg.step}")
@@ -190,15 +199,30 @@ class CoordinatorNode:
                 self.state.measurements[msg.agent_id] = msg
                 self.cond.notify_all()
 
+    def _resend_missed(self, pose: P.AgentPose) -> None:
+        """lockstep, a heartbeat of pose(k) after waypoint(k) went out: the agent missed it (it
+        was changing routers); the same bytes again, at most every RESEND_AFTER_S."""
+        sent = self.last_sent.get(pose.agent_id)
+        now = time.monotonic()
+        if sent is not None and sent[0] == pose.step and now - sent[2] > RESEND_AFTER_S:
+            self.waypoint_pubs[pose.agent_id].put(sent[1])
+            self.last_sent[pose.agent_id] = (sent[0], sent[1], now)
+
     def _on_gone(self, member) -> None:
         log.warning("agent %s lost", member)
         with self.cond:
+            if isinstance(member, int):
+                self.gone_at[member] = time.monotonic()
             self.cond.notify_all()
 
     # -- the loop ----------------------------------------------------------------------
     def live_agents(self) -> tuple[int, ...]:
         alive = {a for a in self.watcher.alive() if isinstance(a, int) and a < self.sc.n_agents}
         self.ever_alive |= alive
+        if self.mode == "lockstep":  # REJOIN_GRACE_S: vanished a moment ago, maybe failing over
+            now = time.monotonic()
+            alive |= {a for a in self.last_planned
+                      if a in self.gone_at and now - self.gone_at[a] < REJOIN_GRACE_S}
         return tuple(sorted(alive))
 
     def wait_for_team(self, timeout_s: float) -> bool:
@@ -335,8 +359,12 @@ class CoordinatorNode:
             res = self.planner.hold(k, t_ns, ids, positions, "no_estimates", lost=lost, data_age_ms=age,
                                     dropped=self.drops.snapshot())
         hold = res.plan.status.startswith("hold")
+        sent_at = time.monotonic()
         for i, data in zip(ids, P.encode_waypoints(k, t_ns, ids, res.waypoints, hold)):
             self.waypoint_pubs[i].put(data)
+            if self.mode == "lockstep":
+                with self.cond:
+                    self.last_sent[i] = (k, data, sent_at)
         if self.mode == "realtime":
             self.sent.update((i, (k, wp)) for i, wp in zip(ids, res.waypoints))
         if self.tracker is not None:  # before the report: the world-sim ends the step on it

@@ -19,6 +19,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import os
 import re
 import signal
 import socket
@@ -136,6 +137,24 @@ FLEET_ROUTER = {
     "transport/unicast/max_sessions": 4096,
 }
 
+# What a router of a mesh (``swarm router --connect OTHER ...``, one router per host) sets on
+# top: how it dials the other routers (issue #17). zenoh's default retry starts at 1 s and
+# backs off to 4 s, so a router whose link came back could wait 4 s for its mesh: the mesh
+# re-forms within 0.5 s of a link's return instead (a failed dial is one TCP SYN).
+MESH_ROUTER = {
+    "connect/retry": {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2},
+}
+
+# A router's zenoh runtime: 4 rx and 2 tx worker threads (zenoh's default: 2 and 1). When a
+# partitioned router's lease expires, zenoh closes that link with SO_LINGER 10 s, and closing a
+# TCP socket with unsent data blocks the worker that does it until the data is delivered (the
+# link is back) or 10 s pass (eclipse-zenoh/zenoh#1101). With the default workers that stalled
+# other links' traffic through the router: the coordinator's waypoints and reports reached no
+# one from the lease's end until the link came back (tests/test_hosts.py, measured 1.3-6.5 s);
+# with these, 0.06 s at most. The variable is zenoh's own (ZENOH_RUNTIME, RON syntax); one set
+# in the environment wins.
+ROUTER_RUNTIME = "(rx: (worker_threads: 4), tx: (worker_threads: 2))"
+
 
 def make_config(opts: TransportOptions) -> zenoh.Config:
     """A zenoh.Config: explicit endpoints, scouting off, the lease from the options (the link's
@@ -151,6 +170,7 @@ def make_config(opts: TransportOptions) -> zenoh.Config:
     }
     if opts.mode == "router":
         settings.update(FLEET_ROUTER)
+        settings.update(MESH_ROUTER)
     if opts.connect or opts.config_file is None:
         settings["connect/endpoints"] = list(opts.connect)
     if opts.listen or opts.config_file is None:
@@ -346,6 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     stop = threading.Event()
     install_stop_signals(stop)
+    os.environ.setdefault("ZENOH_RUNTIME", ROUTER_RUNTIME)  # before zenoh builds its runtime
     try:
         run_router(_endpoint_list(ns.listen) or (DEFAULT_ENDPOINT,), lease_ms=ns.lease_ms,
                    config_file=ns.zenoh_config, stop=stop, connect=_endpoint_list(ns.connect))

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -139,6 +140,35 @@ class Hosts:
         order = [i, *(j for j in range(1, self.n + 1) if j != i)]
         return ",".join(self.endpoint(j, port) for j in order)
 
+    def routers_of(self, i: int, port: int = ROUTER_PORT) -> dict[int, set[str]]:
+        """pid -> the router addresses it has an established TCP link to, for every process on
+        host i (from ``ss``, in the host's namespace)."""
+        res = subprocess.run(["ip", "netns", "exec", self.ns(i), "ss", "-Htnp", "state",
+                              "established", "dport", f"= :{port}"],
+                             capture_output=True, text=True, timeout=10)
+        links: dict[int, set[str]] = {}
+        for line in res.stdout.splitlines():
+            fields = line.split()
+            peer = fields[3].rsplit(":", 1)[0] if len(fields) > 3 else ""
+            for pid in re.findall(r"pid=(\d+)", line):
+                links.setdefault(int(pid), set()).add(peer)
+        return links
+
+    def wait_moved(self, i: int, pids: dict[str, int], away_from: str,
+                   timeout_s: float = 5.0) -> dict[str, float | None]:
+        """name -> seconds until process ``pid`` on host i had a link to a router other than
+        ``away_from`` (None: not within the timeout), polling ``ss`` from now."""
+        start = time.monotonic()
+        moved: dict[str, float | None] = {name: None for name in pids}
+        while time.monotonic() - start < timeout_s and None in moved.values():
+            links = self.routers_of(i)
+            now = time.monotonic() - start
+            for name, pid in pids.items():
+                if moved[name] is None and links.get(pid, set()) - {away_from}:
+                    moved[name] = now
+            time.sleep(0.01)
+        return moved
+
     def stop_all(self, timeout_s: float = 5.0) -> None:
         for proc in self.procs.values():
             if proc.poll() is None:
@@ -166,9 +196,15 @@ def on_report(_key, data):
         guarantees=dict(r.guarantees))
 def on_token(key, alive):
     out(kind="token", key=key.split("/alive/", 1)[-1], alive=alive)
+def on_pose(_key, data):
+    p = P.decode(data, P.AgentPose)
+    out(kind="pose", agent=p.agent_id, step=p.step, position=list(p.position))
 with transport.open_bus(opts) as bus:
-    subs = [bus.subscribe(P.report_key(run), on_report),
-            bus.watch_tokens(P.run_prefix(run) + "/alive/**", on_token)]
+    subs = [bus.watch_tokens(P.run_prefix(run) + "/alive/**", on_token)]
+    if "poses" in sys.argv[3:]:  # the agents' poses only
+        subs.append(bus.subscribe(P.all_poses_key(run), on_pose))
+    else:
+        subs.append(bus.subscribe(P.report_key(run), on_report))
     out(kind="ready")
     while True:
         time.sleep(1)
@@ -179,10 +215,12 @@ class Watch:
     """``WATCH`` on a host: every step report and every liveliness change of the run, with
     the wall-clock time it was seen, collected by a thread."""
 
-    def __init__(self, hosts: Hosts, i: int, run: str, name: str = "watch") -> None:
+    def __init__(self, hosts: Hosts, i: int, run: str, name: str = "watch", *,
+                 poses: bool = False) -> None:
         self.events: list[dict] = []
         self.cond = threading.Condition()
-        self.proc = hosts.spawn(i, name, ["-c", WATCH, hosts.endpoints_for(i), run],
+        self.proc = hosts.spawn(i, name, ["-c", WATCH, hosts.endpoints_for(i), run,
+                                          *(["poses"] if poses else [])],
                                 stdout=subprocess.PIPE)
         self.thread = threading.Thread(target=self._read, daemon=True)
         self.thread.start()
@@ -214,3 +252,64 @@ class Watch:
     def tokens(self) -> list[dict]:
         with self.cond:
             return [e for e in self.events if e["kind"] == "token"]
+
+    def poses(self, agent: int) -> list[dict]:
+        with self.cond:
+            return [e for e in self.events if e["kind"] == "pose" and e["agent"] == agent]
+
+
+# --------------------------------------------------------------------------- what a log shows
+def step_table(log_path) -> list[dict]:
+    """One row per step report in a run's log, in step order: ``step``, ``t`` (the report's
+    own time, s: in realtime the coordinator's wall clock when it planned the step), ``logged``
+    (the log time: when the recorder received it), ``agents`` planned, ``lost``, ``held`` (every guarantee
+    the report states held), ``waypoints`` (agents with a waypoint of that step in the log),
+    ``reports`` (how many reports of that step the log holds)."""
+    from swarm import protocol as P
+    from worldsim.logtools import iter_messages
+
+    rows: dict[int, dict] = {}
+    waypoints: dict[int, set[int]] = {}
+    for m in iter_messages(log_path):
+        if m.message_encoding != "msgpack" or not m.topic.startswith("swarm/"):
+            continue
+        if m.topic.endswith("/coordinator/report"):
+            r = P.decode(m.data, P.StepReport)
+            row = rows.setdefault(r.step, {"step": r.step, "t": r.t_ns / 1e9, "reports": 0,
+                                           "logged": m.log_time / 1e9,
+                                           "agents": list(r.agents), "lost": list(r.lost),
+                                           "held": all(ok for _, ok in r.guarantees)})
+            row["reports"] += 1
+        elif m.topic.endswith("/waypoint"):
+            wp = P.decode(m.data, P.Waypoint)
+            waypoints.setdefault(wp.step, set()).add(wp.agent_id)
+    for k, row in rows.items():
+        row["waypoints"] = sorted(waypoints.get(k, ()))
+    return [rows[k] for k in sorted(rows)]
+
+
+def fault_summary(table: list[dict], team: Sequence[int], cut: Sequence[int],
+                  start: float, end: float) -> dict:
+    """What a fault from ``start`` to ``end`` (wall clock, s) cost, from ``step_table``:
+    ``missing_steps`` (no report in the log), ``duplicate_steps``, ``steps_short_of_waypoints``
+    (a planned agent without its waypoint in the log), ``lost_after_s`` (from the start to the
+    first report listing every agent of ``cut`` as lost), ``planned_again_after_s`` (from the
+    end to the first report planning the whole ``team``), ``held_again_after_s`` (from the end
+    to the first report planning the whole team with every guarantee held: the guarantees hold
+    again), ``steps_during`` (reports between start and end, planning for the rest) and
+    ``delivery_lag_max_s`` (the longest a report took from the coordinator to the recorder)."""
+    steps = [r["step"] for r in table]
+    everyone = sorted(team)
+    lost = next((r for r in table if r["t"] >= start and set(cut) <= set(r["lost"])), None)
+    again = next((r for r in table if r["t"] >= end and r["agents"] == everyone), None)
+    held = next((r for r in table if r["t"] >= end and r["agents"] == everyone and r["held"]), None)
+    return {
+        "missing_steps": sorted(set(range(max(steps, default=-1) + 1)) - set(steps)),
+        "duplicate_steps": [r["step"] for r in table if r["reports"] != 1],
+        "steps_short_of_waypoints": [r["step"] for r in table if set(r["agents"]) - set(r["waypoints"])],
+        "lost_after_s": None if lost is None else round(lost["t"] - start, 3),
+        "planned_again_after_s": None if again is None else round(again["t"] - end, 3),
+        "held_again_after_s": None if held is None else round(held["t"] - end, 3),
+        "steps_during": [r["step"] for r in table if start <= r["t"] < end],
+        "delivery_lag_max_s": round(max((r["logged"] - r["t"] for r in table), default=0.0), 3),
+    }

@@ -14,6 +14,7 @@ zenoh, the real solver, real MCAP files; only the namespaces' own addresses are 
 
 from __future__ import annotations
 
+import time
 import uuid
 
 import pytest
@@ -64,3 +65,67 @@ def test_lockstep_over_three_hosts_equals_sim(hosts, tmp_path):
     run_sim(sc, log=tmp_path / "sim.mcap", progress=False)
     assert_same_log(tmp_path / "sim.mcap", tmp_path / "up.mcap")
     assert_one_pose_per_step(tmp_path / "up.mcap", sc.n_agents, steps)
+
+
+def test_killed_router_its_agents_fail_over_and_lockstep_still_equals_sim(hosts, tmp_path):
+    steps, kill_at = 40, 10
+    run = f"h{uuid.uuid4().hex[:8]}"
+    watch = netns.Watch(hosts, 1, run)
+    start_run(hosts, run, steps, "lockstep", tmp_path / "up.mcap")
+    assert watch.wait(lambda e: e["kind"] == "report" and e["step"] >= kill_at, 120)
+    victims = {f"agent-{i}": hosts.procs[f"agent-{i}"].pid for i in HOST_AGENTS[2]}
+    assert all(hosts.addr(2) in hosts.routers_of(2)[pid] for pid in victims.values())
+    hosts.procs["router-2"].kill()
+    moved = hosts.wait_moved(2, victims, away_from=hosts.addr(2))
+    print(f"router 2 killed after step {kill_at}: its agents on another router after {moved} s")
+    assert all(s is not None and s < 1.0 for s in moved.values()), moved
+    wait_worldsim(hosts, 120)
+    reports = watch.reports()
+    assert sorted(r["step"] for r in reports) == list(range(steps))  # no step lost
+    assert all(r["agents"] == list(range(10)) and r["lost"] == [] for r in reports)
+    sc = load_scenario(SCENARIO).with_overrides(steps=steps)
+    run_sim(sc, log=tmp_path / "sim.mcap", progress=False)
+    assert_same_log(tmp_path / "sim.mcap", tmp_path / "up.mcap")
+
+
+def test_partition_agents_hold_are_lost_then_rejoin_and_the_log_holds_it(hosts, tmp_path):
+    steps, cut_at, cut_s, lease_s, hold_s = 110, 20, 4.0, 2.0, 2.0  # lease, waypoint timeout
+    run = f"h{uuid.uuid4().hex[:8]}"
+    watch = netns.Watch(hosts, 1, run)
+    local = netns.Watch(hosts, 3, run, "watch-3", poses=True)  # on host 3: cut off with it
+    start_run(hosts, run, steps, "realtime", tmp_path / "up.mcap")
+    assert watch.wait(lambda e: e["kind"] == "report" and e["step"] >= cut_at
+                      and len(e["agents"]) == 10, 120)
+    hosts.link(3, up=False)
+    down = time.time()
+    time.sleep(cut_s)
+    hosts.link(3, up=True)
+    up = time.time()
+    wait_worldsim(hosts, 60)
+    table = netns.step_table(tmp_path / "up.mcap")
+    summary = netns.fault_summary(table, range(10), HOST_AGENTS[3], down, up)
+    print(f"partition of host 3 for {cut_s:g} s:", summary)
+    # the log holds every step once, with a waypoint for every agent planned
+    assert summary["missing_steps"] == summary["duplicate_steps"] == []
+    assert summary["steps_short_of_waypoints"] == []
+    # ... and on time: no router held the coordinator's messages back meanwhile (with zenoh's
+    # default runtime, router 1 did from the lease's end until the link was back)
+    assert summary["delivery_lag_max_s"] < 0.5
+    # host 3's agents are reported lost after the lease, the rest is planned for meanwhile
+    assert summary["lost_after_s"] is not None and lease_s <= summary["lost_after_s"] < lease_s + 1.0
+    lost_rows = [r for r in table if set(HOST_AGENTS[3]) <= set(r["lost"])]
+    assert all(r["agents"] == list(HOST_AGENTS[2]) for r in lost_rows)
+    assert len(lost_rows) >= 5 and all(down < r["t"] < up + 2.0 for r in lost_rows)
+    # they rejoin and are planned for again, with every guarantee held (docs/runtime.md has
+    # the times; here only that it happens, well before the run's end)
+    assert summary["planned_again_after_s"] is not None and summary["planned_again_after_s"] < 2.0
+    assert summary["held_again_after_s"] is not None
+    assert table[-1]["agents"] == list(range(10))
+    # cut off, host 3's agents hold position once their waypoint timeout has passed (seen on
+    # host 3: every pose they send from then on, until a waypoint comes, is the same one)
+    for i in HOST_AGENTS[3]:
+        after = [e for e in local.poses(i) if e["t"] > down + hold_s]
+        assert after, f"agent {i}: no pose seen on host 3 after the waypoint timeout"
+        held = {tuple(e["position"]) for e in after if e["step"] == after[0]["step"]}
+        assert len(held) == 1, (i, held)
+        assert "holding position" in hosts.output(f"agent-{i}")
