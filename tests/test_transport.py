@@ -265,3 +265,65 @@ def test_routers_get_the_fleet_settings_and_the_deploy_file_matches():
     for key, value in FLEET_ROUTER.items():
         assert json.loads(shipped.get_json(key)) == value, key
     assert json.loads(shipped.get_json("transport/link/tx/lease")) == TransportOptions().lease_ms
+
+
+def _mesh_router(port: int, *peers: int) -> subprocess.Popen:
+    """`swarm router` on 127.0.0.1:port, connecting to the routers on ``peers``."""
+    args = [sys.executable, "-m", "swarm.transport", "--listen", f"tcp/127.0.0.1:{port}"]
+    args += [a for p in peers for a in ("--connect", f"tcp/127.0.0.1:{p}")]
+    proc = subprocess.Popen(args, cwd=REPO, env=python_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    from swarm.transport import wait_port
+
+    if not wait_port(port, 10.0):
+        stop_process(proc)
+        raise AssertionError(f"router on {port} did not start: {proc.stderr.read()[-500:]}")
+    return proc
+
+
+def test_meshed_routers_carry_data_and_tokens_between_their_clients():
+    """Two routers, B listing A (`swarm router --connect`): a client of B publishes and
+    declares a token, a client of A receives the data and sees the token (issue #17)."""
+    pa, pb = free_port(), free_port()
+    ra = _mesh_router(pa)
+    rb = _mesh_router(pb, pa)
+    got = threading.Event()
+    try:
+        with transport.open_bus(_opts(f"tcp/127.0.0.1:{pa}")) as a, \
+                transport.open_bus(_opts(f"tcp/127.0.0.1:{pb}")) as b:
+            sub = a.subscribe("t8/data", lambda _k, _d: got.set())
+            watcher = membership.AliveWatcher(a, "t8", "agent")
+            token = membership.declare_alive(b, "t8", "agent", 5)
+            deadline = time.monotonic() + 10
+            while not got.is_set() and time.monotonic() < deadline:
+                b.put("t8/data", b"x")
+                got.wait(0.1)
+            assert got.is_set(), "no data across the mesh"
+            assert watcher.wait_for(lambda ids: 5 in ids, 5.0), "no token across the mesh"
+            for handle in (sub, token, watcher):
+                handle.close()
+    finally:
+        stop_process(rb)
+        stop_process(ra)
+
+
+def test_mesh_routers_redial_fast_and_the_deploy_file_matches():
+    """A router dials the others of its mesh every 100-500 ms while they are away (zenoh's
+    default backs off to 4 s); clients keep zenoh's default; deploy/zenoh/router-mesh.json5
+    sets the same, with the fleet settings."""
+    from pathlib import Path
+
+    import zenoh
+
+    from swarm.transport import FLEET_ROUTER, MESH_ROUTER, TransportOptions, make_config
+
+    router = make_config(TransportOptions(connect=("tcp/127.0.0.1:1",), listen=("tcp/127.0.0.1:0",),
+                                          mode="router"))
+    client = make_config(TransportOptions(connect=("tcp/127.0.0.1:1",)))
+    assert json.loads(router.get_json("connect/retry")) == MESH_ROUTER["connect/retry"]
+    assert json.loads(router.get_json("connect/endpoints")) == ["tcp/127.0.0.1:1"]
+    assert json.loads(client.get_json("connect/retry")) is None
+    shipped = zenoh.Config.from_file(str(Path(__file__).resolve().parents[1] / "deploy/zenoh/router-mesh.json5"))
+    for key, value in {**FLEET_ROUTER, **MESH_ROUTER}.items():
+        assert json.loads(shipped.get_json(key)) == value, key
+    assert len(json.loads(shipped.get_json("connect/endpoints"))) == 2
