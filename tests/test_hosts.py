@@ -7,7 +7,7 @@ zenoh, the real solver, real MCAP files; only the namespaces' own addresses are 
 - lockstep over the mesh: the log equals `swarm sim`'s message by message (1e-9);
 - a router killed mid-run (lockstep): its agents are on another router within 1 s, no step is
   lost, and the log still equals `swarm sim`'s;
-- a partition (realtime): host 3's link down for 3 s: its agents hold, are reported lost
+- a partition (realtime): host 3's link down for 4 s: its agents hold, are reported lost
   within the lease while the rest is planned for, rejoin and are planned for again once the
   link is back; the log holds all of it.
 """
@@ -67,20 +67,29 @@ def test_lockstep_over_three_hosts_equals_sim(hosts, tmp_path):
     assert_one_pose_per_step(tmp_path / "up.mcap", sc.n_agents, steps)
 
 
-def test_killed_router_its_agents_fail_over_and_lockstep_still_equals_sim(hosts, tmp_path):
-    steps, kill_at = 40, 10
+def kill_router(hosts: netns.Hosts, workdir, steps: int = 40, kill_at: int = 10) -> dict:
+    """A lockstep run; router 2 SIGKILLed once step ``kill_at`` is reported. What happened:
+    ``moved`` (agent -> s until it had a link to another router), ``reports`` (the watcher's,
+    host 1), ``table`` (netns.step_table of the log)."""
     run = f"h{uuid.uuid4().hex[:8]}"
     watch = netns.Watch(hosts, 1, run)
-    start_run(hosts, run, steps, "lockstep", tmp_path / "up.mcap")
+    start_run(hosts, run, steps, "lockstep", workdir / "up.mcap")
     assert watch.wait(lambda e: e["kind"] == "report" and e["step"] >= kill_at, 120)
     victims = {f"agent-{i}": hosts.procs[f"agent-{i}"].pid for i in HOST_AGENTS[2]}
     assert all(hosts.addr(2) in hosts.routers_of(2)[pid] for pid in victims.values())
     hosts.procs["router-2"].kill()
     moved = hosts.wait_moved(2, victims, away_from=hosts.addr(2))
-    print(f"router 2 killed after step {kill_at}: its agents on another router after {moved} s")
-    assert all(s is not None and s < 1.0 for s in moved.values()), moved
     wait_worldsim(hosts, 120)
-    reports = watch.reports()
+    assert watch.wait(lambda e: e["kind"] == "report" and e["step"] == steps - 1, 10)
+    return {"moved": moved, "reports": watch.reports(), "table": netns.step_table(workdir / "up.mcap")}
+
+
+def test_killed_router_its_agents_fail_over_and_lockstep_still_equals_sim(hosts, tmp_path):
+    steps = 40
+    got = kill_router(hosts, tmp_path, steps)
+    print("router 2 killed after step 10: its agents on another router after", got["moved"], "s")
+    assert all(s is not None and s < 1.0 for s in got["moved"].values()), got["moved"]
+    reports = got["reports"]
     assert sorted(r["step"] for r in reports) == list(range(steps))  # no step lost
     assert all(r["agents"] == list(range(10)) and r["lost"] == [] for r in reports)
     sc = load_scenario(SCENARIO).with_overrides(steps=steps)
@@ -88,12 +97,15 @@ def test_killed_router_its_agents_fail_over_and_lockstep_still_equals_sim(hosts,
     assert_same_log(tmp_path / "sim.mcap", tmp_path / "up.mcap")
 
 
-def test_partition_agents_hold_are_lost_then_rejoin_and_the_log_holds_it(hosts, tmp_path):
-    steps, cut_at, cut_s, lease_s, hold_s = 110, 20, 4.0, 2.0, 2.0  # lease, waypoint timeout
+def partition(hosts: netns.Hosts, workdir, cut_s: float = 4.0, steps: int = 110,
+              cut_at: int = 20) -> dict:
+    """A realtime run; host 3's link down for ``cut_s`` once step ``cut_at`` is planned for
+    the whole team. What happened: ``down``/``up`` (wall clock), ``table`` (netns.step_table
+    of the log), ``summary`` (netns.fault_summary), ``local`` (the watcher on host 3)."""
     run = f"h{uuid.uuid4().hex[:8]}"
     watch = netns.Watch(hosts, 1, run)
     local = netns.Watch(hosts, 3, run, "watch-3", poses=True)  # on host 3: cut off with it
-    start_run(hosts, run, steps, "realtime", tmp_path / "up.mcap")
+    start_run(hosts, run, steps, "realtime", workdir / "up.mcap")
     assert watch.wait(lambda e: e["kind"] == "report" and e["step"] >= cut_at
                       and len(e["agents"]) == 10, 120)
     hosts.link(3, up=False)
@@ -102,8 +114,15 @@ def test_partition_agents_hold_are_lost_then_rejoin_and_the_log_holds_it(hosts, 
     hosts.link(3, up=True)
     up = time.time()
     wait_worldsim(hosts, 60)
-    table = netns.step_table(tmp_path / "up.mcap")
+    table = netns.step_table(workdir / "up.mcap")
     summary = netns.fault_summary(table, range(10), HOST_AGENTS[3], down, up)
+    return {"down": down, "up": up, "table": table, "summary": summary, "local": local}
+
+
+def test_partition_agents_hold_are_lost_then_rejoin_and_the_log_holds_it(hosts, tmp_path):
+    cut_s, lease_s, hold_s = 4.0, 2.0, 2.0  # the lease and the agents' waypoint timeout: defaults
+    got = partition(hosts, tmp_path, cut_s)
+    down, up, table, summary, local = (got[k] for k in ("down", "up", "table", "summary", "local"))
     print(f"partition of host 3 for {cut_s:g} s:", summary)
     # the log holds every step once, with a waypoint for every agent planned
     assert summary["missing_steps"] == summary["duplicate_steps"] == []

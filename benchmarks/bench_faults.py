@@ -1,0 +1,95 @@
+"""Benchmark (not a test): what a router loss and a partition cost, over three test hosts
+(issue #17). Needs root and iproute2 (network namespaces, scripts/hosts.sh); runs the same
+runs as tests/test_hosts.py, ``--repeat`` times each on fresh hosts and a fresh mesh:
+
+* **router killed** (lockstep fig8-ring, 40 steps, router 2 SIGKILLed after step 10): how
+  long until each of its agents has a TCP link to another router (``ss`` polled every 10 ms,
+  so the resolution is one poll, ~20 ms under load), steps lost, agents left out of a step;
+* **partition** (realtime fig8-ring, Δt = 0.1 s, host 3's link down for ``--cut`` s after
+  step 20): the coordinator's report naming host 3's agents lost (from the cut), the first
+  report planning the whole team again and the first with every guarantee held as well (from
+  the link's return), steps missing from the log, steps whose planned agents lack a waypoint
+  in the log, and the longest a report took from the coordinator to the recorder.
+
+Prints one line per run, then the medians, and with ``--steps`` the per-step rows of the last
+partition around the fault (step, time from the cut, planned, lost, every guarantee held,
+every planned agent's waypoint in the log).
+
+    sudo python benchmarks/bench_faults.py [--repeat 3] [--cut 4] [--steps]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import netns  # noqa: E402
+import test_hosts  # noqa: E402
+
+
+def router_runs(repeat: int) -> list[dict]:
+    out = []
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as tmp, netns.Hosts.made(3, Path(tmp)) as hosts:
+            hosts.mesh()
+            got = test_hosts.kill_router(hosts, Path(tmp))
+            steps = sorted(r["step"] for r in got["reports"])
+            out.append({"moved_max_s": max(got["moved"].values()),
+                        "steps_lost": 40 - len(set(steps)),
+                        "steps_short_of_agents": sum(r["agents"] != list(range(10)) for r in got["reports"])})
+        print("router killed:", json.dumps(out[-1]), flush=True)
+    return out
+
+
+def partition_runs(repeat: int, cut_s: float) -> tuple[list[dict], dict]:
+    out, last = [], {}
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as tmp, netns.Hosts.made(3, Path(tmp)) as hosts:
+            hosts.mesh()
+            last = test_hosts.partition(hosts, Path(tmp), cut_s)
+            s = last["summary"]
+            out.append({k: s[k] for k in ("lost_after_s", "planned_again_after_s", "held_again_after_s",
+                                          "delivery_lag_max_s")}
+                       | {"missing_steps": len(s["missing_steps"]),
+                          "steps_short_of_waypoints": len(s["steps_short_of_waypoints"])})
+        print(f"partition {cut_s:g} s:", json.dumps(out[-1]), flush=True)
+    return out, last
+
+
+def medians(rows: list[dict]) -> dict:
+    return {k: round(statistics.median(r[k] for r in rows), 3) for k in rows[0]
+            if all(r[k] is not None for r in rows)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--cut", type=float, default=4.0, help="partition length, s (default 4)")
+    p.add_argument("--steps", action="store_true", help="print the last partition's steps around it")
+    a = p.parse_args(argv)
+    reason = netns.unavailable()
+    if reason:
+        print(f"bench_faults.py: {reason}", file=sys.stderr)
+        return 2
+    kills = router_runs(a.repeat)
+    parts, last = partition_runs(a.repeat, a.cut)
+    print("median, router killed:", json.dumps(medians(kills)))
+    print(f"median, partition {a.cut:g} s:", json.dumps(medians(parts)))
+    if a.steps and last:
+        print("step  t-cut  planned  lost  held  waypoints")
+        for r in last["table"]:
+            t = r["t"] - last["down"]
+            if -0.5 < t < last["up"] - last["down"] + 1.5:
+                print(f"{r['step']:4d} {t:6.2f}  {len(r['agents']):7d}  {len(r['lost']):4d}  "
+                      f"{'yes' if r['held'] else 'no':4s}  {'all' if set(r['agents']) <= set(r['waypoints']) else 'SHORT'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
