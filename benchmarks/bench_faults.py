@@ -40,7 +40,8 @@ def router_runs(repeat: int) -> list[dict]:
             hosts.mesh()
             got = test_hosts.kill_router(hosts, Path(tmp))
             steps = sorted(r["step"] for r in got["reports"])
-            out.append({"moved_max_s": max(got["moved"].values()),
+            moved = list(got["moved"].values())  # None: not on another router within 5 s
+            out.append({"moved_max_s": None if None in moved else max(moved),
                         "steps_lost": 40 - len(set(steps)),
                         "steps_short_of_agents": sum(r["agents"] != list(range(10)) for r in got["reports"])})
         print("router killed:", json.dumps(out[-1]), flush=True)

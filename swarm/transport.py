@@ -6,7 +6,10 @@ only through this module (``open_bus``).
 Topology (DESIGN §2): one router and every other process a client with explicit
 ``tcp/HOST:PORT`` endpoints; multicast and gossip scouting off. A SIGKILLed process's
 liveliness token vanishes as soon as the router sees its TCP link close, a hung one's after
-the lease (``lease_ms``, default 2 s).
+the lease (``lease_ms``, default 2 s). Across hosts (issue #17, docs/deployment.md §2b): a
+router per host, each listing the others (``--connect``: MESH_ROUTER, ROUTER_RUNTIME), and
+every client its own host's router first and the others after it (zenoh opens one session,
+to the first that answers, and the next one when that router is lost).
 
 No session is opened at import time. ``python -m swarm.transport --listen tcp/HOST:PORT``
 runs an embedded router (zenoh's router mode from the Python package; no zenohd needed).
