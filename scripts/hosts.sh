@@ -4,7 +4,7 @@
 # lives in a namespace of its own, so the hosts reach each other and nothing else.
 #
 #   scripts/hosts.sh up N            # namespaces PREFIXh1 .. PREFIXhN and PREFIXbr
-#   scripts/hosts.sh down [N]        # remove them (every PREFIXh* and PREFIXbr)
+#   scripts/hosts.sh down [N]        # remove them (every PREFIXh* and PREFIXbr; N is ignored)
 #   scripts/hosts.sh addr I          # host I's address: 10.213.0.I
 #   scripts/hosts.sh link I down|up  # cut / restore host I's link (its cable, at the bridge)
 #   scripts/hosts.sh exec I CMD ...  # run CMD on host I (ip netns exec keeps the environment)

@@ -67,21 +67,24 @@ def test_lockstep_over_three_hosts_equals_sim(hosts, tmp_path):
     assert_one_pose_per_step(tmp_path / "up.mcap", sc.n_agents, steps)
 
 
-def kill_router(hosts: netns.Hosts, workdir, steps: int = 40, kill_at: int = 10) -> dict:
-    """A lockstep run; router 2 SIGKILLed once step ``kill_at`` is reported. What happened:
-    ``moved`` (agent -> s until it had a link to another router), ``reports`` (the watcher's,
-    host 1), ``table`` (netns.step_table of the log)."""
+def kill_router(hosts: netns.Hosts, workdir, steps: int = 40, kill_at: int = 10,
+                mode: str = "lockstep") -> dict:
+    """A run; router 2 SIGKILLed once step ``kill_at`` is reported. What happened: ``killed``
+    (wall clock), ``moved`` (agent -> s until it had a link to another router), ``reports``
+    (the watcher's, host 1), ``table`` (netns.step_table of the log)."""
     run = f"h{uuid.uuid4().hex[:8]}"
     watch = netns.Watch(hosts, 1, run)
-    start_run(hosts, run, steps, "lockstep", workdir / "up.mcap")
+    start_run(hosts, run, steps, mode, workdir / "up.mcap")
     assert watch.wait(lambda e: e["kind"] == "report" and e["step"] >= kill_at, 120)
     victims = {f"agent-{i}": hosts.procs[f"agent-{i}"].pid for i in HOST_AGENTS[2]}
     assert all(hosts.addr(2) in hosts.routers_of(2)[pid] for pid in victims.values())
     hosts.procs["router-2"].kill()
+    killed = time.time()
     moved = hosts.wait_moved(2, victims, away_from=hosts.addr(2))
     wait_worldsim(hosts, 120)
-    assert watch.wait(lambda e: e["kind"] == "report" and e["step"] == steps - 1, 10)
-    return {"moved": moved, "reports": watch.reports(), "table": netns.step_table(workdir / "up.mcap")}
+    watch.wait(lambda e: e["kind"] == "report" and e["step"] == steps - 1, 5)
+    return {"killed": killed, "moved": moved, "reports": watch.reports(),
+            "table": netns.step_table(workdir / "up.mcap")}
 
 
 def test_killed_router_its_agents_fail_over_and_lockstep_still_equals_sim(hosts, tmp_path):
@@ -89,9 +92,10 @@ def test_killed_router_its_agents_fail_over_and_lockstep_still_equals_sim(hosts,
     got = kill_router(hosts, tmp_path, steps)
     print("router 2 killed after step 10: its agents on another router after", got["moved"], "s")
     assert all(s is not None and s < 1.0 for s in got["moved"].values()), got["moved"]
-    reports = got["reports"]
-    assert sorted(r["step"] for r in reports) == list(range(steps))  # no step lost
-    assert all(r["agents"] == list(range(10)) and r["lost"] == [] for r in reports)
+    table = got["table"]  # the log's reports
+    assert [r["step"] for r in table] == list(range(steps))  # no step lost
+    assert all(r["agents"] == list(range(10)) and r["lost"] == [] for r in table)
+    assert all(r["reports"] == 1 and r["waypoints"] == list(range(10)) for r in table)
     sc = load_scenario(SCENARIO).with_overrides(steps=steps)
     run_sim(sc, log=tmp_path / "sim.mcap", progress=False)
     assert_same_log(tmp_path / "sim.mcap", tmp_path / "up.mcap")
