@@ -93,11 +93,13 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
     """lambda2 of the star with these leaf weights (>= 0), without an eigensolve: for lambda not
     a leaf weight, L v = lambda v gives the secular equation sum_i w_i / (lambda - w_i) = 1,
     whose left side falls from +inf to -inf on (w_(1), w_(2)): lambda2 is its one root there
-    (bisection to the last bit); w_(1) when the two smallest are equal; 0 when a leaf has
+    (Newton inside the bracket, bisecting its exponent where a step would leave it: to the last
+    bit even for 1e-300 .. 1e300); w_(1) when the two smallest are equal; 0 when a leaf has
     weight 0 (it is cut off). One leaf: the two-node graph, 2 w. counts: how many leaves have
-    each weight (a weight held by c leaves is c terms of the sum)."""
+    each weight (a weight held by c leaves is c terms of the sum; a count of 0 is no leaf)."""
     w = np.asarray(leaf_weights, dtype=float)
     c = np.ones(w.size) if counts is None else np.asarray(counts, dtype=float)
+    w, c = w[c > 0], c[c > 0]  # a weight held by no leaf is not in the star (nor lo nor hi)
     order = np.argsort(w, kind="stable")
     w, c = w[order], c[order]
     if c.sum() == 0:
@@ -109,7 +111,7 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
         return 0.0
     if not hi > lo:
         return lo
-    lam = 0.5 * (lo + hi)
+    lam = math.sqrt(lo) * math.sqrt(hi)
     for _ in range(100):  # Newton inside the bracket, bisection where it would leave it
         r = w / (lam - w)
         h = float(c @ r) - 1.0
@@ -118,8 +120,8 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
         else:
             hi = lam
         nxt = lam + h / float(c @ (r * r / w))  # h' = -sum_i w_i / (lam - w_i)^2 (all w_i >= lo > 0)
-        if not lo < nxt < hi:
-            nxt = 0.5 * (lo + hi)
+        if not lo < nxt < hi:  # bisect the exponent: 1e-300 .. 1e300 in 64 steps, not 2000
+            nxt = math.sqrt(lo) * math.sqrt(hi)
         if nxt == lam or hi - lo <= 4e-16 * hi:
             break
         lam = nxt

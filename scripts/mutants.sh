@@ -9,6 +9,9 @@
 # Mutates the module IN PLACE in this tree, one mutant at a time, and restores it (the
 # module must be committed: it is checked out again on exit). The session (config, sqlite,
 # report) goes to .mutants/ (MUTANTS_DIR). MUTANTS_TIMEOUT: seconds per mutant (default 120).
+# MUTANTS_FUNCS / MUTANTS_TESTS replace the functions / tests of the table for one run (e.g.
+# MUTANTS_FUNCS=star_lambda2 scripts/mutants.sh coordinator/graph.py); MUTANTS_NAME names the
+# session (default: the module's path).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
@@ -39,8 +42,8 @@ fi
 module=${1:-coordinator/graph.py}
 spec=${TARGETS[$module]:-}
 [[ -n $spec ]] || { echo "mutants.sh: no tests known for $module (see --list)" >&2; exit 2; }
-tests=${spec%%|*}
-funcs=${spec#*|}
+tests=${MUTANTS_TESTS:-${spec%%|*}}
+funcs=${MUTANTS_FUNCS:-${spec#*|}}
 for t in $tests; do [[ $t == -* || -f ${t%%::*} ]] || { echo "mutants.sh: missing $t" >&2; exit 2; }; done
 git diff --quiet -- "$module" || { echo "mutants.sh: $module has uncommitted changes" >&2; exit 2; }
 trap 'git checkout -- "$module"' EXIT
@@ -48,7 +51,7 @@ trap 'git checkout -- "$module"' EXIT
 command -v cosmic-ray >/dev/null || { echo "mutants.sh: pip install -e '.[dev]' (cosmic-ray)" >&2; exit 2; }
 work=${MUTANTS_DIR:-.mutants}
 mkdir -p "$work"
-name=$(echo "${module%.py}" | tr / _)
+name=${MUTANTS_NAME:-$(echo "${module%.py}" | tr / _)}
 cfg=$work/$name.toml
 db=$work/$name.sqlite
 cat > "$cfg" <<CFG

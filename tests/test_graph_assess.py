@@ -478,7 +478,7 @@ def test_star_lambda2_two_leaves_closed_form(a, b):
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert graph.star_lambda2(np.array([a, b])) == pytest.approx(_two_leaf(a, b), rel=1e-12)
+        assert graph.star_lambda2(np.array([a, b])) == pytest.approx(_two_leaf(a, b), rel=1e-12, abs=0.0)
         assert graph.star_lambda2(np.array([0.2, 0.2, 0.5])) == 0.2  # equal smallest: no division by 0
 
 

@@ -1,0 +1,90 @@
+"""coordinator/graph.py's star_lambda2 at the edges the mutation run found (issue #18): a
+count of 0 is no leaf, and the Newton safeguards inside the bisection bracket matter when
+the bracket spans many orders of magnitude (bisection alone does not converge in 100 steps).
+Each against the dense eigensolve of the star or the two-leaf closed form.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from coordinator import graph
+
+
+def star_eig(leaves: np.ndarray) -> float:
+    q = leaves.size
+    w = np.zeros((q + 1, q + 1))
+    w[:q, q] = w[q, :q] = leaves
+    lap = np.diag(w.sum(axis=1)) - w
+    return float(np.sort(np.linalg.eigvalsh(lap))[1])
+
+
+def two_leaf(a: float, b: float) -> float:
+    """The root in (a, b) of a/(l - a) + b/(l - b) = 1 (stable form)."""
+    s = a + b  # scaled by s: no overflow at 1e300
+    return 3 * a * (b / s) / (1.0 + math.sqrt(1.0 - 3 * (a / s) * (b / s)))
+
+
+@pytest.mark.parametrize("w,c,star", [
+    ([0.1, 0.5, 0.7], [0, 1, 1], [0.5, 0.7]),      # the smallest weight held by no leaf
+    ([0.1, 0.5, 0.7], [1, 0, 1], [0.1, 0.7]),      # the second smallest held by none
+    ([0.1, 0.5], [0, 1], [0.5]),                   # one leaf left: 2 w
+    ([0.0, 0.5, 0.7], [0, 2, 1], [0.5, 0.5, 0.7]),  # a weight 0 held by no leaf cuts nothing
+    ([0.3, 0.2, 0.9], [2, 0, 3], [0.3, 0.3, 0.9, 0.9, 0.9]),
+])
+def test_star_lambda2_a_count_of_zero_is_no_leaf(w, c, star):
+    got = graph.star_lambda2(np.array(w), np.array(c, dtype=float))
+    assert got == pytest.approx(star_eig(np.array(star)), rel=1e-12)
+
+
+def test_star_lambda2_zero_counts_everywhere_is_no_star():
+    assert graph.star_lambda2(np.array([0.1, 0.5]), np.array([0.0, 0.0])) == 0.0
+
+
+@pytest.mark.parametrize("a,b", [(1e-300, 1e300), (1e-200, 1e200), (1e-30, 1e30), (1e-12, 1e12), (3.0, 1e300)])
+def test_star_lambda2_newton_across_a_wide_bracket(a, b):
+    """(a, b) spans up to 600 decades: 100 bisection steps alone leave the root far behind, so
+    a Newton step taken the wrong way, or a safeguard that lets it leave the bracket, or a
+    stopping test that stops early, gives a wrong lambda2."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = graph.star_lambda2(np.array([a, b]))
+        assert got == pytest.approx(two_leaf(a, b), rel=1e-12, abs=0.0)
+        got = graph.star_lambda2(np.array([b, a, b]), np.array([1.0, 1.0, 2.0]))  # b held by 3
+        assert a < got < b
+
+
+def secular_root(w: np.ndarray, c: np.ndarray) -> float:
+    """An independent, slow lambda2 of a star with distinct smallest leaves: 3000 plain
+    bisections of sum_i c_i w_i / (lam - w_i) = 1 on the exponent, in Python floats."""
+    w, c = w[np.argsort(w)], c[np.argsort(w)]
+    lo, hi = math.log(w[0]), math.log(w[1])
+    for _ in range(3000):
+        mid = 0.5 * (lo + hi)
+        lam = math.exp(mid)
+        if lam <= w[0] or lam >= w[1]:
+            break
+        if sum(ci * wi / (lam - wi) for wi, ci in zip(w, c)) > 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return math.exp(0.5 * (lo + hi))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_star_lambda2_spread_stars(seed):
+    """Leaves spread over 1e-250 .. 1e250 against the slow root (the eigensolve is accurate only
+    to eps times the largest leaf)."""
+    rng = np.random.default_rng(seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in range(40):
+            q = int(rng.integers(2, 7))
+            w = 10.0 ** rng.uniform(-250, 250, q)
+            c = rng.integers(1, 4, q).astype(float)
+            c[np.argmin(w)] = 1.0  # a distinct smallest leaf: the root is inside (w_(1), w_(2))
+            assert graph.star_lambda2(w, c) == pytest.approx(secular_root(w, c), rel=1e-12, abs=0.0)
