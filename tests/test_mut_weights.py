@@ -1,0 +1,168 @@
+"""coordinator/weights.py at its edges (issue #18): every weight and gradient against a
+per-pair loop of the paper's formulas (eq. 9, 10, 11), the cutoff and the tails' factor, d = 0,
+the band's and the link's edges (inclusive / exclusive as documented), the constant agent
+weights, the antisymmetry of agent-agent gradients and the linearised prediction. What
+`scripts/mutants.sh coordinator/weights.py` is aimed at, with test_weights_graph.py.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coordinator import weights as W
+from coordinator.config import NetworkConfig, SensingConfig
+
+S = SensingConfig(standoff=0.3, tolerance_low=0.1, tolerance_high=0.2, gamma=5.0)
+
+
+def loop_gauss(x, y, r, gamma, low, high, outside):
+    """f and grad_x f of exp(-gamma^2 (d - r)^2 / 2), times `outside` outside [r - low, r + high]."""
+    n, m = x.shape[0], y.shape[0]
+    f, g = np.zeros((n, m)), np.zeros((n, m, x.shape[1]))
+    for a in range(n):
+        for b in range(m):
+            p = x[a] - y[b]
+            d = math.sqrt(float(p @ p))
+            val = math.exp(-0.5 * gamma * gamma * (d - r) ** 2)
+            scale = 1.0 if r - low <= d <= r + high else outside
+            f[a, b] = scale * val
+            if d > 0:
+                g[a, b] = scale * val * (-gamma * gamma) * (d - r) / d * p
+    return f, g
+
+
+def test_pair_and_target_offsets_against_a_loop():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(4, 3)), rng.normal(size=(2, 3))
+    diff, dist = W.pair_offsets(a, b)
+    tdiff, tdist = W.target_offsets(a, b)
+    for i in range(4):
+        for j in range(2):
+            np.testing.assert_allclose(diff[i, j], a[i] - b[j], rtol=0, atol=1e-15)
+            np.testing.assert_allclose(tdiff[i, j], a[i] - b[j], rtol=0, atol=1e-15)
+            assert dist[i, j] == pytest.approx(np.linalg.norm(a[i] - b[j]), rel=1e-14)
+            assert tdist[i, j] == pytest.approx(np.linalg.norm(a[i] - b[j]), rel=1e-14)
+    assert diff.shape == tdiff.shape == (4, 2, 3) and dist.shape == tdist.shape == (4, 2)
+
+
+@pytest.mark.parametrize("outside", [0.0, 0.25, 1.0])
+def test_target_weights_against_the_formula(outside):
+    rng = np.random.default_rng(2)
+    o = np.array([[0.0, 0.0], [1.0, 1.0]])
+    x = np.concatenate([o[0] + rng.normal(size=(6, 2)) * 0.3, o[1] + rng.normal(size=(4, 2)) * 0.3])
+    w = W.target_weights(x, o, S, outside=outside)
+    f, g = loop_gauss(x, o, 0.3, 5.0, 0.1, 0.2, outside)
+    np.testing.assert_allclose(w.f, f, rtol=1e-13, atol=1e-300)
+    np.testing.assert_allclose(w.g, g, rtol=1e-12, atol=1e-15)
+
+
+def test_target_weights_cutoff_from_the_config():
+    x, o = np.array([[0.6, 0.0], [0.3, 0.0]]), np.zeros((1, 2))  # 0.6 outside, 0.3 at the standoff
+    tails = SensingConfig(standoff=0.3, tolerance_low=0.1, tolerance_high=0.2, gamma=5.0, cutoff=False)
+    assert W.target_weights(x, o, S).f[:, 0].tolist() == [0.0, 1.0]
+    assert W.target_weights(x, o, tails).f[0, 0] == pytest.approx(math.exp(-0.5 * 25 * 0.09), rel=1e-14)
+    assert W.target_weights(x, o, S, outside=1.0).f[0, 0] == pytest.approx(math.exp(-0.5 * 25 * 0.09), rel=1e-14)
+    assert W.target_weights(x, o, tails, outside=0.0).f[0, 0] == 0.0
+
+
+def test_band_edges_are_inclusive_and_on_the_target_the_gradient_is_zero():
+    o = np.zeros((1, 2))
+    x = np.array([[0.2, 0.0], [0.5, 0.0], [0.0, 0.0], [0.19999999, 0.0], [0.50000001, 0.0]])
+    w = W.target_weights(x, o, S, outside=0.0)
+    assert w.f[:2, 0].tolist() == pytest.approx([math.exp(-0.5 * 25 * 0.01), math.exp(-0.5 * 25 * 0.04)], rel=1e-13)
+    assert w.f[2:, 0].tolist() == [0.0, 0.0, 0.0]
+    tails = W.target_weights(x, o, S, outside=1.0)
+    assert np.all(np.isfinite(tails.g)) and tails.g[2, 0].tolist() == [0.0, 0.0]
+    assert tails.f[2, 0] == pytest.approx(math.exp(-0.5 * 25 * 0.09), rel=1e-14)
+    assert W.observed(x, o, S)[:, 0].tolist() == [True, True, False, False, False]
+
+
+def test_target_band_with_and_without_gradient():
+    rng = np.random.default_rng(3)
+    o = np.zeros((2, 2)) + [[0.0, 0.0], [0.5, 0.0]]
+    x = rng.normal(size=(8, 2)) * 0.4
+    (w, band), (c, band2) = W.target_band(x, o, S), W.target_band(x, o, S, gradient=False)
+    np.testing.assert_array_equal(band, W.observed(x, o, S))
+    np.testing.assert_array_equal(band, band2)
+    f, g = loop_gauss(x, o, 0.3, 5.0, 0.1, 0.2, 0.0)
+    np.testing.assert_allclose(w.f, f, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(c.f, f, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(w.g, g, rtol=1e-12, atol=1e-15)
+    assert c.g is None
+    cut = SensingConfig(standoff=0.3, tolerance_low=0.1, tolerance_high=0.2, gamma=5.0, cutoff=False)
+    np.testing.assert_allclose(W.target_band(x, o, cut)[0].f, f, rtol=1e-13, atol=0)  # always the band
+
+
+def test_constant_agent_weights():
+    x = np.zeros((3, 2))
+    for value in (0.0, 0.3, 1.0):
+        w = W.agent_weights(x, SensingConfig(agent_agent=value))
+        assert w.f.tolist() == [[0.0, value, value], [value, 0.0, value], [value, value, 0.0]]
+        assert w.g.shape == (3, 3, 2) and not w.g.any()
+
+
+@pytest.mark.parametrize("outside", [None, 0.0, 0.5, 1.0])
+def test_agent_potential_against_the_formula(outside):
+    s = SensingConfig(agent_agent="potential", agent_standoff=0.2, agent_tolerance=0.05, gamma=4.0)
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(7, 2)) * 0.2
+    x[6] = x[5]  # coincident: finite, zero gradient
+    w = W.agent_weights(x, s, outside=outside)
+    f, g = loop_gauss(x, x, 0.2, 4.0, 0.05, 0.05, 0.0 if outside is None else outside)
+    np.fill_diagonal(f, 0.0)
+    for a in range(7):
+        g[a, a] = 0.0
+    np.testing.assert_allclose(w.f, f, rtol=1e-13, atol=1e-300)
+    np.testing.assert_allclose(w.g, g, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(w.g, -w.g.transpose(1, 0, 2), rtol=0, atol=1e-15)  # g_ji = -g_ij
+    assert np.all(np.isfinite(w.g)) and w.g[5, 6].tolist() == [0.0, 0.0]
+
+
+def test_network_weights_against_eq10():
+    net = NetworkConfig(q_min=1.0, q_max=2.0)
+    x = np.array([[0.0, 0.0], [1.0, 0.0], [1.5, 0.0], [2.0, 0.0], [3.0000001, 0.0], [0.0, 0.5]])
+    w = W.network_weights(x, net)
+    n = x.shape[0]
+    for a in range(n):
+        for b in range(n):
+            p = x[a] - x[b]
+            d = float(np.linalg.norm(p))
+            if a == b:
+                want, grad = 0.0, np.zeros(2)
+            elif d <= 1.0:
+                want, grad = 1.0, np.zeros(2)
+            elif d <= 2.0:
+                want = math.exp(-5.0 * (d - 1.0))
+                grad = -5.0 * want / (1.0 * d) * p
+            else:
+                want, grad = 0.0, np.zeros(2)
+            assert w.f[a, b] == pytest.approx(want, rel=1e-14, abs=0.0), (a, b)
+            np.testing.assert_allclose(w.g[a, b], grad, rtol=1e-13, atol=0)
+    assert w.f[0, 1] == 1.0 and not w.g[0, 1].any()  # at q_min exactly: flat
+    assert w.f[0, 3] == pytest.approx(math.exp(-5.0), rel=1e-14) and w.f[0, 4] == 0.0  # q_max in, beyond out
+
+
+def test_network_gradient_scales_with_the_span():
+    net = NetworkConfig(q_min=0.5, q_max=0.75)
+    x = np.array([[0.0, 0.0], [0.6, 0.0]])
+    w = W.network_weights(x, net)
+    f = math.exp(-5.0 * 0.1 / 0.25)
+    assert w.f[0, 1] == pytest.approx(f, rel=1e-14)
+    # tau = -5 f / (span d) times x_0 - x_1 = (-0.6, 0): +5 f / span along x
+    assert w.g[0, 1].tolist() == pytest.approx([5.0 * f / 0.25, 0.0], rel=1e-13)
+    assert w.g[1, 0, 0] == pytest.approx(-w.g[0, 1, 0], rel=1e-15)
+
+
+def test_linearised_against_a_loop():
+    rng = np.random.default_rng(5)
+    f, g = rng.normal(size=(3, 4)), rng.normal(size=(3, 4, 2))
+    dxa, dxb = rng.normal(size=(3, 2)), rng.normal(size=(4, 2))
+    w = W.Weights(f=f, g=g)
+    fixed, moved = W.linearised(w, dxa), W.linearised(w, dxa, dxb)
+    for i in range(3):
+        for j in range(4):
+            assert fixed[i, j] == pytest.approx(f[i, j] + g[i, j] @ dxa[i], rel=1e-13, abs=1e-15)
+            assert moved[i, j] == pytest.approx(f[i, j] + g[i, j] @ (dxa[i] - dxb[j]), rel=1e-13, abs=1e-15)
