@@ -1,0 +1,197 @@
+"""The planner's verify-and-backtrack on its own (issue #18): a scripted solver proposes a
+candidate step (scaled with the step bound it is given, as the real programs' steps are), and
+the planner's exact checks at the candidate (graph.assess: separation, coverage, connectivity,
+with the real weights) must reject every promised guarantee it breaks -- at the edge, e.g.
+0.995 d_min -- shrink and re-solve, and hold position when nothing passes. The solver is the
+only stand-in: the convex programs are tested on their own (test_mut_formulation.py,
+test_guarantee_edges.py); here a weakened row would be hidden by exactly these checks.
+What `scripts/mutants.sh coordinator/planner.py` is aimed at.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coordinator.config import CollisionConfig, CoverageConfig, NetworkConfig, PlannerConfig, SensingConfig
+from coordinator.errors import InputError
+from coordinator.planner import Planner
+from coordinator.solvers.outcome import SolveOutcome
+
+SENSING = SensingConfig(standoff=0.1, tolerance_low=0.04, tolerance_high=0.04, gamma="paper")
+SPEED, DT = 0.5, 0.1  # rho = 0.05
+
+
+class Scripted:
+    """A backend that proposes `step` (n, d) at the full step bound, scaled as the bound shrinks;
+    `fixed`: the same step whatever the bound; `status`: a failed solve (no step)."""
+
+    def __init__(self, step: np.ndarray, fixed: bool = False, status: str = "optimal") -> None:
+        self.step, self.fixed, self.status, self.scales = np.asarray(step, float), fixed, status, []
+
+    def solve(self, data, solver, options) -> SolveOutcome:
+        scale = float(data.rho[0]) / (SPEED * DT)
+        self.scales.append(scale)
+        if self.status != "optimal":
+            return SolveOutcome(self.status, None, None, 0.1, None)
+        return SolveOutcome("optimal", self.step * (1.0 if self.fixed else scale), None, 0.1, None)
+
+
+def planner_with(backend: Scripted, **kw) -> Planner:
+    config = PlannerConfig(dim=2, dt=DT, speeds=SPEED, formulation="socp", objective="max_min_coverage",
+                           sensing=SENSING, trust_region=False, **kw)
+    planner = Planner(config)
+    planner.problem_for = lambda n, m: backend  # noqa: the scripted solve is the only stand-in
+    return planner
+
+
+def on_circle(angles_deg, radius=0.1, centre=(0.0, 0.0)) -> np.ndarray:
+    a = np.radians(np.asarray(angles_deg, float))
+    return np.c_[centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)]
+
+
+O = np.zeros((1, 2))
+
+
+# ----------------------------------------------------------------------------- separation
+
+
+def separation_case(factor: float):
+    """Two agents on the band's circle 0.12 apart (d_min 0.1); the candidate brings them to
+    factor * d_min, moving agent 1 straight toward agent 0."""
+    x = on_circle([0.0, 2 * math.degrees(math.asin(0.6))])  # chord 2 r sin(theta / 2) = 0.12
+    u = (x[0] - x[1]) / np.linalg.norm(x[0] - x[1])
+    step = np.zeros((2, 2))
+    step[1] = (0.12 - factor * 0.1) * u
+    return x, step
+
+
+@pytest.mark.parametrize("factor", [0.995, 0.9999])
+def test_separation_broken_at_the_edge_is_shrunk(factor):
+    x, step = separation_case(factor)
+    backend = Scripted(step)
+    plan = planner_with(backend, collision=CollisionConfig(d_min=0.1)).step(x, O)
+    r = plan.report
+    assert r.promised.get("separation") is True
+    assert r.backtracks == 1 and r.solves == 2 and backend.scales == [1.0, 0.5]
+    np.testing.assert_allclose(plan.waypoints, x + 0.5 * step, rtol=0, atol=1e-15)
+    assert r.min_distance >= 0.1 and r.guarantees["separation"] is True
+    assert r.status.endswith(":backtracked") and r.step_scale == 0.5
+
+
+def test_separation_at_d_min_is_accepted():
+    x, step = separation_case(1.0 + 1e-12)
+    backend = Scripted(step)
+    plan = planner_with(backend, collision=CollisionConfig(d_min=0.1)).step(x, O)
+    assert plan.report.backtracks == 0 and backend.scales == [1.0]
+    np.testing.assert_allclose(plan.waypoints, x + step, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("max_backtracks", [0, 1, 3])
+def test_a_step_that_never_passes_holds_after_max_backtracks(max_backtracks):
+    x, step = separation_case(0.5)
+    backend = Scripted(step, fixed=True)
+    plan = planner_with(backend, collision=CollisionConfig(d_min=0.1), max_backtracks=max_backtracks).step(x, O)
+    assert plan.report.solves == max_backtracks + 1 and len(backend.scales) == max_backtracks + 1
+    assert backend.scales == [0.5**k for k in range(max_backtracks + 1)]
+    np.testing.assert_array_equal(plan.waypoints, x)  # hold: every guarantee that holds now holds
+    assert plan.report.status == "hold:verify_failed:separation"
+    assert plan.report.step_scale == 0.0 and plan.report.guarantees["separation"] is True
+
+
+# ----------------------------------------------------------------------------- coverage
+
+
+@pytest.mark.parametrize("reach,shrunk", [(0.0405, True), (0.0399, False)])
+def test_coverage_lost_past_the_band_is_shrunk(reach, shrunk):
+    """One agent at the standoff 0.1; the candidate moves it out to 0.1 + reach (band edge 0.14)."""
+    x = np.array([[0.1, 0.0]])
+    step = np.array([[reach, 0.0]])
+    backend = Scripted(step)
+    plan = planner_with(backend).step(x, O)
+    assert plan.report.promised["coverage"] is True and plan.report.guarantees["coverage"] is True
+    assert plan.report.backtracks == (1 if shrunk else 0)
+    want = x + (0.5 if shrunk else 1.0) * step
+    np.testing.assert_allclose(plan.waypoints, want, rtol=0, atol=1e-15)
+
+
+def test_k_coverage_lost_is_shrunk():
+    """k = 2: two observers; the candidate takes one out of the band."""
+    x = on_circle([0.0, 90.0])
+    step = np.array([[0.0, 0.0], [0.0, 0.045]])
+    plan = planner_with(Scripted(step), coverage=CoverageConfig(k=2)).step(x, O)
+    assert plan.report.backtracks == 1 and plan.report.observers == (2,)
+    np.testing.assert_allclose(plan.waypoints, x + 0.5 * step, rtol=0, atol=1e-15)
+
+
+def test_a_target_seen_while_acquiring_stays_seen():
+    """Coverage not held (target 1 unseen): target 0's only observer may not lose it."""
+    o = np.array([[0.0, 0.0], [5.0, 5.0]])
+    x = np.array([[0.1, 0.0]])
+    step = np.array([[0.045, 0.0]])
+    plan = planner_with(Scripted(step)).step(x, o)
+    assert plan.report.promised.get("coverage") is None and plan.report.observers == (1, 0)
+    assert plan.report.backtracks == 1
+    np.testing.assert_allclose(plan.waypoints, x + 0.5 * step, rtol=0, atol=1e-15)
+
+
+# ----------------------------------------------------------------------------- connectivity
+
+
+@pytest.mark.parametrize("method", ["spanning_tree", "lmi"])
+def test_connectivity_lost_past_q_max_is_not_taken(method):
+    """Agents 0.15 apart, q_max 0.16, each on its own target; the candidate moves agent 1 0.06
+    sideways (link 0.1616 > q_max, still in its band); at half the step the link is 0.153."""
+    o = np.array([[0.0, 0.0], [0.35, 0.0]])
+    x = np.array([[0.1, 0.0], [0.25, 0.0]])
+    step = np.array([[0.0, 0.0], [0.0, 0.06]])
+    backend = Scripted(step)
+    plan = planner_with(backend, network=NetworkConfig(q_min=0.05, q_max=0.16, method=method)).step(x, o)
+    r = plan.report
+    assert r.promised["connectivity"] is True and r.guarantees["connectivity"] is True
+    assert np.linalg.norm(plan.waypoints[0] - plan.waypoints[1]) <= 0.16
+    np.testing.assert_allclose(plan.waypoints, x + 0.5 * step, rtol=0, atol=1e-15)
+    assert backend.scales[-1] == 0.5 and r.backtracks == 1
+
+
+# ----------------------------------------------------------------------------- failures, input
+
+
+def test_a_failed_solve_is_retried_once_shrunk_then_holds():
+    x = np.array([[0.1, 0.0]])
+    backend = Scripted(np.zeros((1, 2)), status="solver_error")
+    plan = planner_with(backend, max_backtracks=5).step(x, O)
+    assert backend.scales == [1.0, 0.5] and plan.report.solves == 2
+    np.testing.assert_array_equal(plan.waypoints, x)
+    assert plan.report.status == "hold:solver_error"
+
+
+@pytest.mark.parametrize("speeds", [[0.1, -0.1], [0.1, float("nan")], [0.1, float("inf")], [0.1], "fast"])
+def test_speeds_are_checked(speeds):
+    x = on_circle([0.0, 90.0])
+    with pytest.raises(InputError, match=r"^speeds: expected shape \(2,\) of finite numbers >= 0"):
+        planner_with(Scripted(np.zeros((2, 2)))).step(x, O, speeds=speeds)
+
+
+def test_speeds_are_the_step_bound():
+    x = on_circle([0.0, 90.0])
+    backend = Scripted(np.zeros((2, 2)))
+    planner_with(backend).step(x, O, speeds=np.array([0.0, 0.5]))  # 0 is a valid speed (holds)
+    assert backend.scales == [0.0]  # agent 0's bound: 0 * dt
+    seen = []
+    planner = planner_with(backend)
+    planner.problem_for = lambda n, m: type("B", (), {"solve": lambda self, d, s, o: seen.append(d.rho.copy())
+                                                      or SolveOutcome("optimal", np.zeros((2, 2)), None, 0.1, None)})()
+    planner.step(x, O, speeds=np.array([0.3, 0.7]))
+    planner.step(x, O)
+    np.testing.assert_allclose(seen[0], [0.03, 0.07], rtol=1e-15)
+    np.testing.assert_allclose(seen[1], [0.05, 0.05], rtol=1e-15)
+
+
+def test_k_larger_than_the_team_is_an_input_error():
+    x = on_circle([0.0, 90.0])
+    with pytest.raises(InputError, match=r"^coverage\.k: expected k <= number of agents \(2\), got 3$"):
+        planner_with(Scripted(np.zeros((2, 2))), coverage=CoverageConfig(k=3)).step(x, O)
+    planner_with(Scripted(np.zeros((2, 2))), coverage=CoverageConfig(k=2)).step(x, O)  # k = n is fine
