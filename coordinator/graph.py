@@ -119,7 +119,8 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
             lo = lam
         else:
             hi = lam
-        nxt = lam + h / float(c @ (r * r / w))  # h' = -sum_i w_i / (lam - w_i)^2 (all w_i >= lo > 0)
+        with np.errstate(over="ignore"):  # h' beyond 1e308 (leaves near 1e-300): a step of 0, bisected
+            nxt = lam + h / float(c @ (r * r / w))  # h' = -sum_i w_i / (lam - w_i)^2 (all w_i >= lo > 0)
         if not lo < nxt < hi:  # bisect the exponent: 1e-300 .. 1e300 in 64 steps, not 2000
             nxt = math.sqrt(lo) * math.sqrt(hi)
         if nxt == lam or hi - lo <= 4e-16 * hi:

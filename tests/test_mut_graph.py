@@ -59,11 +59,12 @@ def test_star_lambda2_newton_across_a_wide_bracket(a, b):
 
 
 def secular_root(w: np.ndarray, c: np.ndarray) -> float:
-    """An independent, slow lambda2 of a star with distinct smallest leaves: 3000 plain
-    bisections of sum_i c_i w_i / (lam - w_i) = 1 on the exponent, in Python floats."""
+    """An independent, slow lambda2 of a star with distinct smallest leaves: plain bisections
+    of sum_i c_i w_i / (lam - w_i) = 1 on the exponent, in Python floats, to the last bit
+    (2000 decades need 63 halvings)."""
     w, c = w[np.argsort(w)], c[np.argsort(w)]
     lo, hi = math.log(w[0]), math.log(w[1])
-    for _ in range(3000):
+    for _ in range(200):
         mid = 0.5 * (lo + hi)
         lam = math.exp(mid)
         if lam <= w[0] or lam >= w[1]:
@@ -88,3 +89,32 @@ def test_star_lambda2_spread_stars(seed):
             c = rng.integers(1, 4, q).astype(float)
             c[np.argmin(w)] = 1.0  # a distinct smallest leaf: the root is inside (w_(1), w_(2))
             assert graph.star_lambda2(w, c) == pytest.approx(secular_root(w, c), rel=1e-12, abs=0.0)
+
+
+def test_star_lambda2_tiny_leaf_against_many_heavy_leaves():
+    """A leaf near 1e-300 against leaves up to 1e300 held by up to 1e6 leaves each: h' passes
+    1e308 (no warning: the step is bisected), and a safeguard that takes a Newton step at or
+    beyond the bracket's ends gives a root off in the 8th digit."""
+    w = np.array([2.075654225877819e-194, 3.835948592068227e-298, 1.3843152314746627e-36, 9.420781649006407e+259,
+                  1.78484326209252e-31, 3.1274090628170914e+69, 1.1071210412370355e+250, 3.276884018055085e+217,
+                  7.4659486539795175e+143])
+    c = np.array([3581.0, 1.0, 31057.0, 320.0, 17285.0, 22.0, 440720.0, 10.0, 55535.0])
+    rng = np.random.default_rng(7)
+    cases = [(w, c)]
+    for _ in range(150):
+        q = int(rng.integers(2, 10))
+        w = np.concatenate([[10.0 ** rng.uniform(-300, 0)], 10.0 ** rng.uniform(0, 300, q - 1)])
+        c = np.round(10.0 ** rng.uniform(0, 6, q))
+        c[0] = 1.0
+        cases.append((w, c))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for w, c in cases:
+            assert graph.star_lambda2(w, c) == pytest.approx(secular_root(w, c), rel=1e-12, abs=0.0)
+
+
+def test_star_lambda2_a_zero_leaf_is_cut_without_a_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert graph.star_lambda2(np.array([0.0, 0.5, 0.7])) == 0.0
+        assert graph.star_lambda2(np.array([0.5, 0.0]), np.array([3.0, 1.0])) == 0.0
