@@ -54,6 +54,12 @@ def test_pair_cones_cap_inside_the_limit_or_where_the_pair_is():
     assert cones.j.tolist() == [1, 2, 3] and CAP_FRACTION == 1e-4
 
 
+def test_pair_cones_cap_scales_with_the_limit():
+    x = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.5]])
+    cones = step_rows.pair_cones(x, np.array([0, 0]), np.array([1, 2]), 2.0, np.array([False, False]))
+    assert cones.cap.tolist() == [2.0 * (1 - 1e-4), 2.5]
+
+
 def test_join_cones_keeps_both_in_order_and_none_is_the_other():
     x = line(4, 0.3)
     a = step_rows.pair_cones(x, np.array([0]), np.array([1]), 1.0, np.array([True]))
@@ -235,3 +241,6 @@ def test_connected_edges_and_the_tree_certificate():
     assert step_rows.connected(y, 0.6, Tree(n=3, i=np.array([1]), j=np.array([2])))
     assert not step_rows.connected(line(3, 2.0), 1.0, bad)
     assert not step_rows.connected(line(3, 2.0), 1.0, Tree(n=2, i=np.array([0]), j=np.array([1])))
+    # a tree of another team that holds at x certifies nothing: agent 2 is far
+    z = np.array([[0.0, 0.0], [0.5, 0.0], [5.0, 0.0]])
+    assert not step_rows.connected(z, 1.0, Tree(n=2, i=np.array([0]), j=np.array([1])))

@@ -8,6 +8,7 @@ weights, the antisymmetry of agent-agent gradients and the linearised prediction
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -124,7 +125,9 @@ def test_agent_potential_against_the_formula(outside):
 def test_network_weights_against_eq10():
     net = NetworkConfig(q_min=1.0, q_max=2.0)
     x = np.array([[0.0, 0.0], [1.0, 0.0], [1.5, 0.0], [2.0, 0.0], [3.0000001, 0.0], [0.0, 0.5]])
-    w = W.network_weights(x, net)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # pairs beyond q_max and at distance 0: no division warning
+        w = W.network_weights(x, net)
     n = x.shape[0]
     for a in range(n):
         for b in range(n):
