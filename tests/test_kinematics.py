@@ -41,6 +41,29 @@ def test_speed_limit_and_exact_arrival(data) -> None:
             assert math.isclose(moved[i], s[i], rel_tol=1e-9, abs_tol=1e-12)  # full speed
 
 
+@pytest.mark.parametrize("over", [0.0, 1e-15, 1e-12, 1e-9, 1e-7, 1e-6, 1e-3])
+def test_speed_limit_at_its_edge(over) -> None:
+    """A waypoint (1 + over) s away: reached exactly at over = 0, else the agent moves s and no
+    more (to rounding): a snap to the waypoint within (1 + 1e-6) s, or a step of (1 + 1e-7) s,
+    passes the random tests above (issue #18's tolerance sweep), not this one."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        p = rng.uniform(-10, 10, (4, 3))
+        u = rng.normal(size=(4, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        s = rng.uniform(0.01, 2.0, 4)
+        w = p + u * (s * (1.0 + over))[:, None]
+        dist = np.linalg.norm(w - p, axis=1)  # what the module measures (w - p rounds)
+        for out in (step_toward_all(p, w, s), np.array([step_toward(p[i], w[i], s[i]) for i in range(4)])):
+            moved = np.linalg.norm(out - p, axis=1)
+            assert np.all(moved <= s + 1e-14), (over, (moved - s).max())
+            for i in range(4):
+                if dist[i] <= s[i]:
+                    assert np.array_equal(out[i], w[i])
+                else:
+                    assert moved[i] == pytest.approx(s[i], rel=1e-13, abs=0)  # full speed, no more
+
+
 @settings(max_examples=100, deadline=None)
 @given(team())
 def test_moves_along_the_straight_line_toward_the_waypoint(data) -> None:
