@@ -58,10 +58,12 @@ def test_ring_converges_to_psi_one(seed):
     Seed 7 starts with a radio link near q_max as the only bridge (lambda2_N ~ 0.003): the
     linearised network LMI cannot see f_N's jump to 0 at q_max, so every step broke the link
     until the planner learnt to cap links lost in a rejected candidate (formulation/caps.py).
-    Measured: 10 of 10 seeds reach Psi = 1.000 and terminate in 21-25 steps."""
+    Measured: 10 of 10 seeds reach Psi = 1.000 and terminate in 21-25 steps; Psi is 1 - 7e-8 at
+    worst (2026-12-17). The tolerance was 0.02: a planner that stops 30000 times too early
+    (STATIONARY 3e-3) ends at 0.9995 on every seed and passed (issue #18's tolerance sweep)."""
     x = np.random.default_rng(seed).normal(0.0, 0.15, (10, 2))
     _, rep, held = run(Planner(ring_config()), x, np.zeros((1, 2)), 60)
-    assert rep.objective == pytest.approx(1.0, abs=0.02)
+    assert rep.objective == pytest.approx(1.0, abs=1e-5)
     assert {"coverage", "connectivity"} <= held
     assert rep.lambda2_network > 0
 
