@@ -169,3 +169,33 @@ def test_linearised_against_a_loop():
         for j in range(4):
             assert fixed[i, j] == pytest.approx(f[i, j] + g[i, j] @ dxa[i], rel=1e-13, abs=1e-15)
             assert moved[i, j] == pytest.approx(f[i, j] + g[i, j] @ (dxa[i] - dxb[j]), rel=1e-13, abs=1e-15)
+
+
+def test_agent_potential_tails_from_the_config():
+    """cutoff = False keeps the agent potential's tails at factor 1 (outside None: the config)."""
+    x = np.array([[0.0, 0.0], [0.5, 0.0]])  # 0.5 apart: outside the band 0.2 +- 0.05
+    tails = SensingConfig(agent_agent="potential", agent_standoff=0.2, agent_tolerance=0.05, gamma=4.0, cutoff=False)
+    cut = SensingConfig(agent_agent="potential", agent_standoff=0.2, agent_tolerance=0.05, gamma=4.0)
+    want = math.exp(-0.5 * 16.0 * 0.09)
+    assert W.agent_weights(x, tails).f[0, 1] == pytest.approx(want, rel=1e-14)
+    assert W.agent_weights(x, cut).f[0, 1] == 0.0
+    g = W.agent_weights(x, tails).g[0, 1, 0]  # d f / d x_0 along x: f * (-16) (0.5 - 0.2) / 0.5 * (-0.5)
+    assert g == pytest.approx(want * 16.0 * 0.3, rel=1e-13)
+
+
+def test_gaussian_weights_default_is_the_cutoff():
+    diff = np.array([[[0.5, 0.0]], [[0.3, 0.0]]])
+    dist = np.array([[0.5], [0.3]])
+    band = np.array([[False], [True]])
+    w = W.gaussian_weights(diff, dist, 0.3, 5.0, band)
+    assert w.f[0, 0] == 0.0 and w.f[1, 0] == 1.0 and not w.g[0, 0].any()
+    free = W.gaussian_weights(diff, dist, 0.3, 5.0, None)  # no band: the Gaussian everywhere
+    assert free.f[0, 0] == pytest.approx(math.exp(-0.5 * 25 * 0.04), rel=1e-14)
+
+
+def test_weights_are_frozen():
+    import dataclasses
+
+    w = W.Weights(f=np.zeros(1), g=np.zeros((1, 2)))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        w.f = np.ones(1)
