@@ -244,3 +244,29 @@ def test_connected_edges_and_the_tree_certificate():
     # a tree of another team that holds at x certifies nothing: agent 2 is far
     z = np.array([[0.0, 0.0], [0.5, 0.0], [5.0, 0.0]])
     assert not step_rows.connected(z, 1.0, Tree(n=2, i=np.array([0]), j=np.array([1])))
+
+
+def test_keep_tree_and_tree_cones_margins_scale_with_q_max():
+    """The relaxed margin and the risk test are (1 - 1e-4) q_max, at q_max = 2."""
+    x = line(3, 1.0)
+    chain = Tree(n=3, i=np.array([0, 1]), j=np.array([1, 2]), age=REFRESH_STEPS)
+    # 1.0 + 0.45 + 0.5 = 1.95 <= 1.9998: relaxed, kept although old
+    assert step_rows.keep_tree(chain, x, np.array([0.45, 0.5, 0.45]), 0.1, 2.0).age == REFRESH_STEPS + 1
+    # 1.0 + 0.5 + 0.49995 = 1.99995 > 1.9998: at risk, refreshed
+    assert step_rows.keep_tree(chain, x, np.array([0.5, 0.49995, 0.5]), 0.1, 2.0).age == 0
+    assert step_rows.tree_cones(chain, x, np.array([0.45, 0.5, 0.45]), 2.0) is None
+    cones = step_rows.tree_cones(chain, x, np.array([0.5, 0.49995, 0.0]), 2.0)
+    assert cones.i.tolist() == [0] and cones.cap.tolist() == [2.0 * (1 - 1e-4)]
+
+
+def test_a_tree_of_a_smaller_or_larger_team_is_not_kept_nor_a_certificate():
+    x = line(4, 0.5)
+    small = Tree(n=3, i=np.array([0, 1]), j=np.array([1, 2]))  # holds on the first three agents
+    assert small.holds(x, 1.0)
+    kept = step_rows.keep_tree(small, x, np.full(4, 0.01), 0.1, 1.0)
+    assert kept.n == 4 and kept.spanning and kept.age == 0
+    far = np.array([[0.0, 0.0], [0.5, 0.0], [5.0, 0.0]])
+    assert not step_rows.connected(far, 1.0, small)  # 3 agents, a tree of 3 that does not hold
+    big = Tree(n=4, i=np.array([0, 1, 2]), j=np.array([1, 2, 3]))
+    assert not step_rows.connected(far, 1.0, big)  # a tree of 4 is not read on 3 agents
+    assert step_rows.connected(line(3, 0.5), 1.0, big)  # the links decide: connected
