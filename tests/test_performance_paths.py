@@ -72,7 +72,10 @@ def test_fast_and_cvxpy_paths_agree_in_value_where_steps_are_not_unique():
         fast, ref = Planner(socp_config("FAST")), Planner(socp_config("CLARABEL", TIGHT))
         x, o = separate(rng, n, m, 2)
         a, b = fast.step(x, o), ref.step(x, o)
-        assert a.report.objective_linear == pytest.approx(b.report.objective_linear, abs=1e-6), trial
+        # the values are 1e-12 .. 3.4e-7 (the Gaussian tails of the unseen target) and agree to
+        # 2.2e-12 (measured 2026-12-17); abs=1e-6 was above every value: a fast path that
+        # reported 0 passed (issue #18's tolerance sweep)
+        assert a.report.objective_linear == pytest.approx(b.report.objective_linear, rel=1e-4, abs=2e-11), trial
         for plan in (a, b):
             assert all(plan.report.guarantees[k] for k in plan.report.promised)
 
@@ -87,7 +90,10 @@ def test_acquisition_with_seen_rows_matches_cvxpy():
         fast, ref = Planner(socp_config("auto")), Planner(socp_config("CLARABEL", TIGHT))
         a, b = fast.step(x, o), ref.step(x, o)
         assert a.report.mode == b.report.mode == "acquire"
-        assert a.report.objective_linear == pytest.approx(b.report.objective_linear, abs=1e-6), trial
+        # the values are 1e-12 .. 3.4e-7 (the Gaussian tails of the unseen target) and agree to
+        # 2.2e-12 (measured 2026-12-17); abs=1e-6 was above every value: a fast path that
+        # reported 0 passed (issue #18's tolerance sweep)
+        assert a.report.objective_linear == pytest.approx(b.report.objective_linear, rel=1e-4, abs=2e-11), trial
         assert a.report.observers[:2] == b.report.observers[:2] and min(a.report.observers[:2]) >= 1
 
 
