@@ -183,3 +183,44 @@ def test_band_caps_rows_follow_their_agent():
     assert -solve(ctx, -ctx.dx[0, 1]) == pytest.approx(0.25, abs=1e-6)
     for a in (1, 2):
         assert -solve(ctx, -ctx.dx[a, 1]) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_link_cap_of_two_agents_and_pairs_beyond_the_team_size():
+    """n = 2: the one pair is capped; n = 4: 6 pairs (more pairs than agents), the last capped."""
+    ctx = ctx_of(2)
+    caps.add_link_caps(ctx)
+    set_params(ctx, link_p=np.array([[0.5, 0.0]]), link_cap=np.array([0.6]))
+    assert -solve(ctx, -(ctx.dx[0, 0] - ctx.dx[1, 0])) == pytest.approx(0.1, abs=1e-6)
+    ctx = ctx_of(4)
+    caps.add_link_caps(ctx)
+    p, cap = np.zeros((6, 2)), np.full(6, caps.FREE)
+    p[5], cap[5] = [0.0, 0.3], 0.5  # pair (2, 3)
+    set_params(ctx, link_p=p, link_cap=cap)
+    assert -solve(ctx, -(ctx.dx[2, 1] - ctx.dx[3, 1])) == pytest.approx(0.2, abs=1e-6)
+    assert ctx.params["link_p"].shape == (6, 2) and ctx.params["link_cap"].shape == (6,)
+
+
+def test_neutral_caps_are_centred_cones_of_radius_free():
+    """With the neutral values only a step of FREE = 1e3 meets a cone: offsets 0, inner rows 0 >= -1."""
+    big = 700.0  # |dx_ik| <= 700: a relative step up to 1400 per axis reaches the neutral radius
+    ctx = ctx_of(2)
+    caps.add_link_caps(ctx)
+    set_params(ctx)
+    assert -solve(ctx, -(ctx.dx[0, 0] - ctx.dx[1, 0] + ctx.dx[0, 1] - ctx.dx[1, 1]), big) == \
+        pytest.approx(1e3 * 2 ** 0.5, rel=1e-6)  # along the diagonal: the cone of radius 1e3 about 0
+    band = ctx_of(1, 1)
+    caps.add_band_caps(band)
+    set_params(band)
+    assert -solve(band, -(band.dx[0, 0] + band.dx[0, 1]), 800.0) == pytest.approx(1e3 * 2 ** 0.5, rel=1e-6)
+    assert solve(band, band.dx[0, 0] + band.dx[0, 1]) == pytest.approx(-2.0, abs=1e-6)  # no inner row: the box
+
+
+def test_band_cap_is_the_euclidean_cone():
+    """p = (0.06, 0.08) (|p| = 0.1), cap 0.14: along p the step reaches 0.04, along the other diagonal
+    the circle (not a diamond or a square)."""
+    ctx = ctx_of(1, 1)
+    caps.add_band_caps(ctx)
+    set_params(ctx, band_p=np.array([[0.06, 0.08]]), band_cap=np.array([0.14]))
+    assert -solve(ctx, -(0.6 * ctx.dx[0, 0] + 0.8 * ctx.dx[0, 1])) == pytest.approx(0.04, abs=1e-6)
+    # max dx_x: the circle of radius 0.14 about -p: 0.14 - 0.06
+    assert -solve(ctx, -ctx.dx[0, 0]) == pytest.approx(0.08, abs=1e-6)
