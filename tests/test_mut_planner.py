@@ -28,20 +28,23 @@ class Scripted:
     """A backend that proposes `step` (n, d) at the full step bound, scaled as the bound shrinks;
     `fixed`: the same step whatever the bound; `status`: a failed solve (no step)."""
 
-    def __init__(self, step: np.ndarray, fixed: bool = False, status: str = "optimal") -> None:
+    def __init__(self, step: np.ndarray, fixed: bool = False, status: str = "optimal", t=None) -> None:
         self.step, self.fixed, self.status, self.scales = np.asarray(step, float), fixed, status, []
+        self.t, self.data = t, []  # t(dx): the predicted value of the epigraph variable
 
     def solve(self, data, solver, options) -> SolveOutcome:
         scale = float(data.rho[0]) / (SPEED * DT)
         self.scales.append(scale)
+        self.data.append(data)
         if self.status != "optimal":
             return SolveOutcome(self.status, None, None, 0.1, None)
-        return SolveOutcome("optimal", self.step * (1.0 if self.fixed else scale), None, 0.1, None)
+        dx = self.step * (1.0 if self.fixed else scale)
+        return SolveOutcome("optimal", dx, None if self.t is None else self.t(dx), 0.1, None)
 
 
 def planner_with(backend: Scripted, **kw) -> Planner:
-    config = PlannerConfig(dim=2, dt=DT, speeds=SPEED, formulation="socp", objective="max_min_coverage",
-                           sensing=SENSING, trust_region=False, **kw)
+    kw = {"formulation": "socp", "trust_region": False, **kw}
+    config = PlannerConfig(dim=2, dt=DT, speeds=SPEED, objective="max_min_coverage", sensing=SENSING, **kw)
     planner = Planner(config)
     planner.problem_for = lambda n, m: backend  # noqa: the scripted solve is the only stand-in
     return planner
@@ -154,6 +157,14 @@ def test_connectivity_lost_past_q_max_is_not_taken(method):
     assert np.linalg.norm(plan.waypoints[0] - plan.waypoints[1]) <= 0.16
     np.testing.assert_allclose(plan.waypoints, x + 0.5 * step, rtol=0, atol=1e-15)
     assert backend.scales[-1] == 0.5 and r.backtracks == 1
+    if method == "lmi":  # the lost link is capped and the step re-solved once at full size first
+        assert backend.scales == [1.0, 1.0, 0.5] and r.solves == 3
+        cones = backend.data[1].links
+        assert (cones.i.tolist(), cones.j.tolist(), cones.tree.tolist()) == ([0], [1], [False])
+        assert backend.data[0].links is None and r.capped_links == 1  # still at risk after the step
+    else:  # the tree's link at risk is a cone from the first solve; no caps
+        assert backend.scales == [1.0, 0.5] and r.solves == 2 and r.capped_links == 0
+        assert backend.data[0].links.tree.tolist() == [True]
 
 
 # ----------------------------------------------------------------------------- failures, input
@@ -195,3 +206,140 @@ def test_k_larger_than_the_team_is_an_input_error():
     with pytest.raises(InputError, match=r"^coverage\.k: expected k <= number of agents \(2\), got 3$"):
         planner_with(Scripted(np.zeros((2, 2))), coverage=CoverageConfig(k=3)).step(x, O)
     planner_with(Scripted(np.zeros((2, 2))), coverage=CoverageConfig(k=2)).step(x, O)  # k = n is fine
+
+
+def link_case():
+    o = np.array([[0.0, 0.0], [0.35, 0.0]])
+    x = np.array([[0.1, 0.0], [0.25, 0.0]])
+    return o, x, np.array([[0.0, 0.0], [0.0, 0.06]])
+
+
+def test_caps_are_remembered_and_not_added_twice():
+    """Step 2 loses the link capped in step 1 again: no new cap, so no cap round (shrink at once)."""
+    o, x, step = link_case()
+    backend = Scripted(step)
+    planner = planner_with(backend, network=NetworkConfig(q_min=0.05, q_max=0.16))
+    planner.step(x, o)
+    assert planner.step(x, o).report.solves == 2 and backend.scales[3:] == [1.0, 0.5]
+    assert backend.data[3].links.i.tolist() == [0] and backend.data[3].links.j.tolist() == [1]
+
+
+def test_no_cap_rounds_left_is_a_backtrack():
+    o, x, step = link_case()
+    backend = Scripted(step)
+    plan = planner_with(backend, network=NetworkConfig(q_min=0.05, q_max=0.16), link_cap_rounds=0).step(x, o)
+    assert backend.scales == [1.0, 0.5] and plan.report.backtracks == 1 and plan.report.capped_links == 1
+
+
+def test_sdp_caps_a_track_lost_past_the_band_then_shrinks():
+    """SDP, coverage promised: the candidate takes the only observer out of the band; the track
+    is capped (a band cap on that pair) and re-solved once, then shrunk."""
+    x = np.array([[0.1, 0.0]])
+    step = np.array([[0.045, 0.0]])
+    backend = Scripted(step)
+    plan = planner_with(backend, formulation="sdp").step(x, O)
+    assert backend.scales == [1.0, 1.0, 0.5] and plan.report.backtracks == 1
+    assert backend.data[0].band is None
+    band = backend.data[1].band
+    assert band.agent.tolist() == [0] and band.target.tolist() == [0]
+    np.testing.assert_allclose(plan.waypoints, x + 0.5 * step, rtol=0, atol=1e-15)
+
+
+def test_socp_caps_no_track():
+    x = np.array([[0.1, 0.0]])
+    backend = Scripted(np.array([[0.045, 0.0]]))
+    planner_with(backend).step(x, O)
+    assert backend.scales == [1.0, 0.5] and all(d.band is None for d in backend.data)
+
+
+# ----------------------------------------------------------------------------- trust region
+
+
+def coverage_metric(x: np.ndarray) -> float:
+    """max_min_coverage's t: min_j mean_i f_V^t (band weights) at x, for the target at O."""
+    d = np.linalg.norm(x - O[0], axis=1)
+    gamma2 = 7.0 / 0.04  # "paper": gamma^2 = 7 / eps
+    f = np.exp(-0.5 * gamma2 * (d - 0.1) ** 2) * ((d >= 0.06) & (d <= 0.14))
+    return float(f.mean())
+
+
+def trust_case(ratio: float, **kw):
+    """One agent at 0.12 from the target moving toward the standoff; the solver predicts the
+    exact gain / ratio."""
+    x = np.array([[0.12, 0.0]])
+    step = np.array([[-0.015, 0.0]])
+    base = coverage_metric(x)
+    backend = Scripted(step, t=lambda dx: base + (coverage_metric(x + dx) - base) / ratio)
+    planner = planner_with(backend, trust_region=True, **kw)
+    return planner, backend, x
+
+
+@pytest.mark.parametrize("ratio,grown", [(0.8, True), (0.5, False), (0.1, False)])
+def test_trust_region_accepts_at_the_accept_ratio(ratio, grown):
+    planner, backend, x = trust_case(ratio)
+    planner._memory_for(1, 1).scale = 0.5  # a region shrunk by earlier steps
+    plan = planner.step(x, O)
+    assert backend.scales == [0.5] and plan.report.backtracks == 0
+    assert plan.report.trust_scale == (1.0 if grown else 0.5)
+
+
+def test_trust_region_shrinks_below_the_accept_ratio_down_to_min_scale():
+    planner, backend, x = trust_case(0.09, min_scale=0.25)
+    plan = planner.step(x, O)
+    assert backend.scales == [1.0, 0.5, 0.25] and plan.report.status == "hold:no_progress"
+    np.testing.assert_array_equal(plan.waypoints, x)
+    assert plan.report.trust_scale == 0.25  # remembered, never below min_scale
+    planner, backend, x = trust_case(0.09, min_scale=0.5)
+    assert planner.step(x, O).report.solves == 2 and backend.scales == [1.0, 0.5]
+
+
+def test_trust_region_accepts_after_shrinking_when_the_ratio_recovers():
+    x = np.array([[0.12, 0.0]])
+    base = coverage_metric(x)
+    calls = []
+
+    def t(dx):  # the full step predicts 20x the gain, the half step 2x
+        calls.append(1)
+        return base + (coverage_metric(x + dx) - base) * (20.0 if len(calls) == 1 else 2.0)
+
+    backend = Scripted(np.array([[-0.015, 0.0]]), t=t)
+    plan = planner_with(backend, trust_region=True).step(x, O)
+    assert backend.scales == [1.0, 0.5] and plan.report.trust_scale == 0.5
+    np.testing.assert_allclose(plan.waypoints, x + 0.5 * backend.step, rtol=0, atol=1e-15)
+
+
+def test_a_stationary_prediction_holds_as_converged():
+    x = np.array([[0.12, 0.0]])
+    base = coverage_metric(x)
+    for gain, status in ((1e-8, "converged"), (1e-6, "optimal")):
+        backend = Scripted(np.array([[-0.015, 0.0]]), t=lambda dx, g=gain: base + g)
+        plan = planner_with(backend, trust_region=True).step(x, O)
+        assert plan.report.status == status, gain
+        if status == "converged":
+            np.testing.assert_array_equal(plan.waypoints, x)
+
+
+def test_a_failed_solve_leaves_the_trust_region_alone():
+    x = np.array([[0.12, 0.0]])
+    planner = planner_with(Scripted(np.zeros((1, 2)), status="solver_error"), trust_region=True)
+    planner._memory_for(1, 1).scale = 0.5
+    plan = planner.step(x, O)
+    assert plan.report.trust_scale == 0.5 and plan.report.status == "hold:solver_error"
+
+
+def test_trust_region_with_collision_tested_while_separated():
+    """Separation holds: the trust region applies (a ratio of 0.09 is shrunk, not accepted)."""
+    x = np.array([[0.12, 0.0], [-0.12, 0.0]])
+    step = np.array([[-0.015, 0.0], [0.015, 0.0]])
+    base = coverage_metric(x)
+    backend = Scripted(step, t=lambda dx: base + (coverage_metric(x + dx) - base) / 0.09)
+    plan = planner_with(backend, trust_region=True, collision=CollisionConfig(d_min=0.1), min_scale=0.5).step(x, O)
+    assert plan.report.promised.get("separation") is True and backend.scales == [1.0, 0.5]
+
+
+def test_per_target_k_is_checked_against_the_team():
+    """k per target (3 targets in 2-D): the largest k against the number of agents."""
+    x = on_circle([0.0, 90.0])
+    o = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    with pytest.raises(InputError, match=r"^coverage\.k: expected k <= number of agents \(2\), got 3$"):
+        planner_with(Scripted(np.zeros((2, 2))), coverage=CoverageConfig(k=(1, 1, 3))).step(x, o)
