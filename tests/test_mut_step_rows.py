@@ -270,3 +270,35 @@ def test_a_tree_of_a_smaller_or_larger_team_is_not_kept_nor_a_certificate():
     big = Tree(n=4, i=np.array([0, 1, 2]), j=np.array([1, 2, 3]))
     assert not step_rows.connected(far, 1.0, big)  # a tree of 4 is not read on 3 agents
     assert step_rows.connected(line(3, 0.5), 1.0, big)  # the links decide: connected
+
+
+def test_max_spanning_tree_does_not_stop_at_a_forest():
+    """Two tight clusters 0.3 apart: at q_max / 8 they are two components; the tree spans them."""
+    a = np.array([[0.0, 0.0], [0.05, 0.0], [0.0, 0.05]])
+    x = np.concatenate([a, a + [0.35, 0.0]])
+    t = step_rows.max_spanning_tree(x, 0.05, 1.0)
+    assert t.spanning and t.lengths(x).max() == pytest.approx(0.3, rel=1e-12)
+
+
+def test_max_spanning_tree_of_a_wide_team_doubles_to_q_max():
+    """q_max = 100, links of 90: the radius 12.5 doubles to 100 and ends (a schedule that does
+    not reach q_max never ends)."""
+    t = step_rows.max_spanning_tree(line(5, 90.0), 5.0, 100.0)
+    assert t.spanning and t.lengths(line(5, 90.0)).tolist() == [90.0] * 4
+
+
+def test_relaxed_and_at_risk_at_their_exact_edges():
+    x = line(3, 0.5)
+    a = 0.9999 - 0.5  # exact: 0.5 + a == 0.9999 == (1 - 1e-4) * 1.0
+    assert 0.5 + a + 0.0 == (1.0 - CAP_FRACTION) * 1.0
+    old = Tree(n=3, i=np.array([0, 1]), j=np.array([1, 2]), age=REFRESH_STEPS)
+    assert step_rows.keep_tree(old, x, np.array([a, 0.0, 0.0]), 0.1, 1.0).age == REFRESH_STEPS + 1  # <=: relaxed
+    # at_risk: a linked pair that cannot reach q_max is not kept
+    i, j = step_rows.at_risk(x, np.full(3, 0.1), 1.0, (np.array([0, 0]), np.array([1, 2])))
+    assert list(zip(i.tolist(), j.tolist())) == [(0, 2)]  # 0-1: 0.7 < 1; 0-2: 1.0 + 0.2 > 1
+
+
+def test_a_tree_of_a_smaller_team_is_no_certificate():
+    x = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [9.0, 0.0]])
+    chain = Tree(n=3, i=np.array([0, 1]), j=np.array([1, 2]))
+    assert chain.holds(x, 1.0) and not step_rows.connected(x, 1.0, chain)
