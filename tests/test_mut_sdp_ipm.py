@@ -134,3 +134,27 @@ def test_verdict_infeasibility_scales_with_dcost():
     # optimal takes precedence over infeasible when both hold
     both = res(rd=C3.c, pres=0.0, dres=0.0, gap=0.0, relgap=0.0, dcost=4.0)
     assert sdp_ipm._verdict(C3, both, 1e-6, 1e-8, 1e-8) == "optimal"
+
+
+def test_relative_gap_over_a_small_positive_dual_cost():
+    """pcost >= 0 and 0 < dcost < 1: relgap = gap / dcost (not inf)."""
+    rng = np.random.default_rng(8)
+    B, g, h, c = dense_program(rng, 4, 2.0, 2.0)
+    z = sym_cone(rng)
+    zv = vec(z) * np.sign(-h @ vec(z))
+    zv *= 0.25 / (-h @ zv)  # dcost = 0.25
+    z, s = unvec(zv), unvec(zv.copy())
+    x = np.zeros(4)  # pcost = 0
+    r = sdp_ipm._residuals(B, sdp_ipm._h(B), x, s, z)
+    assert r.pcost == 0.0 and r.dcost == pytest.approx(0.25, rel=1e-12)
+    assert r.relgap == pytest.approx((zv @ zv) / 0.25, rel=1e-12)
+
+
+@pytest.mark.parametrize("kw,want", [
+    ({"gap": 1e308, "dres": 1e308, "pres": 1.0}, "error"),      # the sum overflows: not finite
+    ({"gap": 1e200, "pres": 1e200, "relgap": 1.0}, None),       # huge but finite: iterate on
+    ({"pres": 1e200, "dres": 1e200, "relgap": 1.0}, None),
+    ({"gap": np.inf, "pres": 0.0}, "error"),
+])
+def test_verdict_error_is_a_residual_sum_that_is_not_finite(kw, want):
+    assert sdp_ipm._verdict(C3, res(**kw), 1e-8, 1e-8, 1e-8) == want
