@@ -179,7 +179,7 @@ def test_a_failed_solve_is_retried_once_shrunk_then_holds():
     assert plan.report.status == "hold:solver_error"
 
 
-@pytest.mark.parametrize("speeds", [[0.1, -0.1], [0.1, float("nan")], [0.1, float("inf")], [0.1], "fast"])
+@pytest.mark.parametrize("speeds", [[0.1, -0.1], [0.1, float("nan")], [0.1, float("inf")], [0.1], [0.1] * 3, "fast"])
 def test_speeds_are_checked(speeds):
     x = on_circle([0.0, 90.0])
     with pytest.raises(InputError, match=r"^speeds: expected shape \(2,\) of finite numbers >= 0"):
@@ -202,10 +202,11 @@ def test_speeds_are_the_step_bound():
 
 
 def test_k_larger_than_the_team_is_an_input_error():
-    x = on_circle([0.0, 90.0])
-    with pytest.raises(InputError, match=r"^coverage\.k: expected k <= number of agents \(2\), got 3$"):
-        planner_with(Scripted(np.zeros((2, 2))), coverage=CoverageConfig(k=3)).step(x, O)
-    planner_with(Scripted(np.zeros((2, 2))), coverage=CoverageConfig(k=2)).step(x, O)  # k = n is fine
+    x = on_circle([0.0, 90.0, 180.0])  # 3 agents in 2-D: the team size is not the dimension
+    with pytest.raises(InputError, match=r"^coverage\.k: expected k <= number of agents \(3\), got 4$"):
+        planner_with(Scripted(np.zeros((3, 2))), coverage=CoverageConfig(k=4)).step(x, O)
+    for k in (1, 3):  # k < n and k = n are fine
+        planner_with(Scripted(np.zeros((3, 2))), coverage=CoverageConfig(k=k)).step(x, O)
 
 
 def link_case():
@@ -338,8 +339,19 @@ def test_trust_region_with_collision_tested_while_separated():
 
 
 def test_per_target_k_is_checked_against_the_team():
-    """k per target (3 targets in 2-D): the largest k against the number of agents."""
-    x = on_circle([0.0, 90.0])
+    """k per target (3 targets in 2-D, 4 agents): the largest k against the number of agents."""
+    x = on_circle([0.0, 90.0, 180.0, 270.0])
     o = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
-    with pytest.raises(InputError, match=r"^coverage\.k: expected k <= number of agents \(2\), got 3$"):
-        planner_with(Scripted(np.zeros((2, 2))), coverage=CoverageConfig(k=(1, 1, 3))).step(x, o)
+    with pytest.raises(InputError, match=r"^coverage\.k: expected k <= number of agents \(4\), got 5$"):
+        planner_with(Scripted(np.zeros((4, 2))), coverage=CoverageConfig(k=(1, 5, 1))).step(x, o)
+
+
+def test_caps_no_longer_at_risk_are_dropped():
+    """Step 1 caps the link; in step 2 the agents are slow (reach 0.001): 0.15 + 0.002 < q_max,
+    the link cannot break, so the cap is dropped before the solve."""
+    o, x, step = link_case()
+    backend = Scripted(step)
+    planner = planner_with(backend, network=NetworkConfig(q_min=0.05, q_max=0.16))
+    assert planner.step(x, o).report.capped_links == 1
+    plan = planner.step(x, o, speeds=np.array([0.01, 0.01]))
+    assert backend.data[3].links is None and plan.report.capped_links == 0
