@@ -116,6 +116,8 @@ C3 = SimpleNamespace(c=np.array([0.0, 3.0, -4.0]))  # |c| = 5
     ({"dres": 2.1e-6}, (2e-6, 3e-7, 1e-9), None),
     ({"gap": 3.1e-7, "relgap": 1.1e-9}, (2e-6, 3e-7, 1e-9), None),
     ({"gap": 3e-7, "relgap": 5.0, "pres": 1e-7}, (1e-7, 3e-7, 1e-9), "optimal"),
+    ({"gap": 1e-9, "relgap": 5.0}, (1e-7, 3e-7, 1e-9), "optimal"),   # below the absolute gap alone
+    ({"gap": 5.0, "relgap": 1e-10}, (1e-7, 3e-7, 1e-9), "optimal"),  # below the relative gap alone
     ({"gap": -np.inf}, (1e-8, 1e-8, 1e-8), "error"),
     ({"relgap": np.nan, "gap": 1.0}, (1e-8, 1e-8, 1e-8), None),  # relgap is not a finiteness test
 ])
@@ -152,6 +154,7 @@ def test_relative_gap_over_a_small_positive_dual_cost():
 
 @pytest.mark.parametrize("kw,want", [
     ({"gap": 1e308, "dres": 1e308, "pres": 1.0}, "error"),      # the sum overflows: not finite
+    ({"gap": 1e308, "pres": 1e308}, "error"),
     ({"gap": 1e200, "pres": 1e200, "relgap": 1.0}, None),       # huge but finite: iterate on
     ({"pres": 1e200, "dres": 1e200, "relgap": 1.0}, None),
     ({"gap": np.inf, "pres": 0.0}, "error"),
