@@ -165,3 +165,19 @@ def test_recorder_flush_fsyncs_per_step_when_asked(tmp_path, monkeypatch):
         rec.flush()
         assert (rec._file.fileno() in calls) is want
         rec.close()
+
+
+def test_a_channel_record_at_exactly_chunk_size_keeps_the_chunk_open():
+    """A message, then a channel whose record brings the open chunk to exactly chunk_size:
+    still open (the chunk closes only past chunk_size); one byte more closes it."""
+    probe, _ = writer()
+    probe.add_message(1, 1, b"x", 0)
+    before = probe._chunk_len
+    probe.register_channel("u", "json", 1, {})
+    size = probe._chunk_len  # the open chunk with the message and the new channel
+    for chunk_size, closed in ((size, False), (size - 1, True)):
+        w, stream = writer(chunk_size=chunk_size)
+        w.add_message(1, 1, b"x", 0)
+        assert w._chunk_len == before
+        w.register_channel("u", "json", 1, {})
+        assert (messages(stream.getvalue()) == [b"x"]) is closed
