@@ -38,7 +38,8 @@ class Scripted:
         self.data.append(data)
         if self.status != "optimal":
             return SolveOutcome(self.status, None, None, 0.1, None)
-        dx = self.step * (1.0 if self.fixed else scale)
+        step = self.step[min(len(self.data), len(self.step)) - 1] if self.step.ndim == 3 else self.step
+        dx = step * (1.0 if self.fixed else scale)
         return SolveOutcome("optimal", dx, None if self.t is None else self.t(dx), 0.1, None)
 
 
@@ -355,3 +356,68 @@ def test_caps_no_longer_at_risk_are_dropped():
     assert planner.step(x, o).report.capped_links == 1
     plan = planner.step(x, o, speeds=np.array([0.01, 0.01]))
     assert backend.data[3].links is None and plan.report.capped_links == 0
+
+
+def test_cap_rounds_are_counted_one_per_new_cap():
+    """Three agents in a row, 0.15 apart (q_max 0.16): solve 1 loses link (0, 1), solve 2 link
+    (1, 2) (a new cap each time), solve 3 moves nobody. link_cap_rounds = 1 allows one cap round
+    (then the step is shrunk), 2 allows both."""
+    o = np.array([[0.0, 0.0], [0.35, 0.0], [0.7, 0.0]])
+    x = np.array([[0.1, 0.0], [0.25, 0.0], [0.4, 0.0]])
+    steps = np.array([[[0.0, -0.06], [0.0, 0.0], [0.0, 0.0]],
+                      [[0.0, 0.0], [0.0, 0.0], [0.0, 0.06]],
+                      [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]])
+    for rounds, scales in ((1, [1.0, 1.0, 0.5]), (2, [1.0, 1.0, 1.0])):
+        backend = Scripted(steps)
+        planner_with(backend, network=NetworkConfig(q_min=0.05, q_max=0.16), link_cap_rounds=rounds).step(x, o)
+        assert backend.scales == scales, rounds
+        assert backend.data[1].links.size == 1 and backend.data[1].links.j.tolist() == [1]
+
+
+def test_link_caps_of_three_agents_are_the_lost_pairs():
+    """n = 3 agents in 2-D: the pair keys are i n + j with n the team size."""
+    o = np.array([[0.0, 0.0], [0.35, 0.0], [5.0, 5.0]])
+    x = np.array([[0.1, 0.0], [0.25, 0.0], [0.25, 0.1]])
+    step = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.07]])  # agent 2 leaves both 0.16 links
+    backend = Scripted(step)
+    planner_with(backend, network=NetworkConfig(q_min=0.05, q_max=0.16), max_backtracks=0).step(x, o)
+    cones = backend.data[1].links
+    assert sorted(zip(cones.i.tolist(), cones.j.tolist())) == [(1, 2)]
+
+
+def test_sdp_caps_only_the_tracks_lost():
+    """Two targets, the agent sees only the first and loses it: one band cap (agent 0, target 0)."""
+    o = np.array([[0.0, 0.0], [5.0, 0.0]])
+    x = np.array([[0.1, 0.0]])
+    backend = Scripted(np.array([[0.045, 0.0]]))
+    planner_with(backend, formulation="sdp").step(x, o)
+    band = backend.data[1].band
+    assert band.agent.tolist() == [0] and band.target.tolist() == [0]
+
+
+def test_sdp_failed_solve_drops_the_track_caps():
+    x = np.array([[0.1, 0.0]])
+    backend = Scripted(np.zeros((1, 2)), status="solver_error")
+    planner_with(backend, formulation="sdp").step(x, O)
+    assert [d.band for d in backend.data] == [None, None]
+
+
+def test_a_broken_guarantee_leaves_the_trust_region_alone():
+    """Trust region on, separation promised, every step breaks it: shrink and hold; the
+    remembered fraction is not touched by shrinks for a broken guarantee."""
+    x, step = separation_case(0.5)
+    backend = Scripted(step, fixed=True)
+    plan = planner_with(backend, trust_region=True, collision=CollisionConfig(d_min=0.1), min_scale=0.5).step(x, O)
+    assert plan.report.trust_scale == 1.0 and len(backend.scales) == 4  # max_backtracks 3, not min_scale
+
+
+def test_stationary_is_measured_at_the_step_fraction():
+    """A remembered fraction of 0.5: a predicted gain of 1e-7 is above STATIONARY * 0.5, so the
+    step is judged (and accepted), not held as converged."""
+    x = np.array([[0.12, 0.0]])
+    base = coverage_metric(x)
+    backend = Scripted(np.array([[-0.015, 0.0]]), t=lambda dx: base + 1e-7)
+    planner = planner_with(backend, trust_region=True)
+    planner._memory_for(1, 1).scale = 0.5
+    plan = planner.step(x, O)
+    assert plan.report.status == "optimal" and backend.scales == [0.5]
