@@ -15,6 +15,7 @@ import math
 import numpy as np
 import pytest
 
+from coordinator import graph
 from coordinator.config import CollisionConfig, CoverageConfig, NetworkConfig, PlannerConfig, SensingConfig
 from coordinator.errors import InputError
 from coordinator.planner import Planner
@@ -421,3 +422,16 @@ def test_stationary_is_measured_at_the_step_fraction():
     planner._memory_for(1, 1).scale = 0.5
     plan = planner.step(x, O)
     assert plan.report.status == "optimal" and backend.scales == [0.5]
+
+
+def test_stationary_is_relative_to_a_metric_above_one():
+    """SDP, agent-agent weights 1: lambda2(L_V) of four observers is above 1, and a predicted gain
+    of 1e-7 is below STATIONARY times it (converged), though above STATIONARY alone."""
+    s = SensingConfig(standoff=0.1, tolerance_low=0.04, tolerance_high=0.04, gamma="paper", agent_agent=1.0)
+    x = on_circle([0.0, 90.0, 180.0, 270.0])
+    planner = Planner(PlannerConfig(dim=2, dt=DT, speeds=SPEED, formulation="sdp", sensing=s, trust_region=True))
+    base = graph.assess(planner.config, x, O).lambda2_visibility
+    assert base > 1.5
+    backend = Scripted(np.zeros((4, 2)), t=lambda dx: base + 1e-7)
+    planner.problem_for = lambda n, m: backend
+    assert planner.step(x, O).report.status == "converged"
