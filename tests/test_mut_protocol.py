@@ -60,3 +60,62 @@ def test_non_str_keys_are_listed_three_at_most():
         P.from_dict({1: "a", 2: "b", 3: "c", 4: "d", "type": "Clock"})
     with pytest.raises(P.ProtocolError, match=r"^message\.payload: str keys only, got \[7\]$"):
         P.from_dict({7: "a", "type": "Clock"})
+
+
+def raises(match: str, build) -> None:
+    with pytest.raises(P.ProtocolError, match=match):
+        build()
+
+
+def test_field_bounds_at_their_edges():
+    pose = dict(agent_id=0, step=0, t_ns=0, position=(0.0, 0.0), waypoint_step=-1, speed=1e-300)
+    assert P.AgentPose(**pose).waypoint_step == -1  # -1: no waypoint yet; a speed just above 0
+    raises(r"^AgentPose\.waypoint_step: an int >= -1, got -2$", lambda: P.AgentPose(**{**pose, "waypoint_step": -2}))
+    raises(r"^AgentPose\.speed: a finite float > 0\.0, got 0\.0$", lambda: P.AgentPose(**{**pose, "speed": 0.0}))
+    assert P.Clock(step=0, t_ns=0, dt_ns=1, mode="realtime").dt_ns == 1
+    raises(r"^Clock\.dt_ns: an int >= 1, got 0$", lambda: P.Clock(step=0, t_ns=0, dt_ns=0, mode="lockstep"))
+    report = dict(step=0, t_ns=0, status="optimal")
+    ok = P.StepReport(**report, solve_ms=0.0, backtracks=0, min_distance=0.0, dropped=(("bad", 0),))
+    assert (ok.solve_ms, ok.backtracks, ok.min_distance, ok.dropped) == (0.0, 0, 0.0, (("bad", 0),))
+    raises(r"^StepReport\.solve_ms: a finite float >= 0\.0, got -0\.5$", lambda: P.StepReport(**report, solve_ms=-0.5))
+    raises(r"^StepReport\.backtracks: an int >= 0, got -1$", lambda: P.StepReport(**report, backtracks=-1))
+    raises(r"^StepReport\.min_distance: a finite float >= 0\.0, got -1e-300$",
+           lambda: P.StepReport(**report, min_distance=-1e-300))
+    raises(r"^StepReport\.dropped\[0\]: an int >= 0, got -1$", lambda: P.StepReport(**report, dropped=(("bad", -1),)))
+
+
+def test_defaults_are_the_documented_ones():
+    clock = P.Clock(step=0, t_ns=0, dt_ns=1, mode="lockstep")
+    assert clock.done is False and P.Waypoint(agent_id=0, step=0, t_ns=0, position=(0.0, 0.0)).hold is False
+    r = P.StepReport(step=0, t_ns=0, status="x")
+    assert (r.objective, r.lambda2_visibility, r.lambda2_network, r.min_distance, r.data_age_ms) == (None,) * 5
+    assert (r.solve_ms, r.backtracks, r.agents, r.waypoints, r.network_certificate) == (0.0, 0, (), (), "")
+
+
+def test_report_agents_and_waypoints():
+    base = dict(step=0, t_ns=0, status="x")
+    raises(r"^StepReport\.agents: distinct agent ids, got \(1, 1\)$",
+           lambda: P.StepReport(**base, agents=(1, 1), waypoints=((0.0, 0.0), (0.0, 0.0))))
+    raises(r"^StepReport\.waypoints: 1 rows \(one per agent\), got '0 rows'$", lambda: P.StepReport(**base, agents=(1,)))
+    raises(r"^StepReport\.waypoints: 0 rows \(one per agent\), got '1 rows'$",
+           lambda: P.StepReport(**base, waypoints=((0.0, 0.0),)))
+
+
+def test_decode_refuses_with_one_line_each():
+    import msgpack
+
+    clock = {"v": 1, "type": "Clock", "step": 0, "t_ns": 0, "dt_ns": 1, "mode": "lockstep", "done": False}
+    assert P.decode(msgpack.packb(clock)) == P.Clock(step=0, t_ns=0, dt_ns=1, mode="lockstep")
+    raises(r"^Waypoint\.type: 'Waypoint', got 'Clock'$", lambda: P.decode(msgpack.packb(clock), P.Waypoint))
+    raises(r"^Clock\.v: protocol version 1, got 2$", lambda: P.decode(msgpack.packb({**clock, "v": 2})))
+    raises(r"^Clock\.done: a value, got 'missing'$",
+           lambda: P.decode(msgpack.packb({k: v for k, v in clock.items() if k != "done"})))
+    raises(r"^Clock\.x: no such field, got 1$", lambda: P.decode(msgpack.packb({**clock, "x": 1})))
+    raises(r"^message\.payload: valid msgpack, got 'ValueError: msgpack ext type 3 is not allowed'$",
+           lambda: P.decode(msgpack.packb(msgpack.ExtType(3, b"ab"))))
+    raises(r"^message\.payload: at most 1048576 bytes, got '1048577 bytes'$",
+           lambda: P.decode(b"\x00" * (P.MAX_MESSAGE_BYTES + 1)))
+    raises(r"^message\.payload: bytes, got 'str'$", lambda: P.decode("str"))
+    raises(r"^message\.type: one of \(", lambda: P.decode(msgpack.packb({**clock, "type": "Nope"})))
+    big = P.MAX_MESSAGE_BYTES
+    raises(r"^message\.payload: valid msgpack", lambda: P.decode(b"\xc1" * big))  # exactly the limit: read, and bad
