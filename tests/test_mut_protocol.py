@@ -119,3 +119,37 @@ def test_decode_refuses_with_one_line_each():
     raises(r"^message\.type: one of \(", lambda: P.decode(msgpack.packb({**clock, "type": "Nope"})))
     big = P.MAX_MESSAGE_BYTES
     raises(r"^message\.payload: valid msgpack", lambda: P.decode(b"\xc1" * big))  # exactly the limit: read, and bad
+
+
+def test_encode_at_exactly_the_size_limit():
+    """116,465 floats and a status of 93 characters encode to exactly 1 MiB: allowed; 94: refused."""
+    def report(chars: int) -> P.StepReport:
+        return P.StepReport(step=0, t_ns=0, status="s" * chars, lambda2_targets=(0.5,) * 116_465)
+
+    assert len(report(93).encode()) == P.MAX_MESSAGE_BYTES == 1 << 20
+    raises(r"^StepReport\.payload: at most 1048576 bytes, got 1048577$", lambda: report(94).encode())
+
+
+def test_distinct_target_ids_and_rows_per_target():
+    raises(r"^Measurement\.target_ids: distinct target ids, got \(1, 1\)$",
+           lambda: measurement((0.0, 0.0), ((0.1,), (0.2,)), ids=(1, 1)))
+    one = dict(step=0, t_ns=0, tracked=(True,), positions=((0.0, 0.0),), velocities=((0.0, 0.0),),
+               covariances=((0.0,) * 16,))
+    for field, rows in (("positions", ((0.0, 0.0),) * 2), ("velocities", ()), ("covariances", ((0.0,) * 16,) * 2)):
+        n = len(rows)
+        raises(rf"^TargetEstimates\.{field}: 1 rows \(one per target\), got '{n} rows'$",
+               lambda f=field, r=rows: P.TargetEstimates(**{**one, f: r}))
+
+
+def test_range_bearing_in_3d_has_rows_of_three():
+    m = measurement((0.0, 0.0, 0.0), ((1.0, 0.1, 0.2),), model="range_bearing")
+    assert m.values == ((1.0, 0.1, 0.2),)
+
+
+def test_decode_refuses_non_str_keys_at_the_unpacker():
+    """msgpack's strict_map_key refuses an int key while unpacking (from_dict's own check is for
+    maps built in Python)."""
+    import msgpack
+
+    raises(r"^message\.payload: valid msgpack, got 'ValueError: ",
+           lambda: P.decode(msgpack.packb({1: "a", "type": "Clock"})))
