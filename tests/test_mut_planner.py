@@ -435,3 +435,29 @@ def test_stationary_is_relative_to_a_metric_above_one():
     backend = Scripted(np.zeros((4, 2)), t=lambda dx: base + 1e-7)
     planner.problem_for = lambda n, m: backend
     assert planner.step(x, O).report.status == "converged"
+
+
+def test_trace_objective_accepts_on_the_exact_trace():
+    """min_trace_covariance, trust region: agent 1 moving 0.03 away around the target raises the
+    exact sum tr(P+) (1.117e-5 against 1.049e-5 now) although the model predicts a fall: no
+    progress, shrunk; at half the step the exact trace falls (1.037e-5): accepted there."""
+    from coordinator import information
+    from coordinator.weights import target_band
+    from swarm.measurement import MeasurementModel
+
+    cfg = PlannerConfig(dim=2, dt=DT, speeds=SPEED, formulation="socp", objective="min_trace_covariance",
+                        sensing=SENSING, measurement=MeasurementModel(model="bearing", sigma_bearing=0.02))
+    x, cov = on_circle([0.0, 60.0]), np.stack([np.eye(2) * 0.02 ** 2])
+    step = np.array([[0.0, 0.0], [0.0, -0.03]])
+
+    def exact(p):
+        band = target_band(p, O, cfg.sensing, gradient=False)[0]
+        return information.exact_trace(p, O, band.f, information.prior_information(cov, 1, 2), cfg.measurement)
+
+    assert exact(x + step) > exact(x) > exact(x + 0.5 * step)
+    backend = Scripted(step)
+    planner = Planner(cfg)
+    planner.problem_for = lambda n, m: backend
+    plan = planner.step(x, O, covariances=cov)
+    assert backend.scales == [1.0, 0.5] and plan.report.status == "optimal:backtracked"
+    np.testing.assert_allclose(plan.waypoints, x + 0.5 * step, rtol=0, atol=1e-15)
