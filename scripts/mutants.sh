@@ -18,7 +18,7 @@ root=$(pwd)
 
 # module -> "tests|functions to restrict to (empty: the whole module)"
 declare -A TARGETS=(
-  [coordinator/graph.py]="tests/test_graph_assess.py tests/test_guarantee_edges.py tests/test_weights_graph.py|"
+  [coordinator/graph.py]="tests/test_mut_graph.py tests/test_graph_assess.py tests/test_guarantee_edges.py tests/test_weights_graph.py|"
   [swarm/_fields.py]="tests/test_fields.py tests/test_protocol.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|"
   [swarm/protocol.py]="tests/test_mut_protocol.py tests/test_protocol.py tests/test_fields.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|_Message AgentPose Waypoint TargetStates Clock StepReport Measurement TargetEstimates TruthReport _no_ext decode from_dict"
   [deploy/gen_acl.py]="tests/test_gen_acl.py tests/test_deploy.py|identities _check_run _rule _role_rules _shared_rules acl_block"
