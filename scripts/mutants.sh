@@ -9,20 +9,31 @@
 # Mutates the module IN PLACE in this tree, one mutant at a time, and restores it (the
 # module must be committed: it is checked out again on exit). The session (config, sqlite,
 # report) goes to .mutants/ (MUTANTS_DIR). MUTANTS_TIMEOUT: seconds per mutant (default 120).
+# MUTANTS_FUNCS / MUTANTS_TESTS replace the functions / tests of the table for one run (e.g.
+# MUTANTS_FUNCS=star_lambda2 scripts/mutants.sh coordinator/graph.py); MUTANTS_NAME names the
+# session (default: the module's path).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
 
 # module -> "tests|functions to restrict to (empty: the whole module)"
 declare -A TARGETS=(
-  [coordinator/graph.py]="tests/test_graph_assess.py tests/test_guarantee_edges.py tests/test_weights_graph.py|"
+  [coordinator/graph.py]="tests/test_mut_graph.py tests/test_graph_assess.py tests/test_guarantee_edges.py tests/test_weights_graph.py|"
   [swarm/_fields.py]="tests/test_fields.py tests/test_protocol.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|"
-  [swarm/protocol.py]="tests/test_protocol.py tests/test_fields.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|_Message AgentPose Waypoint TargetStates Clock StepReport Measurement TargetEstimates TruthReport _no_ext decode from_dict"
+  [swarm/protocol.py]="tests/test_mut_protocol.py tests/test_protocol.py tests/test_fields.py --deselect tests/test_protocol.py::test_fuzz_every_type_10000_payloads_only_protocol_errors|_Message AgentPose Waypoint TargetStates Clock StepReport Measurement TargetEstimates TruthReport _no_ext decode from_dict"
   [deploy/gen_acl.py]="tests/test_gen_acl.py tests/test_deploy.py|identities _check_run _rule _role_rules _shared_rules acl_block"
   [swarm/bus.py]="tests/test_bus.py tests/test_log_records.py|key_matches _chunks_match"
-  [coordinator/step_rows.py]="tests/test_guarantee_edges.py|collision_rows virtual_directions"
-  [coordinator/solvers/socp_fast.py]="tests/test_guarantee_edges.py|_finish _single"
-  [coordinator/solvers/sdp_ipm.py]="tests/test_guarantee_edges.py|_verdict _residuals"
+  [coordinator/weights.py]="tests/test_weights_graph.py tests/test_graph_assess.py tests/test_guarantee_edges.py tests/test_mut_graph.py tests/test_mut_weights.py|"
+  [coordinator/step_rows.py]="tests/test_guarantee_edges.py tests/test_mut_step_rows.py|collision_rows virtual_directions pair_cones join_cones band_caps Tree max_spanning_tree keep_tree tree_cones connected link_caps lost_links at_risk"
+  [coordinator/formulation/collision.py]="tests/test_mut_formulation.py|"
+  [coordinator/formulation/kcoverage.py]="tests/test_mut_formulation.py tests/test_kcoverage_agree.py|"
+  [coordinator/formulation/caps.py]="tests/test_mut_formulation.py|"
+  [coordinator/planner.py]="tests/test_mut_planner.py|Planner._judge Planner._retry Planner._cap_losses Planner._trust_tested Planner._remember Planner._rho Planner._check"
+  [worldsim/replay.py]="tests/test_log_records.py tests/test_mut_replay.py|topic_filter"
+  [worldsim/mcap_writer.py]="tests/test_mut_flush.py tests/test_log_records.py tests/test_recorder.py::test_lean_writer_writes_the_bytes_of_mcaps_writer|McapWriter.flush McapWriter._finish_chunk McapWriter._to_chunk"
+  [worldsim/recorder.py]="tests/test_mut_flush.py|Recorder.flush"
+  [coordinator/solvers/socp_fast.py]="tests/test_guarantee_edges.py tests/test_mut_socp_gap.py|_finish _single"
+  [coordinator/solvers/sdp_ipm.py]="tests/test_guarantee_edges.py tests/test_mut_sdp_ipm.py|_verdict _residuals"
   [coordinator/solvers/pairs.py]="tests/test_guarantee_edges.py|pairs_within meeting_pairs"
   [worldsim/logtools.py]="tests/test_log_records.py tests/test_recorder.py|recover _copy_records"
 )
@@ -39,8 +50,8 @@ fi
 module=${1:-coordinator/graph.py}
 spec=${TARGETS[$module]:-}
 [[ -n $spec ]] || { echo "mutants.sh: no tests known for $module (see --list)" >&2; exit 2; }
-tests=${spec%%|*}
-funcs=${spec#*|}
+tests=${MUTANTS_TESTS:-${spec%%|*}}
+funcs=${MUTANTS_FUNCS:-${spec#*|}}
 for t in $tests; do [[ $t == -* || -f ${t%%::*} ]] || { echo "mutants.sh: missing $t" >&2; exit 2; }; done
 git diff --quiet -- "$module" || { echo "mutants.sh: $module has uncommitted changes" >&2; exit 2; }
 trap 'git checkout -- "$module"' EXIT
@@ -48,7 +59,7 @@ trap 'git checkout -- "$module"' EXIT
 command -v cosmic-ray >/dev/null || { echo "mutants.sh: pip install -e '.[dev]' (cosmic-ray)" >&2; exit 2; }
 work=${MUTANTS_DIR:-.mutants}
 mkdir -p "$work"
-name=$(echo "${module%.py}" | tr / _)
+name=${MUTANTS_NAME:-$(echo "${module%.py}" | tr / _)}
 cfg=$work/$name.toml
 db=$work/$name.sqlite
 cat > "$cfg" <<CFG
