@@ -21,13 +21,17 @@ since the last tick (one ring per agent), like the poses.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import os
+import signal
 import threading
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from coordinator.leader import Leadership, LeaderWatch, NotLeader, try_lead
 from coordinator.stepper import RunPlanner, StepResult
 from coordinator.tracking import Tracker
 from swarm import protocol as P
@@ -60,8 +64,25 @@ Snapshot = tuple[tuple[int, ...], list[P.AgentPose], "P.TargetStates | P.Clock",
 
 
 class CoordinatorNode:
-    def __init__(self, bus: Bus, scenario: Scenario, run: str, mode: str, stop: threading.Event) -> None:
+    def __init__(self, bus: Bus, scenario: Scenario, run: str, mode: str, stop: threading.Event,
+                 *, name: str = "coordinator", elect: bool = False, standby: bool = False) -> None:
+        """``elect``: take part in the run's leader election (coordinator.leader; the
+        coordinator process does, ``swarm sim``'s single coordinator does not); ``standby``:
+        if another coordinator leads, shadow it (``stand_by``) instead of leaving."""
         self.bus, self.sc, self.run, self.mode, self.stop = bus, scenario, run, mode, stop
+        self.name = P.StepReport(0, 0, "x", coordinator=name).coordinator  # validates the name
+        self.leadership: Leadership | None = None
+        self.takeover_from: float | None = None  # monotonic time the old leader was lost
+        self.standing_by = standby
+        # lockstep standby: step k's snapshot, kept the moment it is complete (bus threads)
+        self.capture_k: int | None = -1 if standby and mode == "lockstep" else None
+        self.captured: dict[int, Snapshot] = {}
+        self._captured_ids: frozenset[int] | None = None
+        self.team_ready = False
+        self.leader_reports: dict[int, P.StepReport] = {}
+        self.shadow_k = 0  # lockstep standby: the step its shadow is at
+        self.diverged = 0  # lockstep standby: steps whose shadow plan differs from the leader's
+        self.die_at: tuple[int, int] | None = None  # fault injection (_fault_point)
         self.planner = RunPlanner(scenario, time_limit_s=0.8 * scenario.dt if mode == "realtime" else None)
         self.drops = DropCounter()
         self.cond = threading.Condition()
@@ -97,6 +118,15 @@ class CoordinatorNode:
             self.subs.append(bus.subscribe(P.all_poses_key(run), self._on_pose))
         self.watcher = membership.AliveWatcher(bus, run, "agent", on_gone=self._on_gone)
         self.token = membership.declare_alive(bus, run, "coordinator", 0)
+        self.watch: LeaderWatch | None = None
+        self.wp_rings: dict[int, Latest] = {}
+        if elect:
+            # who is there: alive/coordinator/{name} (the leader also holds leader-{epoch})
+            self.name_token = membership.declare_alive(bus, run, "coordinator", self.name)
+            self.watch = LeaderWatch(bus, run, on_change=self._notify)
+            self.subs.append(bus.subscribe(P.report_key(run), self._on_leader_report))
+            if standby and mode == "realtime":  # the leader's waypoints, newest per agent
+                self.wp_rings = {i: bus.latest(P.waypoint_key(run, i)) for i in range(scenario.n_agents)}
 
     # -- inputs (bus threads) ------------------------------------------------------------
     def _on_pose(self, key: str, data: bytes) -> None:
@@ -111,6 +141,7 @@ class CoordinatorNode:
                 self.drops.drop(reason, f"agent {msg.agent_id} step {msg.step}")
                 return
             self.state.poses[msg.agent_id] = msg
+            self._capture()
             self.cond.notify_all()
 
     def _from_agent(self, key: str, data: bytes, kind: type, what: str):
@@ -166,6 +197,7 @@ class CoordinatorNode:
             return
         with self.cond:
             self.state.targets = msg
+            self._capture()
             self.cond.notify_all()
 
     def _on_clock(self, _key: str, data: bytes) -> None:
@@ -175,6 +207,7 @@ class CoordinatorNode:
         with self.cond:
             if self.state.clock is None or msg.step >= self.state.clock.step:
                 self.state.clock = msg
+                self._capture()
                 self.cond.notify_all()
 
     def _checked_measurement(self, key: str, data: bytes) -> P.Measurement | None:
@@ -188,12 +221,51 @@ class CoordinatorNode:
             old = self.state.measurements.get(msg.agent_id)
             if old is None or msg.step > old.step:
                 self.state.measurements[msg.agent_id] = msg
+                self._capture()
                 self.cond.notify_all()
 
     def _on_gone(self, member) -> None:
         log.warning("agent %s lost", member)
+        self._notify()
+
+    def _notify(self) -> None:
         with self.cond:
             self.cond.notify_all()
+
+    def _on_leader_report(self, _key: str, data: bytes) -> None:
+        """A step report on the bus (the leader's; this one's own once it leads): the
+        standby's view of the steps done, the epochs, and in realtime the waypoints sent."""
+        msg = self.drops.decode(data, P.StepReport)
+        if msg is None:
+            return
+        self.watch.saw_epoch(msg.epoch)
+        with self.cond:
+            self.leader_reports.setdefault(msg.step, msg)
+            # kept from the step the shadow is at (lockstep) or the last three (realtime)
+            keep = self.shadow_k if self.mode == "lockstep" else msg.step - 2
+            for k in [k for k in self.leader_reports if k < keep]:
+                del self.leader_reports[k]
+            if self.standing_by and self.mode == "realtime":
+                self.sent.update((i, (msg.step, np.array(w))) for i, w in zip(msg.agents, msg.waypoints))
+            self.cond.notify_all()
+
+    def _capture(self) -> None:
+        """Lockstep standby (holding self.cond): keep step k's snapshot the moment its last
+        input is in, then look out for step k + 1. The leader's step k + 1 may start (the
+        world's targets(k + 1) replacing targets(k)) before this standby has planned step k,
+        so the snapshot is taken here, on the bus thread, not when the loop gets to it."""
+        if self.capture_k is None:
+            return
+        if self.capture_k < 0:  # from the first step seen
+            if self.state.frame is None:
+                return
+            self.capture_k = self.state.frame.step
+        while (snap := self.ready_snapshot(self.capture_k, self._captured_ids)) is not None:
+            if not self.team_ready and len(snap[0]) < self.sc.n_agents:
+                return  # before its own team wait ends, only a whole team's step is the leader's
+            self.captured[self.capture_k] = snap
+            self._captured_ids = frozenset(snap[0])
+            self.capture_k += 1
 
     # -- the loop ----------------------------------------------------------------------
     def live_agents(self) -> tuple[int, ...]:
@@ -216,15 +288,17 @@ class CoordinatorNode:
                 return False
         return False
 
-    def ready_snapshot(self, k: int) -> Snapshot | None:
+    def ready_snapshot(self, k: int, planned: frozenset[int] | None = None) -> Snapshot | None:
         """lockstep: targets(k) (estimation: clock(k)) and pose(k) of every live agent (and its
-        measurement of step k), if all are in (else None)."""
+        measurement of step k), if all are in (else None). ``planned``: the agents planned at
+        step k - 1 (default: the last step this node planned)."""
+        planned = self.last_planned if planned is None else planned
         with self.cond:
             ids = self.live_agents()
             t = self.state.frame
             poses = [self.state.poses.get(i) for i in ids]
             if not (self._team_ok(ids) and t is not None and t.step == k
-                    and all(self._ready(i, p, k) for i, p in zip(ids, poses))):
+                    and all(self._ready(i, p, k, planned) for i, p in zip(ids, poses))):
                 return None
             if self.tracker is None:
                 return ids, poses, t, None
@@ -234,14 +308,26 @@ class CoordinatorNode:
         return None
 
     def snapshot_lockstep(self, k: int) -> Snapshot | None:
-        """Block until ready_snapshot(k) holds (None if stopped)."""
+        """Block until ready_snapshot(k) holds, or a standby's capture has step k (None if
+        stopped). A leader that sees a later epoch meanwhile raises NotLeader."""
         with self.cond:
             while not self.stop.is_set():
-                snap = self.ready_snapshot(k)
+                snap = self.captured.pop(k, None) or (None if self.capture_k is not None
+                                                      else self.ready_snapshot(k))
                 if snap is not None:
+                    for old in [j for j in self.captured if j < k]:
+                        del self.captured[old]
                     return snap
+                self._check_deposed()
                 self.cond.wait(0.05)
         return None
+
+    def _check_deposed(self) -> None:
+        """A leader that sees a later epoch's token (it hung, or lost its link) leaves."""
+        lead = self.leadership
+        if lead is not None and self.watch is not None and self.watch.max_epoch > lead.epoch:
+            raise NotLeader(f"lost the lead of run {self.run!r} to epoch {self.watch.max_epoch} "
+                            f"(this was epoch {lead.epoch}): leaving")
 
     def _team_ok(self, ids: tuple[int, ...]) -> bool:
         """Enough agents to plan for: one, or k for k-coverage (else wait, said once)."""
@@ -254,11 +340,11 @@ class CoordinatorNode:
             self._waiting_logged = True
         return False
 
-    def _ready(self, agent_id: int, pose: P.AgentPose | None, k: int) -> bool:
+    def _ready(self, agent_id: int, pose: P.AgentPose | None, k: int, planned: frozenset[int]) -> bool:
         """pose(k) is in; an agent that (re)joined since the last step counts with any pose."""
         if pose is None:
             return False
-        return pose.step == k or agent_id not in self.last_planned
+        return pose.step == k or agent_id not in planned
 
     def first_step(self, timeout_s: float) -> int:
         """lockstep: the world's current step (0 for a new run, later for a restarted coordinator)."""
@@ -303,6 +389,12 @@ class CoordinatorNode:
 
     def step(self, k: int, snap: Snapshot) -> StepResult:
         """Plan step k from ``snap``; publish one waypoint per agent, then the report."""
+        return self.publish(self.plan(k, snap))
+
+    def plan(self, k: int, snap: Snapshot) -> StepResult:
+        """Plan step k from ``snap`` (the filter and the planner move on), publish nothing:
+        what a lockstep standby does every step (its shadow plan), and the leader before
+        ``publish``."""
         ids, poses, frame, measurements = snap
         if self.mode == "realtime":
             positions = self.predicted(poses, time.time_ns())
@@ -334,16 +426,39 @@ class CoordinatorNode:
         else:  # estimation: no target has had its first fix yet
             res = self.planner.hold(k, t_ns, ids, positions, "no_estimates", lost=lost, data_age_ms=age,
                                     dropped=self.drops.snapshot())
-        hold = res.plan.status.startswith("hold")
-        for i, data in zip(ids, P.encode_waypoints(k, t_ns, ids, res.waypoints, hold)):
-            self.waypoint_pubs[i].put(data)
         if self.mode == "realtime":
             self.sent.update((i, (k, wp)) for i, wp in zip(ids, res.waypoints))
-        if self.tracker is not None:  # before the report: the world-sim ends the step on it
-            self.estimates_pub.put(self.tracker.message(k, t_ns).encode())
-        self.report_pub.put(res.report.encode())
         self.last_planned = frozenset(ids)
         return res
+
+    def publish(self, res: StepResult) -> StepResult:
+        """Publish a planned step: one waypoint per agent, (estimating) the estimates, then the
+        report, naming this coordinator, its epoch and (first step after a takeover) the
+        takeover time. An elected leader first checks with the router that it still leads
+        (coordinator.leader): a deposed one publishes nothing and raises NotLeader."""
+        if self.leadership is not None and not self.leadership.still_leader():
+            raise NotLeader(f"no longer the leader of run {self.run!r} (epoch {self.leadership.epoch}) "
+                            f"at step {res.report.step}: publishing nothing, leaving")
+        r = res.report
+        takeover_ms = None
+        if self.takeover_from is not None:
+            takeover_ms = max(0.0, (time.monotonic() - self.takeover_from) * 1e3)
+            self.takeover_from = None
+        epoch = self.leadership.epoch if self.leadership is not None else 1
+        report = dataclasses.replace(r, coordinator=self.name, epoch=epoch, takeover_ms=takeover_ms)
+        hold = res.plan.status.startswith("hold")
+        for n, (i, data) in enumerate(zip(r.agents, P.encode_waypoints(r.step, r.t_ns, r.agents, res.waypoints,
+                                                                      hold))):
+            self._fault_point(r.step, n)
+            self.waypoint_pubs[i].put(data)
+        self._fault_point(r.step, len(r.agents))
+        if self.tracker is not None:  # before the report: the world-sim ends the step on it
+            self.estimates_pub.put(self.tracker.message(r.step, r.t_ns).encode())
+        self.report_pub.put(report.encode())
+        if takeover_ms is not None:
+            log.warning("%s took over run %r at step %d (epoch %d), %.0f ms after the leader was lost",
+                        self.name, self.run, r.step, epoch, takeover_ms)
+        return dataclasses.replace(res, report=report)
 
     def run_steps(self, steps: int, start: int = 0) -> int:
         dt = self.sc.dt
@@ -365,15 +480,182 @@ class CoordinatorNode:
                 next_tick = max(next_tick, time.monotonic())
             if snap is None:
                 return k
+            self._check_deposed()
             self.step(k, snap)
             if self.mode == "realtime":
                 self.stop.wait(max(0.0, next_tick - time.monotonic()))
         return steps
 
+    def _fault_point(self, step: int, sent: int) -> None:
+        """Fault injection for the failover tests: with ``die_at = (k, n)`` this process
+        SIGKILLs itself in step k once n of its waypoints are out (n = all of them: before the
+        report), after a moment for zenoh to send them."""
+        if self.die_at == (step, sent):
+            time.sleep(0.3)
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    # -- leadership (coordinator.leader) ---------------------------------------------------
+    def try_lead(self) -> bool:
+        """Lead the run if no leader is alive (the election at start); True if this leads."""
+        self.leadership = try_lead(self.bus, self.run, self.watch)
+        if self.leadership is not None:
+            self._lead()
+        return self.leadership is not None
+
+    def _lead(self) -> None:
+        with self.cond:
+            self.standing_by = False
+            self.capture_k = None  # what was captured is planned from (snapshot_lockstep)
+        log.info("%s leads run %r (epoch %d)", self.name, self.run, self.leadership.epoch)
+
+    def start_shadow(self) -> None:
+        """Lockstep standby, once its team wait is over: capture steps of fewer agents too
+        (planning the captured steps is the loop's: ``stand_by``)."""
+        with self.cond:
+            self.team_ready = True
+            self._capture()
+
+    def _take_over(self) -> bool:
+        """The leader is gone: claim the next epoch; True if this coordinator now leads."""
+        lost_at = self.watch.lost_at
+        lead = try_lead(self.bus, self.run, self.watch)  # asks the router first: none left?
+        if lead is None:
+            return False
+        self.leadership, self.takeover_from = lead, (lost_at if lost_at is not None else time.monotonic())
+        self._lead()
+        return True
+
+    def _wait_leader(self, k: int) -> str:
+        """'report' once the leader's report(k) is in, 'lost' when no leader token is left,
+        'stop' when stopped."""
+        with self.cond:
+            while not self.stop.is_set():
+                if k in self.leader_reports:
+                    return "report"
+                if not self.watch.leader_alive():
+                    return "lost"
+                self.cond.wait(STOP_POLL_S)
+        return "stop"
+
+    def _compare(self, k: int, res: StepResult) -> None:
+        """Lockstep standby: the shadow plan of step k against the leader's (they are equal
+        when the standby has shadowed every step); a difference is logged and counted."""
+        theirs = self.leader_reports[k]
+        same = theirs.agents == res.report.agents and np.allclose(
+            np.array(theirs.waypoints, dtype=float).reshape(res.waypoints.shape), res.waypoints, rtol=0, atol=1e-9)
+        if not same:
+            self.diverged += 1
+            log.warning("standby: the shadow plan of step %d differs from the leader's", k)
+
+    def stand_by(self, steps: int, start: int) -> int:
+        """Shadow the leader from step ``start``, take over when it is lost and plan the rest
+        of the run; the steps done (as run_steps)."""
+        k = self._shadow_lockstep(steps, start) if self.mode == "lockstep" else self._standby_realtime(steps)
+        if k is None:
+            return start
+        return self.run_steps(steps, k)
+
+    def _shadow_lockstep(self, steps: int, start: int) -> int | None:
+        """Plan every step in the shadow; when the leader is lost before its report(k), take
+        over and publish the shadow plan of step k (the leader's own, to the bit). The step
+        to go on from, or None (stopped, or the run ended under the leader)."""
+        self.start_shadow()
+        with self.cond:
+            k = self.shadow_k = min(self.captured, default=start)
+        if k:
+            log.warning("standby joined run %r at step %d: its plans follow the leader's only if it "
+                        "shadowed every step", self.run, k)
+        while k < steps:
+            snap = self.snapshot_lockstep(k)
+            if snap is None:
+                return None
+            res = self.plan(k, snap)
+            while (got := self._wait_leader(k)) == "lost" and not self._take_over():
+                self.stop.wait(STOP_POLL_S)  # another standby won: its report(k) will come
+            if got == "stop":
+                return None
+            if got == "lost":
+                self.publish(res)
+                return k + 1
+            self._compare(k, res)
+            k += 1
+            with self.cond:
+                self.shadow_k = k
+        return None
+
+    def _standby_realtime(self, steps: int) -> int | None:
+        """Realtime standby: no shadow plan (the planner would cost a second core's share; a
+        realtime plan depends on when its inputs are drained, so it would not be the
+        leader's anyway). On the leader's loss: take over after its last reported step; a
+        step it published only partly gets a report of what went out."""
+        self._warm_up()
+        with self.cond:
+            while not self.stop.is_set() and max(self.leader_reports, default=-1) < steps - 1:
+                if not self.watch.leader_alive():
+                    self.cond.release()
+                    try:
+                        won = self._take_over()
+                    finally:
+                        self.cond.acquire()
+                    if won:
+                        break
+                self.cond.wait(STOP_POLL_S)
+            else:
+                return None
+            start = max(self.leader_reports, default=-1) + 1
+        if self._report_partial(start):
+            start += 1
+        return start
+
+    def _warm_up(self) -> None:
+        """Realtime standby: plan one step from the scenario's start and throw it away, so the
+        first plan after a takeover is not a cold one (in a fresh process the first plan of
+        fig6 takes ~280 ms, the next ones 4-12 ms; the planner's state after it is about a
+        fresh planner's, and the leader's state is not known in realtime anyway)."""
+        t0 = time.monotonic()
+        targets = self.sc.initial_target_positions()
+        covariances = np.tile(np.eye(self.sc.dim) * 1e-2, (len(targets), 1, 1)) if self.tracker else None
+        try:
+            self.planner.plan(0, 0, tuple(range(self.sc.n_agents)), self.sc.initial_agent_positions(), targets,
+                              covariances=covariances)
+        except Exception:  # noqa: BLE001 - a warm-up only: the takeover then plans cold
+            log.exception("standby: the planner's warm-up failed")
+        log.info("standby warmed up its planner in %.0f ms", (time.monotonic() - t0) * 1e3)
+
+    def _report_partial(self, k: int) -> bool:
+        """Realtime takeover: if the old leader sent waypoints of step k and no report (it
+        died mid-step), publish a report of them (status "failover:partial", no guarantee
+        measured) and return True: the new leader plans from step k + 1, so no agent gets a
+        second plan for step k."""
+        sent = {}
+        for i, ring in self.wp_rings.items():
+            sample = ring.take()
+            msg = None if sample is None else self.drops.decode(sample[1], P.Waypoint)
+            if msg is not None and msg.step == k and msg.agent_id == i:
+                sent[i] = msg
+        if not sent:
+            return False
+        ids = tuple(sorted(sent))
+        rows = tuple(sent[i].position for i in ids)
+        self.sent.update((i, (k, np.array(sent[i].position))) for i in ids)
+        report = P.StepReport(step=k, t_ns=sent[ids[0]].t_ns, status="failover:partial", agents=ids,
+                              waypoints=rows, coordinator=self.name, epoch=self.leadership.epoch,
+                              dropped=self.drops.snapshot())
+        self.report_pub.put(report.encode())
+        log.warning("step %d: the old leader sent %d of its waypoints and no report; reported as "
+                    "failover:partial", k, len(ids))
+        return True
+
     def close(self) -> None:
         close_all((*self.subs, *self.rings.values(), *self.sensor_rings.values(), *self.waypoint_pubs.values(),
-                   self.report_pub, *([self.estimates_pub] if self.tracker is not None else [])))
+                   *self.wp_rings.values(), self.report_pub,
+                   *([self.estimates_pub] if self.tracker is not None else [])))
         self.watcher.close()
+        if self.watch is not None:
+            self.watch.close()
+            self.name_token.close()
+        if self.leadership is not None:
+            self.leadership.close()
         self.token.close()
 
 

@@ -28,9 +28,13 @@ def as_bus(bus_or_session: Any) -> Bus:
     return ZenohBus(bus_or_session)
 
 
-def _member_of(key: str) -> int | str:
+def member_of(key: str) -> int | str:
+    """The member id a liveliness key ends in: an int for digits, else the name."""
     last = key.rsplit("/", 1)[-1]
     return int(last) if last.isascii() and last.isdigit() else last
+
+
+_member_of = member_of
 
 
 def declare_alive(bus: Any, run: str, role: str, member_id: int | str) -> Handle:
@@ -135,7 +139,7 @@ def claim_id(session: Any, run: str, role: str, member_id: int | str,
     mine = protocol.claim_key(run, role, member_id, stamp)
     token = session.declare_token(mine)
     time.sleep(settle_s)
-    claims = sorted(_query_keys(session, mine.rsplit("/", 1)[0] + "/*", timeout_s),
+    claims = sorted(_query_with(session, mine.rsplit("/", 1)[0] + "/*", mine, timeout_s),
                     key=_stamp_order)
     holders = alive_members_of(session, run, role, member_id, timeout_s)
     if holders or (claims and claims[0] != mine):
@@ -144,6 +148,23 @@ def claim_id(session: Any, run: str, role: str, member_id: int | str,
         raise DuplicateIdError(f"{role} id {member_id} is already taken in run {run!r} "
                                "(another live process holds it)", rank=rank)
     return IdClaim(member_id, (token, declare_alive(session, run, role, member_id)))
+
+
+QUERY_TRIES, QUERY_RETRY_S = 10, 0.002
+
+
+def _query_with(session: Bus, key_expr: str, must: str, timeout_s: float) -> list[str]:
+    """The tokens matching ``key_expr``, asked again (up to QUERY_TRIES times, 2 ms apart)
+    while the answer lacks ``must``, a token this session holds: zenoh 1.10.2's liveliness
+    query now and then answers with nothing at all (coordinator.leader, CHECK_TRIES)."""
+    keys: list[str] = []
+    for attempt in range(QUERY_TRIES):
+        if attempt:
+            time.sleep(QUERY_RETRY_S)
+        keys = _query_keys(session, key_expr, timeout_s)
+        if must in keys:
+            break
+    return keys
 
 
 def alive_members_of(session: Any, run: str, role: str, member_id: int | str,

@@ -131,6 +131,14 @@ class Clock(_Message):
 
 
 NETWORK_CERTIFICATES = ("", "lambda2", "spanning_tree", "components")
+COORDINATOR_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+def _name_field(mt: str, field: str, v: Any) -> str:
+    """A coordinator's name: 1-64 characters of [A-Za-z0-9_-] (it goes into key names)."""
+    if not isinstance(v, str) or not COORDINATOR_NAME.fullmatch(v):
+        _fail(mt, field, "a name of 1-64 characters [A-Za-z0-9_-]", v)
+    return v
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,6 +168,13 @@ class StepReport(_Message):
     # eigenvalue), "spanning_tree" (the kept tree's links within range), "components" (the
     # links' components); "" without a network
     network_certificate: str = ""
+    # who planned the step (coordinator.leader): the planning coordinator's name (its
+    # ``--name``), its leader epoch (1 for the first leader of a run, +1 at every takeover),
+    # and on the first step a new leader publishes after taking over, the time from the old
+    # leader's loss (as this coordinator saw its leader token vanish) to this step's waypoints
+    coordinator: str = "coordinator"
+    epoch: int = 1
+    takeover_ms: float | None = None
 
     SPEC: ClassVar[dict[str, Check]] = {
         "step": _STEP, "t_ns": _T_NS, "status": _str,
@@ -174,6 +189,7 @@ class StepReport(_Message):
         "lost": _id_list, "data_age_ms": _float(optional=True),
         "dropped": _pairs(_int(0)), "waypoints": _rows,
         "network_certificate": _choice(*NETWORK_CERTIFICATES),
+        "coordinator": _name_field, "epoch": _int(1), "takeover_ms": _float(0.0, optional=True),
     }
 
     def _check_whole(self, name: str) -> None:

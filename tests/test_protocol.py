@@ -38,7 +38,8 @@ EXAMPLES = [
         min_distance=0.12, solve_ms=12.5, backtracks=1,
         guarantees=(("coverage", True), ("connectivity", False), ("separation", True)),
         agents=(0, 2, 5), lost=(1,), data_age_ms=3.25, dropped=(("AgentPose.position", 4),),
-        waypoints=((0.0, 0.0, 1.0), (1.0, 1.0, 1.0), (2.0, 0.5, 0.25))),
+        waypoints=((0.0, 0.0, 1.0), (1.0, 1.0, 1.0), (2.0, 0.5, 0.25)),
+        coordinator="standby-2", epoch=3, takeover_ms=61.5),
 ]
 
 
@@ -119,6 +120,9 @@ def test_bad_pose_field_is_named(field, value):
     (EXAMPLES[9], "status", ""),
     (EXAMPLES[9], "backtracks", True),
     (EXAMPLES[9], "min_distance", -0.5),
+    (EXAMPLES[9], "coordinator", ""), (EXAMPLES[9], "coordinator", "a b"), (EXAMPLES[9], "coordinator", "x" * 65),
+    (EXAMPLES[9], "coordinator", 7), (EXAMPLES[9], "epoch", 0), (EXAMPLES[9], "epoch", 1.0),
+    (EXAMPLES[9], "epoch", True), (EXAMPLES[9], "takeover_ms", -1.0), (EXAMPLES[9], "takeover_ms", math.nan),
 ])
 def test_bad_field_is_named(msg, field, value):
     payload = _fields(msg)
@@ -305,7 +309,9 @@ def _message(cls, rng: random.Random):
         opt(), opt(), opt(), tuple(_float(rng) for _ in range(n)), tuple(range(n)),
         None if rng.random() < 0.3 else abs(_float(rng)), abs(_float(rng)), rng.randint(0, 9),
         (("coverage", rng.random() < 0.5),), tuple(rng.sample(range(100), n)), (ints(),),
-        opt(), (("AgentPose.position", ints()),), tuple(_point(rng, d) for _ in range(n)))
+        opt(), (("AgentPose.position", ints()),), tuple(_point(rng, d) for _ in range(n)),
+        rng.choice(["", "lambda2"]), rng.choice(["coordinator", "standby", "a-b_9" * 12]), ints(1),
+        None if rng.random() < 0.5 else abs(_float(rng)))
 
 
 def _mutated(cls, rng: random.Random) -> bytes:
@@ -396,11 +402,13 @@ VALID = {
     Clock: st.builds(Clock, ids, ids, st.integers(1, 2**40),
                      st.sampled_from(["lockstep", "realtime"]), st.booleans()),
     StepReport: st.builds(
-        lambda step, status, objective, wps, ok: StepReport(
+        lambda step, status, objective, wps, ok, who, epoch, took: StepReport(
             step, step, status, objective, guarantees=(("coverage", ok),),
-            agents=tuple(range(len(wps))), waypoints=wps),
+            agents=tuple(range(len(wps))), waypoints=wps, coordinator=who, epoch=epoch, takeover_ms=took),
         ids, st.text(min_size=1, max_size=12), st.none() | finite,
-        st.lists(st.tuples(finite, finite), max_size=4).map(tuple), st.booleans()),
+        st.lists(st.tuples(finite, finite), max_size=4).map(tuple), st.booleans(),
+        st.from_regex(r"[A-Za-z0-9_-]{1,64}", fullmatch=True), st.integers(1, 2**40),
+        st.none() | st.floats(min_value=0, max_value=1e9)),
     Measurement: st.builds(
         lambda i, pos, zs: Measurement(i, i, i, pos, "bearing", tuple(range(len(zs))),
                                        tuple(z[:len(pos) - 1] for z in zs)),

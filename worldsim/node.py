@@ -58,6 +58,7 @@ class WorldNode:
         self.drops = DropCounter()
         self.cond = threading.Condition()
         self.reports: dict[int, P.StepReport] = {}
+        self.epoch = 0  # the highest leader epoch of the reports in
         self.poses: dict[int, np.ndarray] = {}
         self.targets_pub = bus.publisher(P.targets_key(run))
         self.clock_pub = bus.publisher(P.clock_key(run))
@@ -90,6 +91,12 @@ class WorldNode:
         if msg is None:
             return
         with self.cond:
+            # a fence against a deposed coordinator (coordinator.leader): once a report of
+            # epoch e is in, one of an older epoch is dropped; the first report of a step stands
+            if msg.epoch < self.epoch:
+                self.drops.drop("stale_epoch", f"report of step {msg.step} from epoch {msg.epoch}")
+                return
+            self.epoch = msg.epoch
             self.reports.setdefault(msg.step, msg)
             self.last_report_s = time.monotonic()
             self.cond.notify_all()

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
+import sys
 import threading
 import time
 from typing import Sequence
@@ -48,6 +50,13 @@ def coordinator_parser() -> argparse.ArgumentParser:
     parser = role_parser("swarm coordinator", "Run the coordinator process.")
     parser.add_argument("--team-timeout", type=float, default=30.0, metavar="S",
                         help="wait this long for every agent to be alive before starting (default 30)")
+    parser.add_argument("--standby", action="store_true",
+                        help="a hot standby: lead if no coordinator leads the run, else shadow the "
+                             "leader and take over when it is lost (without it a second "
+                             "coordinator is refused, exit status 3)")
+    parser.add_argument("--name", default=None, metavar="NAME",
+                        help="this coordinator's name in the step reports, [A-Za-z0-9_-] "
+                             "(default: coordinator, or standby with --standby)")
     transport.add_transport_arguments(parser)
     return parser
 
@@ -56,23 +65,53 @@ def coordinator_main(argv: Sequence[str] | None = None) -> int:
     """Wait for the team, plan every step (lockstep: from the world's current step), leave."""
     from coordinator.node import CoordinatorNode
 
+    from coordinator.leader import NotLeader, epoch_of
+
     ns = coordinator_parser().parse_args(argv)
+    name = ns.name or ("standby" if ns.standby else "coordinator")
+    P.StepReport(0, 0, "x", coordinator=name)  # a bad --name is one line, before connecting
+    if epoch_of(name) is not None or name.isdigit():
+        raise ValueError(f"--name: {name!r} is a reserved coordinator token name (leader-N, N)")
     sc, opts, stop = role_setup(ns)
     _stop_solves_too(stop)
     with transport.open_bus(opts, stop) as bus:
-        node = CoordinatorNode(bus, sc, ns.run, ns.mode, stop)
+        node = CoordinatorNode(bus, sc, ns.run, ns.mode, stop, name=name, elect=True, standby=ns.standby)
+        node.die_at = _die_at(os.environ.get(DIE_AT_ENV))
         try:
+            leads = node.try_lead()
+            if not leads and not ns.standby:
+                raise NotLeader(f"run {ns.run!r} already has a leading coordinator "
+                                "(start this one with --standby to take over when it is lost)")
+            if not leads:
+                log.info("%s stands by in run %r", name, ns.run)
             if not node.wait_for_team(ns.team_timeout):
                 log.warning("only %d of %d agents alive after %.0fs: planning for those",
                             len(node.live_agents()), sc.n_agents, ns.team_timeout)
             start = node.first_step(ns.team_timeout) if ns.mode == "lockstep" else 0
-            if start:
+            if start and leads:
                 log.info("resuming the run at step %d", start)
-            done = node.run_steps(sc.steps, start)
+            done = node.run_steps(sc.steps, start) if leads else node.stand_by(sc.steps, start)
             log.info("coordinator finished %d/%d steps", done, sc.steps)
+        except NotLeader as exc:
+            print(f"swarm coordinator: {name}: {exc}", file=sys.stderr, flush=True)
+            return 3
         finally:
             node.close()
     return 0
+
+
+DIE_AT_ENV = "SWARM_COORDINATOR_DIE_AT"  # "STEP:N", the failover tests' fault injection
+
+
+def _die_at(spec: str | None) -> tuple[int, int] | None:
+    """``STEP:N`` of SWARM_COORDINATOR_DIE_AT: SIGKILL this coordinator in step STEP once N
+    of its waypoints are out (CoordinatorNode._fault_point); None without it."""
+    if not spec:
+        return None
+    step, _, n = spec.partition(":")
+    if not (step.isdigit() and n.isdigit()):
+        raise ValueError(f"{DIE_AT_ENV}: expected STEP:N (two integers >= 0), got {spec!r}")
+    return int(step), int(n)
 
 
 def _stop_solves_too(stop: threading.Event) -> None:

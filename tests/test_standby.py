@@ -1,0 +1,283 @@
+"""A hot standby coordinator (issue #17): real processes on a real router (loopback, a free
+port). The leader is killed in the middle of a step, raced, or frozen past its lease; the
+standby takes over, the run is complete in the log, every step has one plan, and a lockstep
+run still equals ``swarm sim`` (the reports' who-planned fields aside)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections import Counter, defaultdict
+
+import pytest
+
+from conftest import REPO, python_env, spawn_router, stop_process
+from logcompare import differences, entries
+from swarm import protocol as P
+from swarm import transport
+from swarm.run.roles import DIE_AT_ENV
+from swarm.run.sim import run_sim
+from swarm.scenario import load_scenario
+from worldsim.logtools import iter_messages
+
+CLI = [sys.executable, "-m", "swarm.run.cli"]
+WHO = frozenset({"coordinator", "epoch", "takeover_ms"})  # the report's who-planned fields
+
+
+class Cluster:
+    """A run whose roles are started by hand, and a listener on its bus: every report and
+    every waypoint, with the time it came."""
+
+    def __init__(self, tmp_path, scenario: str, steps: int, mode: str) -> None:
+        self.tmp, self.scenario, self.steps, self.mode = tmp_path, scenario, steps, mode
+        self.port = transport.free_port()
+        self.router = spawn_router(self.port)
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.run = f"sb{uuid.uuid4().hex[:8]}"
+        self.log = tmp_path / "run.mcap"
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.session = transport.connect(transport.TransportOptions(connect=(self.endpoint,)))
+        self.bus = transport.ZenohBus(self.session)
+        self.cond = threading.Condition()
+        self.reports: list[tuple[float, P.StepReport]] = []
+        self.waypoints: list[tuple[float, P.Waypoint]] = []
+        self.subs = [self.bus.subscribe(P.report_key(self.run), self._on_report),
+                     self.bus.subscribe(P.all_agents_key(self.run, "waypoint"), self._on_waypoint)]
+
+    def _on_report(self, _key, data) -> None:
+        with self.cond:
+            self.reports.append((time.monotonic(), P.decode(data, P.StepReport)))
+            self.cond.notify_all()
+
+    def _on_waypoint(self, _key, data) -> None:
+        with self.cond:
+            self.waypoints.append((time.monotonic(), P.decode(data, P.Waypoint)))
+
+    def spawn(self, name: str, *args: str, env: dict | None = None) -> subprocess.Popen:
+        err = open(self.tmp / f"{name}.log", "wb")
+        self.procs[name] = subprocess.Popen([*CLI, *args], cwd=REPO, env={**python_env(), **(env or {})},
+                                            stdout=subprocess.DEVNULL, stderr=err)
+        return self.procs[name]
+
+    def stderr(self, name: str) -> str:
+        return (self.tmp / f"{name}.log").read_text()
+
+    def common(self) -> list[str]:
+        return ["--run", self.run, "--connect", self.endpoint, "--mode", self.mode, "--steps", str(self.steps)]
+
+    def worldsim(self) -> subprocess.Popen:
+        return self.spawn("worldsim", "worldsim", self.scenario, "--log", str(self.log), *self.common())
+
+    def coordinator(self, name: str, *flags: str, env: dict | None = None) -> subprocess.Popen:
+        return self.spawn(name, "coordinator", self.scenario, "--name", name, *flags, *self.common(), env=env)
+
+    def agents(self, n: int) -> None:
+        for i in range(n):
+            self.spawn(f"agent-{i}", "agent", "--id", str(i), "--scenario", self.scenario, "--run", self.run,
+                       "--connect", self.endpoint, "--mode", self.mode, "--waypoint-timeout", "1.0")
+
+    def tokens(self) -> set[str]:
+        keys = self.bus.query_tokens(P.alive_prefix(self.run, "coordinator"), 1.0)
+        return {k.rsplit("/", 1)[-1] for k in keys}
+
+    def wait_token(self, member: str, timeout_s: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while member not in self.tokens():
+            assert time.monotonic() < deadline, f"no coordinator token {member!r} after {timeout_s} s"
+            time.sleep(0.1)
+
+    def wait_report(self, predicate, timeout_s: float = 90.0) -> P.StepReport:
+        with self.cond:
+            ok = self.cond.wait_for(lambda: any(predicate(r) for _, r in self.reports), timeout_s)
+            assert ok, f"no such report in {timeout_s} s; last {self.reports[-1:]}"
+            return next(r for _, r in self.reports if predicate(r))
+
+    def wait_exit(self, name: str, timeout_s: float = 120.0) -> int:
+        return self.procs[name].wait(timeout_s)
+
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.close()
+        self.session.close()
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(10)
+        stop_process(self.router)
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    made = []
+
+    def make(*args, **kw) -> Cluster:
+        made.append(Cluster(tmp_path, *args, **kw))
+        return made[-1]
+
+    yield make
+    for c in made:
+        c.close()
+
+
+def one_plan_per_step(c: Cluster) -> None:
+    """No agent got two different waypoints for one step (equal re-sends are one plan)."""
+    got = defaultdict(set)
+    for _, wp in c.waypoints:
+        got[(wp.agent_id, wp.step)].add(wp.position)
+    assert not {k: v for k, v in got.items() if len(v) > 1}
+
+
+def logged_reports(path) -> dict[int, list[dict]]:
+    out = defaultdict(list)
+    for m in iter_messages(path):
+        if m.topic.endswith("/coordinator/report"):
+            r = P.decode(m.data, P.StepReport)
+            out[r.step].append(r)
+    return out
+
+
+def _strip(value):
+    if isinstance(value, dict):
+        return {k: _strip(v) for k, v in value.items() if k not in WHO}
+    if isinstance(value, list):
+        return [_strip(v) for v in value]
+    return value
+
+
+def assert_same_log_but_who(sim_path, up_path) -> None:
+    """test_one_path's comparison, without the fields that say which coordinator planned."""
+    _, sim = entries(sim_path)
+    _, up = entries(up_path)
+    assert [(e.topic, e.encoding) for e in sim] == [(e.topic, e.encoding) for e in up]
+    for i, (a, b) in enumerate(zip(sim, up)):
+        assert a.offset_ns == b.offset_ns, (i, a.topic, a.offset_ns, b.offset_ns)
+        diff = differences(_strip(a.payload), _strip(b.payload), atol=1e-9)
+        assert not diff, (i, a.topic, diff[:5])
+
+
+def start_leader_and_standby(c: Cluster, die_at: str | None = None) -> None:
+    c.worldsim()
+    c.coordinator("first", env={DIE_AT_ENV: die_at} if die_at else None)
+    c.wait_token("leader-1")
+    c.coordinator("second", "--standby")
+    c.wait_token("second")
+    c.agents(load_scenario(c.scenario).n_agents)
+
+
+# --------------------------------------------------------------------------- lockstep
+@pytest.mark.parametrize("die_at", ["8:2"])
+def test_lockstep_leader_killed_mid_step_standby_takes_over_at_that_step_and_equals_sim(cluster, tmp_path, die_at):
+    """The leader dies after 2 of the 4 waypoints of step 8: the standby, which planned every
+    step in the shadow, publishes its plan of step 8 (the same one) and runs the rest."""
+    steps = 16
+    c = cluster("fig6", steps, "lockstep")
+    start_leader_and_standby(c, die_at)
+    assert c.wait_exit("worldsim") == 0, c.stderr("worldsim")[-2000:]
+    assert c.wait_exit("second", 30) == 0, c.stderr("second")[-2000:]
+    assert c.procs["first"].poll() == -signal.SIGKILL
+    assert "differs from the leader's" not in c.stderr("second")
+    sc = load_scenario("fig6").with_overrides(steps=steps)
+    run_sim(sc, log=tmp_path / "sim.mcap", progress=False)
+    assert_same_log_but_who(tmp_path / "sim.mcap", c.log)
+    reports = logged_reports(c.log)
+    assert sorted(reports) == list(range(steps)) and all(len(v) == 1 for v in reports.values())
+    step = int(die_at.split(":")[0])
+    who = [(reports[k][0].coordinator, reports[k][0].epoch) for k in range(steps)]
+    assert who == [("first", 1)] * step + [("second", 2)] * (steps - step)
+    takeover = reports[step][0].takeover_ms
+    assert takeover is not None and all(reports[k][0].takeover_ms is None for k in range(steps) if k != step)
+    one_plan_per_step(c)
+    print(f"lockstep takeover at step {step}: {takeover:.0f} ms from the leader's loss to its waypoints")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("die_at", ["5:0", "8:4"])
+def test_lockstep_leader_killed_between_steps_or_before_its_report(cluster, tmp_path, die_at):
+    """Before any waypoint of step 5, and after all of step 8's but before its report."""
+    test_lockstep_leader_killed_mid_step_standby_takes_over_at_that_step_and_equals_sim(cluster, tmp_path, die_at)
+
+
+def test_coordinators_started_at_once_only_one_publishes(cluster):
+    """Three coordinators at once, no leader yet: one wins the election and publishes; the
+    standbys publish nothing; a plain coordinator that loses is refused (exit 3, one line)."""
+    steps = 10
+    c = cluster("fig6", steps, "lockstep")
+    c.worldsim()
+    for name, flags in (("a", ("--standby",)), ("b", ("--standby",)), ("c", ())):
+        c.coordinator(name, *flags)
+    c.agents(4)
+    assert c.wait_exit("worldsim") == 0, c.stderr("worldsim")[-2000:]
+    with c.cond:
+        names = Counter(r.coordinator for _, r in c.reports)
+        per_step = Counter((wp.agent_id, wp.step) for _, wp in c.waypoints)
+    assert len(names) == 1 and sum(names.values()) == steps, names
+    assert set(per_step.values()) == {1} and len(per_step) == 4 * steps  # one waypoint per agent and step
+    leader = next(iter(names))
+    for name in "abc":
+        status = c.wait_exit(name, 30)
+        if name == leader:
+            assert status == 0, c.stderr(name)[-2000:]
+        elif name == "c":
+            err = c.stderr("c")
+            assert status == 3 and "already has a leading coordinator" in err and "Traceback" not in err
+        else:
+            assert status == 0, c.stderr(name)[-2000:]
+
+
+# --------------------------------------------------------------------------- realtime
+def test_realtime_leader_killed_mid_step_standby_takes_over_and_reports_the_partial_step(cluster):
+    """Realtime: the leader dies after 2 of the 4 waypoints of step 15. The standby reports
+    that step as it went out (failover:partial), plans from step 16 on, every step has one
+    report in the log, and no agent gets two plans for a step."""
+    steps, k = 40, 15
+    c = cluster("fig6", steps, "realtime")
+    start_leader_and_standby(c, f"{k}:2")
+    assert c.wait_exit("worldsim", 120) == 0, c.stderr("worldsim")[-2000:]
+    assert c.procs["first"].poll() == -signal.SIGKILL
+    reports = logged_reports(c.log)
+    assert sorted(reports) == list(range(steps)) and all(len(v) == 1 for v in reports.values())
+    partial = reports[k][0]
+    assert partial.status == "failover:partial" and len(partial.agents) == 2 and partial.coordinator == "second"
+    assert [reports[j][0].coordinator for j in range(steps)] == ["first"] * k + ["second"] * (steps - k)
+    first_new = reports[k + 1][0]
+    assert first_new.takeover_ms is not None and first_new.agents == (0, 1, 2, 3)
+    one_plan_per_step(c)
+    with c.cond:
+        last_old = max(t for t, wp in c.waypoints if wp.step == k)
+        first_wp = min(t for t, wp in c.waypoints if wp.step == k + 1)
+    # the leader died 0.3 s after its last waypoint (the fault point waits for zenoh to send)
+    print(f"realtime takeover: {first_new.takeover_ms:.0f} ms from the leader's loss to the first "
+          f"waypoint of the new leader; {1e3 * (first_wp - last_old) - 300:.0f} ms from its death, seen here")
+
+
+def test_frozen_leader_is_fenced_after_its_lease(cluster):
+    """SIGSTOP the leader past its lease: the standby takes over; SIGCONT: the old leader
+    (a zombie) publishes nothing more and leaves (exit 3, one line)."""
+    steps = 120
+    c = cluster("fig6", steps, "realtime")
+    start_leader_and_standby(c)
+    c.wait_report(lambda r: r.step >= 10)
+    c.procs["first"].send_signal(signal.SIGSTOP)
+    stopped = time.monotonic()
+    c.wait_report(lambda r: r.coordinator == "second", 30)
+    time.sleep(0.5)
+    resumed = time.monotonic()
+    c.procs["first"].send_signal(signal.SIGCONT)
+    assert c.wait_exit("first", 30) == 3
+    err = c.stderr("first")
+    assert ("no longer the leader" in err or "lost the lead" in err) and "Traceback" not in err
+    time.sleep(1.0)
+    with c.cond:
+        after = [r for t, r in c.reports if t > resumed]
+        took = min(t for t, r in c.reports if r.coordinator == "second")
+    assert after and all(r.coordinator == "second" for r in after)
+    one_plan_per_step(c)
+    with c.cond:
+        steps_of = Counter(r.step for _, r in c.reports)
+    assert set(steps_of.values()) == {1}, [s for s, n in steps_of.items() if n > 1]
+    print(f"frozen leader: the standby planned {took - stopped:.2f} s after the SIGSTOP (lease 2 s)")
