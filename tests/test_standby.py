@@ -268,16 +268,15 @@ def test_frozen_leader_is_fenced_after_its_lease(cluster):
     time.sleep(0.5)
     resumed = time.monotonic()
     c.procs["first"].send_signal(signal.SIGCONT)
-    assert c.wait_exit("first", 30) == 3
-    err = c.stderr("first")
-    assert ("no longer the leader" in err or "lost the lead" in err) and "Traceback" not in err
-    time.sleep(1.0)
+    time.sleep(1.5)
     with c.cond:
         after = [r for t, r in c.reports if t > resumed]
         took = min(t for t, r in c.reports if r.coordinator == "second")
-    assert after and all(r.coordinator == "second" for r in after)
-    one_plan_per_step(c)
-    with c.cond:
         steps_of = Counter(r.step for _, r in c.reports)
+    assert after and all(r.coordinator == "second" for r in after), Counter(r.coordinator for r in after)
     assert set(steps_of.values()) == {1}, [s for s, n in steps_of.items() if n > 1]
+    one_plan_per_step(c)
+    assert c.wait_exit("first", 30) == 3
+    err = c.stderr("first")
+    assert ("no longer the leader" in err or "lost the lead" in err) and "Traceback" not in err
     print(f"frozen leader: the standby planned {took - stopped:.2f} s after the SIGSTOP (lease 2 s)")
