@@ -171,17 +171,18 @@ def start_leader_and_standby(c: Cluster, die_at: str | None = None) -> None:
 
 # --------------------------------------------------------------------------- lockstep
 @pytest.mark.parametrize("die_at", ["8:2"])
-def test_lockstep_leader_killed_mid_step_standby_takes_over_at_that_step_and_equals_sim(cluster, tmp_path, die_at):
+def test_lockstep_leader_killed_mid_step_standby_takes_over_at_that_step_and_equals_sim(
+        cluster, tmp_path, die_at, scenario="fig6"):
     """The leader dies after 2 of the 4 waypoints of step 8: the standby, which planned every
     step in the shadow, publishes its plan of step 8 (the same one) and runs the rest."""
     steps = 16
-    c = cluster("fig6", steps, "lockstep")
+    c = cluster(scenario, steps, "lockstep")
     start_leader_and_standby(c, die_at)
     assert c.wait_exit("worldsim") == 0, c.stderr("worldsim")[-2000:]
     assert c.wait_exit("second", 30) == 0, c.stderr("second")[-2000:]
     assert c.procs["first"].poll() == -signal.SIGKILL
     assert "differs from the leader's" not in c.stderr("second")
-    sc = load_scenario("fig6").with_overrides(steps=steps)
+    sc = load_scenario(scenario).with_overrides(steps=steps)
     run_sim(sc, log=tmp_path / "sim.mcap", progress=False)
     assert_same_log_but_who(tmp_path / "sim.mcap", c.log)
     reports = logged_reports(c.log)
@@ -200,6 +201,14 @@ def test_lockstep_leader_killed_mid_step_standby_takes_over_at_that_step_and_equ
 def test_lockstep_leader_killed_between_steps_or_before_its_report(cluster, tmp_path, die_at):
     """Before any waypoint of step 5, and after all of step 8's but before its report."""
     test_lockstep_leader_killed_mid_step_standby_takes_over_at_that_step_and_equals_sim(cluster, tmp_path, die_at)
+
+
+@pytest.mark.slow
+def test_lockstep_failover_of_an_estimation_run_equals_sim(cluster, tmp_path):
+    """track-ring (the coordinator filters the agents' measurements): the standby's filter,
+    fed the same measurements in the shadow, publishes the leader's estimates of step 8."""
+    test_lockstep_leader_killed_mid_step_standby_takes_over_at_that_step_and_equals_sim(
+        cluster, tmp_path, "8:2", scenario="track-ring")
 
 
 def test_coordinators_started_at_once_only_one_publishes(cluster):
