@@ -10,16 +10,23 @@ the zenoh lease, 2 s by default), so that is how fast a loss is seen.
 
 Fencing, so that two coordinators never publish waypoints for the same step:
 
-- before each step's waypoints go out, the leader asks the router which leader tokens
-  exist (a liveliness query, a round trip through the router: ~1 ms on loopback) and
-  publishes only if its own token is there and no later epoch is. A zombie (a leader that
-  hung past its lease and woke up) finds its token gone or a later epoch, publishes
-  nothing and leaves (exit status 3). A leader watching the tokens also leaves when a
-  later epoch appears while it waits for a step.
-- what a hang between that check and the puts of the same step could still send is a
-  step the new leader has planned or skipped already: receivers keep the first plan of a
-  step (the world-sim the first report, an agent the first waypoint, never an older step),
-  and the world-sim drops reports of an older epoch than it has seen (``stale_epoch``).
+- before each step's waypoints go out, the leader checks ``Leadership.still_leader``: it
+  steps down (publishes nothing, exit status 3) if its process was frozen for STALL_S or
+  longer (its heartbeat thread's gaps: past half the lease the router may have dropped its
+  session and a standby taken over; a zombie, SIGSTOPped past its lease and SIGCONTed, is
+  caught here before its first put), or if a later epoch's token is there (its leader watch,
+  and a liveliness query through the router, ~0.1-3 ms on loopback: what a leader cut off by
+  a partition sees once the link is back). A leader waiting for a step leaves as soon as its
+  watch shows a later epoch. (A missing own token in the query's answer is not taken as a
+  loss: zenoh 1.10.2's liveliness query now and then answers with nothing; CHECK_TRIES.)
+- what a freeze between that check and the puts of the same step could still send is a
+  step the new leader has planned (the same plan, in lockstep) or reported as partial: an
+  agent keeps the first waypoint of a step and never takes an older step, the world-sim the
+  first report of a step, and it drops reports of an older epoch than it has seen
+  (``stale_epoch``). Waypoints carry no epoch (the fan-out and the agents stay as they are).
+  The world-sim marks the highest epoch it has seen with a token
+  (protocol.run_epoch_key), and a coordinator claims the epoch above it, so a coordinator
+  restarted after its leader and standbys are all gone is not fenced out.
 
 What the standby does with the step its leader died in (coordinator.node.CoordinatorNode):
 in lockstep it has planned every step itself from the same inputs (shadow planning: the
@@ -190,18 +197,30 @@ def claim_leadership(bus: Bus, run: str, epoch: int, watch: LeaderWatch | None =
     return Leadership(bus, run, epoch, claim, watch)
 
 
-def leader_epochs(bus: Bus, run: str, timeout_s: float = CHECK_TIMEOUT_S) -> list[int]:
-    """The epochs of the leader tokens present now (a liveliness query through the router).
-    The asking coordinator holds ``alive/coordinator/0`` itself, so an empty answer is the
-    query's glitch (see CHECK_TRIES) and is asked again."""
+def _tokens(bus: Bus, key_expr: str, timeout_s: float) -> list[str]:
+    """The tokens matching ``key_expr`` of a role that always holds one (``alive/{role}/0``),
+    so an empty answer is the query's glitch (see CHECK_TRIES) and is asked again."""
     keys: list[str] = []
     for attempt in range(CHECK_TRIES):
         if attempt:
             time.sleep(RETRY_S)
-        keys = bus.query_tokens(P.alive_prefix(run, ROLE), timeout_s)
+        keys = bus.query_tokens(key_expr, timeout_s)
         if keys:
             break
+    return keys
+
+
+def leader_epochs(bus: Bus, run: str, timeout_s: float = CHECK_TIMEOUT_S) -> list[int]:
+    """The epochs of the leader tokens present now (a liveliness query through the router)."""
+    keys = _tokens(bus, P.alive_prefix(run, ROLE), timeout_s)
     return sorted(e for e in (epoch_of(membership.member_of(k)) for k in keys) if e is not None)
+
+
+def world_epoch(bus: Bus, run: str, timeout_s: float = CHECK_TIMEOUT_S) -> int:
+    """The world-sim's epoch mark (protocol.run_epoch_key): the highest epoch it has taken
+    reports from, 0 before any report (or without a world-sim)."""
+    marks = [P.parse_run_epoch(k) for k in _tokens(bus, P.alive_prefix(run, "worldsim"), timeout_s)]
+    return max((e for e in marks if e is not None), default=0)
 
 
 def try_lead(bus: Bus, run: str, watch: LeaderWatch) -> Leadership | None:
@@ -214,6 +233,7 @@ def try_lead(bus: Bus, run: str, watch: LeaderWatch) -> Leadership | None:
         return None
     if watch.leader_alive():  # the watch saw one the query did not answer with
         return None
+    watch.saw_epoch(world_epoch(bus, run))  # above the world-sim's fence (a restart)
     won = claim_leadership(bus, run, watch.max_epoch + 1, watch)
     # a later epoch claimed meanwhile (its claimant had seen more than this one): step back.
     # (Not still_leader(): the token just declared may not answer a query yet.)

@@ -444,6 +444,24 @@ def run_done_key(run: str) -> str:
 
 
 _START = "start-"
+_EPOCH = "epoch-"
+
+
+def run_epoch_key(run: str, epoch: int) -> str:
+    """The world-sim's mark of the highest leader epoch it has taken reports from,
+    ``swarm/{run}/alive/worldsim/epoch-{epoch}`` (a liveliness token): a coordinator that
+    starts later (a restart after the leader and its standbys are gone) claims the epoch
+    above it, so the world-sim's epoch fence takes its reports."""
+    return alive_key(run, "worldsim", f"{_EPOCH}{_int(1)('key', 'epoch', epoch)}")
+
+
+def parse_run_epoch(key: str) -> int | None:
+    """The epoch of a world-sim epoch mark key, None for any other key."""
+    last = str(key).rsplit("/", 1)[-1]
+    digits = last[len(_EPOCH):]
+    if not last.startswith(_EPOCH) or not digits.isascii() or not digits.isdigit():
+        return None
+    return int(digits)
 
 
 def run_start_key(run: str, start_ns: int) -> str:

@@ -238,6 +238,24 @@ def test_coordinators_started_at_once_only_one_publishes(cluster):
             assert status == 0, c.stderr(name)[-2000:]
 
 
+@pytest.mark.slow
+def test_a_coordinator_restarted_after_two_losses_claims_the_next_epoch(cluster):
+    """The leader dies at step 5, its standby takes over and is SIGKILLed at step 10; a plain
+    coordinator started then claims epoch 3 (above the world-sim's epoch mark), so the
+    world-sim's epoch fence takes its reports and the run completes, one report a step."""
+    steps = 20
+    c = cluster("fig6", steps, "lockstep")
+    start_leader_and_standby(c, "5:0")
+    c.wait_report(lambda r: r.step >= 10 and r.coordinator == "second")
+    c.procs["second"].kill()
+    c.coordinator("third")
+    assert c.wait_exit("worldsim") == 0, c.stderr("worldsim")[-2000:]
+    reports = logged_reports(c.log)
+    assert sorted(reports) == list(range(steps)) and all(len(v) == 1 for v in reports.values())
+    assert reports[steps - 1][0].coordinator == "third" and reports[steps - 1][0].epoch == 3
+    one_plan_per_step(c)
+
+
 # --------------------------------------------------------------------------- realtime
 def test_realtime_leader_killed_mid_step_standby_takes_over_and_reports_the_partial_step(cluster):
     """Realtime: the leader dies after 2 of the 4 waypoints of step 15. The standby reports

@@ -59,6 +59,7 @@ class WorldNode:
         self.cond = threading.Condition()
         self.reports: dict[int, P.StepReport] = {}
         self.epoch = 0  # the highest leader epoch of the reports in
+        self.epoch_mark: tuple[int, object] | None = None  # (epoch, its token: protocol.run_epoch_key)
         self.poses: dict[int, np.ndarray] = {}
         self.targets_pub = bus.publisher(P.targets_key(run))
         self.clock_pub = bus.publisher(P.clock_key(run))
@@ -154,6 +155,17 @@ class WorldNode:
             if msg is not None and len(msg.position) == self.sc.dim:
                 self.poses[msg.agent_id] = np.array(msg.position)
 
+    def _mark_epoch(self) -> None:
+        """Keep the epoch mark token at the highest epoch seen (declared from the loop, not
+        the report callback)."""
+        with self.cond:
+            epoch = self.epoch
+        if epoch and (self.epoch_mark is None or self.epoch_mark[0] != epoch):
+            token = self.bus.declare_token(P.run_epoch_key(self.run, epoch))
+            if self.epoch_mark is not None:
+                self.epoch_mark[1].close()
+            self.epoch_mark = (epoch, token)
+
     # -- outputs -------------------------------------------------------------------------
     def now_ns(self) -> int:
         """The time of the current step: start_ns + k * dt_ns (lockstep), or the wall clock."""
@@ -206,6 +218,7 @@ class WorldNode:
         self.world.advance(agents)
         self._report_truth(report, before, self.world.targets())
         self.publish_state()  # step k+1 may start; recording step k is off its path
+        self._mark_epoch()
         self.last_agents = report.agents
         if self.log is not None:
             self.log.end_step(k, report.agents, self._extras(report, before))
@@ -241,6 +254,7 @@ class WorldNode:
             if self.stop.wait(max(0.0, next_tick - time.monotonic())):
                 break
             self._drain_rings()
+            self._mark_epoch()
             agents = np.array(list(self.poses.values())) if self.poses else np.zeros((0, self.sc.dim))
             with self.cond:
                 new = [self.reports[k] for k in sorted(self.reports) if k >= recorded]
@@ -290,3 +304,5 @@ class WorldNode:
         if self.log is not None:
             self.log.close()
         close_all(self.tokens)
+        if self.epoch_mark is not None:
+            self.epoch_mark[1].close()
