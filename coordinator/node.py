@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coordinator.leader import Leadership, LeaderWatch, NotLeader, try_lead
+from coordinator.leader import STALL_S, Leadership, LeaderWatch, NotLeader, try_lead
 from coordinator.stepper import RunPlanner, StepResult
 from coordinator.tracking import Tracker
 from swarm import protocol as P
@@ -256,10 +256,16 @@ class CoordinatorNode:
         so the snapshot is taken here, on the bus thread, not when the loop gets to it."""
         if self.capture_k is None:
             return
+        frame = self.state.frame
+        if frame is None:
+            return
         if self.capture_k < 0:  # from the first step seen
-            if self.state.frame is None:
-                return
-            self.capture_k = self.state.frame.step
+            self.capture_k = frame.step
+        elif frame.step > self.capture_k:  # inputs missed (this standby hung or lost its link)
+            log.warning("standby: the run is at step %d, step %d was never complete here: shadowing "
+                        "from step %d (its plans may differ from the leader's now)",
+                        frame.step, self.capture_k, frame.step)
+            self.capture_k = frame.step
         while (snap := self.ready_snapshot(self.capture_k, self._captured_ids)) is not None:
             if not self.team_ready and len(snap[0]) < self.sc.n_agents:
                 return  # before its own team wait ends, only a whole team's step is the leader's
@@ -318,16 +324,26 @@ class CoordinatorNode:
                     for old in [j for j in self.captured if j < k]:
                         del self.captured[old]
                     return snap
-                self._check_deposed()
+                self._check_deposed(k)
                 self.cond.wait(0.05)
         return None
 
-    def _check_deposed(self) -> None:
-        """A leader that sees a later epoch's token (it hung, or lost its link) leaves."""
+    def _check_deposed(self, k: int | None = None) -> None:
+        """An elected leader leaves (NotLeader) when a later epoch's token is there, when it
+        was frozen past most of the lease (coordinator.leader.STALL_S), or in lockstep when
+        the world is past the step k it waits for (another coordinator reported step k)."""
         lead = self.leadership
-        if lead is not None and self.watch is not None and self.watch.max_epoch > lead.epoch:
-            raise NotLeader(f"lost the lead of run {self.run!r} to epoch {self.watch.max_epoch} "
-                            f"(this was epoch {lead.epoch}): leaving")
+        if lead is None:
+            return
+        why = ""
+        if self.watch is not None and self.watch.max_epoch > lead.epoch:
+            why = f"epoch {self.watch.max_epoch} leads"
+        elif lead.frozen_s() >= STALL_S:
+            why = f"this process was frozen for {lead.frozen_s():.1f} s"
+        elif k is not None and self.state.frame is not None and self.state.frame.step > k:
+            why = f"the world is at step {self.state.frame.step}, past step {k}"
+        if why:
+            raise NotLeader(f"lost the lead of run {self.run!r} (epoch {lead.epoch}): {why}; leaving")
 
     def _team_ok(self, ids: tuple[int, ...]) -> bool:
         """Enough agents to plan for: one, or k for k-coverage (else wait, said once)."""
@@ -566,9 +582,10 @@ class CoordinatorNode:
             log.warning("standby joined run %r at step %d: its plans follow the leader's only if it "
                         "shadowed every step", self.run, k)
         while k < steps:
-            snap = self.snapshot_lockstep(k)
-            if snap is None:
+            got_step = self._next_capture(k)
+            if got_step is None:
                 return None
+            k, snap = got_step
             res = self.plan(k, snap)
             while (got := self._wait_leader(k)) == "lost" and not self._take_over():
                 self.stop.wait(STOP_POLL_S)  # another standby won: its report(k) will come
@@ -581,6 +598,22 @@ class CoordinatorNode:
             k += 1
             with self.cond:
                 self.shadow_k = k
+        return None
+
+    def _next_capture(self, k: int) -> tuple[int, Snapshot] | None:
+        """Lockstep standby: the captured snapshot of step k, or of the first step after it
+        that was (after a gap: see _capture); None if stopped."""
+        with self.cond:
+            while not self.stop.is_set():
+                later = [j for j in self.captured if j >= k]
+                if later:
+                    j = min(later)
+                    snap = self.captured.pop(j)
+                    for old in [i for i in self.captured if i < j]:
+                        del self.captured[old]
+                    self.shadow_k = j
+                    return j, snap
+                self.cond.wait(STOP_POLL_S)
         return None
 
     def _standby_realtime(self, steps: int) -> int | None:
