@@ -256,6 +256,30 @@ def test_a_coordinator_restarted_after_two_losses_claims_the_next_epoch(cluster)
     one_plan_per_step(c)
 
 
+@pytest.mark.slow
+def test_lockstep_frozen_leader_is_fenced_and_the_run_still_equals_sim(cluster, tmp_path):
+    """Lockstep: SIGSTOP the leader past its lease, SIGCONT it once the standby leads. The
+    zombie publishes nothing more and leaves; the standby took over at the step the leader
+    did not finish, with the leader's plan, so the log still equals sim's."""
+    steps = 30
+    c = cluster("fig6", steps, "lockstep")
+    start_leader_and_standby(c)
+    c.wait_report(lambda r: r.step >= 5)
+    c.procs["first"].send_signal(signal.SIGSTOP)
+    c.wait_report(lambda r: r.coordinator == "second", 30)
+    time.sleep(0.3)
+    c.procs["first"].send_signal(signal.SIGCONT)
+    assert c.wait_exit("worldsim") == 0, c.stderr("worldsim")[-2000:]
+    assert c.wait_exit("first", 30) == 3 and "Traceback" not in c.stderr("first")
+    reports = logged_reports(c.log)
+    assert sorted(reports) == list(range(steps)) and all(len(v) == 1 for v in reports.values())
+    with c.cond:
+        steps_of = Counter(r.step for _, r in c.reports)
+    assert set(steps_of.values()) == {1}
+    run_sim(load_scenario("fig6").with_overrides(steps=steps), log=tmp_path / "sim.mcap", progress=False)
+    assert_same_log_but_who(tmp_path / "sim.mcap", c.log)
+
+
 # --------------------------------------------------------------------------- realtime
 def test_realtime_leader_killed_mid_step_standby_takes_over_and_reports_the_partial_step(cluster):
     """Realtime: the leader dies after 2 of the 4 waypoints of step 15. The standby reports
