@@ -65,7 +65,7 @@ CHECK_TIMEOUT_S = 0.5  # the leader's check before a step's publish: the query's
 CHECK_TRIES = 10
 RETRY_S = 0.002
 TICK_S = 0.05  # the leader's heartbeat thread
-STALL_S = 1.0  # frozen this long (half the default 2 s lease): step down
+STALL_S = 1.0  # a leader frozen this long steps down (the process: min(this, lease / 2))
 
 
 class NotLeader(TransportError):
@@ -87,8 +87,8 @@ def epoch_of(member: int | str) -> int | None:
 
 class LeaderWatch:
     """The run's leader tokens, watched with history: the epochs alive now, the highest
-    epoch seen, and when the last leader token vanished. ``changed`` is set on every change
-    (a waiting loop clears it and looks again)."""
+    epoch seen, and when the last leader token vanished; ``on_change()`` after every change
+    (on the bus's thread)."""
 
     def __init__(self, bus: Bus, run: str, on_change: Callable[[], None] | None = None) -> None:
         self._lock = threading.Lock()
@@ -96,7 +96,6 @@ class LeaderWatch:
         self._alive: set[int] = set()
         self.max_epoch = 0
         self.lost_at: float | None = None  # time.monotonic() when no leader token was left
-        self.changed = threading.Event()
         self._watcher = membership.AliveWatcher(bus, run, ROLE, on_alive=self._on_alive,
                                                 on_gone=self._on_gone)
 
@@ -122,7 +121,6 @@ class LeaderWatch:
         self._changed()
 
     def _changed(self) -> None:
-        self.changed.set()
         if self._on_change is not None:
             self._on_change()
 
@@ -144,8 +142,9 @@ class Leadership:
     the leader it may have lost it (``still_leader``)."""
 
     def __init__(self, bus: Bus, run: str, epoch: int, claim: membership.IdClaim,
-                 watch: LeaderWatch | None = None) -> None:
+                 watch: LeaderWatch | None = None, stall_s: float = STALL_S) -> None:
         self.bus, self.run, self.epoch, self._claim, self.watch = bus, run, epoch, claim, watch
+        self.stall_s = stall_s  # frozen this long: step down (about half the zenoh lease)
         self.stalled_s = 0.0  # the longest the process was seen frozen (heartbeat gaps)
         self._last_tick = time.monotonic()
         self._closed = threading.Event()
@@ -172,7 +171,7 @@ class Leadership:
         epoch's token is there (the leader watch, or a liveliness query through the router,
         ~0.1-3 ms on loopback, which also answers after a partition healed)."""
         frozen = self.frozen_s()
-        if frozen >= STALL_S:
+        if frozen >= self.stall_s:
             log.warning("leader of epoch %d: this process was frozen for %.1f s (lease: a standby may "
                         "have taken over)", self.epoch, frozen)
             return False
@@ -188,13 +187,14 @@ class Leadership:
         self._claim.close()
 
 
-def claim_leadership(bus: Bus, run: str, epoch: int, watch: LeaderWatch | None = None) -> Leadership | None:
+def claim_leadership(bus: Bus, run: str, epoch: int, watch: LeaderWatch | None = None,
+                     stall_s: float = STALL_S) -> Leadership | None:
     """Claim epoch ``epoch``'s leader token; None if another coordinator holds or wins it."""
     try:
         claim = membership.claim_id(bus, run, ROLE, leader_member(epoch), settle_s=LEADER_SETTLE_S)
     except DuplicateIdError:
         return None
-    return Leadership(bus, run, epoch, claim, watch)
+    return Leadership(bus, run, epoch, claim, watch, stall_s)
 
 
 def _tokens(bus: Bus, key_expr: str, timeout_s: float) -> list[str]:
@@ -223,7 +223,7 @@ def world_epoch(bus: Bus, run: str, timeout_s: float = CHECK_TIMEOUT_S) -> int:
     return max((e for e in marks if e is not None), default=0)
 
 
-def try_lead(bus: Bus, run: str, watch: LeaderWatch) -> Leadership | None:
+def try_lead(bus: Bus, run: str, watch: LeaderWatch, stall_s: float = STALL_S) -> Leadership | None:
     """Lead the run if no leader token is there now: claim the epoch above any seen (1 for a
     new run); None if a leader is alive or another coordinator wins the claim. Two
     coordinators started at once: one wins."""
@@ -234,7 +234,7 @@ def try_lead(bus: Bus, run: str, watch: LeaderWatch) -> Leadership | None:
     if watch.leader_alive():  # the watch saw one the query did not answer with
         return None
     watch.saw_epoch(world_epoch(bus, run))  # above the world-sim's fence (a restart)
-    won = claim_leadership(bus, run, watch.max_epoch + 1, watch)
+    won = claim_leadership(bus, run, watch.max_epoch + 1, watch, stall_s)
     # a later epoch claimed meanwhile (its claimant had seen more than this one): step back.
     # (Not still_leader(): the token just declared may not answer a query yet.)
     if won is not None and max(leader_epochs(bus, run), default=0) > won.epoch:

@@ -65,10 +65,13 @@ Snapshot = tuple[tuple[int, ...], list[P.AgentPose], "P.TargetStates | P.Clock",
 
 class CoordinatorNode:
     def __init__(self, bus: Bus, scenario: Scenario, run: str, mode: str, stop: threading.Event,
-                 *, name: str = "coordinator", elect: bool = False, standby: bool = False) -> None:
+                 *, name: str = "coordinator", elect: bool = False, standby: bool = False,
+                 stall_s: float = STALL_S) -> None:
         """``elect``: take part in the run's leader election (coordinator.leader; the
         coordinator process does, ``swarm sim``'s single coordinator does not); ``standby``:
-        if another coordinator leads, shadow it (``stand_by``) instead of leaving."""
+        if another coordinator leads, shadow it (``stand_by``) instead of leaving; ``stall_s``:
+        a leader frozen this long steps down (about half the zenoh lease)."""
+        self.stall_s = stall_s
         self.bus, self.sc, self.run, self.mode, self.stop = bus, scenario, run, mode, stop
         self.name = P.StepReport(0, 0, "x", coordinator=name).coordinator  # validates the name
         self.leadership: Leadership | None = None
@@ -338,7 +341,7 @@ class CoordinatorNode:
         why = ""
         if self.watch is not None and self.watch.max_epoch > lead.epoch:
             why = f"epoch {self.watch.max_epoch} leads"
-        elif lead.frozen_s() >= STALL_S:
+        elif lead.frozen_s() >= lead.stall_s:
             why = f"this process was frozen for {lead.frozen_s():.1f} s"
         elif k is not None and self.state.frame is not None and self.state.frame.step > k:
             why = f"the world is at step {self.state.frame.step}, past step {k}"
@@ -513,7 +516,7 @@ class CoordinatorNode:
     # -- leadership (coordinator.leader) ---------------------------------------------------
     def try_lead(self) -> bool:
         """Lead the run if no leader is alive (the election at start); True if this leads."""
-        self.leadership = try_lead(self.bus, self.run, self.watch)
+        self.leadership = try_lead(self.bus, self.run, self.watch, self.stall_s)
         if self.leadership is not None:
             self._lead()
         return self.leadership is not None
@@ -534,7 +537,7 @@ class CoordinatorNode:
     def _take_over(self) -> bool:
         """The leader is gone: claim the next epoch; True if this coordinator now leads."""
         lost_at = self.watch.lost_at
-        lead = try_lead(self.bus, self.run, self.watch)  # asks the router first: none left?
+        lead = try_lead(self.bus, self.run, self.watch, self.stall_s)  # asks the router first: none left?
         if lead is None:
             return False
         self.leadership, self.takeover_from = lead, (lost_at if lost_at is not None else time.monotonic())

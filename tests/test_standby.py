@@ -331,3 +331,12 @@ def test_frozen_leader_is_fenced_after_its_lease(cluster):
     err = c.stderr("first")
     assert ("no longer the leader" in err or "lost the lead" in err) and "Traceback" not in err
     print(f"frozen leader: the standby planned {took - stopped:.2f} s after the SIGSTOP (lease 2 s)")
+
+
+@pytest.mark.parametrize("name", ["a b", "leader-2"])
+def test_a_bad_coordinator_name_is_one_line(name):
+    res = subprocess.run([*CLI, "coordinator", "fig6", "--name", name, "--connect", "tcp/127.0.0.1:1",
+                          "--connect-timeout", "1"], capture_output=True, text=True, timeout=60, cwd=REPO,
+                         env=python_env())
+    assert res.returncode == 2 and "--name" in res.stderr and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1

@@ -63,20 +63,21 @@ def coordinator_parser() -> argparse.ArgumentParser:
 
 def coordinator_main(argv: Sequence[str] | None = None) -> int:
     """Wait for the team, plan every step (lockstep: from the world's current step), leave."""
+    from coordinator.leader import STALL_S, NotLeader, epoch_of
     from coordinator.node import CoordinatorNode
-
-    from coordinator.leader import NotLeader, epoch_of
 
     ns = coordinator_parser().parse_args(argv)
     name = ns.name or ("standby" if ns.standby else "coordinator")
-    P.StepReport(0, 0, "x", coordinator=name)  # a bad --name is one line, before connecting
-    if epoch_of(name) is not None or name.isdigit():
-        raise ValueError(f"--name: {name!r} is a reserved coordinator token name (leader-N, N)")
+    if not P.COORDINATOR_NAME.fullmatch(name) or epoch_of(name) is not None or name.isdigit():
+        raise ValueError(f"--name: expected 1-64 characters of [A-Za-z0-9_-], not leader-N nor "
+                         f"a number (the leader's and the coordinators' token names), got {name!r}")
+    die_at = _die_at(os.environ.get(DIE_AT_ENV))
     sc, opts, stop = role_setup(ns)
     _stop_solves_too(stop)
     with transport.open_bus(opts, stop) as bus:
-        node = CoordinatorNode(bus, sc, ns.run, ns.mode, stop, name=name, elect=True, standby=ns.standby)
-        node.die_at = _die_at(os.environ.get(DIE_AT_ENV))
+        node = CoordinatorNode(bus, sc, ns.run, ns.mode, stop, name=name, elect=True, standby=ns.standby,
+                               stall_s=min(STALL_S, opts.lease_ms / 2000.0))
+        node.die_at = die_at
         try:
             leads = node.try_lead()
             if not leads and not ns.standby:
