@@ -44,6 +44,7 @@ from swarm.scenario import Scenario
 log = logging.getLogger(__name__)
 STOP_POLL_S = 0.05  # how often a wait looks at the stop event (SIGTERM / SIGINT)
 FIRST_POSES_S = 2.0  # realtime: how long the first plan waits for a pose of every agent alive
+LEADERLESS_S = 3.0  # a standby that never saw a leader token claims the lead after this without reports
 
 
 @dataclass
@@ -84,6 +85,7 @@ class CoordinatorNode:
         self.team_ready = False
         self.leader_reports: dict[int, P.StepReport] = {}
         self.shadow_k = 0  # lockstep standby: the step its shadow is at
+        self.last_report_s = time.monotonic()  # the latest step report on the bus
         self.diverged = 0  # lockstep standby: steps whose shadow plan differs from the leader's
         self.die_at: tuple[int, int] | None = None  # fault injection (_fault_point)
         self.planner = RunPlanner(scenario, time_limit_s=0.8 * scenario.dt if mode == "realtime" else None)
@@ -243,6 +245,7 @@ class CoordinatorNode:
             return
         self.watch.saw_epoch(msg.epoch)
         with self.cond:
+            self.last_report_s = time.monotonic()
             self.leader_reports.setdefault(msg.step, msg)
             # kept from the step the shadow is at (lockstep) or the last three (realtime)
             keep = self.shadow_k if self.mode == "lockstep" else msg.step - 2
@@ -551,10 +554,19 @@ class CoordinatorNode:
             while not self.stop.is_set():
                 if k in self.leader_reports:
                     return "report"
-                if not self.watch.leader_alive():
+                if self._leader_lost():
                     return "lost"
                 self.cond.wait(STOP_POLL_S)
         return "stop"
+
+    def _leader_lost(self) -> bool:
+        """No leader token alive, and this standby saw one vanish; or, never having seen one
+        (the watch's history can be missed: zenoh's liveliness answers glitch, see
+        coordinator.leader.CHECK_TRIES), no step report for LEADERLESS_S. (Going by the
+        absence of a token alone made a standby take over from a live leader, 1 run in ~4.)"""
+        if self.watch.leader_alive():
+            return False
+        return self.watch.lost_at is not None or time.monotonic() - self.last_report_s > LEADERLESS_S
 
     def _compare(self, k: int, res: StepResult) -> None:
         """Lockstep standby: the shadow plan of step k against the leader's (they are equal
@@ -627,7 +639,7 @@ class CoordinatorNode:
         self._warm_up()
         with self.cond:
             while not self.stop.is_set() and max(self.leader_reports, default=-1) < steps - 1:
-                if not self.watch.leader_alive():
+                if self._leader_lost():
                     self.cond.release()
                     try:
                         won = self._take_over()
