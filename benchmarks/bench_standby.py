@@ -168,7 +168,8 @@ def _stat(values: list) -> str:
 
 def table(mode: str, results: list[dict], dt_ms: float) -> str:
     rows = [
-        ("kill → first waypoint of the new leader, ms (median / max)", _stat([r["kill_to_waypoint_ms"] for r in results])),
+        ("kill → first waypoint of the new leader, ms (median / max)",
+         _stat([r["kill_to_waypoint_ms"] for r in results])),
         ("takeover_ms in the new leader's first report (median / max)", _stat([r["takeover_ms"] for r in results])),
         ("2 Δt, ms", f"{2 * dt_ms:.0f}"),
         ("steps to all guarantees held after the takeover step (median / max)",

@@ -5,7 +5,6 @@ run still equals ``swarm sim`` (the reports' who-planned fields aside)."""
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
