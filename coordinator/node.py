@@ -44,6 +44,7 @@ from swarm.scenario import Scenario
 log = logging.getLogger(__name__)
 STOP_POLL_S = 0.05  # how often a wait looks at the stop event (SIGTERM / SIGINT)
 FIRST_POSES_S = 2.0  # realtime: how long the first plan waits for a pose of every agent alive
+RESYNC_STEPS = 3  # a lockstep standby this many steps behind the world gives up the step it waits for
 LEADERLESS_S = 3.0  # a standby that never saw a leader token claims the lead after this without reports
 
 
@@ -81,6 +82,7 @@ class CoordinatorNode:
         # lockstep standby: step k's snapshot, kept the moment it is complete (bus threads)
         self.capture_k: int | None = -1 if standby and mode == "lockstep" else None
         self.captured: dict[int, Snapshot] = {}
+        self.inbox: dict[int, _State] = {}  # the inputs by step, while capturing (_inbox)
         self._captured_ids: frozenset[int] | None = None
         self.team_ready = False
         self.leader_reports: dict[int, P.StepReport] = {}
@@ -139,6 +141,8 @@ class CoordinatorNode:
         if msg is None:
             return
         with self.cond:
+            if self.capture_k is not None:
+                self._inbox(msg.step).poses.setdefault(msg.agent_id, msg)
             reason = self._reject(self.state.poses.get(msg.agent_id), msg)
             if reason == "heartbeat":
                 return
@@ -202,6 +206,8 @@ class CoordinatorNode:
             return
         with self.cond:
             self.state.targets = msg
+            if self.capture_k is not None and self._inbox(msg.step).targets is None:
+                self._inbox(msg.step).targets = msg
             self._capture()
             self.cond.notify_all()
 
@@ -210,6 +216,8 @@ class CoordinatorNode:
         if msg is None or msg.done:
             return
         with self.cond:
+            if self.capture_k is not None and self._inbox(msg.step).clock is None:
+                self._inbox(msg.step).clock = msg
             if self.state.clock is None or msg.step >= self.state.clock.step:
                 self.state.clock = msg
                 self._capture()
@@ -223,11 +231,13 @@ class CoordinatorNode:
         if msg is None:
             return
         with self.cond:
+            if self.capture_k is not None:
+                self._inbox(msg.step).measurements.setdefault(msg.agent_id, msg)
             old = self.state.measurements.get(msg.agent_id)
             if old is None or msg.step > old.step:
                 self.state.measurements[msg.agent_id] = msg
-                self._capture()
-                self.cond.notify_all()
+            self._capture()
+            self.cond.notify_all()
 
     def _on_gone(self, member) -> None:
         log.warning("agent %s lost", member)
@@ -267,17 +277,29 @@ class CoordinatorNode:
             return
         if self.capture_k < 0:  # from the first step seen
             self.capture_k = frame.step
-        elif frame.step > self.capture_k:  # inputs missed (this standby hung or lost its link)
+        elif frame.step >= self.capture_k + RESYNC_STEPS:  # inputs missed (it hung, or lost its link)
             log.warning("standby: the run is at step %d, step %d was never complete here: shadowing "
                         "from step %d (its plans may differ from the leader's now)",
                         frame.step, self.capture_k, frame.step)
             self.capture_k = frame.step
-        while (snap := self.ready_snapshot(self.capture_k, self._captured_ids)) is not None:
+        while (box := self.inbox.get(self.capture_k)) is not None and (
+                snap := self.ready_snapshot(self.capture_k, self._captured_ids, box)) is not None:
             if not self.team_ready and len(snap[0]) < self.sc.n_agents:
-                return  # before its own team wait ends, only a whole team's step is the leader's
+                break  # before its own team wait ends, only a whole team's step is the leader's
             self.captured[self.capture_k] = snap
             self._captured_ids = frozenset(snap[0])
             self.capture_k += 1
+        for old in [j for j in self.inbox if j < self.capture_k]:
+            del self.inbox[old]
+
+    def _inbox(self, k: int) -> _State:
+        """A lockstep standby's inputs of step k, kept by step: zenoh orders the messages of
+        one sender, not of two, so under load an agent's measurement of step k can come after
+        the world's clock of step k + 1 (seen: 1 run in 6 of the estimation failover test)."""
+        box = self.inbox.get(k)
+        if box is None:
+            box = self.inbox[k] = _State(poses={}, measurements={} if self.tracker else None)
+        return box
 
     # -- the loop ----------------------------------------------------------------------
     def live_agents(self) -> tuple[int, ...]:
@@ -300,21 +322,24 @@ class CoordinatorNode:
                 return False
         return False
 
-    def ready_snapshot(self, k: int, planned: frozenset[int] | None = None) -> Snapshot | None:
+    def ready_snapshot(self, k: int, planned: frozenset[int] | None = None,
+                       state: _State | None = None) -> Snapshot | None:
         """lockstep: targets(k) (estimation: clock(k)) and pose(k) of every live agent (and its
         measurement of step k), if all are in (else None). ``planned``: the agents planned at
-        step k - 1 (default: the last step this node planned)."""
+        step k - 1 (default: the last step this node planned); ``state``: the inputs to look
+        in (default: the newest of each; a standby's capture: those of step k)."""
         planned = self.last_planned if planned is None else planned
+        st = self.state if state is None else state
         with self.cond:
             ids = self.live_agents()
-            t = self.state.frame
-            poses = [self.state.poses.get(i) for i in ids]
+            t = st.frame
+            poses = [st.poses.get(i) or (self.state.poses.get(i) if i not in planned else None) for i in ids]
             if not (self._team_ok(ids) and t is not None and t.step == k
                     and all(self._ready(i, p, k, planned) for i, p in zip(ids, poses))):
                 return None
             if self.tracker is None:
                 return ids, poses, t, None
-            ms = [self.state.measurements.get(i) for i in ids]
+            ms = [st.measurements.get(i) for i in ids]
             if all(m is not None and m.step == p.step for m, p in zip(ms, poses)):
                 return ids, poses, t, ms
         return None
@@ -528,6 +553,7 @@ class CoordinatorNode:
         with self.cond:
             self.standing_by = False
             self.capture_k = None  # what was captured is planned from (snapshot_lockstep)
+            self.inbox.clear()
         log.info("%s leads run %r (epoch %d)", self.name, self.run, self.leadership.epoch)
 
     def start_shadow(self) -> None:
@@ -601,6 +627,8 @@ class CoordinatorNode:
             if got_step is None:
                 return None
             k, snap = got_step
+            if k >= steps:  # the world's state after the last step: nothing to plan
+                return None
             res = self.plan(k, snap)
             while (got := self._wait_leader(k)) == "lost" and not self._take_over():
                 self.stop.wait(STOP_POLL_S)  # another standby won: its report(k) will come
