@@ -1,6 +1,8 @@
 """Field checks of the bus messages (swarm.protocol): each takes (message type, field,
 value) and returns the normalised value or raises ProtocolError naming type and field.
-Private to swarm.protocol, which re-exports ProtocolError.
+Private to swarm.protocol, which re-exports ProtocolError. numpy's scalars and arrays are
+accepted (the coordinator builds messages from arrays) without importing numpy
+(swarm.errors.numpy_types): an agent process never loads it.
 """
 
 from __future__ import annotations
@@ -10,9 +12,7 @@ import re
 import reprlib
 from typing import Any, Callable, NoReturn
 
-import numpy as np
-
-from swarm.errors import FieldError
+from swarm.errors import FieldError, numpy_types
 
 _INT64 = (-(1 << 63), (1 << 63) - 1)
 _MAX_STR = 256
@@ -49,7 +49,8 @@ def _fail(mt: str, field: str, expected: str, value: object) -> NoReturn:
 def _is_int(v: object) -> bool:
     if type(v) is int:  # the common case first: every pose and waypoint carries several
         return True
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+    return (isinstance(v, (int, *numpy_types("integer")))
+            and not isinstance(v, (bool, *numpy_types("bool_"))))
 
 
 def _int(lo: int = _INT64[0]) -> Check:
@@ -63,7 +64,7 @@ def _int(lo: int = _INT64[0]) -> Check:
 def _real(mt: str, field: str, v: Any, lo: float | None = None, strict: bool = False) -> float:
     if type(v) is float and math.isfinite(v) and (lo is None or (v > lo if strict else v >= lo)):
         return v  # the common case, no conversions
-    x = float(v) if isinstance(v, (float, np.floating)) else None
+    x = float(v) if isinstance(v, (float, *numpy_types("floating"))) else None
     if _is_int(v) and abs(int(v)) < 2**1023:  # ints are accepted as floats
         x = float(v)
     if x is None or not math.isfinite(x):
@@ -82,7 +83,7 @@ def _float(lo: float | None = None, strict: bool = False, optional: bool = False
 
 
 def _seq(mt: str, field: str, v: Any) -> tuple:
-    if isinstance(v, np.ndarray):
+    if isinstance(v, numpy_types("ndarray")):
         v = v.tolist()
     if not isinstance(v, (tuple, list)):
         _fail(mt, field, "a sequence", v)
@@ -151,7 +152,7 @@ def _choice(*choices: str) -> Check:
 
 
 def _bool(mt: str, field: str, v: Any) -> bool:
-    if not isinstance(v, (bool, np.bool_)):
+    if not isinstance(v, (bool, *numpy_types("bool_"))):
         _fail(mt, field, "a bool", v)
     return bool(v)
 

@@ -10,7 +10,8 @@ agent publishes pose(step 0) once it has the start (from that token, watched wit
 history, or from a first waypoint) and, in a process, re-publishes its latest pose every
 ``heartbeat_s`` (so a late subscriber sees it; the bytes are the same, so the recorder keeps
 one). Waypoint(step k) for its current step k moves it with ideal kinematics,
-``step_toward(position, waypoint, speed * dt)``, and it publishes pose(step k+1) at once.
+``step_toward_point(position, waypoint, speed * dt)`` (swarm.point: plain floats, the same
+bits as a row of the in-process run's swarm.kinematics.step_toward_all), and it publishes pose(step k+1) at once.
 Older steps (duplicates, stale) are dropped. A waypoint for a later step (a restarted agent
 rejoining a run) is applied the same way and resynchronises the step.
 
@@ -37,6 +38,9 @@ Waypoints are handled on the bus thread that delivers them (one wake-up per step
 under a lock shared with the tick. Bad bytes are counted by reason and dropped. The end of
 the run is the world-sim's run-ended token (protocol.run_done_key), so no message per step
 is spent on it.
+
+Light (issue #17): this module and swarm.agent_main import no numpy (nor cvxpy, scipy,
+matplotlib); only an agent with a sensor loads numpy, through swarm.sensor.
 """
 
 from __future__ import annotations
@@ -46,15 +50,15 @@ import logging
 import math
 import threading
 import time
-from typing import Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING, Sequence
 
 from swarm import protocol
 from swarm.bus import Bus, close_all
-from swarm.kinematics import step_toward
+from swarm.point import step_toward_point
 from swarm.protocol import RUN_MODES, AgentPose, Measurement, ProtocolError, TargetStates, Waypoint
-from swarm.sensor import Sensor
+
+if TYPE_CHECKING:
+    from swarm.sensor import Sensor
 
 log = logging.getLogger(__name__)
 
@@ -123,7 +127,7 @@ class AgentNode:
         if not self._fits(wp):
             return False
         if self.mode == "lockstep":
-            if not self._move(step_toward(self.position, wp.position, self.speed * self.dt)):
+            if not self._move(step_toward_point(self.position, wp.position, self.speed * self.dt)):
                 return False
             self.set_start(wp.t_ns - wp.step * self.dt_ns)
         else:
@@ -190,13 +194,12 @@ class AgentNode:
         elapsed = max(now_s - self.last_tick_s, 0.0)
         self.last_tick_s = now_s
         if self.mode == "realtime" and self.target is not None and not self.holding:
-            self._move(step_toward(self.position, self.target, self.speed * elapsed))
+            self._move(step_toward_point(self.position, self.target, self.speed * elapsed))
 
-    def _move(self, new: np.ndarray) -> bool:
+    def _move(self, position: tuple[float, ...]) -> bool:
         """Take a new position unless it is not finite (then keep the old one)."""
-        position = tuple(float(x) for x in new)
         if not all(math.isfinite(x) for x in position):
-            self.drop("nonfinite_result", new)
+            self.drop("nonfinite_result", position)
             return False
         self.position = position
         return True

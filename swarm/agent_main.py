@@ -4,6 +4,11 @@ Parses the flags, opens the bus (swarm.transport.open_bus), claims the id (``--i
 ``--id auto``), runs the AgentLink's loop until the run ends (the world-sim's run-ended
 token), SIGTERM or SIGINT; exit status 0. A duplicate id exits 3, an unreachable router 1,
 bad flags 2.
+
+Light (issue #17): with ``--position``, ``--speed`` and ``--dt`` (what ``swarm up`` passes for
+a scenario without a [measurement] table) the process imports no numpy, cvxpy, scipy or
+matplotlib: the standard library, msgpack, zenoh and swarm's bus modules. ``--scenario`` loads
+the scenario file (swarm.scenario, numpy), needed for ``--id auto`` and for a sensor.
 """
 
 from __future__ import annotations
@@ -14,12 +19,14 @@ import math
 import sys
 import threading
 import time
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 from swarm import membership, protocol, transport
 from swarm.agent import AgentLink, AgentNode
 from swarm.protocol import RUN_MODES
-from swarm.sensor import Sensor
+
+if TYPE_CHECKING:
+    from swarm.sensor import Sensor
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _scenario_placement(ns: argparse.Namespace) -> tuple[Placement, float, Sensor | None]:
-    from swarm.scenario import find_scenario, load_scenario  # lazy: only with --scenario
+    from swarm.scenario import find_scenario, load_scenario  # lazy: only with --scenario (numpy)
+    from swarm.sensor import Sensor
 
     scenario = load_scenario(find_scenario(ns.scenario))
     if ns.seed is not None:

@@ -8,16 +8,19 @@ status 2, no traceback) and a user can find the field to fix.
 The check_* functions and Fields (a TOML table being read) are the vocabulary
 swarm/scenario.py validates with: each takes the file, the dotted field and the value,
 returns the value normalised, or raises ScenarioError saying what was expected.
-Pure leaf: standard library and numpy only.
+Pure leaf: the standard library only. numpy's scalars pass the checks as numbers (see
+``numpy_types``), without this module importing numpy: an agent process never loads it.
 """
 
 from __future__ import annotations
 
 import math
 import re
-import tomllib
+import sys
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    import tomllib
 
 _MAX_VALUE_REPR = 160  # characters of the offending value shown; long lists are cut
 
@@ -30,6 +33,15 @@ COORD_MAX = 1e6
 SCALE_MIN, SCALE_MAX = 1e-6, 1e6
 COORD_RANGE = f"a number in [-{COORD_MAX:g}, {COORD_MAX:g}] (coordinates are bounded to keep distances finite)"
 SCALE_RANGE = f"a number in [{SCALE_MIN:g}, {SCALE_MAX:g}] (lengths, speeds and times are bounded to keep the weights finite)"
+
+
+def numpy_types(name: str) -> tuple[type, ...]:
+    """numpy's scalar (or array) type ``name`` (``"integer"``, ``"floating"``, ``"bool_"``,
+    ``"ndarray"``) as a one-tuple for isinstance, or () when numpy is not loaded: then no value
+    can be of a numpy type, so the checks need not import it (an agent process stays without
+    numpy)."""
+    np = sys.modules.get("numpy")
+    return (getattr(np, name),) if np is not None else ()
 
 
 def _one_line(text: str) -> str:
@@ -97,7 +109,7 @@ def check_number(src: str, fld: str, v: object, positive: bool = False, lo: floa
         lo, hi = -COORD_MAX, COORD_MAX
     want = (SCALE_RANGE if scale else COORD_RANGE if coord else "a finite number > 0" if positive else
             f"a number in [{lo}, {hi}]" if lo is not None and hi is not None else "a finite number")
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+    if isinstance(v, bool) or not isinstance(v, (int, float, *numpy_types("integer"), *numpy_types("floating"))):
         raise ScenarioError(src, fld, want, v)
     x = float(v)
     out_of_range = (positive and x <= 0) or (lo is not None and x < lo) or (hi is not None and x > hi)
@@ -108,7 +120,7 @@ def check_number(src: str, fld: str, v: object, positive: bool = False, lo: floa
 
 def check_integer(src: str, fld: str, v: object, lo: int) -> int:
     """An integer >= lo (not a bool, not a float such as 3.0)."""
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+    if isinstance(v, bool) or not isinstance(v, (int, *numpy_types("integer"))) or v < lo:
         raise ScenarioError(src, fld, f"an integer >= {lo}", v)
     return int(v)
 

@@ -5,14 +5,15 @@ length) lands on it exactly, bit for bit, so a lockstep distributed run reproduc
 in-process run. Farther waypoints are approached along the straight line by exactly the
 reach. Positions are arrays of shape (d,) or, rows being agents, (n, d).
 
-Pure leaf: numpy only.
+Pure leaf: numpy and swarm.point (one agent's step in plain floats, what an agent process
+runs without numpy) only.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from swarm.point import finite_point, step_toward_point
 
 
 def _finite(name: str, value: object, ndim: int) -> np.ndarray:
@@ -67,37 +68,19 @@ def step_toward(position: object, waypoint: object, max_step: float) -> np.ndarr
     """Move one agent at `position` (d,) toward `waypoint` (d,) by at most `max_step` (length).
 
     Within reach the result is an exact copy of the waypoint. The same IEEE operations as a
-    row of step_toward_all, in plain float arithmetic (an agent calls this every tick, where
-    ten numpy calls on a 2-vector cost more than the motion), so a row moved alone and in a
-    team ends at the same bits.
+    row of step_toward_all, in plain float arithmetic: swarm.point.step_toward_point (what an
+    agent process calls, without numpy) on any array-like input, so a row moved alone and in
+    a team ends at the same bits.
     """
     p = _finite_point("position", position)
     w = _finite_point("waypoint", waypoint)
-    if len(w) != len(p):
-        raise ValueError(f"waypoint: expected shape ({len(p)},) (as position), got shape ({len(w)},)")
-    try:
-        step = float(max_step)
-    except (TypeError, ValueError):
-        raise ValueError(f"max_step: expected a finite number >= 0, got {max_step!r}") from None
-    if not math.isfinite(step) or step < 0:
-        raise ValueError(f"max_step: expected a finite number >= 0, got {max_step!r}")
-    delta = [b - a for a, b in zip(p, w)]
-    sq = 0.0
-    for x in delta:  # left to right, as numpy sums a row of 2 or 3
-        sq = sq + x * x
-    dist = math.sqrt(sq)
-    if dist <= step:
-        return np.array(w, dtype=float)
-    scale = step / dist
-    return np.array([a + x * scale for a, x in zip(p, delta)], dtype=float)
+    return np.array(step_toward_point(p, w, max_step), dtype=float)
 
 
 def _finite_point(name: str, value: object) -> list[float]:
     """`value` as a list of finite floats (one point), or the same errors as _finite."""
     if isinstance(value, (tuple, list)) and all(type(v) is float for v in value):
-        if all(math.isfinite(v) for v in value):
-            return list(value)
-        raise ValueError(f"{name}: expected finite values, got {value!r}")
+        return finite_point(name, value)
     return [float(v) for v in _finite(name, value, 1)]
 
 

@@ -28,7 +28,7 @@ A target inside the sensing band (swarm.visibility.in_band) is measured with pro
 Noise is seeded per (scenario seed, agent id, step): ``sensor_rng``; the same step of the same
 agent draws the same noise in `swarm sim` and in a process, whatever the message timing.
 
-Pure leaf: numpy and swarm.visibility only.
+Pure leaf: numpy, swarm.visibility and swarm.measurement_spec (the models' names and sizes) only.
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm.measurement_spec import MODELS, measurement_size  # noqa: F401 - MODELS: this module's API too
 from swarm.visibility import in_band
 
-MODELS = ("position", "range_bearing", "bearing")
 ANGLE = "angle"
 # The smallest cos(elevation) the R^3 azimuth's noise uses (its pole: a target straight above
 # or below the sensor, or on it): the azimuth's std is at most sigma_bearing / POLE.
@@ -58,7 +58,7 @@ class MeasurementModel:
 
     def size(self, dim: int) -> int:
         """The length of one measurement z in R^dim."""
-        return {"position": dim, "range_bearing": dim, "bearing": dim - 1}[self.model]
+        return measurement_size(self.model, dim)
 
     def angles(self, dim: int) -> np.ndarray:
         """(size,) bool: which components of z are angles (wrapped in residuals)."""

@@ -7,8 +7,10 @@ validates whatever bytes arrive: any problem raises ``ProtocolError`` naming the
 type and the field, never another exception.
 
 Imports only the standard library, msgpack, its field checks (swarm._fields, whose error
-base is swarm.errors.FieldError) and the array check (swarm.arrays), pure leaves all; no
-zenoh.
+base is swarm.errors.FieldError), the sensor models' names (swarm.measurement_spec) and, in
+``encode_waypoints`` only, the array check (swarm.arrays), pure leaves all; no zenoh, and no
+numpy until the coordinator's fan-out needs it: an agent process imports this module and
+never loads numpy (issue #17).
 """
 
 from __future__ import annotations
@@ -23,8 +25,7 @@ from swarm._fields import (  # noqa: F401 - ProtocolError is part of this module
     _ID, _STEP, _T_NS, Check, ProtocolError, _bool, _bools, _choice, _fail, _float, _floats, _id_list,
     _int, _is_int, _optional_floats, _pairs, _position, _rows, _str, _vectors,
 )
-from swarm.arrays import as_points
-from swarm.measurement import MODELS as MEASUREMENT_MODELS, MeasurementModel
+from swarm.measurement_spec import MODELS as MEASUREMENT_MODELS, measurement_size
 
 PROTOCOL_VERSION = 1
 RUN_MODES = ("lockstep", "realtime")  # how a run keeps time (DESIGN §2); the one list of them
@@ -208,7 +209,7 @@ class Measurement(_Message):
             _fail(name, "values", f"{len(self.target_ids)} rows (one per target id)", f"{len(self.values)} rows")
         if len(set(self.target_ids)) != len(self.target_ids):
             _fail(name, "target_ids", "distinct target ids", self.target_ids)
-        size = MeasurementModel(self.model).size(len(self.position))
+        size = measurement_size(self.model, len(self.position))
         if self.values and len(self.values[0]) != size:
             _fail(name, "values", f"rows of {size} (a {self.model} measurement in R^{len(self.position)})",
                   f"rows of {len(self.values[0])}")
@@ -329,6 +330,8 @@ def encode_waypoints(step: int, t_ns: int, agent_ids: Sequence[int], positions: 
     name = "Waypoint"
     step, t_ns, hold = _STEP(name, "step", step), _T_NS(name, "t_ns", t_ns), _bool(name, "hold", hold)
     ids = _id_list(name, "agent_id", agent_ids)
+    from swarm.arrays import as_points  # numpy: the coordinator's side only (an agent never loads it)
+
     rows = as_points(positions, "position", rows=len(ids), error=partial(ProtocolError, name))
     head = {"v": PROTOCOL_VERSION, "type": name}
     return [msgpack.packb({**head, "agent_id": i, "step": step, "t_ns": t_ns,

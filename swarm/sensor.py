@@ -7,17 +7,24 @@ measured from into the step's ``Measurement``: the targets inside the band (eq. 
 detected with the model's probability, with seeded noise (swarm.measurement.sensor_rng:
 the same (seed, agent, step) draws the same noise in `swarm sim` and in a process). Targets
 carry their id, the row of the truth message. Pure: no bus.
+
+numpy (the seeded noise is numpy's Generator, which `swarm sim` draws from too): only an
+agent with a sensor imports this module (swarm.agent_main, when the scenario has a
+[measurement] table); a plain agent process never loads numpy (issue #17).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarm.measurement import MeasurementModel, observe, sensor_rng
 from swarm.protocol import Measurement, TargetStates
-from swarm.scenario import Scenario
+
+if TYPE_CHECKING:
+    from swarm.scenario import Scenario
 
 
 @dataclass(frozen=True)

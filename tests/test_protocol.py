@@ -453,7 +453,7 @@ def test_protocol_imports_no_zenoh_and_nothing_else_of_ours():  # but its field 
     code = ("import sys, swarm.protocol; bad = [m for m in sys.modules if m == 'zenoh' or "
             "(m.split('.')[0] in ('swarm', 'coordinator', 'worldsim') and "
             "m not in ('swarm', 'swarm.protocol', 'swarm._fields', 'swarm.arrays', 'swarm.errors', "
-            "'swarm.measurement', 'swarm.visibility'))]; sys.exit(str(bad) if bad else 0)")
+            "'swarm.measurement', 'swarm.measurement_spec', 'swarm.visibility'))]; sys.exit(str(bad) if bad else 0)")
     from conftest import REPO, python_env
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=python_env(),
                           capture_output=True, text=True, timeout=60)

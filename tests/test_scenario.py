@@ -317,12 +317,17 @@ def imported_modules(path: Path) -> set[str]:
 
 def test_scenario_kinematics_errors_are_pure_leaves() -> None:
     root = Path(__file__).resolve().parents[1]
-    allowed = {"__future__", "math", "re", "tomllib", "dataclasses", "pathlib", "numpy", "swarm.errors"}
-    for name in ("swarm/scenario_targets.py", "swarm/kinematics.py", "swarm/errors.py"):
+    allowed = {"__future__", "math", "re", "sys", "typing", "tomllib", "dataclasses", "pathlib", "numpy",
+               "swarm.errors"}
+    for name in ("swarm/scenario_targets.py", "swarm/errors.py"):
         assert imported_modules(root / name) <= allowed, name
+    assert imported_modules(root / "swarm/kinematics.py") <= allowed | {"swarm.point"}
+    # what an agent process runs: the standard library only (no numpy, issue #17)
+    for name in ("swarm/point.py", "swarm/measurement_spec.py", "swarm/errors.py"):
+        assert not {m.split(".")[0] for m in imported_modules(root / name)} & {"numpy", "scipy", "cvxpy"}, name
     assert imported_modules(root / "swarm/scenario.py") <= allowed | {"swarm.scenario_targets", "swarm.measurement"}
     # the sensor models: numpy and the band formulas, no process code
-    assert imported_modules(root / "swarm/measurement.py") <= allowed | {"swarm.visibility"}
+    assert imported_modules(root / "swarm/measurement.py") <= allowed | {"swarm.visibility", "swarm.measurement_spec"}
     for name in ("worldsim/motion.py", "worldsim/world.py"):
         mods = imported_modules(root / name)
         assert not {m.split(".")[0] for m in mods} & {"zenoh", "cvxpy", "coordinator"}, name

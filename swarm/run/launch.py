@@ -153,10 +153,22 @@ def start_run(sc: Scenario, sc_arg: str, ns: argparse.Namespace, children: Child
     team = ns.team_timeout if ns.team_timeout is not None else team_timeout_s(sc.n_agents)
     children.spawn("coordinator", ["coordinator", *base, "--team-timeout", f"{team:g}"])
     for i in range(sc.n_agents):
-        agent = ["agent", "--id", str(i), "--scenario", sc_arg, "--run", run, "--mode", ns.mode,
-                 "--connect", endpoint, *([] if ns.seed is None else ["--seed", str(ns.seed)])]
+        agent = ["agent", *agent_args(sc, sc_arg, i, ns.seed), "--run", run, "--mode", ns.mode,
+                 "--connect", endpoint]
         children.spawn(f"agent-{i}", agent, nice=ns.agent_nice)
     return endpoint, run
+
+
+def agent_args(sc: Scenario, sc_arg: str, agent_id: int, seed: int | None = None) -> list[str]:
+    """Agent ``agent_id``'s flags for its body: without a sensor its start, speed and Δt as
+    numbers (``repr``: the same bits after float()), so that the agent process reads no
+    scenario and loads no numpy (issue #17: hundreds of agents on one machine); with one
+    (a [measurement] table) the scenario itself, which the sensor needs."""
+    if sc.measurement is not None:
+        return ["--id", str(agent_id), "--scenario", sc_arg, *([] if seed is None else ["--seed", str(seed)])]
+    position = ",".join(repr(float(x)) for x in sc.agents.initial_positions[agent_id])
+    return ["--id", str(agent_id), f"--position={position}", f"--speed={float(sc.agents.speeds[agent_id])!r}",
+            f"--dt={float(sc.dt)!r}"]
 
 
 def team_timeout_s(n_agents: int) -> float:
