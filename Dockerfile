@@ -1,4 +1,3 @@
-# syntax=docker/dockerfile:1
 # One image for every swarmtrack role: router, worldsim, coordinator, agent.
 #
 #   docker build -t swarmtrack .
@@ -6,28 +5,39 @@
 #   docker run --rm -p 7447:7447 swarmtrack router --listen tcp/0.0.0.0:7447
 #
 # docker-compose.yml runs the whole swarm from it; docs/deployment.md has the rest.
-FROM python:3.11-slim
+#
+# No `# syntax=` line: BuildKit would pull that frontend image from a registry, and the
+# built-in Dockerfile frontend has all this file uses. The base is a build argument, so a
+# daemon that cannot pull can build from a base image it has locally, any Debian-like
+# image with Python >= 3.11 and pip (docs/deployment.md, "A base image made locally"):
+#
+#   docker build --build-arg BASE_IMAGE=swarmtrack-base:bookworm -t swarmtrack .
+ARG BASE_IMAGE=python:3.11-slim
+FROM ${BASE_IMAGE}
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PIP_BREAK_SYSTEM_PACKAGES=1 \
     MPLBACKEND=Agg \
     MPLCONFIGDIR=/tmp/matplotlib
 
 WORKDIR /app
 
 # 1. Runtime dependencies alone, read from pyproject.toml, so this layer is rebuilt only
-#    when they change (not on every source edit). No dev/test extras.
+#    when they change (not on every source edit). No dev/test extras. `python3 -m pip`
+#    and PIP_BREAK_SYSTEM_PACKAGES work on python:3.11-slim and on a Debian base alike
+#    (whose system Python refuses a plain pip install, PEP 668).
 COPY pyproject.toml /tmp/pyproject.toml
-RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/pyproject.toml', 'rb'))['project']['dependencies']))" \
+RUN python3 -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/pyproject.toml', 'rb'))['project']['dependencies']))" \
         > /tmp/requirements.txt \
-    && pip install -r /tmp/requirements.txt \
+    && python3 -m pip install -r /tmp/requirements.txt \
     && rm /tmp/requirements.txt /tmp/pyproject.toml
 
 # 2. The project itself (.dockerignore keeps tests, logs, certs and caches out).
 COPY . /tmp/src
-RUN pip install --no-deps /tmp/src \
+RUN python3 -m pip install --no-deps /tmp/src \
     && rm -rf /tmp/src \
     && swarm --help > /dev/null
 

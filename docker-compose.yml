@@ -18,6 +18,8 @@
 #                   `export SWARM_UID=$(id -u) SWARM_GID=$(id -g)` (default 1000:1000)
 #   SWARM_ROUTER_BIND, SWARM_ROUTER_PORT  where the host publishes the router
 #                   (default 127.0.0.1:7447; 0.0.0.0 lets roles on other hosts join)
+#   SWARM_IMAGE     the image's name (default swarmtrack:latest)
+#   SWARM_BASE_IMAGE  the Dockerfile's base image (default python:3.11-slim)
 #
 # Every role is a zenoh client of the router, reached by its service name
 # (tcp/router:7447), multicast scouting off (swarm's transport default), so nothing
@@ -25,14 +27,17 @@
 # several machines and the locked-down (TLS + access control) bus.
 name: swarmtrack
 
+# One image, built once: only the router has `build:` (and tags the image); every other
+# service runs that image by name and never pulls it (`pull_policy: never`: there is
+# nothing to pull, the image is this project's own). Every service sharing `build:` made
+# `docker compose up --build` build the same image four times.
 x-image: &image
   image: ${SWARM_IMAGE:-swarmtrack:latest}
-  build:
-    context: .
   init: true
 
 x-client: &client
   <<: *image
+  pull_policy: never
   depends_on:
     router:
       condition: service_healthy
@@ -40,12 +45,19 @@ x-client: &client
 services:
   router:
     <<: *image
+    build:
+      context: .
+      args:
+        # the Dockerfile's base; SWARM_BASE_IMAGE names one the daemon has locally
+        # (docs/deployment.md, "A base image made locally")
+        BASE_IMAGE: ${SWARM_BASE_IMAGE:-python:3.11-slim}
+    pull_policy: never  # build it when it is missing (or with --build); never pull it
     command: ["router", "--listen", "tcp/0.0.0.0:7447"]
     ports:
       - "${SWARM_ROUTER_BIND:-127.0.0.1}:${SWARM_ROUTER_PORT:-7447}:7447"
     healthcheck:
       # healthy once the router accepts TCP connections on its zenoh port
-      test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2).close()"]
+      test: ["CMD", "python3", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2).close()"]
       interval: 2s
       timeout: 3s
       retries: 15

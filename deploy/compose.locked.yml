@@ -22,8 +22,7 @@ x-locked: &locked
 x-agent: &agent
   <<: *locked
   image: ${SWARM_IMAGE:-swarmtrack:latest}
-  build:
-    context: .
+  pull_policy: never  # the image docker-compose.yml's router builds (once), never pulled
   init: true
   depends_on:
     router:

@@ -15,6 +15,14 @@
 # Environment: SWARM_SCENARIO (default fig8-ring), SWARM_MODE (default lockstep: runs as
 # fast as the solver allows and ends by itself), SMOKE_AGENTS (default 4), SMOKE_TIMEOUT
 # seconds (default 600), SMOKE_KEEP=1 to leave the log file in ./logs. Exit 0 = passed.
+#
+# A daemon that cannot pull from a registry: SWARM_BASE_IMAGE names a base image it has
+# locally (the Dockerfile's BASE_IMAGE build argument, default python:3.11-slim), e.g. one
+# made with debootstrap and `docker import` (docs/deployment.md, "A base image made
+# locally"); nothing else is pulled (the Dockerfile has no `# syntax=` frontend, and the
+# services other than the router use the image it builds, `pull_policy: never`):
+#
+#   SWARM_BASE_IMAGE=swarmtrack-base:bookworm scripts/compose-smoke.sh
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -34,6 +42,11 @@ dc() { docker compose -f docker-compose.yml "$@"; }
 command -v docker >/dev/null || { echo "compose-smoke: docker not found" >&2; exit 2; }
 docker info >/dev/null 2>&1 || { echo "compose-smoke: no docker daemon reachable" >&2; exit 2; }
 docker compose version >/dev/null || { echo "compose-smoke: the docker compose plugin is missing" >&2; exit 2; }
+if [[ -n "${SWARM_BASE_IMAGE:-}" ]]; then
+  export SWARM_BASE_IMAGE
+  docker image inspect "$SWARM_BASE_IMAGE" >/dev/null 2>&1 \
+    || { echo "compose-smoke: SWARM_BASE_IMAGE=$SWARM_BASE_IMAGE is not an image this daemon has (docker images)" >&2; exit 2; }
+fi
 
 status=1
 cleanup() {
@@ -52,7 +65,7 @@ mkdir -p logs
 say "validating docker-compose.yml"
 dc config --quiet
 
-say "building the image"
+say "building the image (once: only the router service builds it)${SWARM_BASE_IMAGE:+ from $SWARM_BASE_IMAGE}"
 dc build
 
 say "starting: scenario=$SWARM_SCENARIO mode=$SWARM_MODE run=$SWARM_RUN agents=$agents"
@@ -92,7 +105,7 @@ n_containers="$(dc ps -aq agent | wc -l | tr -d ' ')"
   || { echo "compose-smoke: $n_containers agent containers, wanted $agents" >&2; exit 1; }
 # read the log back inside the image (the mcap package is a dependency): it must hold
 # messages, the run's report, and poses from every scaled agent under distinct ids
-dc run --rm --no-deps -T --entrypoint python worldsim - "/app/logs/${SWARM_RUN}.mcap" "$agents" <<'PY'
+dc run --rm --no-deps -T --entrypoint python3 worldsim - "/app/logs/${SWARM_RUN}.mcap" "$agents" <<'PY'
 import re, sys
 from mcap.reader import make_reader
 path, want = sys.argv[1], int(sys.argv[2])

@@ -164,7 +164,41 @@ def test_services_and_one_image(model):
     assert set(services) == set(ROLES)
     images = {s.get("image") for s in services.values()}
     assert len(images) == 1 and None not in images, images
-    assert all("build" in s for s in services.values())
+
+
+@pytest.mark.parametrize("overlays", [(), (LOCKED_OVERLAY,)], ids=["compose", "locked"])
+def test_the_image_is_built_once_and_never_pulled(overlays):
+    """Only the router builds (and tags) the image; the others run it by name and never pull
+    it: a `build:` in every service made `up --build` build the one image four times, and a
+    pull would ask a registry for the project's own image."""
+    services = resolved(overlays=overlays)["services"]
+    assert [n for n, s in services.items() if "build" in s] == ["router"]
+    assert all(s.get("pull_policy") == "never" for s in services.values()), \
+        {n: s.get("pull_policy") for n, s in services.items()}
+    assert services["router"]["build"]["args"]["BASE_IMAGE"] == "python:3.11-slim"
+    local = resolved(overlays=overlays, SWARM_BASE_IMAGE="swarmtrack-base:bookworm")
+    assert local["services"]["router"]["build"]["args"]["BASE_IMAGE"] == "swarmtrack-base:bookworm"
+
+
+def _seconds(duration: str | None, default: float) -> float:
+    if duration is None:
+        return default
+    units = {"ms": 1e-3, "s": 1.0, "m": 60.0, "h": 3600.0}
+    return sum(float(n) * units[u] for n, u in re.findall(r"([0-9.]+)(ms|s|m|h)", str(duration)))
+
+
+def test_stop_settings_let_every_role_stop_by_itself(model):
+    """`docker compose down` sends SIGTERM (stop_signal) to a tini (init: true) that forwards
+    it; each role then stops by itself within its grace: the coordinator within 1 s even
+    while it waits for its team (tests/test_coordinator_signals.py), the world-sim after
+    closing its log; compose's default grace is 10 s (a SIGKILL after it would be exit 137)."""
+    for name, s in model["services"].items():
+        assert s.get("init") is True, name
+        assert s.get("stop_signal", "SIGTERM") == "SIGTERM", name
+    services = model["services"]
+    assert _seconds(services["coordinator"].get("stop_grace_period"), 10.0) >= 2.0
+    assert _seconds(services["worldsim"].get("stop_grace_period"), 10.0) >= 10.0
+    assert services["coordinator"].get("restart", "no").startswith(("on-failure", "no"))  # exit 0 ends it
 
 
 def test_every_role_connects_to_the_router_by_service_name(model):
@@ -307,7 +341,8 @@ def _dockerfile() -> list[tuple[str, str]]:
 def test_dockerfile_one_slim_image_non_root_swarm_entrypoint():
     ins = _dockerfile()
     froms = [a for i, a in ins if i == "FROM"]
-    assert froms == ["python:3.11-slim"], froms
+    assert froms == ["${BASE_IMAGE}"], froms
+    assert ("ARG", "BASE_IMAGE=python:3.11-slim") in ins[:ins.index(("FROM", froms[0]))]
     users = [a for i, a in ins if i == "USER"]
     assert users and users[-1].split(":")[0] not in ("root", "0"), users
     assert ("ENTRYPOINT", '["swarm"]') in ins
@@ -315,6 +350,39 @@ def test_dockerfile_one_slim_image_non_root_swarm_entrypoint():
     runs = " ".join(a for i, a in ins if i == "RUN")
     assert "pip install" in runs
     assert not re.search(r"pip install[^&]*\[(dev|test)", runs), "no dev/test extras in the image"
+
+
+def test_dockerfile_pulls_nothing_but_its_base_and_builds_on_a_debian_base():
+    """No parser directive (`# syntax=...` makes BuildKit pull a frontend image from a
+    registry); one FROM, the BASE_IMAGE argument; pip through `python3 -m pip` with
+    PIP_BREAK_SYSTEM_PACKAGES, so that a plain Debian base (debootstrap + docker import,
+    whose system Python has no `python`/`pip` commands and refuses a bare pip install)
+    builds as python:3.11-slim does."""
+    text = (ROOT / "Dockerfile").read_text()
+    assert not re.search(r"^#\s*(syntax|check)\s*=", text, re.IGNORECASE | re.MULTILINE)
+    ins = _dockerfile()
+    runs = [a for i, a in ins if i == "RUN"]
+    assert not [r for r in runs if re.search(r"(^|&&\s*)(pip|python) ", r)], runs
+    assert any("python3 -m pip install" in r for r in runs)
+    env = " ".join(a for i, a in ins if i == "ENV")
+    assert "PIP_BREAK_SYSTEM_PACKAGES=1" in env
+    health = " ".join(load_compose_yaml()["services"]["router"]["healthcheck"]["test"])
+    assert "python3 -c" in health
+
+
+def load_compose_yaml() -> dict:
+    """docker-compose.yml as written (no interpolation)."""
+    yaml = pytest.importorskip("yaml")
+    return yaml.safe_load(COMPOSE_FILE.read_text())
+
+
+def test_compose_smoke_script_takes_a_local_base_image():
+    text = (ROOT / "scripts" / "compose-smoke.sh").read_text()
+    assert 'docker image inspect "$SWARM_BASE_IMAGE"' in text
+    assert "--entrypoint python3" in text
+    doc = (ROOT / "docs" / "deployment.md").read_text()
+    for needed in ("debootstrap", "docker import", "SWARM_BASE_IMAGE="):
+        assert needed in doc, needed
 
 
 def test_dockerignore_keeps_secrets_and_debris_out():
