@@ -7,11 +7,17 @@ process entry point is swarm.agent_main).
 LOCKSTEP: time is the world's. The world-sim declares the run-started token
 (protocol.run_start_key) and every message of step k is stamped start_ns + k * dt_ns; the
 agent publishes pose(step 0) once it has the start (from that token, watched with
-history, or from a first waypoint) and, in a process, re-publishes its latest pose every
-``heartbeat_s`` (so a late subscriber sees it; the bytes are the same, so the recorder keeps
-one). Waypoint(step k) for its current step k moves it with ideal kinematics,
+history, or from a first waypoint) and, in a process, re-publishes its latest pose when it
+has published nothing for a while (so a late subscriber sees it, and a pose lost on the way is
+sent again; the bytes are the same, so the recorder keeps one): after ``heartbeat_s``, then
+after twice as long, and so on up to HEARTBEAT_MAX_S, back to ``heartbeat_s`` when a waypoint
+moves it on. A run whose steps come faster than ``heartbeat_s`` sends no re-send at all, and
+a team waiting for a slow step sends a few, not one every ``heartbeat_s`` (400 agents at
+20 Hz were 8,000 messages a second into the coordinator and the world-sim).
+Waypoint(step k) for its current step k moves it with ideal kinematics,
 ``step_toward_point(position, waypoint, speed * dt)`` (swarm.point: plain floats, the same
-bits as a row of the in-process run's swarm.kinematics.step_toward_all), and it publishes pose(step k+1) at once.
+bits as a row of the in-process run's swarm.kinematics.step_toward_all), and it publishes
+pose(step k+1) at once.
 Older steps (duplicates, stale) are dropped. A waypoint for a later step (a restarted agent
 rejoining a run) is applied the same way and resynchronises the step.
 
@@ -61,6 +67,9 @@ if TYPE_CHECKING:
     from swarm.sensor import Sensor
 
 log = logging.getLogger(__name__)
+# lockstep: the longest quiet time between two re-sends of an unchanged pose (s); the
+# holding check (waypoint_timeout_s) runs at least this often too
+HEARTBEAT_MAX_S = 1.0
 
 
 class AgentNode:
@@ -217,10 +226,16 @@ class AgentLink:
         self.node, self.done_key = node, protocol.run_done_key(run)
         self.lock = threading.Lock()
         self.last_publish_s = -math.inf
+        self.fresh = False  # lockstep: a pose went out that was not a re-send (the back-off restarts)
         self.ended, self.wake = threading.Event(), wake or threading.Event()
-        self.publisher = bus.publisher(protocol.pose_key(run, node.agent_id))
+        # lockstep: never dropped (zenoh's default drops a message whose queue stays full for
+        # 1 ms, which a loaded machine's scheduler can cause): the world-sim logs every pose of
+        # every step, and a pose it missed is not sent again once the agent has moved on.
+        # Realtime keeps the default: the newest pose is what counts.
+        reliable = node.mode == "lockstep"
+        self.publisher = bus.publisher(protocol.pose_key(run, node.agent_id), reliable=reliable)
         self.sensor_pub = (None if node.sensor is None
-                           else bus.publisher(protocol.measurement_key(run, node.agent_id)))
+                           else bus.publisher(protocol.measurement_key(run, node.agent_id), reliable=reliable))
         self.handles = [
             bus.subscribe(protocol.waypoint_key(run, node.agent_id),
                           lambda _key, data: self.on_waypoint(data)),
@@ -252,6 +267,7 @@ class AgentLink:
         if self.node.can_publish:
             self.publisher.put(self.node.pose().encode())
             self.last_publish_s = now_s
+            self.fresh = self.fresh or not resend
             if self.sensor_pub is not None and self.node.mode == "lockstep":
                 fresh = self.node.measure()
                 if fresh is not None or (resend and self.node.measured is not None):
@@ -287,8 +303,13 @@ class AgentLink:
                 self._publish(now)
 
     def serve(self, stop: threading.Event, period_s: float) -> str:
-        """Tick every ``period_s`` until the run ends or ``stop``; why it ended."""
+        """Tick until the run ends or ``stop``; why it ended. A tick publishes the latest pose
+        when none went out for the gap: realtime, ``period_s`` (ticking every ``period_s``);
+        lockstep, ``period_s`` doubling after each re-send up to HEARTBEAT_MAX_S, back to
+        ``period_s`` after a fresh pose (waking only when a re-send is due)."""
         self.start()
+        lockstep = self.node.mode == "lockstep"
+        gap = period_s
         next_tick = time.monotonic() + period_s
         while True:
             stopped = stop.wait(max(next_tick - time.monotonic(), 0.0))
@@ -299,7 +320,14 @@ class AgentLink:
             now = time.monotonic()
             with self.lock:
                 self.node.advance(now)
-                # lockstep: a heartbeat every tick; realtime: only when no waypoint made one
-                if self.node.mode == "lockstep" or now - self.last_publish_s >= 0.99 * period_s:
+                if lockstep and self.fresh:
+                    gap, self.fresh = period_s, False
+                if now - self.last_publish_s >= 0.99 * gap:
                     self._publish(now, resend=True)
-            next_tick = max(next_tick + period_s, now)
+                    if lockstep:
+                        gap = min(2.0 * gap, max(HEARTBEAT_MAX_S, period_s))
+                last = self.last_publish_s
+            if lockstep:  # the next re-send due (a pose that cannot go out yet: look again soon)
+                next_tick = max(last + gap, now + 0.1 * period_s) if math.isfinite(last) else now + period_s
+            else:
+                next_tick = max(next_tick + period_s, now)

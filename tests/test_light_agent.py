@@ -15,6 +15,7 @@ import math
 import re
 import subprocess
 import sys
+import time
 import uuid
 
 import numpy as np
@@ -105,3 +106,47 @@ def test_the_agents_step_names_a_bad_input():
             assert str(exc).startswith(f"{name}: expected"), exc
         else:
             raise AssertionError(f"no error for {args}")
+
+
+def test_a_lockstep_agent_backs_off_its_resends_and_restarts_on_a_waypoint(router):
+    """A real agent process on a real router: with the run started and no waypoint, it re-sends
+    its unchanged pose ever more rarely (after 0.05 s, 0.1 s more, 0.2 s more, ... up to 1 s),
+    not every 0.05 s (50 re-sends in 2.5 s, which at 400 agents flooded the coordinator); a
+    waypoint moves it on, and the next re-send comes again after the short gap."""
+    from swarm import protocol as P
+    from swarm import transport
+
+    run = f"hb{uuid.uuid4().hex[:8]}"
+    poses: list[tuple[float, P.AgentPose]] = []
+    opts = transport.TransportOptions(connect=(router,))
+    with transport.open_session(opts) as session:
+        sub = session.declare_subscriber(P.pose_key(run, 0), lambda s: poses.append(
+            (time.monotonic(), P.decode(s.payload.to_bytes(), P.AgentPose))))
+        agent = subprocess.Popen([sys.executable, "-m", "swarm.run.cli", "agent", "--id", "0", "--position=0.5,-0.25",
+                                  "--speed", "1", "--dt", "0.1", "--run", run, "--connect", router],
+                                 cwd=REPO, env=python_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            deadline = time.monotonic() + 60
+            bus = transport.ZenohBus(session)
+            while not bus.query_tokens(P.alive_key(run, "agent", 0), 0.5) and time.monotonic() < deadline:
+                time.sleep(0.05)  # until the agent has claimed its id
+            start_ns = time.time_ns()
+            token = session.liveliness().declare_token(P.run_start_key(run, start_ns))
+            while not poses and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert poses, "no pose(0) after the run started"
+            time.sleep(2.5)
+            quiet = [t for t, p in poses if p.step == 0]
+            assert 3 <= len(quiet) <= 12, f"{len(quiet)} poses of step 0 in 2.5 s"
+            gaps = [b - a for a, b in zip(quiet, quiet[1:])]
+            assert gaps[-1] > 0.4 and gaps[-1] > 2 * gaps[0], gaps
+            session.put(P.waypoint_key(run, 0), P.Waypoint(0, 0, start_ns, (0.5, -0.2)).encode())
+            time.sleep(0.8)
+            moved = [t for t, p in poses if p.step == 1]
+            assert moved and len(moved) >= 2, f"{len(moved)} poses of step 1 within 0.8 s of its waypoint"
+            assert moved[1] - moved[0] < 0.4, moved
+            token.undeclare()
+        finally:
+            sub.undeclare()
+            agent.terminate()
+            agent.wait(10)
