@@ -49,7 +49,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.runtime.common import DT, free_port, pct, swarm_command  # noqa: E402
+from benchmarks.runtime.common import DT, end_launcher, free_port, pct, swarm_command  # noqa: E402
 from benchmarks.runtime.report import write_doc  # noqa: E402
 from benchmarks.runtime.run import SCENARIO  # noqa: E402
 from swarm import membership, transport  # noqa: E402
@@ -201,15 +201,7 @@ def largest_difference(a, b, path: str = "") -> tuple[float, str]:
 def stop_launcher(proc: subprocess.Popen, sampler: Sampler) -> int:
     """SIGINT the launcher (its clean stop), then SIGTERM / SIGKILL; then any child left.
     Returns how many children had to be killed after the launcher was gone."""
-    for sig, wait in ((signal.SIGINT, 30.0), (signal.SIGTERM, 10.0), (signal.SIGKILL, 5.0)):
-        if proc.poll() is not None:
-            break
-        say(f"sending {sig.name} to the launcher (pid {proc.pid})")
-        proc.send_signal(sig)
-        try:
-            proc.wait(wait)
-        except subprocess.TimeoutExpired:
-            pass
+    end_launcher(proc, (30.0, 10.0, 5.0), say)
     time.sleep(1.0)
     left = [p for p in sampler.roles if _status(p)]
     for pid in left:

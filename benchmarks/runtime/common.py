@@ -4,11 +4,13 @@ stderr, percentiles and a free loopback port."""
 from __future__ import annotations
 
 import shutil
+import signal
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Iterable
+from typing import Callable, Iterable
 
 ROOT = Path(__file__).resolve().parents[2]
 DT = 0.1  # s, the scenario's step
@@ -41,3 +43,18 @@ def swarm_command() -> list[str]:
     """The `swarm` entry point: the installed script, else this interpreter's module."""
     exe = shutil.which("swarm")
     return [exe] if exe else [sys.executable, "-m", "swarm.run.cli"]
+
+
+def end_launcher(proc: subprocess.Popen, waits: tuple[float, float, float] = (20.0, 5.0, 5.0),
+                 log: Callable[[str], None] = say) -> None:
+    """SIGINT the launcher (its clean stop), then SIGTERM, then SIGKILL, each after the one
+    before had ``waits`` seconds; by its PID only."""
+    for sig, wait in zip((signal.SIGINT, signal.SIGTERM, signal.SIGKILL), waits):
+        if proc.poll() is not None:
+            break
+        log(f"sending {sig.name} to the launcher (pid {proc.pid})")
+        proc.send_signal(sig)
+        try:
+            proc.wait(wait)
+        except subprocess.TimeoutExpired:
+            pass

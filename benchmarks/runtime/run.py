@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from benchmarks.runtime import bus, procs
-from benchmarks.runtime.common import DT, free_port, say, swarm_command
+from benchmarks.runtime.common import DT, end_launcher, free_port, say, swarm_command
 from benchmarks.runtime.logs import scan_logs
 from swarm import transport
 
@@ -98,15 +98,7 @@ def prepare(n: int, seconds: float, workdir: Path, variant: Variant) -> Launch:
 
 def stop_launcher(proc: subprocess.Popen, sampler: procs.Sampler) -> list[int]:
     """SIGINT the launcher (its clean stop), then SIGTERM/SIGKILL; then any child PID left."""
-    for sig, wait in ((signal.SIGINT, 20.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        if proc.poll() is not None:
-            break
-        say(f"sending {sig.name} to the launcher (pid {proc.pid})")
-        proc.send_signal(sig)
-        try:
-            proc.wait(wait)
-        except subprocess.TimeoutExpired:
-            pass
+    end_launcher(proc)
     time.sleep(1.0)
     left = [pid for pid in sampler.alive_children() if pid != proc.pid]
     for pid in left:
