@@ -10,10 +10,10 @@ agent publishes pose(step 0) once it has the start (from that token, watched wit
 history, or from a first waypoint) and, in a process, re-publishes its latest pose when it
 has published nothing for a while (so a late subscriber sees it, and a pose lost on the way is
 sent again; the bytes are the same, so the recorder keeps one): after ``heartbeat_s``, then
-after twice as long, and so on up to HEARTBEAT_MAX_S, back to ``heartbeat_s`` when a waypoint
-moves it on. A run whose steps come faster than ``heartbeat_s`` sends no re-send at all, and
-a team waiting for a slow step sends a few, not one every ``heartbeat_s`` (400 agents at
-20 Hz were 8,000 messages a second into the coordinator and the world-sim).
+after twice as long, and so on up to HEARTBEAT_MAX_S; when a waypoint moves it on, the first
+re-send comes after ``heartbeat_s`` or twice the time the step before took, if longer. A run
+whose steps take about as long as each other sends no re-send at all (400 agents re-sending
+every ``heartbeat_s`` were 8,000 messages a second into the coordinator and the world-sim).
 Waypoint(step k) for its current step k moves it with ideal kinematics,
 ``step_toward_point(position, waypoint, speed * dt)`` (swarm.point: plain floats, the same
 bits as a row of the in-process run's swarm.kinematics.step_toward_all), and it publishes
@@ -227,6 +227,8 @@ class AgentLink:
         self.lock = threading.Lock()
         self.last_publish_s = -math.inf
         self.fresh = False  # lockstep: a pose went out that was not a re-send (the back-off restarts)
+        self.last_fresh_s = -math.inf  # when the latest fresh pose went out
+        self.pace_s = 0.0  # the time between the latest two fresh poses: the run's step, as this agent sees it
         self.ended, self.wake = threading.Event(), wake or threading.Event()
         # lockstep: never dropped (zenoh's default drops a message whose queue stays full for
         # 1 ms, which a loaded machine's scheduler can cause): the world-sim logs every pose of
@@ -267,7 +269,9 @@ class AgentLink:
         if self.node.can_publish:
             self.publisher.put(self.node.pose().encode())
             self.last_publish_s = now_s
-            self.fresh = self.fresh or not resend
+            if not resend:
+                pace = now_s - self.last_fresh_s if math.isfinite(self.last_fresh_s) else 0.0
+                self.fresh, self.pace_s, self.last_fresh_s = True, pace, now_s
             if self.sensor_pub is not None and self.node.mode == "lockstep":
                 fresh = self.node.measure()
                 if fresh is not None or (resend and self.node.measured is not None):
@@ -305,8 +309,12 @@ class AgentLink:
     def serve(self, stop: threading.Event, period_s: float) -> str:
         """Tick until the run ends or ``stop``; why it ended. A tick publishes the latest pose
         when none went out for the gap: realtime, ``period_s`` (ticking every ``period_s``);
-        lockstep, ``period_s`` doubling after each re-send up to HEARTBEAT_MAX_S, back to
-        ``period_s`` after a fresh pose (waking only when a re-send is due)."""
+        lockstep, doubling after each re-send up to HEARTBEAT_MAX_S, and after a fresh pose
+        starting again from ``period_s`` or twice the time between the latest two fresh poses
+        if longer (a step that takes as long as the one before is not late yet). The loop
+        wakes only when a re-send is due by the schedule it had, so after a quiet spell the
+        first re-send of a fresh pose can come up to HEARTBEAT_MAX_S later (no wake-up per
+        step for it)."""
         self.start()
         lockstep = self.node.mode == "lockstep"
         gap = period_s
@@ -320,8 +328,9 @@ class AgentLink:
             now = time.monotonic()
             with self.lock:
                 self.node.advance(now)
-                if lockstep and self.fresh:
-                    gap, self.fresh = period_s, False
+                if lockstep and self.fresh:  # the first re-send after twice the run's pace
+                    gap = min(max(period_s, 2.0 * self.pace_s), max(HEARTBEAT_MAX_S, period_s))
+                    self.fresh = False
                 if now - self.last_publish_s >= 0.99 * gap:
                     self._publish(now, resend=True)
                     if lockstep:
