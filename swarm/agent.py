@@ -226,6 +226,7 @@ class AgentLink:
         self.node, self.done_key = node, protocol.run_done_key(run)
         self.lock = threading.Lock()
         self.last_publish_s = -math.inf
+        self.closed = False  # close() was called: publish nothing more
         self.fresh = False  # lockstep: a pose went out that was not a re-send (the back-off restarts)
         self.last_fresh_s = -math.inf  # when the latest fresh pose went out
         self.pace_s = 0.0  # the time between the latest two fresh poses: the run's step, as this agent sees it
@@ -246,6 +247,11 @@ class AgentLink:
             self.handles.append(bus.subscribe(protocol.targets_key(run), lambda _key, data: self.on_truth(data)))
 
     def close(self) -> None:
+        """No publish after this: a callback still in flight when the run ends (a waypoint
+        delivered as the subscriber goes) returns without touching the closing session
+        (at 200 agents a few raised zenoh's "session closed" on every run's end)."""
+        with self.lock:
+            self.closed = True
         close_all(self.handles)  # no waypoint after this
         self.handles = []
         close_all([p for p in (self.sensor_pub,) if p is not None])
@@ -266,7 +272,7 @@ class AgentLink:
     def _publish(self, now_s: float, resend: bool = False) -> None:
         """The pose, then (lockstep) the step's measurement once it can be made; a heartbeat
         (resend) repeats the latest one (the same bytes)."""
-        if self.node.can_publish:
+        if self.node.can_publish and not self.closed:
             self.publisher.put(self.node.pose().encode())
             self.last_publish_s = now_s
             if not resend:
@@ -290,7 +296,7 @@ class AgentLink:
             if (truth := self._decoded(data, TargetStates)) is None:
                 return
             made = self.node.on_truth(truth, time.monotonic())
-            if made is not None and (self.node.mode == "realtime" or self.node.can_publish):
+            if made is not None and not self.closed and (self.node.mode == "realtime" or self.node.can_publish):
                 self.sensor_pub.put(made.encode())
 
     def start(self) -> None:

@@ -153,3 +153,25 @@ def test_a_lockstep_agent_backs_off_its_resends_and_restarts_on_a_waypoint(route
             sub.undeclare()
             agent.terminate()
             agent.wait(10)
+
+
+def test_a_closed_agent_link_publishes_nothing():
+    """The run's end: a waypoint (or the world's truth) delivered while the link closes is
+    dropped, not put on a closing session (zenoh's "session closed" traceback, seen at 200
+    agents)."""
+    from swarm import protocol as P
+    from swarm.agent import AgentLink, AgentNode
+    from swarm.bus import LocalBus
+
+    bus = LocalBus()
+    for mode in P.RUN_MODES:
+        node = AgentNode(0, (0.0, 0.0), 1.0, 0.1, mode)
+        node.set_start(0)
+        link = AgentLink(node, bus, "closing")
+        link.on_waypoint(P.Waypoint(0, 0, 0, (0.05, 0.0)).encode())
+        assert bus.pending() == 1  # open: the waypoint is answered with a pose
+        bus.drain()
+        link.close()
+        link.on_waypoint(P.Waypoint(0, 1, 10**8, (0.1, 0.0)).encode())
+        link._publish(time.monotonic(), resend=True)
+        assert bus.pending() == 0, mode
