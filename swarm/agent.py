@@ -7,10 +7,17 @@ process entry point is swarm.agent_main).
 LOCKSTEP: time is the world's. The world-sim declares the run-started token
 (protocol.run_start_key) and every message of step k is stamped start_ns + k * dt_ns; the
 agent publishes pose(step 0) once it has the start (from that token, watched with
-history, or from a first waypoint) and, in a process, re-publishes its latest pose every
-``heartbeat_s`` (so a late subscriber sees it; the bytes are the same, so the recorder keeps
-one). Waypoint(step k) for its current step k moves it with ideal kinematics,
-``step_toward(position, waypoint, speed * dt)``, and it publishes pose(step k+1) at once.
+history, or from a first waypoint) and, in a process, re-publishes its latest pose when it
+has published nothing for a while (so a late subscriber sees it, and a pose lost on the way is
+sent again; the bytes are the same, so the recorder keeps one): after ``heartbeat_s``, then
+after twice as long, and so on up to HEARTBEAT_MAX_S; when a waypoint moves it on, the first
+re-send comes after ``heartbeat_s`` or twice the time the step before took, if longer. A run
+whose steps take about as long as each other sends no re-send at all (400 agents re-sending
+every ``heartbeat_s`` were 8,000 messages a second into the coordinator and the world-sim).
+Waypoint(step k) for its current step k moves it with ideal kinematics,
+``step_toward_point(position, waypoint, speed * dt)`` (swarm.point: plain floats, the same
+bits as a row of the in-process run's swarm.kinematics.step_toward_all), and it publishes
+pose(step k+1) at once.
 Older steps (duplicates, stale) are dropped. A waypoint for a later step (a restarted agent
 rejoining a run) is applied the same way and resynchronises the step.
 
@@ -37,6 +44,9 @@ Waypoints are handled on the bus thread that delivers them (one wake-up per step
 under a lock shared with the tick. Bad bytes are counted by reason and dropped. The end of
 the run is the world-sim's run-ended token (protocol.run_done_key), so no message per step
 is spent on it.
+
+Light (issue #17): this module and swarm.agent_main import no numpy (nor cvxpy, scipy,
+matplotlib); only an agent with a sensor loads numpy, through swarm.sensor.
 """
 
 from __future__ import annotations
@@ -46,17 +56,20 @@ import logging
 import math
 import threading
 import time
-from typing import Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING, Sequence
 
 from swarm import protocol
 from swarm.bus import Bus, close_all
-from swarm.kinematics import step_toward
+from swarm.point import step_toward_point
 from swarm.protocol import RUN_MODES, AgentPose, Measurement, ProtocolError, TargetStates, Waypoint
-from swarm.sensor import Sensor
+
+if TYPE_CHECKING:
+    from swarm.sensor import Sensor
 
 log = logging.getLogger(__name__)
+# lockstep: the longest quiet time between two re-sends of an unchanged pose (s); the
+# holding check (waypoint_timeout_s) runs at least this often too
+HEARTBEAT_MAX_S = 1.0
 
 
 class AgentNode:
@@ -123,7 +136,7 @@ class AgentNode:
         if not self._fits(wp):
             return False
         if self.mode == "lockstep":
-            if not self._move(step_toward(self.position, wp.position, self.speed * self.dt)):
+            if not self._move(step_toward_point(self.position, wp.position, self.speed * self.dt)):
                 return False
             self.set_start(wp.t_ns - wp.step * self.dt_ns)
         else:
@@ -190,13 +203,12 @@ class AgentNode:
         elapsed = max(now_s - self.last_tick_s, 0.0)
         self.last_tick_s = now_s
         if self.mode == "realtime" and self.target is not None and not self.holding:
-            self._move(step_toward(self.position, self.target, self.speed * elapsed))
+            self._move(step_toward_point(self.position, self.target, self.speed * elapsed))
 
-    def _move(self, new: np.ndarray) -> bool:
+    def _move(self, position: tuple[float, ...]) -> bool:
         """Take a new position unless it is not finite (then keep the old one)."""
-        position = tuple(float(x) for x in new)
         if not all(math.isfinite(x) for x in position):
-            self.drop("nonfinite_result", new)
+            self.drop("nonfinite_result", position)
             return False
         self.position = position
         return True
@@ -214,10 +226,19 @@ class AgentLink:
         self.node, self.done_key = node, protocol.run_done_key(run)
         self.lock = threading.Lock()
         self.last_publish_s = -math.inf
+        self.closed = False  # close() was called: publish nothing more
+        self.fresh = False  # lockstep: a pose went out that was not a re-send (the back-off restarts)
+        self.last_fresh_s = -math.inf  # when the latest fresh pose went out
+        self.pace_s = 0.0  # the time between the latest two fresh poses: the run's step, as this agent sees it
         self.ended, self.wake = threading.Event(), wake or threading.Event()
-        self.publisher = bus.publisher(protocol.pose_key(run, node.agent_id))
+        # lockstep: never dropped (zenoh's default drops a message whose queue stays full for
+        # 1 ms, which a loaded machine's scheduler can cause): the world-sim logs every pose of
+        # every step, and a pose it missed is not sent again once the agent has moved on.
+        # Realtime keeps the default: the newest pose is what counts.
+        reliable = node.mode == "lockstep"
+        self.publisher = bus.publisher(protocol.pose_key(run, node.agent_id), reliable=reliable)
         self.sensor_pub = (None if node.sensor is None
-                           else bus.publisher(protocol.measurement_key(run, node.agent_id)))
+                           else bus.publisher(protocol.measurement_key(run, node.agent_id), reliable=reliable))
         self.handles = [
             bus.subscribe(protocol.waypoint_key(run, node.agent_id),
                           lambda _key, data: self.on_waypoint(data)),
@@ -226,6 +247,11 @@ class AgentLink:
             self.handles.append(bus.subscribe(protocol.targets_key(run), lambda _key, data: self.on_truth(data)))
 
     def close(self) -> None:
+        """No publish after this: a callback still in flight when the run ends (a waypoint
+        delivered as the subscriber goes) returns without touching the closing session
+        (at 200 agents a few raised zenoh's "session closed" on every run's end)."""
+        with self.lock:
+            self.closed = True
         close_all(self.handles)  # no waypoint after this
         self.handles = []
         close_all([p for p in (self.sensor_pub,) if p is not None])
@@ -246,9 +272,12 @@ class AgentLink:
     def _publish(self, now_s: float, resend: bool = False) -> None:
         """The pose, then (lockstep) the step's measurement once it can be made; a heartbeat
         (resend) repeats the latest one (the same bytes)."""
-        if self.node.can_publish:
+        if self.node.can_publish and not self.closed:
             self.publisher.put(self.node.pose().encode())
             self.last_publish_s = now_s
+            if not resend:
+                pace = now_s - self.last_fresh_s if math.isfinite(self.last_fresh_s) else 0.0
+                self.fresh, self.pace_s, self.last_fresh_s = True, pace, now_s
             if self.sensor_pub is not None and self.node.mode == "lockstep":
                 fresh = self.node.measure()
                 if fresh is not None or (resend and self.node.measured is not None):
@@ -267,7 +296,7 @@ class AgentLink:
             if (truth := self._decoded(data, TargetStates)) is None:
                 return
             made = self.node.on_truth(truth, time.monotonic())
-            if made is not None and (self.node.mode == "realtime" or self.node.can_publish):
+            if made is not None and not self.closed and (self.node.mode == "realtime" or self.node.can_publish):
                 self.sensor_pub.put(made.encode())
 
     def start(self) -> None:
@@ -284,8 +313,17 @@ class AgentLink:
                 self._publish(now)
 
     def serve(self, stop: threading.Event, period_s: float) -> str:
-        """Tick every ``period_s`` until the run ends or ``stop``; why it ended."""
+        """Tick until the run ends or ``stop``; why it ended. A tick publishes the latest pose
+        when none went out for the gap: realtime, ``period_s`` (ticking every ``period_s``);
+        lockstep, doubling after each re-send up to HEARTBEAT_MAX_S, and after a fresh pose
+        starting again from ``period_s`` or twice the time between the latest two fresh poses
+        if longer (a step that takes as long as the one before is not late yet). The loop
+        wakes only when a re-send is due by the schedule it had, so after a quiet spell the
+        first re-send of a fresh pose can come up to HEARTBEAT_MAX_S later (no wake-up per
+        step for it)."""
         self.start()
+        lockstep = self.node.mode == "lockstep"
+        gap = period_s
         next_tick = time.monotonic() + period_s
         while True:
             stopped = stop.wait(max(next_tick - time.monotonic(), 0.0))
@@ -296,7 +334,15 @@ class AgentLink:
             now = time.monotonic()
             with self.lock:
                 self.node.advance(now)
-                # lockstep: a heartbeat every tick; realtime: only when no waypoint made one
-                if self.node.mode == "lockstep" or now - self.last_publish_s >= 0.99 * period_s:
+                if lockstep and self.fresh:  # the first re-send after twice the run's pace
+                    gap = min(max(period_s, 2.0 * self.pace_s), max(HEARTBEAT_MAX_S, period_s))
+                    self.fresh = False
+                if now - self.last_publish_s >= 0.99 * gap:
                     self._publish(now, resend=True)
-            next_tick = max(next_tick + period_s, now)
+                    if lockstep:
+                        gap = min(2.0 * gap, max(HEARTBEAT_MAX_S, period_s))
+                last = self.last_publish_s
+            if lockstep:  # the next re-send due (a pose that cannot go out yet: look again soon)
+                next_tick = max(last + gap, now + 0.1 * period_s) if math.isfinite(last) else now + period_s
+            else:
+                next_tick = max(next_tick + period_s, now)
