@@ -113,7 +113,11 @@ class CoordinatorNode:
         self.last_planned: frozenset[int] = frozenset()
         self.gone_at: dict[int, float] = {}  # when each agent's token last vanished (monotonic)
         self.last_sent: dict[int, tuple[int, bytes, float]] = {}  # lockstep: (step, waypoint, when)
-        self.waypoint_pubs = {i: bus.publisher(P.waypoint_key(run, i)) for i in range(scenario.n_agents)}
+        # lockstep: a waypoint dropped under congestion is a step missing from the log that equals
+        # sim's, so they block; realtime keeps zenoh's drop: a blocked put towards a cut-off host
+        # would hold up every other agent's waypoint (docs/runtime.md, faults over several hosts)
+        self.waypoint_pubs = {i: bus.publisher(P.waypoint_key(run, i), reliable=mode == "lockstep")
+                              for i in range(scenario.n_agents)}
         # reliable: the launcher and the recorder count reports; one must never be dropped.
         self.report_pub = bus.publisher(P.report_key(run), reliable=True)
         self.rings: dict[int, Latest] = {}

@@ -122,12 +122,19 @@ def test_decode_refuses_with_one_line_each():
 
 
 def test_encode_at_exactly_the_size_limit():
-    """116,465 floats and a status of 93 characters encode to exactly 1 MiB: allowed; 94: refused."""
-    def report(chars: int) -> P.StepReport:
-        return P.StepReport(step=0, t_ns=0, status="s" * chars, lambda2_targets=(0.5,) * 116_465)
+    """A report padded (float rows and a status string) to exactly 1 MiB is allowed; one byte
+    more is refused. The padding is measured, not hard-coded, so a field added to StepReport
+    keeps the test at the edge: a float is 9 bytes, a status of 32..255 characters 2 + chars."""
+    floats = 116_465
 
-    assert len(report(93).encode()) == P.MAX_MESSAGE_BYTES == 1 << 20
-    raises(r"^StepReport\.payload: at most 1048576 bytes, got 1048577$", lambda: report(94).encode())
+    def report(chars: int, n: int = floats) -> P.StepReport:
+        return P.StepReport(step=0, t_ns=0, status="s" * chars, lambda2_targets=(0.5,) * n)
+
+    fixed = len(report(32, 70_000).encode()) - 9 * 70_000 - 32  # everything but floats and status
+    chars = P.MAX_MESSAGE_BYTES - fixed - 9 * floats
+    assert 32 <= chars < 255
+    assert len(report(chars).encode()) == P.MAX_MESSAGE_BYTES == 1 << 20
+    raises(r"^StepReport\.payload: at most 1048576 bytes, got 1048577$", lambda: report(chars + 1).encode())
 
 
 def test_distinct_target_ids_and_rows_per_target():

@@ -61,8 +61,11 @@ class WorldNode:
         self.epoch = 0  # the highest leader epoch of the reports in
         self.epoch_mark: tuple[int, object] | None = None  # (epoch, its token: protocol.run_epoch_key)
         self.poses: dict[int, np.ndarray] = {}
-        self.targets_pub = bus.publisher(P.targets_key(run))
-        self.clock_pub = bus.publisher(P.clock_key(run))
+        # lockstep: every message is part of the log that equals sim's, so none may be dropped
+        # under congestion; realtime keeps zenoh's drop (a stale state is replaced next tick)
+        lockstep = mode == "lockstep"
+        self.targets_pub = bus.publisher(P.targets_key(run), reliable=lockstep)
+        self.clock_pub = bus.publisher(P.clock_key(run), reliable=lockstep)
         self.subs = [bus.subscribe(P.report_key(run), self._on_report)]
         self.estimates: dict[int, P.TargetEstimates] = {}
         self.truths: dict[int, P.TruthReport] = {}  # estimation: what this world-sim reported, by step
