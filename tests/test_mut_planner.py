@@ -424,6 +424,39 @@ def test_stationary_is_measured_at_the_step_fraction():
     assert plan.report.status == "optimal" and backend.scales == [0.5]
 
 
+def test_stationary_at_its_exact_edge_is_converged():
+    """A predicted gain exactly equal to STATIONARY * scale * size is stationary (`<=`): the
+    remembered fraction s is chosen so that the threshold 1e-7 * s is 2^-24 bit for bit, and t
+    is the planner's own base + 2^-24 (base in (0.5, 1): size 1, ulp 2^-53, so t - base is
+    2^-24 exactly). `<` would judge the step instead (and accept it: the metric rises)."""
+    x = np.array([[0.12, 0.0]])
+    edge = 2.0**-24
+    s = edge / 1e-7
+    assert 1e-7 * s * max(1.0, coverage_metric(x)) == edge  # the threshold, computed as the planner does
+    seen = []
+
+    def t(dx):  # base: the metric the planner measured at x for this step (cached for the model)
+        base = planner._last_metric[1]
+        assert base == pytest.approx(coverage_metric(x), rel=1e-12) and 0.5 < base < 1.0
+        seen.append((base + edge) - base)
+        return base + edge
+
+    backend = Scripted(np.array([[-0.015, 0.0]]), t=t)
+    planner = planner_with(backend, trust_region=True)
+    planner._memory_for(1, 1).scale = s
+    plan = planner.step(x, O)
+    assert seen == [edge] and backend.scales == [s]
+    assert plan.report.status == "converged" and plan.report.backtracks == 0
+    np.testing.assert_array_equal(plan.waypoints, x)
+    # one ulp above the edge is judged and accepted at the fraction
+    backend = Scripted(np.array([[-0.015, 0.0]]), t=lambda dx: planner._last_metric[1] + 2.0**-24 + 2.0**-53)
+    planner = planner_with(backend, trust_region=True)
+    planner._memory_for(1, 1).scale = s
+    plan = planner.step(x, O)
+    assert plan.report.status == "optimal"
+    np.testing.assert_allclose(plan.waypoints, x + s * backend.step, rtol=0, atol=1e-15)
+
+
 def test_stationary_is_relative_to_a_metric_above_one():
     """SDP, agent-agent weights 1: lambda2(L_V) of four observers is above 1, and a predicted gain
     of 1e-7 is below STATIONARY times it (converged), though above STATIONARY alone."""
