@@ -118,3 +118,20 @@ def test_star_lambda2_a_zero_leaf_is_cut_without_a_warning():
         warnings.simplefilter("error")
         assert graph.star_lambda2(np.array([0.0, 0.5, 0.7])) == 0.0
         assert graph.star_lambda2(np.array([0.5, 0.0]), np.array([3.0, 1.0])) == 0.0
+
+
+@pytest.mark.parametrize("wide", [1e50, 1e100, 1e200])
+def test_star_lambda2_newton_is_not_scaled_by_lam(wide):
+    """Two leaves (s, s * wide), s = 8.000592...: the root is 1.5 s. A proposal lam * h / h'
+    (for lam + h / h') is, in units of s, s * l * g(l) with g = h / h' ~ x - 2 x^2 (x = l - 1)
+    at most 1/8 at l = 1.25: for s just above 8 it sits just above l in a narrow window below the
+    root and is taken (inside the bracket) step after step, a bottleneck that crawls through
+    the 100 iterations with the bracket still wide (10.018, not 12.0009)."""
+    s = 8.000592016006696
+    w = np.array([s, s * wide])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = graph.star_lambda2(w)
+    assert got == pytest.approx(two_leaf(s, s * wide), rel=1e-12, abs=0.0)
+    assert got == pytest.approx(secular_root(w, np.ones(2)), rel=1e-12, abs=0.0)
+    assert got == pytest.approx(1.5 * s, rel=1e-6)
