@@ -59,6 +59,10 @@ def test_up_on_a_port_in_use_is_refused():
         port = s.getsockname()[1]
         res = swarm("up", "fig6", "--steps", "2", "--port", str(port), timeout=60)
     assert res.returncode != 0 and "Traceback" not in res.stderr
+    # refused before anything starts, in one line naming the port (not after the roles'
+    # 30 s of failing to reach a "router" that is somebody else's listener)
+    assert res.stderr.strip().splitlines()[-1] == (
+        f"swarm up: error: --port {port}: 127.0.0.1:{port} is in use (is another router running there?)")
 
 
 @pytest.mark.parametrize("role", ["up", "sim", "router", "agent", "coordinator", "worldsim", "replay", "plot",

@@ -17,6 +17,7 @@ import ctypes
 import logging
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -140,9 +141,21 @@ def _role_args(sc_arg: str, run: str, mode: str, endpoint: str, ns: argparse.Nam
     return [sc_arg, "--run", run, "--mode", mode, "--connect", endpoint, *extra]
 
 
+def _port_free(port: int) -> bool:
+    """Whether a TCP listener could bind 127.0.0.1:port now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
 def start_run(sc: Scenario, sc_arg: str, ns: argparse.Namespace, children: Children) -> tuple[str, str]:
     port = ns.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
+    if ns.port and not _port_free(port):  # else wait_port below would find the other listener
+        raise transport.TransportError(f"--port {port}: 127.0.0.1:{port} is in use (is another router running there?)")
     run = ns.run or f"up-{uuid.uuid4().hex[:8]}"
     children.spawn("router", ["router", "--listen", endpoint])
     if not wait_port(port, 10.0):
