@@ -2,9 +2,14 @@
 standbys (``swarm coordinator --standby``) watch it and take over when it is lost.
 
 The leader holds the liveliness token ``swarm/{run}/alive/coordinator/leader-{epoch}``,
-claimed with swarm.membership.claim_id (the id claim's rule: of claims made at once the
-earliest stamp wins, and a held token refuses every later claim). The first leader of a run
-has epoch 1; a standby that sees no leader token left claims the next epoch. A token
+won with swarm.membership.claim_id on the one election id ``leader`` whatever the epoch (the
+id claim's rule: of claims made at once the earliest stamp wins, and a held token refuses
+every later claim; so two coordinators that start at once, or two standbys that saw
+different epochs, cannot both win, as they could when each epoch was its own id). A winner
+asks again right after (membership.IdClaim.still_first): under load a token can take longer
+than the settle time to arrive, and the later claimant then sees the earlier one and steps
+back. The first leader of a run has epoch 1; a standby that sees no leader token left claims
+the next epoch. A token
 vanishes when its process dies (at once: the router sees the TCP link close) or hangs (after
 the zenoh lease, 2 s by default), so that is how fast a loss is seen.
 
@@ -53,9 +58,14 @@ from swarm.bus import Bus, DuplicateIdError, TransportError
 log = logging.getLogger(__name__)
 ROLE = "coordinator"
 _LEADER = "leader-"
+ELECTION = "leader"  # the id every leadership claim is made on (alive/coordinator/leader)
 # The claim's settle time: longer than a token takes to reach the router and come back
 # (~1 ms on one host), short enough for a realtime takeover within 2 dt at dt = 0.1 s.
 LEADER_SETTLE_S = 0.05
+# At a run's start nothing waits on the election (the team wait follows): a longer settle
+# there, so that a loaded machine's slow tokens still meet (seen with 0.05 s: two winners in
+# 1 run of 4 with the two cores 2.5x oversubscribed).
+START_SETTLE_S = 0.25
 CHECK_TIMEOUT_S = 0.5  # the leader's check before a step's publish: the query's timeout
 # zenoh 1.10.2's liveliness query, on a session that also watches the same keys, now and
 # then answers with nothing at all, not even the session's own token (measured: 29 of 5,000
@@ -143,7 +153,8 @@ class Leadership:
 
     def __init__(self, bus: Bus, run: str, epoch: int, claim: membership.IdClaim,
                  watch: LeaderWatch | None = None, stall_s: float = STALL_S) -> None:
-        self.bus, self.run, self.epoch, self._claim, self.watch = bus, run, epoch, claim, watch
+        self.bus, self.run, self.epoch, self.claim, self.watch = bus, run, epoch, claim, watch
+        self._token = membership.declare_alive(bus, run, ROLE, leader_member(epoch))
         self.stall_s = stall_s  # frozen this long: step down (about half the zenoh lease)
         self.stalled_s = 0.0  # the longest the process was seen frozen (heartbeat gaps)
         self._last_tick = time.monotonic()
@@ -184,14 +195,16 @@ class Leadership:
 
     def close(self) -> None:
         self._closed.set()
-        self._claim.close()
+        self._token.close()
+        self.claim.close()
 
 
 def claim_leadership(bus: Bus, run: str, epoch: int, watch: LeaderWatch | None = None,
-                     stall_s: float = STALL_S) -> Leadership | None:
-    """Claim epoch ``epoch``'s leader token; None if another coordinator holds or wins it."""
+                     stall_s: float = STALL_S, settle_s: float = LEADER_SETTLE_S) -> Leadership | None:
+    """Win the election id and hold epoch ``epoch``'s leader token; None if another
+    coordinator holds the lead or wins the claim."""
     try:
-        claim = membership.claim_id(bus, run, ROLE, leader_member(epoch), settle_s=LEADER_SETTLE_S)
+        claim = membership.claim_id(bus, run, ROLE, ELECTION, settle_s=settle_s)
     except DuplicateIdError:
         return None
     return Leadership(bus, run, epoch, claim, watch, stall_s)
@@ -223,7 +236,8 @@ def world_epoch(bus: Bus, run: str, timeout_s: float = CHECK_TIMEOUT_S) -> int:
     return max((e for e in marks if e is not None), default=0)
 
 
-def try_lead(bus: Bus, run: str, watch: LeaderWatch, stall_s: float = STALL_S) -> Leadership | None:
+def try_lead(bus: Bus, run: str, watch: LeaderWatch, stall_s: float = STALL_S,
+             settle_s: float = LEADER_SETTLE_S) -> Leadership | None:
     """Lead the run if no leader token is there now: claim the epoch above any seen (1 for a
     new run); None if a leader is alive or another coordinator wins the claim. Two
     coordinators started at once: one wins."""
@@ -234,10 +248,12 @@ def try_lead(bus: Bus, run: str, watch: LeaderWatch, stall_s: float = STALL_S) -
     if watch.leader_alive():  # the watch saw one the query did not answer with
         return None
     watch.saw_epoch(world_epoch(bus, run))  # above the world-sim's fence (a restart)
-    won = claim_leadership(bus, run, watch.max_epoch + 1, watch, stall_s)
-    # a later epoch claimed meanwhile (its claimant had seen more than this one): step back.
-    # (Not still_leader(): the token just declared may not answer a query yet.)
-    if won is not None and max(leader_epochs(bus, run), default=0) > won.epoch:
+    won = claim_leadership(bus, run, watch.max_epoch + 1, watch, stall_s, settle_s)
+    # an earlier claim that reached this one only now, or a later epoch that leads (a leader
+    # elected meanwhile): step back. (Not still_leader(): the token just declared may not
+    # answer a query yet.)
+    if won is not None and (not won.claim.still_first(bus)
+                            or max(leader_epochs(bus, run), default=0) > won.epoch):
         won.close()
         return None
     return won

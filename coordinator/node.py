@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coordinator.leader import STALL_S, Leadership, LeaderWatch, NotLeader, try_lead
+from coordinator.leader import START_SETTLE_S, STALL_S, Leadership, LeaderWatch, NotLeader, try_lead
 from coordinator.stepper import RunPlanner, StepResult
 from coordinator.tracking import Tracker
 from swarm import protocol as P
@@ -577,7 +577,7 @@ class CoordinatorNode:
     # -- leadership (coordinator.leader) ---------------------------------------------------
     def try_lead(self) -> bool:
         """Lead the run if no leader is alive (the election at start); True if this leads."""
-        self.leadership = try_lead(self.bus, self.run, self.watch, self.stall_s)
+        self.leadership = try_lead(self.bus, self.run, self.watch, self.stall_s, START_SETTLE_S)
         if self.leadership is not None:
             self._lead()
         return self.leadership is not None

@@ -114,6 +114,18 @@ class IdClaim:
 
     member_id: int | str
     tokens: tuple[Handle, ...]
+    claim: str = ""  # this claim's token key (its stamp orders it among the id's claims)
+
+    def still_first(self, session: Any, timeout_s: float = 1.0) -> bool:
+        """Is this claim still the earliest of the id's claims alive now? A claimant whose
+        settle was shorter than a token's way to it (a loaded machine) can win beside an
+        earlier one; asked again a moment later, the later of the two sees the earlier."""
+        if not self.claim:
+            return True
+        session = as_bus(session)
+        claims = sorted(_query_with(session, self.claim.rsplit("/", 1)[0] + "/*", self.claim, timeout_s),
+                        key=_stamp_order)
+        return not claims or claims[0] == self.claim or self.claim not in claims
 
     def close(self) -> None:
         for token in self.tokens:
@@ -147,7 +159,7 @@ def claim_id(session: Any, run: str, role: str, member_id: int | str,
         rank = claims.index(mine) if mine in claims else len(claims)
         raise DuplicateIdError(f"{role} id {member_id} is already taken in run {run!r} "
                                "(another live process holds it)", rank=rank)
-    return IdClaim(member_id, (token, declare_alive(session, run, role, member_id)))
+    return IdClaim(member_id, (token, declare_alive(session, run, role, member_id)), mine)
 
 
 QUERY_TRIES, QUERY_RETRY_S = 10, 0.002

@@ -223,8 +223,9 @@ def test_coordinators_started_at_once_only_one_publishes(cluster):
     with c.cond:
         names = Counter(r.coordinator for _, r in c.reports)
         per_step = Counter((wp.agent_id, wp.step) for _, wp in c.waypoints)
-    assert len(names) == 1 and sum(names.values()) == steps, names
-    assert set(per_step.values()) == {1} and len(per_step) == 4 * steps  # one waypoint per agent and step
+    logs = "\n".join(f"--- {n}:\n{c.stderr(n)[-3000:]}" for n in "abc")
+    assert len(names) == 1 and sum(names.values()) == steps, (names, logs)
+    assert set(per_step.values()) == {1} and len(per_step) == 4 * steps, logs  # one waypoint per agent and step
     leader = next(iter(names))
     for name in "abc":
         status = c.wait_exit(name, 30)
@@ -332,7 +333,7 @@ def test_frozen_leader_is_fenced_after_its_lease(cluster):
     print(f"frozen leader: the standby planned {took - stopped:.2f} s after the SIGSTOP (lease 2 s)")
 
 
-@pytest.mark.parametrize("name", ["a b", "leader-2"])
+@pytest.mark.parametrize("name", ["a b", "leader-2", "leader", "7"])
 def test_a_bad_coordinator_name_is_one_line(name):
     res = subprocess.run([*CLI, "coordinator", "fig6", "--name", name, "--connect", "tcp/127.0.0.1:1",
                           "--connect-timeout", "1"], capture_output=True, text=True, timeout=60, cwd=REPO,

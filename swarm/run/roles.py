@@ -63,14 +63,15 @@ def coordinator_parser() -> argparse.ArgumentParser:
 
 def coordinator_main(argv: Sequence[str] | None = None) -> int:
     """Wait for the team, plan every step (lockstep: from the world's current step), leave."""
-    from coordinator.leader import STALL_S, NotLeader, epoch_of
+    from coordinator.leader import ELECTION, STALL_S, NotLeader, epoch_of
     from coordinator.node import CoordinatorNode
 
     ns = coordinator_parser().parse_args(argv)
     name = ns.name or ("standby" if ns.standby else "coordinator")
-    if not P.COORDINATOR_NAME.fullmatch(name) or epoch_of(name) is not None or name.isdigit():
-        raise ValueError(f"--name: expected 1-64 characters of [A-Za-z0-9_-], not leader-N nor "
-                         f"a number (the leader's and the coordinators' token names), got {name!r}")
+    if (not P.COORDINATOR_NAME.fullmatch(name) or epoch_of(name) is not None or name == ELECTION
+            or name.isdigit()):
+        raise ValueError(f"--name: expected 1-64 characters of [A-Za-z0-9_-], not {ELECTION}, leader-N "
+                         f"nor a number (the leader's and the coordinators' token names), got {name!r}")
     die_at = _die_at(os.environ.get(DIE_AT_ENV))
     sc, opts, stop = role_setup(ns)
     _stop_solves_too(stop)
