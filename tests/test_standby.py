@@ -17,6 +17,8 @@ import pytest
 
 from conftest import REPO, python_env, spawn_router, stop_process
 from logcompare import differences, entries
+from coordinator import leader
+from swarm import membership
 from swarm import protocol as P
 from swarm import transport
 from swarm.run.roles import DIE_AT_ENV
@@ -340,3 +342,76 @@ def test_a_bad_coordinator_name_is_one_line(name):
                          env=python_env())
     assert res.returncode == 2 and "--name" in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+# --------------------------------------------------------------------------- the election itself
+def _buses(router: str, n: int):
+    opts = transport.TransportOptions(connect=(router,), open_timeout_s=10)
+    sessions = [transport.connect(opts) for _ in range(n)]
+    return sessions, [transport.ZenohBus(s) for s in sessions]
+
+
+def test_claims_of_different_epochs_at_once_have_one_winner(router):
+    """Two standbys that saw different epochs (one had seen epoch 1's token, one not) claim at
+    once, epochs 1 and 2: they claim the one election id, so exactly one wins (when each epoch
+    was its own id both won, and the run had two leaders)."""
+    sessions, buses = _buses(router, 2)
+    try:
+        for attempt in range(4):
+            run = f"el{uuid.uuid4().hex[:6]}"
+            gate, won = threading.Barrier(2), [None, None]
+
+            def claim(i):
+                gate.wait()
+                won[i] = leader.claim_leadership(buses[i], run, epoch=1 + i)
+
+            threads = [threading.Thread(target=claim, args=(i,)) for i in range(2)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join(30)
+            winners = [w for w in won if w is not None]
+            assert len(winners) == 1, (attempt, won)
+            assert leader.leader_epochs(buses[0], run) == [winners[0].epoch]
+            winners[0].close()
+    finally:
+        for s in sessions:
+            s.close()
+
+
+def test_a_winner_that_meets_an_earlier_claim_late_steps_back(router, monkeypatch):
+    """A claim that arrives after the winner's settle but carries an earlier stamp (its token
+    was slow on a loaded machine): the winner's re-check sees it, and try_lead steps back."""
+    sessions, buses = _buses(router, 2)
+    try:
+        run = f"el{uuid.uuid4().hex[:6]}"
+        won = leader.claim_leadership(buses[0], run, epoch=1)
+        assert won is not None and won.claim.still_first(buses[0])
+        early = buses[1].declare_token(P.claim_key(run, "coordinator", leader.ELECTION, "1-early"))
+        time.sleep(0.1)
+        assert not won.claim.still_first(buses[0])
+        early.close()
+        time.sleep(0.1)
+        assert won.claim.still_first(buses[0])
+        won.close()
+        # the same through try_lead: the rival's earlier claim arrives just after claim_id's check
+        run = f"el{uuid.uuid4().hex[:6]}"
+        watch, held = leader.LeaderWatch(buses[0], run), []
+        real = membership.claim_id
+
+        def slow_rival(*args, **kw):
+            won = real(*args, **kw)
+            held.append(buses[1].declare_token(P.claim_key(run, "coordinator", leader.ELECTION, "1-early")))
+            time.sleep(0.1)
+            return won
+
+        monkeypatch.setattr(membership, "claim_id", slow_rival)
+        try:
+            assert leader.try_lead(buses[0], run, watch) is None
+            time.sleep(0.1)
+            assert leader.leader_epochs(buses[0], run) == [] and held
+        finally:
+            watch.close()
+    finally:
+        for s in sessions:
+            s.close()
