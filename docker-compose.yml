@@ -4,6 +4,7 @@
 #   docker compose up --build                         # fig8-ring, 10 agents
 #   SWARM_SCENARIO=fig3 docker compose up --build     # another shipped scenario
 #   docker compose up --build --scale agent=8         # 8 agents, ids claimed automatically
+#   docker compose --profile standby up --build       # and a hot standby coordinator
 #
 # Variables (all optional):
 #   SWARM_SCENARIO  shipped scenario name              (default fig8-ring)
@@ -83,6 +84,8 @@ services:
     # time to flush and close the MCAP log on `docker compose down`/Ctrl-C
     stop_grace_period: 15s
 
+  # --standby: alone it wins the election and leads; restarted while the standby service
+  # below leads, it stands by in its turn (without the flag it would be refused, exit 3)
   coordinator:
     <<: *client
     command:
@@ -94,6 +97,28 @@ services:
       - tcp/router:7447
       - --mode
       - ${SWARM_MODE:-realtime}
+      - --name
+      - coordinator
+      - --standby
+    restart: on-failure:3
+
+  # a hot standby coordinator, only with `docker compose --profile standby up`: it takes
+  # over when the coordinator is lost (docs/deployment.md, "A standby coordinator")
+  coordinator-standby:
+    <<: *client
+    profiles: ["standby"]
+    command:
+      - coordinator
+      - ${SWARM_SCENARIO:-fig8-ring}
+      - --run
+      - ${SWARM_RUN:-compose}
+      - --connect
+      - tcp/router:7447
+      - --mode
+      - ${SWARM_MODE:-realtime}
+      - --name
+      - standby
+      - --standby
     restart: on-failure:3
 
   agent:

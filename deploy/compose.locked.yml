@@ -67,6 +67,27 @@ services:
       - ${SWARM_MODE:-realtime}
       - --zenoh-config
       - deploy/acl/coordinator.json5
+      - --name
+      - coordinator
+      - --standby
+
+  # with --profile standby: the hot standby under the coordinator's identity
+  coordinator-standby:
+    <<: *locked
+    command:
+      - coordinator
+      - ${SWARM_SCENARIO:-fig8-ring}
+      - --run
+      - ${SWARM_RUN:-compose}
+      - --connect
+      - tls/router:7447
+      - --mode
+      - ${SWARM_MODE:-realtime}
+      - --zenoh-config
+      - deploy/acl/coordinator.json5
+      - --name
+      - standby
+      - --standby
 
   agent:
     deploy:

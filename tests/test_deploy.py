@@ -102,7 +102,11 @@ def resolved(overlays: tuple[Path, ...] = (), **env: str) -> dict:
     if overlays:
         pytest.skip("merging compose overlays needs compose-go (pip install compose-go==2.40.3)")
     yaml = pytest.importorskip("yaml", reason="neither compose-go nor PyYAML is installed")
-    return _interpolate(yaml.safe_load(COMPOSE_FILE.read_text()), env)
+    model = _interpolate(yaml.safe_load(COMPOSE_FILE.read_text()), env)
+    active = set(filter(None, env.get("COMPOSE_PROFILES", "").split(",")))
+    model["services"] = {n: s for n, s in model["services"].items()
+                         if not s.get("profiles") or active & set(s["profiles"])}
+    return model
 
 
 @pytest.fixture(scope="module")
@@ -251,6 +255,29 @@ def test_worldsim_logs_to_the_mounted_logs_folder(model):
 
 class _Parsed(Exception):
     """Raised in place of running a role once its argv parsed."""
+
+
+def test_the_standby_profile_adds_a_second_coordinator_that_can_take_over():
+    """`docker compose --profile standby up`: a coordinator-standby service beside the
+    coordinator; both run with --standby under their own names (alone, --standby leads; a
+    coordinator restarted while the other leads stands by instead of exit 3), and without
+    the profile there is no second coordinator."""
+    for overlays in ((), (LOCKED_OVERLAY,)):
+        if overlays and COMPOSE_BIN is None:
+            continue
+        services = resolved(overlays=overlays, COMPOSE_PROFILES="standby")["services"]
+        assert {"coordinator", "coordinator-standby"} <= set(services)
+        names, connects = set(), set()
+        for name in ("coordinator", "coordinator-standby"):
+            cmd = [str(a) for a in services[name]["command"]]
+            assert cmd[0] == "coordinator" and "--standby" in cmd, (name, cmd)
+            names.add(_flag(cmd, "--name"))
+            connects.add((_flag(cmd, "--connect"), _flag(cmd, "--zenoh-config")))
+            assert _flag(cmd, "--run") == _flag([str(a) for a in services["worldsim"]["command"]], "--run")
+        assert len(names) == 2 and None not in names
+        assert len(connects) == 1, connects  # the locked overlay locks the standby too
+        assert "coordinator-standby" not in resolved(overlays=overlays)["services"]
+    assert set(resolved(COMPOSE_PROFILES="standby")["services"]) == set(ROLES) | {"coordinator-standby"}
 
 
 LOCKED_SERVICES = ("router", "worldsim", "coordinator", "agent-0", "agent-3")

@@ -5,6 +5,8 @@ run still equals ``swarm sim`` (the reports' who-planned fields aside)."""
 
 from __future__ import annotations
 
+import json
+import os
 import signal
 import subprocess
 import sys
@@ -12,6 +14,7 @@ import threading
 import time
 import uuid
 from collections import Counter, defaultdict
+from pathlib import Path
 
 import pytest
 
@@ -415,3 +418,92 @@ def test_a_winner_that_meets_an_earlier_claim_late_steps_back(router, monkeypatc
     finally:
         for s in sessions:
             s.close()
+
+
+# --------------------------------------------------------------------------- swarm up --standby
+def _pid_of(*words: str) -> int | None:
+    """The process whose command line holds every one of ``words`` (under /proc)."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        args = [a.decode(errors="replace") for a in argv]
+        if all(w in args for w in words):
+            return int(entry.name)
+    return None
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="finds the leader's process under /proc")
+def test_swarm_up_standby_survives_the_leader_and_still_equals_sim(tmp_path):
+    """`swarm up --standby`: two coordinators, one elected; the leader SIGKILLed after step 5's
+    report; the launcher says so once, the standby runs the rest, `swarm up` exits 0, and the
+    log equals `swarm sim` but for who planned (without --standby the same kill ends the run)."""
+    steps, run, port = 16, f"ups{uuid.uuid4().hex[:6]}", transport.free_port()
+    log = tmp_path / "up.mcap"
+    up = subprocess.Popen([*CLI, "up", "fig6", "--mode", "lockstep", "--standby", "--steps", str(steps),
+                           "--run", run, "--port", str(port), "--log", str(log), "--json",
+                           "--process-logs", str(tmp_path / "procs")],
+                          cwd=REPO, env=python_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen: dict[int, P.StepReport] = {}
+    cond = threading.Condition()
+
+    def on_report(_key, data):
+        r = P.decode(data, P.StepReport)
+        with cond:
+            seen.setdefault(r.step, r)
+            cond.notify_all()
+
+    try:
+        session = None
+        deadline = time.monotonic() + 60
+        while session is None and time.monotonic() < deadline:
+            try:
+                session = transport.connect(transport.TransportOptions(connect=(f"tcp/127.0.0.1:{port}",),
+                                                                       open_timeout_s=2))
+            except transport.TransportError:
+                time.sleep(0.2)
+        assert session is not None, "the launcher's router never came up"
+        sub = transport.ZenohBus(session).subscribe(P.report_key(run), on_report)
+        with cond:
+            assert cond.wait_for(lambda: 5 in seen, 120), sorted(seen)
+            leader_name = seen[5].coordinator
+        assert leader_name in ("coordinator", "standby")
+        pid = _pid_of("coordinator", "--name", leader_name, run)
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        out, err = up.communicate(timeout=120)
+        sub.close()
+        session.close()
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait()
+    assert up.returncode == 0, err[-3000:]
+    other = "standby" if leader_name == "coordinator" else "coordinator"
+    assert f"swarm up: {leader_name} ended (exit -9)" in err and f"{other} goes on" in err, err[-3000:]
+    assert err.count("goes on") == 1 and "Traceback" not in err
+    assert json.loads(out)["steps"] == steps
+    reports = logged_reports(log)
+    assert sorted(reports) == list(range(steps)) and all(len(v) == 1 for v in reports.values())
+    names = [reports[k][0].coordinator for k in range(steps)]
+    switch = names.index(other)
+    assert switch >= 6 and names == [leader_name] * switch + [other] * (steps - switch)
+    sc = load_scenario("fig6").with_overrides(steps=steps)
+    run_sim(sc, log=tmp_path / "sim.mcap", progress=False)
+    assert_same_log_but_who(tmp_path / "sim.mcap", log)
+
+
+def test_without_standby_the_loss_of_the_coordinator_ends_swarm_up():
+    """The rule `swarm up` stops by: a dead coordinator is fatal unless another one runs."""
+    from swarm.run.launch import fatal_deaths
+
+    both = ["router", "worldsim", "coordinator", "standby", "agent-0"]
+    assert fatal_deaths([("coordinator", -9)], both) == []
+    assert fatal_deaths([("agent-0", 1)], both) == []
+    assert fatal_deaths([("coordinator", -9), ("standby", 3)], both) == [("coordinator", -9), ("standby", 3)]
+    assert fatal_deaths([("worldsim", 1)], both) == [("worldsim", 1)]
+    one = ["router", "worldsim", "coordinator", "agent-0"]
+    assert fatal_deaths([("coordinator", -9)], one) == [("coordinator", -9)]

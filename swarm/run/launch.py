@@ -39,6 +39,7 @@ from swarm.transport import free_port, wait_port  # noqa: F401 - free_port: laun
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIO = "fig8-ring"
 GRACE_S = 3.0
+COORDINATORS = ("coordinator", "standby")  # `swarm up --standby`: the children's names
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -164,7 +165,11 @@ def start_run(sc: Scenario, sc_arg: str, ns: argparse.Namespace, children: Child
     live = ["--foxglove", ns.foxglove] if ns.foxglove else []
     children.spawn("worldsim", ["worldsim", *base, *(["--log", ns.log] if ns.log else []), *live])
     team = ns.team_timeout if ns.team_timeout is not None else team_timeout_s(sc.n_agents)
-    children.spawn("coordinator", ["coordinator", *base, "--team-timeout", f"{team:g}"])
+    if ns.standby:  # two coordinators, elected at once: one leads, the other stands by
+        for name in COORDINATORS:
+            children.spawn(name, ["coordinator", *base, "--team-timeout", f"{team:g}", "--name", name, "--standby"])
+    else:
+        children.spawn("coordinator", ["coordinator", *base, "--team-timeout", f"{team:g}"])
     for i in range(sc.n_agents):
         agent = ["agent", *agent_args(sc, sc_arg, i, ns.seed), "--run", run, "--mode", ns.mode,
                  "--connect", endpoint]
@@ -190,9 +195,22 @@ def team_timeout_s(n_agents: int) -> float:
     return 30.0 + 0.5 * n_agents
 
 
+def fatal_deaths(dead: list[tuple[str, int]], names: Sequence[str]) -> list[tuple[str, int]]:
+    """The children whose death ends the run: not agents (the coordinator copes with lost
+    agents), and a coordinator only once none of them is left (`--standby`: the other one
+    takes over)."""
+    gone = [(n, rc) for n, rc in dead if not n.startswith("agent-")]
+    coordinators = [n for n in names if n in COORDINATORS]
+    if coordinators and len([n for n, _ in gone if n in COORDINATORS]) < len(coordinators):
+        gone = [(n, rc) for n, rc in gone if n not in COORDINATORS]
+    return gone
+
+
 def follow(follower: Follower, children: Children, steps: int, stop: threading.Event, label: str) -> str:
-    """Wait for the run's end; returns 'completed', 'interrupted' or 'child died: ...'."""
+    """Wait for the run's end; returns 'completed', 'interrupted' or 'child died: ...'. A
+    coordinator lost while another runs (`--standby`) is said once, and the run goes on."""
     bar = Progress(steps, label)
+    said: set[str] = set()
     try:
         while True:
             with follower.cond:
@@ -203,9 +221,16 @@ def follow(follower: Follower, children: Children, steps: int, stop: threading.E
                 return "completed"
             if stop.is_set():
                 return "interrupted"
-            dead = [(n, rc) for n, rc in children.dead() if not n.startswith("agent-")]  # the coordinator copes with lost agents
-            if dead:
-                return "child died: " + ", ".join(f"{n} (exit {rc})" for n, rc in dead)
+            dead = children.dead()
+            gone = dict(dead)
+            for name, rc in dead:
+                others = [n for n in COORDINATORS if n in children.procs and n not in gone]
+                if name in COORDINATORS and rc != 0 and name not in said and others:
+                    said.add(name)
+                    bar.note(f"swarm up: {name} ended (exit {rc}) after step {done - 1}; {others[0]} goes on")
+            fatal = fatal_deaths(dead, list(children.procs))
+            if fatal:
+                return "child died: " + ", ".join(f"{n} (exit {rc})" for n, rc in fatal)
     finally:
         bar.close()
 
@@ -229,6 +254,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "machine, 100 waking agents then leave the router and the coordinator "
                              "their deadline (docs/runtime.md)")
     parser.add_argument("--process-logs", metavar="DIR", help="write each process's output to DIR/NAME.log")
+    parser.add_argument("--standby", action="store_true",
+                        help="start two coordinators (coordinator and standby, elected at once): one "
+                             "leads, the other takes over when it is lost, and the run goes on "
+                             "(docs/deployment.md, A standby coordinator)")
     parser.add_argument("--team-timeout", type=float, metavar="S",
                         help="the coordinator waits this long for every agent before planning for "
                              "those that joined (default 30 s + 0.5 s per agent)")

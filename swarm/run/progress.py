@@ -25,6 +25,12 @@ class Progress:
                          f"{rate:5.1f} steps/s {note:<40.40}")
         sys.stderr.flush()
 
+    def note(self, text: str) -> None:
+        """A line of its own on stderr (a terminal or not), below the bar."""
+        sys.stderr.write(("\r\033[K" if self.enabled else "") + text + "\n")
+        sys.stderr.flush()
+        self._last = 0.0
+
     def close(self) -> None:
         if self.enabled:
             sys.stderr.write("\n")
