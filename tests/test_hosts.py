@@ -135,8 +135,12 @@ def test_partition_agents_hold_are_lost_then_rejoin_and_the_log_holds_it(hosts, 
     # default runtime router 1 mostly did, from the lease's end until after the link was back:
     # 2.2-6.5 s; with swarm.transport.ROUTER_RUNTIME 0.03-0.5 s, once 1.2 s: docs/runtime.md)
     assert summary["delivery_lag_max_s"] < 1.5
-    # host 3's agents are reported lost after the lease, the rest is planned for meanwhile
-    assert summary["lost_after_s"] is not None and lease_s <= summary["lost_after_s"] < lease_s + 1.0
+    # host 3's agents are reported lost after the lease, the rest is planned for meanwhile.
+    # (Not before lease - lease / 4: zenoh's keep-alives go out 4 times a lease, so the last
+    # one through may be up to a quarter lease older than the cut, and `down` is stamped once
+    # `ip link` returned. Seen under load: 1.998 s.)
+    lost = summary["lost_after_s"]
+    assert lost is not None and 0.75 * lease_s - 0.05 <= lost < lease_s + 1.0, lost
     lost_rows = [r for r in table if set(HOST_AGENTS[3]) <= set(r["lost"])]
     assert all(r["agents"] == list(HOST_AGENTS[2]) for r in lost_rows)
     assert len(lost_rows) >= 5 and all(down < r["t"] < up + 2.0 for r in lost_rows)

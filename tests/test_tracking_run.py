@@ -186,14 +186,19 @@ def test_realtime_run_on_processes_tracks_from_measurements():
     """`swarm up --mode realtime`: the same nodes on zenoh and the wall clock; the coordinator
     filters the newest measurement of each agent per tick and the world-sim reports on the
     truth (the first tick may come before any measurement: a hold, not a crash)."""
+    steps = 24
     done = subprocess.run([sys.executable, "-m", "swarm.run.cli", "up", "track-evaders", "--mode", "realtime",
-                           "--steps", "15", "--json"], capture_output=True, text=True, timeout=300)
+                           "--steps", str(steps), "--json"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     s = json.loads(done.stdout)
     hist = s["history"]
-    assert len(hist) == 15 and all(h["status"].startswith(("optimal", "hold", "converged")) for h in hist)
+    assert len(hist) == steps and all(h["status"].startswith(("optimal", "hold", "converged")) for h in hist)
     fixed = [h for h in hist if "estimate_error" in h and all(e is not None for e in h["estimate_error"])]
-    assert len(fixed) >= 10, [h.get("estimate_error") for h in hist]
+    # every target fixed from the 11th tick on at the latest, and to the end (quiet: from the
+    # 2nd, 23 of 24 in 3 runs; beside two busy processes, whose nice 0 starves the agents at
+    # `swarm up`'s nice 19, target 0 only from the 10th, twice: its observers' first
+    # measurements came late)
+    assert len(fixed) >= steps - 10 and fixed[-1] is hist[-1], [h.get("estimate_error") for h in hist]
     assert max(fixed[-1]["estimate_error"]) < 0.02
     assert sum(h["coverage_truth"] for h in fixed) >= len(fixed) - 2
 
