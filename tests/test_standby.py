@@ -354,6 +354,16 @@ def _buses(router: str, n: int):
     return sessions, [transport.ZenohBus(s) for s in sessions]
 
 
+def _eventually(check, timeout_s: float = 5.0) -> bool:
+    """Whether check() holds within timeout_s (a token takes a moment to reach the others)."""
+    deadline = time.monotonic() + timeout_s
+    while not check():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
 def test_claims_of_different_epochs_at_once_have_one_winner(router):
     """Two standbys that saw different epochs (one had seen epoch 1's token, one not) claim at
     once, epochs 1 and 2: they claim the one election id, so exactly one wins (when each epoch
@@ -366,7 +376,7 @@ def test_claims_of_different_epochs_at_once_have_one_winner(router):
 
             def claim(i):
                 gate.wait()
-                won[i] = leader.claim_leadership(buses[i], run, epoch=1 + i)
+                won[i] = leader.claim_leadership(buses[i], run, epoch=1 + i, settle_s=leader.START_SETTLE_S)
 
             threads = [threading.Thread(target=claim, args=(i,)) for i in range(2)]
             for t in threads:
@@ -375,7 +385,7 @@ def test_claims_of_different_epochs_at_once_have_one_winner(router):
                 t.join(30)
             winners = [w for w in won if w is not None]
             assert len(winners) == 1, (attempt, won)
-            assert leader.leader_epochs(buses[0], run) == [winners[0].epoch]
+            assert _eventually(lambda: leader.leader_epochs(buses[0], run) == [winners[0].epoch])
             winners[0].close()
     finally:
         for s in sessions:
@@ -391,11 +401,9 @@ def test_a_winner_that_meets_an_earlier_claim_late_steps_back(router, monkeypatc
         won = leader.claim_leadership(buses[0], run, epoch=1)
         assert won is not None and won.claim.still_first(buses[0])
         early = buses[1].declare_token(P.claim_key(run, "coordinator", leader.ELECTION, "1-early"))
-        time.sleep(0.1)
-        assert not won.claim.still_first(buses[0])
+        assert _eventually(lambda: not won.claim.still_first(buses[0]))
         early.close()
-        time.sleep(0.1)
-        assert won.claim.still_first(buses[0])
+        assert _eventually(lambda: won.claim.still_first(buses[0]))
         won.close()
         # the same through try_lead: the rival's earlier claim arrives just after claim_id's check
         run = f"el{uuid.uuid4().hex[:6]}"
