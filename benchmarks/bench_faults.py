@@ -30,6 +30,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout's swarm, installed or not
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import netns  # noqa: E402
