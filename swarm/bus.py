@@ -8,7 +8,9 @@ processes) and ``LocalBus`` below (one process; ``swarm sim``). Both carry the s
 
 LocalBus delivers in a deterministic order: a put is queued, and ``drain()`` hands the
 queued messages, first in first out, to every matching subscriber in the order the
-subscribers were declared. A callback may put again (its messages join the queue's end);
+subscribers were declared. Subscriptions are filed by their key expression (a concrete key,
+``prefix/*``, or anything else, matched one by one) and which match a key is kept per key:
+matching every message against every subscription was ~2.5 s a step at 1000 agents. A callback may put again (its messages join the queue's end);
 nothing is delivered from inside ``put``, so no callback ever runs inside another.
 Liveliness changes reach their watchers at once (membership is state, not traffic).
 
@@ -148,14 +150,58 @@ class _LocalLatest(Latest):
         self._handle.close()
 
 
+def _index_of(key_expr: str) -> tuple[str, str]:
+    """How LocalBus files a key expression: ("key", K) for a concrete key, ("parent", P) for
+    ``P/*`` (one chunk under a concrete prefix: the run's liveliness and per-agent fan-ins),
+    ("scan", "") for any other (``**``, a ``*`` inside), matched key by key."""
+    head, _, last = key_expr.rpartition("/")
+    if "*" not in key_expr:
+        return "key", key_expr
+    if last == "*" and "*" not in head:
+        return "parent", head
+    return "scan", ""
+
+
+class _Index:
+    """Key expressions by id, looked up by concrete key: the ids of those that match it, in
+    declaration order (ids only grow)."""
+
+    def __init__(self) -> None:
+        self.exprs: dict[int, str] = {}
+        self._by: dict[tuple[str, str], list[int]] = collections.defaultdict(list)
+        self._scan: list[int] = []
+
+    def add(self, item_id: int, key_expr: str) -> None:
+        self.exprs[item_id] = key_expr
+        kind, name = _index_of(key_expr)
+        (self._scan if kind == "scan" else self._by[(kind, name)]).append(item_id)
+
+    def remove(self, item_id: int) -> bool:
+        key_expr = self.exprs.pop(item_id, None)
+        if key_expr is None:
+            return False
+        kind, name = _index_of(key_expr)
+        (self._scan if kind == "scan" else self._by[(kind, name)]).remove(item_id)
+        return True
+
+    def matching(self, key: str) -> list[int]:
+        ids = self._by.get(("key", key), []) + self._by.get(("parent", key.rpartition("/")[0]), [])
+        ids += [i for i in self._scan if key_matches(self.exprs[i], key)]
+        return sorted(ids)
+
+
 class LocalBus(Bus):
     """The in-process bus: same keys, same bytes, deterministic delivery (see the module)."""
 
     def __init__(self) -> None:
         self._queue: collections.deque[tuple[str, bytes]] = collections.deque()
-        self._subs: dict[int, tuple[str, MessageCallback]] = {}
+        self._subs: dict[int, MessageCallback] = {}
+        self._sub_index = _Index()
+        self._routes: dict[str, list[int]] = {}  # key -> the subscriptions matching it (a cache)
         self._tokens: collections.Counter[str] = collections.Counter()
-        self._watchers: dict[int, tuple[str, TokenCallback]] = {}
+        self._token_parents: dict[str, set[str]] = collections.defaultdict(set)
+        self._watchers: dict[int, TokenCallback] = {}
+        self._watch_index = _Index()
         self._ids = itertools.count()
         self.delivered = 0
 
@@ -171,8 +217,15 @@ class LocalBus(Bus):
 
     def subscribe(self, key_expr: str, callback: MessageCallback) -> Handle:
         sub_id = next(self._ids)
-        self._subs[sub_id] = (key_expr, callback)
-        return _Closer(lambda: self._subs.pop(sub_id, None))
+        self._subs[sub_id] = callback
+        self._sub_index.add(sub_id, key_expr)
+        self._routes.clear()  # worked out again per key (subscriptions come before traffic)
+        return _Closer(lambda: self._unsubscribe(sub_id))
+
+    def _unsubscribe(self, sub_id: int) -> None:
+        if self._sub_index.remove(sub_id):
+            del self._subs[sub_id]
+            self._routes.clear()
 
     def latest(self, key: str) -> Latest:
         return _LocalLatest(self, key)
@@ -185,9 +238,13 @@ class LocalBus(Bus):
         count = 0
         while self._queue:
             key, data = self._queue.popleft()
-            for key_expr, callback in list(self._subs.values()):
-                if key_matches(key_expr, key):
-                    callback(key, data)
+            route = self._routes.get(key)
+            if route is None:
+                route = self._routes[key] = self._sub_index.matching(key)
+            # the subscribers as they are now: one declared by a callback below gets the next
+            # message, one closed by a callback still gets this one
+            for callback in [self._subs[i] for i in route]:
+                callback(key, data)
             count += 1
         self.delivered += count
         return count
@@ -196,6 +253,7 @@ class LocalBus(Bus):
     def declare_token(self, key: str) -> Handle:
         self._tokens[key] += 1
         if self._tokens[key] == 1:
+            self._token_parents[key.rpartition("/")[0]].add(key)
             self._notify(key, True)
         return _Closer(lambda: self._drop_token(key))
 
@@ -203,21 +261,31 @@ class LocalBus(Bus):
         self._tokens[key] -= 1
         if self._tokens[key] == 0:
             del self._tokens[key]
+            self._token_parents[key.rpartition("/")[0]].discard(key)
             self._notify(key, False)
 
     def _notify(self, key: str, alive: bool) -> None:
-        for key_expr, callback in list(self._watchers.values()):
-            if key_matches(key_expr, key):
-                callback(key, alive)
+        for callback in [self._watchers[i] for i in self._watch_index.matching(key)]:
+            callback(key, alive)
 
     def watch_tokens(self, key_expr: str, callback: TokenCallback) -> Handle:
         watch_id = next(self._ids)
-        self._watchers[watch_id] = (key_expr, callback)
+        self._watchers[watch_id] = callback
+        self._watch_index.add(watch_id, key_expr)
         for key in self.query_tokens(key_expr):
             callback(key, True)
-        return _Closer(lambda: self._watchers.pop(watch_id, None))
+        return _Closer(lambda: self._unwatch(watch_id))
+
+    def _unwatch(self, watch_id: int) -> None:
+        if self._watch_index.remove(watch_id):
+            del self._watchers[watch_id]
 
     def query_tokens(self, key_expr: str, timeout_s: float = 1.0) -> list[str]:
+        kind, name = _index_of(key_expr)
+        if kind == "key":
+            return [name] if name in self._tokens else []
+        if kind == "parent":
+            return sorted(self._token_parents.get(name, ()))
         return sorted(k for k in self._tokens if key_matches(key_expr, k))
 
 

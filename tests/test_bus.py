@@ -35,6 +35,104 @@ def test_delivery_is_fifo_in_declaration_order_and_never_nested():
                     ("second", "a/b", b"2"), ("first", "a/c", b"3"), ("second", "a/c", b"3")]
 
 
+class _ScanBus:
+    """The reference: every message matched against every subscription, every query against
+    every token (what LocalBus did before it filed subscriptions by key expression)."""
+
+    def __init__(self) -> None:
+        self.subs, self.tokens, self.watchers, self.queue, self.n = {}, {}, {}, [], 0
+
+    def subscribe(self, expr, cb):
+        self.n += 1
+        self.subs[self.n] = (expr, cb)
+        return self.n
+
+    def drain(self):
+        while self.queue:
+            key, data = self.queue.pop(0)
+            for expr, cb in list(self.subs.values()):
+                if key_matches(expr, key):
+                    cb(key, data)
+
+    def query(self, expr):
+        return sorted(k for k, c in self.tokens.items() if c and key_matches(expr, k))
+
+
+EXPRS = ["r/agent/1/pose", "r/agent/*/pose", "r/agent/*", "r/**", "r/agent/1/*", "r/*/1/pose",
+         "r/alive/agent/*", "r/alive/agent/3", "r/alive/**", "x/*", "r/agent/2/pose", "r/*/1/*", "r/alive/*/*"]
+KEYS = ["r/agent/1/pose", "r/agent/2/pose", "r/agent/1/waypoint", "r/agent/x", "r/world/clock",
+        "r/alive/agent/3", "r/alive/agent/4", "r/alive/worldsim/0", "x/y"]
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_filed_subscriptions_deliver_exactly_what_matching_every_one_delivers(seed):
+    """Random declarations, closes (also from inside a callback), puts and token changes: the
+    same deliveries in the same order, the same token answers and watcher calls, as matching
+    every subscription (the reference above)."""
+    import random
+
+    rng = random.Random(seed)
+    bus, ref = LocalBus(), _ScanBus()
+    got, want = [], []
+    handles, ref_ids = [], []
+    tokens = []
+
+    def recorder(log, tag, on_bus):
+        def cb(key, data):
+            log.append((tag, key, data))
+            if data == b"close-me" and on_bus is not None:
+                on_bus()
+        return cb
+
+    for step in range(60):
+        op = rng.random()
+        if op < 0.3:
+            expr, tag = rng.choice(EXPRS), step
+            h_box, r_box = [], []
+            handles.append(bus.subscribe(expr, recorder(got, tag, lambda: h_box[0].close())))
+            h_box.append(handles[-1])
+            ref_ids.append(ref.subscribe(expr, recorder(want, tag, lambda: ref.subs.pop(r_box[0], None))))
+            r_box.append(ref_ids[-1])
+        elif op < 0.4 and handles:
+            i = rng.randrange(len(handles))
+            handles[i].close()
+            ref.subs.pop(ref_ids[i], None)
+        elif op < 0.75:
+            key = rng.choice(KEYS)
+            data = b"close-me" if rng.random() < 0.1 else bytes([step])
+            bus.put(key, data)
+            ref.queue.append((key, data))
+        elif op < 0.85:
+            key = rng.choice(KEYS)
+            tokens.append((key, bus.declare_token(key)))
+            ref.tokens[key] = ref.tokens.get(key, 0) + 1
+        elif tokens:
+            key, handle = tokens.pop(rng.randrange(len(tokens)))
+            handle.close()
+            ref.tokens[key] -= 1
+        if rng.random() < 0.3:
+            bus.drain()
+            ref.drain()
+        for expr in EXPRS:
+            assert bus.query_tokens(expr) == ref.query(expr), (seed, step, expr)
+    bus.drain()
+    ref.drain()
+    assert got == want
+
+
+def test_token_watchers_by_kind_of_key_expression():
+    bus, seen = LocalBus(), []
+    bus.declare_token("r/alive/agent/1")
+    for expr in ("r/alive/agent/1", "r/alive/agent/*", "r/alive/**", "r/*/agent/1"):
+        bus.watch_tokens(expr, lambda key, alive, e=expr: seen.append((e, key, alive)))
+    two = bus.declare_token("r/alive/agent/2")
+    two.close()
+    assert seen == [("r/alive/agent/1", "r/alive/agent/1", True), ("r/alive/agent/*", "r/alive/agent/1", True),
+                    ("r/alive/**", "r/alive/agent/1", True), ("r/*/agent/1", "r/alive/agent/1", True),
+                    ("r/alive/agent/*", "r/alive/agent/2", True), ("r/alive/**", "r/alive/agent/2", True),
+                    ("r/alive/agent/*", "r/alive/agent/2", False), ("r/alive/**", "r/alive/agent/2", False)]
+
+
 def test_closed_subscription_and_latest_ring():
     bus, seen = LocalBus(), []
     handle = bus.subscribe("k", lambda key, data: seen.append(data))
