@@ -93,8 +93,9 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
     """lambda2 of the star with these leaf weights (>= 0), without an eigensolve: for lambda not
     a leaf weight, L v = lambda v gives the secular equation sum_i w_i / (lambda - w_i) = 1,
     whose left side falls from +inf to -inf on (w_(1), w_(2)): lambda2 is its one root there
-    (Newton inside the bracket, bisecting its exponent where a step would leave it: to the last
-    bit even for 1e-300 .. 1e300); w_(1) when the two smallest are equal; 0 when a leaf has
+    (Newton inside the bracket, bisecting its exponent where a step would leave it, never onto a
+    leaf: to within 3 ulps, the bracket's stop at 4e-16 relative, even for 1e-300 .. 1e300);
+    w_(1) when the two smallest are equal or adjacent floats; 0 when a leaf has
     weight 0 (it is cut off). One leaf: the two-node graph, 2 w. counts: how many leaves have
     each weight (a weight held by c leaves is c terms of the sum; a count of 0 is no leaf)."""
     w = np.asarray(leaf_weights, dtype=float)
@@ -111,7 +112,9 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
         return 0.0
     if not hi > lo:
         return lo
-    lam = math.sqrt(lo) * math.sqrt(hi)
+    lam = _inside(lo, hi)
+    if lam == lo:  # the two smallest are adjacent floats: the root lies between, lo is within an ulp
+        return lo
     for _ in range(100):  # Newton inside the bracket, bisection where it would leave it
         r = w / (lam - w)
         h = float(c @ r) - 1.0
@@ -122,11 +125,23 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
         with np.errstate(over="ignore"):  # h' beyond 1e308 (leaves near 1e-300): a step of 0, bisected
             nxt = lam + h / float(c @ (r * r / w))  # h' = -sum_i w_i / (lam - w_i)^2 (all w_i >= lo > 0)
         if not lo < nxt < hi:  # bisect the exponent: 1e-300 .. 1e300 in 64 steps, not 2000
-            nxt = math.sqrt(lo) * math.sqrt(hi)
+            nxt = _inside(lo, hi)
         if nxt == lam or hi - lo <= 4e-16 * hi:
             break
         lam = nxt
     return lam
+
+
+def _inside(lo: float, hi: float) -> float:
+    """A point of (lo, hi) halving the bracket's exponent (the geometric mean), or its middle
+    where the geometric mean rounds onto an end (leaves a few ulps apart); lo when no float
+    lies strictly between. The secular function is never evaluated at a leaf weight (a pole:
+    a division by zero, and the leaf returned as the root, 2 ulps above it)."""
+    mid = math.sqrt(lo) * math.sqrt(hi)
+    if lo < mid < hi:
+        return mid
+    mid = lo + 0.5 * (hi - lo)
+    return mid if lo < mid < hi else lo
 
 
 def kcoverage_lambda2(w_col: np.ndarray, k: int) -> float | None:

@@ -135,3 +135,41 @@ def test_star_lambda2_newton_is_not_scaled_by_lam(wide):
     assert got == pytest.approx(two_leaf(s, s * wide), rel=1e-12, abs=0.0)
     assert got == pytest.approx(secular_root(w, np.ones(2)), rel=1e-12, abs=0.0)
     assert got == pytest.approx(1.5 * s, rel=1e-6)
+
+
+def _exact_root(w, c):
+    """The secular root in exact rationals (70 halvings of (w_(1), w_(2)): far below an ulp)."""
+    from fractions import Fraction
+
+    order = sorted(range(len(w)), key=lambda i: w[i])
+    ws, cs = [Fraction(w[i]) for i in order], [int(c[i]) for i in order]
+    lo, hi = ws[0], ws[1]
+    for _ in range(70):
+        mid = (lo + hi) / 2
+        if sum(ci * wi / (mid - wi) for wi, ci in zip(ws, cs)) > 1:
+            lo = mid
+        else:
+            hi = mid
+    return (lo + hi) / 2
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_star_lambda2_leaves_a_few_ulps_apart(seed):
+    """The two smallest leaves 1-8 ulps apart, across the exponent range: no warning, an
+    answer in [w_(1), w_(2)) within 3 ulps of the exact root. (The geometric mean of the first
+    bracket used to round onto w_(2): the secular function at its pole, a divide-by-zero
+    warning, and w_(2) returned, ~2 ulps above the root.)"""
+    from fractions import Fraction
+
+    rng = np.random.default_rng(seed)
+    for _ in range(150):
+        a = 10.0 ** rng.uniform(-300, 300)
+        k = int(rng.choice([1, 2, 3, 4, 6, 8]))
+        w = [a, a + k * math.ulp(a)] + ([a * 10 ** rng.uniform(0, 3)] if rng.random() < 0.5 else [])
+        c = [1.0] + [float(rng.choice([1, 2, 10, 1000, 10**6])) for _ in w[1:]]
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            got = graph.star_lambda2(np.array(w), np.array(c))
+        assert w[0] <= got < w[1], (w, c, got)
+        root = _exact_root(w, c)
+        assert abs(Fraction(got) - root) <= 3 * Fraction(math.ulp(float(root))), (w, c, got, float(root))
