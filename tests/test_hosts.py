@@ -157,3 +157,48 @@ def test_partition_agents_hold_are_lost_then_rejoin_and_the_log_holds_it(hosts, 
         held = {tuple(e["position"]) for e in after if e["step"] == after[0]["step"]}
         assert len(held) == 1, (i, held)
         assert "holding position" in hosts.output(f"agent-{i}")
+
+
+@pytest.mark.slow
+def test_leader_host_cut_off_standby_elsewhere_takes_over_and_the_old_leader_steps_down(hosts, tmp_path):
+    """Realtime, the leading coordinator alone on host 3, a standby on host 1 beside the
+    world-sim, the 10 agents on host 2. Host 3's link down for 4 s: after the lease the standby
+    leads (epoch 2) and plans every agent; once the link is back the old leader sees the later
+    epoch and leaves (exit 3). The log holds every step once, none planned by the old leader
+    after the cut, every later one by the standby."""
+    from test_standby import logged_reports
+
+    run, steps = f"h{uuid.uuid4().hex[:8]}", 100
+    common = ["--run", run, "--mode", "realtime", "--steps", str(steps)]
+    log = tmp_path / "up.mcap"
+    watch = netns.Watch(hosts, 1, run)
+    hosts.role(1, "worldsim", ["worldsim", SCENARIO, *common, "--log", str(log), "--connect", hosts.endpoints_for(1)])
+    hosts.role(3, "first", ["coordinator", SCENARIO, *common, "--name", "first", "--connect", hosts.endpoint(3)])
+    assert watch.wait(lambda e: e["kind"] == "token" and e["key"] == "coordinator/leader-1" and e["alive"], 60)
+    hosts.role(1, "second", ["coordinator", SCENARIO, *common, "--name", "second", "--standby",
+                             "--connect", hosts.endpoints_for(1)])
+    assert watch.wait(lambda e: e["kind"] == "token" and e["key"] == "coordinator/second", 60)
+    for i in range(10):
+        hosts.role(2, f"agent-{i}", ["agent", "--id", str(i), "--scenario", SCENARIO, "--run", run,
+                                     "--mode", "realtime", "--connect", hosts.endpoints_for(2)])
+    assert watch.wait(lambda e: e["kind"] == "report" and e["step"] >= 20 and len(e["agents"]) == 10, 120)
+    hosts.link(3, up=False)
+    down = time.time()
+    time.sleep(4.0)
+    hosts.link(3, up=True)
+    wait_worldsim(hosts, 90)
+    assert hosts.procs["first"].wait(30) == 3, hosts.output("first")[-2000:]
+    assert "epoch 2 leads" in hosts.output("first") or "no longer the leader" in hosts.output("first")
+    assert hosts.procs["second"].wait(30) == 0, hosts.output("second")[-2000:]
+    reports = logged_reports(log)
+    assert sorted(reports) == list(range(steps)) and all(len(v) == 1 for v in reports.values())
+    who = [reports[k][0].coordinator for k in range(steps)]
+    switch = who.index("second")
+    assert who == ["first"] * switch + ["second"] * (steps - switch)
+    first_second = reports[switch][0]
+    assert first_second.epoch == 2 and first_second.takeover_ms is not None
+    took = first_second.t_ns / 1e9 - down
+    print(f"leader's host cut off: the standby planned step {switch} {took:.2f} s after the cut "
+          f"(lease 2 s), takeover_ms {first_second.takeover_ms:.0f}")
+    assert 1.5 <= took < 4.0  # after the lease, before the link came back
+    assert all(len(reports[k][0].agents) == 10 for k in range(switch, steps))
