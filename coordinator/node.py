@@ -332,8 +332,8 @@ class CoordinatorNode:
         self.ever_alive |= alive
         if self.mode == "lockstep":  # REJOIN_GRACE_S: vanished a moment ago, maybe failing over
             now = time.monotonic()
-            alive |= {a for a in self.last_planned
-                      if a in self.gone_at and now - self.gone_at[a] < REJOIN_GRACE_S}
+            alive |= {a for a, t in self.gone_at.items()  # only agents that vanished: not O(team) per wake
+                      if now - t < REJOIN_GRACE_S and a in self.last_planned}
         return tuple(sorted(alive))
 
     def wait_for_team(self, timeout_s: float) -> bool:
@@ -523,14 +523,15 @@ class CoordinatorNode:
         epoch = self.leadership.epoch if self.leadership is not None else 1
         report = dataclasses.replace(r, coordinator=self.name, epoch=epoch, takeover_ms=takeover_ms)
         hold = res.plan.status.startswith("hold")
-        sent_at = time.monotonic()
+        sent_at, sent = time.monotonic(), {}
         for n, (i, data) in enumerate(zip(r.agents, P.encode_waypoints(r.step, r.t_ns, r.agents, res.waypoints,
                                                                       hold))):
             self._fault_point(r.step, n)
             self.waypoint_pubs[i].put(data)
-            if self.mode == "lockstep":  # re-sent to an agent that missed it (_resend_missed)
-                with self.cond:
-                    self.last_sent[i] = (r.step, data, sent_at)
+            sent[i] = (r.step, data, sent_at)
+        if self.mode == "lockstep":  # re-sent to an agent that missed it (_resend_missed); one lock a step
+            with self.cond:
+                self.last_sent.update(sent)
         self._fault_point(r.step, len(r.agents))
         if self.tracker is not None:  # before the report: the world-sim ends the step on it
             self.estimates_pub.put(self.tracker.message(r.step, r.t_ns).encode())
