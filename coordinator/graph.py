@@ -93,8 +93,9 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
     """lambda2 of the star with these leaf weights (>= 0), without an eigensolve: for lambda not
     a leaf weight, L v = lambda v gives the secular equation sum_i w_i / (lambda - w_i) = 1,
     whose left side falls from +inf to -inf on (w_(1), w_(2)): lambda2 is its one root there
-    (Newton inside the bracket, bisecting its exponent where a step would leave it, never onto a
-    leaf: to within 3 ulps, the bracket's stop at 4e-16 relative, even for 1e-300 .. 1e300);
+    (`_secular`: Newton inside the bracket, bisecting its exponent where a step would leave it,
+    never onto a leaf, even for 1e-300 .. 1e300; within an ulp of the root where the two smallest
+    leaves are apart, within 3 ulps where they are a few ulps apart);
     w_(1) when the two smallest are equal or adjacent floats; 0 when a leaf has
     weight 0 (it is cut off). One leaf: the two-node graph, 2 w. counts: how many leaves have
     each weight (a weight held by c leaves is c terms of the sum; a count of 0 is no leaf)."""
@@ -112,10 +113,20 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
         return 0.0
     if not hi > lo:
         return lo
+    return _secular(w, c, lo, hi)[0]
+
+
+def _secular(w: np.ndarray, c: np.ndarray, lo: float, hi: float) -> tuple[float, int]:
+    """(the root of sum_i c_i w_i / (lam - w_i) = 1 in (lo, hi) = (w_(1), w_(2)), the number of
+    times the secular function was evaluated). Newton from the bracket's geometric mean; a
+    Newton step that rounds to nothing (|h / h'| below half an ulp of lam) is convergence, tested
+    before the safeguard: a converged step from just below the root rounds onto hi, and bisecting
+    then crawled ~25 halvings back to it. A step that would leave the bracket bisects its exponent
+    (1e-300 .. 1e300 in 64 halvings, not 2000); so does a step of 0 from an h' that overflowed."""
     lam = _inside(lo, hi)
     if lam == lo:  # the two smallest are adjacent floats: the root lies between, lo is within an ulp
-        return lo
-    for _ in range(100):  # Newton inside the bracket, bisection where it would leave it
+        return lo, 0
+    for count in range(1, 101):
         r = w / (lam - w)
         h = float(c @ r) - 1.0
         if h > 0.0:
@@ -123,23 +134,31 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
         else:
             hi = lam
         with np.errstate(over="ignore"):  # h' beyond 1e308 (leaves near 1e-300): a step of 0, bisected
-            nxt = lam + h / float(c @ (r * r / w))  # h' = -sum_i w_i / (lam - w_i)^2 (all w_i >= lo > 0)
-        if not lo < nxt < hi:  # bisect the exponent: 1e-300 .. 1e300 in 64 steps, not 2000
+            slope = float(c @ (r * r / w))  # -h' = sum_i w_i / (lam - w_i)^2 (all w_i >= lo > 0)
+            nxt = lam + h / slope
+        if nxt == lam and slope < math.inf:  # Newton has converged
+            return lam, count
+        if not lo < nxt < hi:
             nxt = _inside(lo, hi)
         if nxt == lam or hi - lo <= 4e-16 * hi:
             break
         lam = nxt
-    return lam
+    return lam, count
 
 
 def _inside(lo: float, hi: float) -> float:
-    """A point of (lo, hi) halving the bracket's exponent (the geometric mean), or its middle
-    where the geometric mean rounds onto an end (leaves a few ulps apart); lo when no float
-    lies strictly between. The secular function is never evaluated at a leaf weight (a pole:
-    a division by zero, and the leaf returned as the root, 2 ulps above it)."""
-    mid = math.sqrt(lo) * math.sqrt(hi)
-    if lo < mid < hi:
-        return mid
+    """A point of (lo, hi), 0 < lo < hi: the power of two halfway between their binary exponents
+    (halving the bracket's exponent: 1e-300 .. 1e300 in 11 steps), else the middle; lo when no
+    float lies strictly between. With lo = m 2^e and hi = m' 2^e' (frexp: 1/2 <= m, m' < 1) and
+    e < e', the power 2^k, k = (e + e') // 2, is in (lo, hi]: lo < 2^e <= 2^k <= 2^(e' - 1) <= hi
+    (no overflow), and equal to hi only when hi is that power, which is checked. So the secular
+    function is never evaluated at a leaf weight (a pole: a division by zero, and the leaf
+    returned as the root, 2 ulps above it)."""
+    e, e_hi = math.frexp(lo)[1], math.frexp(hi)[1]
+    if e < e_hi:
+        power = math.ldexp(1.0, (e + e_hi) // 2)
+        if power < hi:
+            return power
     mid = lo + 0.5 * (hi - lo)
     return mid if lo < mid < hi else lo
 

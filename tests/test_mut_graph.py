@@ -173,3 +173,77 @@ def test_star_lambda2_leaves_a_few_ulps_apart(seed):
         assert w[0] <= got < w[1], (w, c, got)
         root = _exact_root(w, c)
         assert abs(Fraction(got) - root) <= 3 * Fraction(math.ulp(float(root))), (w, c, got, float(root))
+
+
+def _h_exact(w, c, lam: float):
+    """sum_i c_i w_i / (lam - w_i) - 1 in exact rationals."""
+    from fractions import Fraction
+
+    x = Fraction(lam)
+    return sum(int(ci) * Fraction(wi) / (x - Fraction(wi)) for wi, ci in zip(w, c)) - 1
+
+
+def _spread_star(rng):
+    q = int(rng.integers(2, 6))
+    w = rng.uniform(0.1, 1.0, q) if rng.random() < 0.5 else 10.0 ** rng.uniform(-5, 5, q)
+    c = np.round(10 ** rng.uniform(0, rng.choice([0.6, 6]), q))
+    c[np.argmin(w)] = 1.0  # a distinct smallest leaf: the root is inside (w_(1), w_(2))
+    return w, c
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_star_lambda2_is_within_an_ulp_of_the_root(seed):
+    """The exact root lies strictly between the answer's neighbouring floats: h > 0 just below,
+    h < 0 just above, in exact rationals. (Stopping on the bracket instead of on Newton's
+    vanishing step left up to 3.25 ulps, e.g. the two leaves below; the top binade's leaves
+    exercise the power-of-two bisection point without an overflow.)"""
+    rng = np.random.default_rng(seed)
+    stars = [(np.array([0.1729282270798313, 0.6475464343886066]), np.ones(2)),
+             (np.array([1.5e308, 1.7e308]), np.ones(2)), (np.array([1.5, 4.0]), np.ones(2))]
+    stars += [_spread_star(rng) for _ in range(150)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for w, c in stars:
+            got = graph.star_lambda2(w, c)
+            assert _h_exact(w, c, math.nextafter(got, 0.0)) > 0 > _h_exact(w, c, math.nextafter(got, math.inf)), (w, c, got)
+
+
+def test_star_lambda2_newton_needs_few_evaluations():
+    """Newton converges in a handful of evaluations of the secular function: bisection alone
+    (a safeguard that rejects Newton's steps inside the bracket) takes 48 or more on these
+    stars, and bisecting after a converged step rounded onto the bracket's end crawled ~25
+    halvings back to it (28 on the first star)."""
+    w = np.array([0.5637930049379278, 0.8245026313708421, 0.8271467107628444])
+    assert graph._secular(w, np.ones(3), float(w[0]), float(w[1]))[1] <= 8
+    rng = np.random.default_rng(4)
+    counts = []
+    for _ in range(300):
+        w, c = _spread_star(rng)
+        order = np.argsort(w)
+        w, c = w[order], c[order]
+        counts.append(graph._secular(w, c, float(w[0]), float(w[1]))[1])
+    assert np.median(counts) <= 16 and max(counts) <= 45, (np.median(counts), max(counts))
+
+
+def test_inside_is_strictly_inside_the_bracket():
+    """graph._inside gives a float strictly between lo and hi, or lo when there is none: brackets
+    whose upper end is the power of two halfway between the exponents (it is not taken), ends in
+    the top binade (no overflow), subnormals, adjacent floats, and spans of 1e-300 .. 1e300."""
+    cases = [(1.5, 4.0), (3.0, 4.0), (0.75, 1.0), (1.5e308, 1.7e308), (1e-310, 1e308), (5e-324, 1e-323),
+             (5e-324, 1.5e-323), (1.0, math.nextafter(1.0, 2.0)), (1e-300, 1e300), (2.0 ** -1074, 2.0 ** 1023)]
+    rng = np.random.default_rng(9)
+    for _ in range(2000):
+        a, b = sorted(10.0 ** rng.uniform(-320, 308, 2))
+        cases.append((a, b))
+        cases.append((a, a + int(rng.integers(1, 5)) * math.ulp(a)))
+        cases.append((float(2.0 ** int(rng.integers(-1000, 1000))), b))
+    for lo, hi in cases:
+        if not lo < hi:
+            continue
+        got = graph._inside(lo, hi)
+        if math.nextafter(lo, math.inf) == hi:
+            assert got == lo
+        else:
+            assert lo < got < hi, (lo, hi, got)
+    assert graph._inside(1.5, 4.0) == 2.75  # 4 = 2^((1 + 3) // 2) is hi itself: the middle
+    assert graph._inside(1e-300, 1e300) == 1.0  # 2^((-996 + 997) // 2): the exponents halved
