@@ -247,3 +247,35 @@ def test_inside_is_strictly_inside_the_bracket():
             assert lo < got < hi, (lo, hi, got)
     assert graph._inside(1.5, 4.0) == 2.75  # 4 = 2^((1 + 3) // 2) is hi itself: the middle
     assert graph._inside(1e-300, 1e300) == 1.0  # 2^((-996 + 997) // 2): the exponents halved
+
+
+class _Counted(np.ndarray):
+    """Leaf weights that count the divisions by (lam - w) (one per evaluation of the secular
+    function: r = w / (lam - w)); r * r / w divides by w itself, which is not counted."""
+
+    divisions = 0
+
+    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
+        if ufunc is np.true_divide and inputs[0] is self:
+            type(self).divisions += 1
+        plain = [x.view(np.ndarray) if isinstance(x, _Counted) else x for x in inputs]
+        return getattr(ufunc, method)(*plain, **kwargs)
+
+
+def test_secular_reports_how_often_it_evaluated():
+    """_secular's count is the number of evaluations of the secular function, counted here from
+    the outside: 0 for adjacent smallest leaves (none is needed), and exactly the evaluations
+    made on spread and wide stars."""
+    rng = np.random.default_rng(12)
+    stars = [(np.array([1.0, math.nextafter(1.0, 2.0), 3.0]), np.ones(3))]
+    stars += [_spread_star(rng) for _ in range(40)]
+    stars += [(10.0 ** np.sort(rng.uniform(-300, 300, 3)), np.array([1.0, 3.0, 10.0])) for _ in range(20)]
+    for w, c in stars:
+        order = np.argsort(w)
+        w, c = w[order], c[order]
+        counted = w.view(_Counted)
+        _Counted.divisions = 0
+        lam, count = graph._secular(counted, c, float(w[0]), float(w[1]))
+        assert count == _Counted.divisions, (w, c, count, _Counted.divisions)
+        assert lam == graph._secular(w, c, float(w[0]), float(w[1]))[0]
+    assert graph._secular(stars[0][0], stars[0][1], 1.0, math.nextafter(1.0, 2.0)) == (1.0, 0)
