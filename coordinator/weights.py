@@ -45,7 +45,11 @@ def target_offsets(agents: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray,
 
 def gaussian_weights(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float,
                      band: np.ndarray | None, outside: float = 0.0) -> Weights:
-    """exp(-gamma^2 (d - r)^2 / 2), scaled by `outside` where not in `band` (None: no band)."""
+    """exp(-gamma^2 (d - r)^2 / 2), scaled by `outside` where not in `band` (None: no band).
+    With the cutoff (outside 0) and most pairs out of the band (a large team: each agent near a
+    few of the targets), only the band's pairs are evaluated; the rest are 0, as before."""
+    if band is not None and outside == 0.0 and dist.ndim == 2 and 4 * np.count_nonzero(band) < band.size:
+        return _band_only(diff, dist, r, gamma, band)
     off = dist - r
     f = np.exp((-0.5 * gamma**2) * (off * off))
     if band is not None:
@@ -56,6 +60,31 @@ def gaussian_weights(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float,
         tau = np.divide(off * f, dist, out=np.zeros_like(dist), where=dist > 0.0)
     tau *= -(gamma**2)
     return Weights(f=f, g=tau[..., None] * diff)
+
+
+def _band_only(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float, band: np.ndarray) -> Weights:
+    """gaussian_weights with the cutoff on the band's pairs only (the same operations, in the
+    same order, on those entries; every other weight and gradient exactly 0). The results keep
+    the layout of dist and diff (target-major from target_offsets)."""
+    at = _nonzero(band)
+    d_at = dist[at]
+    off = d_at - r
+    f_at = np.exp((-0.5 * gamma**2) * (off * off))
+    tau = np.divide(off * f_at, d_at, out=np.zeros_like(d_at), where=d_at > 0.0)
+    tau *= -(gamma**2)
+    f = np.zeros_like(dist)
+    f[at] = f_at
+    g = np.zeros_like(diff)
+    g[at] = tau[:, None] * diff[at]
+    return Weights(f=f, g=g)
+
+
+def _nonzero(mask: np.ndarray) -> tuple[np.ndarray, ...]:
+    """np.nonzero(mask) in its memory order (a target-major (n, m) mask is scanned as (m, n))."""
+    if mask.ndim == 2 and mask.flags.f_contiguous and not mask.flags.c_contiguous:
+        cols, rows = np.nonzero(mask.T)
+        return rows, cols
+    return np.nonzero(mask)
 
 
 def target_weights(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig,

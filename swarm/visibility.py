@@ -39,9 +39,14 @@ def in_band(dist: np.ndarray, standoff: float, tolerance_low: float, tolerance_h
 def band_weight(dist: np.ndarray, standoff: float, tolerance_low: float, tolerance_high: float,
                 gamma: float) -> np.ndarray:
     """f_V^t (eq. 9 with the cutoff): exp(-gamma^2 (d - standoff)^2 / 2) inside the band, 0
-    outside; gamma a number (resolve_gamma)."""
-    off = dist - standoff
-    return np.exp((-0.5 * gamma**2) * (off * off)) * in_band(dist, standoff, tolerance_low, tolerance_high)
+    outside; gamma a number (resolve_gamma). Only the band's entries are evaluated (a large team
+    sees few of its agent-target pairs in the band); the result keeps dist's layout."""
+    dist = np.asarray(dist, dtype=float)
+    band = in_band(dist, standoff, tolerance_low, tolerance_high)
+    out = np.zeros_like(dist)
+    off = dist[band] - standoff
+    out[band] = np.exp((-0.5 * gamma**2) * (off * off))
+    return out if out.ndim else out[()]
 
 
 def link_weight(dist: np.ndarray, q_min: float, q_max: float) -> np.ndarray:

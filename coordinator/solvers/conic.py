@@ -30,7 +30,16 @@ _STATUS = {"PrimalInfeasible": "infeasible", "AlmostPrimalInfeasible": "infeasib
 # Clarabel options a scenario may set (the rest of DefaultSettings is left at its default).
 OPTIONS = ("max_iter", "time_limit", "tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio",
            "equilibrate_enable", "presolve_enable", "static_regularization_constant", "verbose",
-           "max_threads", "direct_solve_method")
+           "max_threads", "direct_solve_method", "iterative_refinement_enable")
+# Tried first, unless the scenario sets them: no presolve (it only drops rows with an infinite
+# bound, and these programs have none) and no iterative refinement of the KKT solves (a third of
+# the solve at 10,000 agents; the termination test still measures the true residuals, so a
+# "Solved" answer meets the same tolerances). A numerical failure (max iterations, insufficient
+# progress, an almost-infeasible verdict) is solved again with Clarabel's defaults
+# (docs/performance.md has the figures).
+FAST = {"presolve_enable": False, "iterative_refinement_enable": False}
+_RETRY = {"MaxIterations", "NumericalError", "InsufficientProgress", "AlmostPrimalInfeasible",
+          "AlmostDualInfeasible", "Unsolved"}
 
 
 @dataclass
@@ -112,11 +121,12 @@ class Program:
             P = sp.csc_matrix((v, (r, c)), shape=(self.size, self.size))
         else:
             P = sp.csc_matrix((self.size, self.size))
-        settings = _settings(clarabel, options or {})
+        A_b = np.concatenate(self.b)
+        cones = _cones(clarabel, self.cones)
         start = time.perf_counter()
-        solver = clarabel.DefaultSolver(P, q, A, np.concatenate(self.b), _cones(clarabel, self.cones), settings)
-        solver.set_termination_callback(lambda _info: STOP.is_set())
-        sol = solver.solve()
+        sol = _run(clarabel, P, q, A, A_b, cones, {**FAST, **(options or {})})
+        if str(sol.status) in _RETRY and any(name not in (options or {}) for name in FAST):
+            sol = _run(clarabel, P, q, A, A_b, cones, options or {})  # Clarabel's own defaults, once
         seconds = time.perf_counter() - start
         name = str(sol.status)
         if name in _OK:
@@ -125,6 +135,12 @@ class Program:
                 return _OK[name], x, seconds
             return "solver_error", None, seconds
         return _STATUS.get(name, name.lower()), None, seconds
+
+
+def _run(clarabel, P, q, A, b, cones, options: dict):
+    solver = clarabel.DefaultSolver(P, q, A, b, cones, _settings(clarabel, options))
+    solver.set_termination_callback(lambda _info: STOP.is_set())
+    return solver.solve()
 
 
 def svec(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
