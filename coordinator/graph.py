@@ -94,8 +94,7 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
     a leaf weight, L v = lambda v gives the secular equation sum_i w_i / (lambda - w_i) = 1,
     whose left side falls from +inf to -inf on (w_(1), w_(2)): lambda2 is its one root there
     (`_secular`: Newton inside the bracket, bisecting its exponent where a step would leave it,
-    never onto a leaf, even for 1e-300 .. 1e300; within an ulp of the root where the two smallest
-    leaves are apart, within 3 ulps where they are a few ulps apart);
+    never onto a leaf, even for 1e-300 .. 1e300 and subnormal leaves; within an ulp of the root);
     w_(1) when the two smallest are equal or adjacent floats; 0 when a leaf has
     weight 0 (it is cut off). One leaf: the two-node graph, 2 w. counts: how many leaves have
     each weight (a weight held by c leaves is c terms of the sum; a count of 0 is no leaf)."""
@@ -118,15 +117,21 @@ def star_lambda2(leaf_weights: np.ndarray, counts: np.ndarray | None = None) -> 
 
 def _secular(w: np.ndarray, c: np.ndarray, lo: float, hi: float) -> tuple[float, int]:
     """(the root of sum_i c_i w_i / (lam - w_i) = 1 in (lo, hi) = (w_(1), w_(2)), the number of
-    times the secular function was evaluated). Newton from the bracket's geometric mean; a
+    times the secular function was evaluated). Newton from the bracket's exponent midpoint; a
     Newton step that rounds to nothing (|h / h'| below half an ulp of lam) is convergence, tested
-    before the safeguard: a converged step from just below the root rounds onto hi, and bisecting
-    then crawled ~25 halvings back to it. A step that would leave the bracket bisects its exponent
-    (1e-300 .. 1e300 in 64 halvings, not 2000); so does a step of 0 from an h' that overflowed."""
+    before the safeguard (a converged step from just below the root rounds onto hi, and bisecting
+    then crawled ~25 halvings back to it). A step that would leave the bracket bisects it
+    (`_inside`: its exponent, 1e-300 .. 1e300 in 11 halvings, then its width); so does a step of
+    0 from an h' that overflowed. Every evaluation is strictly inside the bracket and moves one
+    of its ends there, so the floats inside it run out: the loop ends without a bound on the
+    count, and never at a leaf (a pole), also for subnormal leaves. (h'' is strictly decreasing
+    on the bracket, so h is convex, then concave: a Newton step from below the root passes it
+    only where h is concave, and there no point above the root has been evaluated yet, so hi is
+    still w_(2), which no step reaches; docs/testing.md has the argument.)"""
     lam = _inside(lo, hi)
-    if lam == lo:  # the two smallest are adjacent floats: the root lies between, lo is within an ulp
-        return lo, 0
-    for count in range(1, 101):
+    count = 0
+    while lam != lo:  # lam strictly inside (lo, hi); lo: no float is, lo is within an ulp of the root
+        count += 1
         r = w / (lam - w)
         h = float(c @ r) - 1.0
         if h > 0.0:
@@ -138,11 +143,7 @@ def _secular(w: np.ndarray, c: np.ndarray, lo: float, hi: float) -> tuple[float,
             nxt = lam + h / slope
         if nxt == lam and slope < math.inf:  # Newton has converged
             return lam, count
-        if not lo < nxt < hi:
-            nxt = _inside(lo, hi)
-        if nxt == lam or hi - lo <= 4e-16 * hi:
-            break
-        lam = nxt
+        lam = nxt if lo < nxt < hi else _inside(lo, hi)
     return lam, count
 
 

@@ -113,6 +113,16 @@ def test_star_lambda2_tiny_leaf_against_many_heavy_leaves():
             assert graph.star_lambda2(w, c) == pytest.approx(secular_root(w, c), rel=1e-12, abs=0.0)
 
 
+def test_star_lambda2_subnormal_leaves_without_a_warning():
+    """A subnormal smallest leaf: the bracket runs out of floats next to it, and the secular
+    function is not evaluated at the leaf (it was: a divide-by-zero warning)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for w in ([5e-324, 1.0], [5e-324, 1e-300], [2e-323, 3e-323], [5e-324, 2e-323]):
+            got = graph.star_lambda2(np.array(w))
+            assert w[0] <= got < w[1]
+
+
 def test_star_lambda2_a_zero_leaf_is_cut_without_a_warning():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -156,7 +166,8 @@ def _exact_root(w, c):
 @pytest.mark.parametrize("seed", range(3))
 def test_star_lambda2_leaves_a_few_ulps_apart(seed):
     """The two smallest leaves 1-8 ulps apart, across the exponent range: no warning, an
-    answer in [w_(1), w_(2)) within 3 ulps of the exact root. (The geometric mean of the first
+    answer in [w_(1), w_(2)) within an ulp of the exact root (3 before Newton's convergence was
+    tested ahead of the bracket: the bracket's 4e-16 stop left up to 3). (The geometric mean of the first
     bracket used to round onto w_(2): the secular function at its pole, a divide-by-zero
     warning, and w_(2) returned, ~2 ulps above the root.)"""
     from fractions import Fraction
@@ -172,7 +183,7 @@ def test_star_lambda2_leaves_a_few_ulps_apart(seed):
             got = graph.star_lambda2(np.array(w), np.array(c))
         assert w[0] <= got < w[1], (w, c, got)
         root = _exact_root(w, c)
-        assert abs(Fraction(got) - root) <= 3 * Fraction(math.ulp(float(root))), (w, c, got, float(root))
+        assert abs(Fraction(got) - root) <= Fraction(math.ulp(float(root))), (w, c, got, float(root))
 
 
 def _h_exact(w, c, lam: float):
@@ -199,7 +210,8 @@ def test_star_lambda2_is_within_an_ulp_of_the_root(seed):
     exercise the power-of-two bisection point without an overflow.)"""
     rng = np.random.default_rng(seed)
     stars = [(np.array([0.1729282270798313, 0.6475464343886066]), np.ones(2)),
-             (np.array([1.5e308, 1.7e308]), np.ones(2)), (np.array([1.5, 4.0]), np.ones(2))]
+             (np.array([1.5e308, 1.7e308]), np.ones(2)), (np.array([1.5, 4.0]), np.ones(2)),
+             (np.array([1e-320, 1e-300]), np.ones(2)), (np.array([1e-322, 1.0, 2.0]), np.array([1.0, 2.0, 5.0]))]
     stars += [_spread_star(rng) for _ in range(150)]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
