@@ -65,26 +65,26 @@ def gaussian_weights(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float,
 def _band_only(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float, band: np.ndarray) -> Weights:
     """gaussian_weights with the cutoff on the band's pairs only (the same operations, in the
     same order, on those entries; every other weight and gradient exactly 0). The results keep
-    the layout of dist and diff (target-major from target_offsets)."""
-    at = _nonzero(band)
-    d_at = dist[at]
+    the layout of dist and diff: target_offsets' target-major arrays are filled through their
+    (m, n) and (m, d, n) bases, one gradient component at a time (scattered writes across the
+    (n, m, d) view cost 4x more at 10,000 agents)."""
+    major = dist.T.flags.c_contiguous and diff.transpose(1, 2, 0).flags.c_contiguous
+    base, dbase = (dist.T, diff.transpose(1, 2, 0)) if major else (dist, diff)
+    at = np.nonzero(band.T if major else band)  # (target, agent) pairs if major, else (agent, target)
+    d_at = base[at]
     off = d_at - r
     f_at = np.exp((-0.5 * gamma**2) * (off * off))
     tau = np.divide(off * f_at, d_at, out=np.zeros_like(d_at), where=d_at > 0.0)
     tau *= -(gamma**2)
-    f = np.zeros_like(dist)
+    f = np.zeros(base.shape)
     f[at] = f_at
-    g = np.zeros_like(diff)
-    g[at] = tau[:, None] * diff[at]
+    g = np.zeros(dbase.shape)
+    if major:
+        for k in range(g.shape[1]):
+            g[at[0], k, at[1]] = tau * dbase[at[0], k, at[1]]
+        return Weights(f=f.T, g=g.transpose(2, 0, 1))
+    g[at] = tau[:, None] * dbase[at]
     return Weights(f=f, g=g)
-
-
-def _nonzero(mask: np.ndarray) -> tuple[np.ndarray, ...]:
-    """np.nonzero(mask) in its memory order (a target-major (n, m) mask is scanned as (m, n))."""
-    if mask.ndim == 2 and mask.flags.f_contiguous and not mask.flags.c_contiguous:
-        cols, rows = np.nonzero(mask.T)
-        return rows, cols
-    return np.nonzero(mask)
 
 
 def target_weights(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig,

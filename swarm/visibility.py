@@ -31,6 +31,16 @@ def distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
 
 
+def zeros_as(a: np.ndarray) -> np.ndarray:
+    """Zeros of a's shape and memory layout (its axes in the order of their strides), from the
+    allocator's zeroed pages: np.zeros_like writes every byte, which at 10,000 agents and 200
+    targets costs ~10 ms an array that is then filled in a few places."""
+    if a.ndim < 2 or a.flags.c_contiguous:
+        return np.zeros(a.shape)
+    order = np.argsort([-stride for stride in a.strides], kind="stable")
+    return np.zeros([a.shape[k] for k in order]).transpose(np.argsort(order))
+
+
 def in_band(dist: np.ndarray, standoff: float, tolerance_low: float, tolerance_high: float) -> np.ndarray:
     """True where standoff - tolerance_low <= d <= standoff + tolerance_high (eq. 8): observed."""
     return (dist >= standoff - tolerance_low) & (dist <= standoff + tolerance_high)
@@ -43,7 +53,7 @@ def band_weight(dist: np.ndarray, standoff: float, tolerance_low: float, toleran
     sees few of its agent-target pairs in the band); the result keeps dist's layout."""
     dist = np.asarray(dist, dtype=float)
     band = in_band(dist, standoff, tolerance_low, tolerance_high)
-    out = np.zeros_like(dist)
+    out = zeros_as(dist)
     off = dist[band] - standoff
     out[band] = np.exp((-0.5 * gamma**2) * (off * off))
     return out if out.ndim else out[()]
