@@ -199,3 +199,36 @@ def test_weights_are_frozen():
     w = W.Weights(f=np.zeros(1), g=np.zeros((1, 2)))
     with pytest.raises(dataclasses.FrozenInstanceError):
         w.f = np.ones(1)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_band_only_weights_against_the_formula(dim):
+    """A team spread wide, most agent-target pairs out of the band (the band-only evaluation):
+    every weight and gradient against the loop, bit for bit against the full evaluation, in
+    target_offsets' target-major layout and in a C-ordered copy, with an agent on a target (d = 0
+    in the band when the band reaches 0) and agents exactly on the band's edges."""
+    rng = np.random.default_rng(7 + dim)
+    o = rng.uniform(-3.0, 3.0, (9, dim))
+    x = np.concatenate([o[rng.integers(0, 9, 40)] + rng.normal(size=(40, dim)) * 0.25, rng.uniform(-3, 3, (30, dim))])
+    x[0] = o[0]  # d = 0
+    x[1] = o[1] + np.eye(dim)[0] * 0.2  # d = r - low exactly (in the band)
+    x[2] = o[2] + np.eye(dim)[0] * 0.5  # d = r + high exactly
+    wide = SensingConfig(standoff=0.3, tolerance_low=0.3, tolerance_high=0.2, gamma=5.0)
+    diff, dist = W.target_offsets(x, o)
+    band = W.in_band(dist, 0.3, 0.3, 0.2)
+    assert 0 < 4 * band.sum() < band.size and band[0, 0] and band[1, 1] and band[2, 2]
+    w = W.gaussian_weights(diff, dist, 0.3, 5.0, band, 0.0)
+    f, g = loop_gauss(x, o, 0.3, 5.0, 0.3, 0.2, 0.0)
+    np.testing.assert_allclose(w.f, f, rtol=1e-13, atol=1e-300)
+    np.testing.assert_allclose(w.g, g, rtol=1e-12, atol=1e-15)
+    assert np.all(w.g[0, 0] == 0.0) and w.f[0, 0] == pytest.approx(math.exp(-0.5 * 25 * 0.09), rel=1e-14)
+    off = dist - 0.3
+    full_f = np.exp((-0.5 * 25.0) * (off * off)) * band
+    full_tau = np.divide(off * full_f, dist, out=np.zeros_like(dist), where=dist > 0.0) * -25.0
+    np.testing.assert_array_equal(w.f, full_f)
+    np.testing.assert_array_equal(w.g, full_tau[..., None] * diff)
+    assert w.f.strides == dist.strides and w.g.strides == diff.strides
+    c = W.gaussian_weights(np.ascontiguousarray(diff), np.ascontiguousarray(dist), 0.3, 5.0, np.ascontiguousarray(band))
+    np.testing.assert_array_equal(c.f, full_f)
+    np.testing.assert_array_equal(c.g, w.g)
+    assert np.array_equal(W.target_band(x, o, wide)[0].f, full_f)

@@ -10,7 +10,7 @@ from coordinator.config import resolve_gamma as config_resolve_gamma
 from coordinator.from_scenario import planner_config
 from coordinator.weights import network_weights, target_weights
 from swarm.scenario import load_scenario, shipped_scenarios
-from swarm.visibility import band_weight, link_weight, resolve_gamma
+from swarm.visibility import band_weight, in_band, link_weight, resolve_gamma, zeros_as
 from worldsim.viewer import ViewerModel
 
 
@@ -59,3 +59,20 @@ def test_link_weight_pieces():
     f = link_weight(np.array([0.0, 0.2, 0.2 + 0.18, 2.0, 2.0001]), 0.2, 2.0)
     assert f[0] == f[1] == 1.0 and f[-1] == 0.0
     assert f[2] == pytest.approx(math.exp(-0.5)) and f[3] == pytest.approx(math.exp(-5.0))
+
+
+def test_band_weight_evaluates_the_band_only_and_keeps_the_layout():
+    """band_weight equals the dense formula exp(-gamma^2 (d - r)^2 / 2) times the band, bit for
+    bit, on a target-major array (as the coordinator passes it), a C-ordered one and a scalar."""
+    rng = np.random.default_rng(3)
+    dist = np.abs(rng.normal(0.3, 0.4, (5, 700))).T  # (700, 5) target-major view
+    dist[0, 0], dist[1, 1] = 0.2, 0.5  # the band's two edges
+    off = dist - 0.3
+    dense = np.exp((-0.5 * 26.0**2) * (off * off)) * in_band(dist, 0.3, 0.1, 0.2)
+    got = band_weight(dist, 0.3, 0.1, 0.2, 26.0)
+    assert np.array_equal(got, dense) and got.strides == dist.strides and got[0, 0] > 0 and got[1, 1] > 0
+    assert np.array_equal(band_weight(np.ascontiguousarray(dist), 0.3, 0.1, 0.2, 26.0), dense)
+    assert band_weight(0.3, 0.3, 0.1, 0.2, 26.0) == 1.0 and band_weight(0.6, 0.3, 0.1, 0.2, 26.0) == 0.0
+    for a in (dist, np.ones((3, 4, 2)).transpose(2, 0, 1), np.ones(4)):
+        z = zeros_as(a)
+        assert z.shape == a.shape and z.strides == a.strides and not z.any()
