@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coordinator.config import NetworkConfig, SensingConfig
-from swarm.visibility import band_weight, in_band, link_weight  # noqa: F401  (in_band re-exported)
+from swarm.visibility import band_weight, in_band, link_weight, zeros_as  # noqa: F401  (in_band re-exported)
 
 
 @dataclass(frozen=True)
@@ -76,9 +76,9 @@ def _band_only(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float, band:
     f_at = np.exp((-0.5 * gamma**2) * (off * off))
     tau = np.divide(off * f_at, d_at, out=np.zeros_like(d_at), where=d_at > 0.0)
     tau *= -(gamma**2)
-    f = np.zeros(base.shape)
+    f = np.zeros(base.shape) if major else zeros_as(dist)
     f[at] = f_at
-    g = np.zeros(dbase.shape)
+    g = np.zeros(dbase.shape) if major else zeros_as(diff)
     if major:
         for k in range(g.shape[1]):
             g[at[0], k, at[1]] = tau * dbase[at[0], k, at[1]]

@@ -232,3 +232,6 @@ def test_band_only_weights_against_the_formula(dim):
     np.testing.assert_array_equal(c.f, full_f)
     np.testing.assert_array_equal(c.g, w.g)
     assert np.array_equal(W.target_band(x, o, wide)[0].f, full_f)
+    mixed = W.gaussian_weights(np.ascontiguousarray(diff), dist, 0.3, 5.0, band)  # the layouts of its inputs
+    np.testing.assert_array_equal(mixed.g, w.g)
+    assert mixed.g.flags.c_contiguous and mixed.f.strides == dist.strides
