@@ -235,9 +235,9 @@ def test_killed_recorder_log_recovers_to_the_last_step(make_run, tmp_path):
     for i in range(4):
         r.agent(i)
     assert reports.wait(lambda rep: rep.step >= 15, 90)
+    last = reports.last().step  # before the kill: a step planned after the world died is in no log
     world.kill()
     world.wait()
-    last = reports.last().step
     from worldsim.logtools import recover
 
     out = tmp_path / "recovered.mcap"
