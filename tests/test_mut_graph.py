@@ -135,8 +135,8 @@ def test_star_lambda2_newton_is_not_scaled_by_lam(wide):
     """Two leaves (s, s * wide), s = 8.000592...: the root is 1.5 s. A proposal lam * h / h'
     (for lam + h / h') is, in units of s, s * l * g(l) with g = h / h' ~ x - 2 x^2 (x = l - 1)
     at most 1/8 at l = 1.25: for s just above 8 it sits just above l in a narrow window below the
-    root and is taken (inside the bracket) step after step, a bottleneck that crawls through
-    the 100 iterations with the bracket still wide (10.018, not 12.0009)."""
+    root and is taken (inside the bracket) step after step, a bottleneck that crawls (under the
+    old cap of 100 evaluations it returned 10.018, not 12.0009; without a cap it runs on)."""
     s = 8.000592016006696
     w = np.array([s, s * wide])
     with warnings.catch_warnings():
