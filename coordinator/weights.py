@@ -76,14 +76,14 @@ def _band_only(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float, band:
     f_at = np.exp((-0.5 * gamma**2) * (off * off))
     tau = np.divide(off * f_at, d_at, out=np.zeros_like(d_at), where=d_at > 0.0)
     tau *= -(gamma**2)
-    f = np.zeros(base.shape) if major else zeros_as(dist)
-    f[at] = f_at
-    g = np.zeros(dbase.shape) if major else zeros_as(diff)
+    f, g = zeros_as(dist), zeros_as(diff)
+    f_base, g_base = (f.T, g.transpose(1, 2, 0)) if major else (f, g)
+    f_base[at] = f_at
     if major:
-        for k in range(g.shape[1]):
-            g[at[0], k, at[1]] = tau * dbase[at[0], k, at[1]]
-        return Weights(f=f.T, g=g.transpose(2, 0, 1))
-    g[at] = tau[:, None] * dbase[at]
+        for k in range(g_base.shape[1]):
+            g_base[at[0], k, at[1]] = tau * dbase[at[0], k, at[1]]
+    else:
+        g_base[at] = tau[:, None] * dbase[at]
     return Weights(f=f, g=g)
 
 

@@ -123,10 +123,11 @@ class Program:
             P = sp.csc_matrix((self.size, self.size))
         A_b = np.concatenate(self.b)
         cones = _cones(clarabel, self.cones)
+        options = options or {}
         start = time.perf_counter()
-        sol = _run(clarabel, P, q, A, A_b, cones, {**FAST, **(options or {})})
-        if str(sol.status) in _RETRY and any(name not in (options or {}) for name in FAST):
-            sol = _run(clarabel, P, q, A, A_b, cones, options or {})  # Clarabel's own defaults, once
+        sol = _run(clarabel, P, q, A, A_b, cones, {**FAST, **options})
+        if str(sol.status) in _RETRY and not FAST.keys() <= options.keys():
+            sol = _run(clarabel, P, q, A, A_b, cones, options)  # Clarabel's own defaults, once
         seconds = time.perf_counter() - start
         name = str(sol.status)
         if name in _OK:
