@@ -22,12 +22,14 @@ sum_j weight_j tr(T_j).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from coordinator.solvers.conic import Program, svec
 from coordinator.solvers.data import StepData
 from coordinator.solvers.outcome import OFF, SolveOutcome
+from coordinator.solvers.working_set import MIN_ROWS, WorkingSet, subset
 
 OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion", "min_trace_covariance")
 TRACE = "min_trace_covariance"
@@ -45,12 +47,40 @@ def eligible(shape) -> bool:
 
 
 class ConicStep:
-    """The step of one team shape solved by Clarabel on a sparse program built every solve."""
+    """The step of one team shape solved by Clarabel on a sparse program built every solve;
+    collision rows as a working set (coordinator.solvers.working_set)."""
 
     def __init__(self, shape) -> None:
         self.shape = shape
+        self.work = WorkingSet()
+        self.rounds = 0  # programs solved by the last solve (1 without a working set)
 
     def solve(self, data: StepData, solver: str, options: dict) -> SolveOutcome:
+        rows = data.collision
+        if rows is None or rows.size < MIN_ROWS or data.pushing:
+            self.rounds = 1
+            return self._solve(data, options)
+        start = time.perf_counter()
+        rho = np.asarray(data.rho, dtype=float)
+        keep = self.work.guess(rows, rho)
+        solver_ms, self.rounds = 0.0, 0
+        while True:
+            out = self._solve(replace(data, collision=subset(rows, keep)), options)
+            solver_ms += out.solver_ms or 0.0
+            self.rounds += 1
+            if out.dx is None and out.status not in ("infeasible", "stopped") and not keep.all():
+                keep[:] = True  # a numerical failure on part of the rows: the whole program decides
+                continue
+            if out.dx is None:
+                self.work.forget()
+                return replace(out, solve_ms=1e3 * (time.perf_counter() - start), solver_ms=solver_ms)
+            more = self.work.grow(rows, rho, keep, out.dx)
+            if not more.any():
+                self.work.remember(rows, rho, out.dx)
+                return replace(out, solve_ms=1e3 * (time.perf_counter() - start), solver_ms=solver_ms)
+            keep |= more
+
+    def _solve(self, data: StepData, options: dict) -> SolveOutcome:
         start = time.perf_counter()
         layout = _Layout(data)
         prog = layout.program
