@@ -31,25 +31,42 @@ def test_slack_and_subset():
     assert s.i.tolist() == [1] and s.j.tolist() == [2] and s.rhs.tolist() == [-0.2] and s.push is None
 
 
+def padded(i, j, u, rhs, far=6):
+    """rows(...) and `far` rows of pairs (10 + k, 11 + k) that are far apart (rhs -1)."""
+    k = np.arange(far)
+    return rows(list(i) + list(10 + 2 * k), list(j) + list(11 + 2 * k), list(u) + [[1.0, 0.0]] * far,
+                list(rhs) + [-1.0] * far)
+
+
 def test_first_guess_holds_the_close_pairs_only():
-    rho = np.full(4, 0.1)  # reach 0.2 per pair
-    r = rows([0, 0, 1], [1, 2, 3], [[1.0, 0.0]] * 3,
-             [-0.1, -working_set.CLOSE * 0.2 - 1e-9, -working_set.CLOSE * 0.2 + 1e-9])
-    assert WorkingSet().guess(r, rho).tolist() == [True, False, True]
+    rho = np.full(30, 0.1)  # reach 0.2 per pair
+    r = padded([0, 0, 1], [1, 2, 3], [[1.0, 0.0]] * 3,
+               [-0.1, -working_set.CLOSE * 0.2 - 1e-9, -working_set.CLOSE * 0.2 + 1e-9])
+    assert WorkingSet().guess(r, rho).tolist() == [True, False, True] + [False] * 6
+
+
+def test_a_guess_of_most_rows_is_the_whole_program():
+    rho = np.full(30, 0.1)
+    close = -0.5 * working_set.CLOSE * 0.2
+    assert WorkingSet().guess(padded([0, 1, 2], [5, 6, 7], [[1.0, 0.0]] * 3, [close] * 3, far=2), rho).all()
+    assert WorkingSet().guess(padded([0, 1, 2], [5, 6, 7], [[1.0, 0.0]] * 3, [close] * 3, far=3), rho).tolist() == \
+        [True] * 3 + [False] * 3  # half the rows is not more than half
 
 
 def test_guess_holds_the_rows_that_bound_and_those_the_last_motion_nears():
-    rho = np.full(4, 0.1)
+    rho = np.full(30, 0.1)
     far = -0.19  # farther than CLOSE of the reach: not close
-    r = rows([0, 0, 2], [1, 2, 3], [[1.0, 0.0]] * 3, [far] * 3)
+    r = padded([0, 0, 2], [1, 2, 3], [[1.0, 0.0]] * 3, [far] * 3)
     work = WorkingSet()
     # the last answer: the (0, 2) row bound (slack 0), the others had room
-    work.remember(r, rho, np.array([[-0.095, 0.0], [0.0, 0.0], [0.095, 0.0], [0.0, 0.0]]))
-    assert work.bound.tolist() == [0 * 4 + 2]
-    # repeated, that motion leaves (0, 1) with slack 0.095 (near: < NEAR * 0.2) and (2, 3) with 0.285
-    assert work.guess(r, rho).tolist() == [True, True, False]
+    motion = np.zeros((30, 2))
+    motion[0, 0], motion[2, 0] = -0.095, 0.095
+    work.remember(r, rho, motion)
+    assert work.bound.tolist() == [0 * 30 + 2]
+    # that motion at full speed (0.1): (0, 1) keeps slack 0.09 (near: < NEAR * 0.2), (2, 3) 0.29
+    assert work.guess(r, rho).tolist() == [True, True, False] + [False] * 6
     work.forget()
-    assert work.guess(r, rho).tolist() == [False, False, False]
+    assert not work.guess(r, rho).any()
 
 
 def test_grow_adds_the_broken_rows_and_those_near_breaking():

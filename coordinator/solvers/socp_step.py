@@ -59,7 +59,10 @@ class ConicStep:
         rows = data.collision
         if rows is None or rows.size < MIN_ROWS or data.pushing:
             self.rounds = 1
-            return self._solve(data, options)
+            out = self._solve(data, options)
+            if rows is not None and out.dx is not None:
+                self.work.remember(rows, np.asarray(data.rho, dtype=float), out.dx)
+            return out
         start = time.perf_counter()
         rho = np.asarray(data.rho, dtype=float)
         keep = self.work.guess(rows, rho)

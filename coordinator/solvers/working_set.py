@@ -40,6 +40,11 @@ CLOSE = 0.75
 # reach (a slow agent's next step may be a fast one's); such rows are added with the broken ones,
 # and those near breaking under the previous step's motion are in the first guess.
 NEAR = 0.5
+# A guess of more than this fraction of the rows is the whole program: a crowded team whose
+# pairs are mostly close saves little by leaving the rest out, and a second round would cost a
+# whole solve (measured on the issue's N(0, 0.3) scenario at 1000 agents: 75 % of the rows
+# guessed, and a second round most steps).
+WHOLE = 0.5
 # A row binds when its slack at the answer is below this fraction of the pair's reach; those
 # are remembered for the team's next step.
 BINDS = 1e-3
@@ -71,7 +76,9 @@ class WorkingSet:
         if self.bound.size:
             keep |= np.isin(rows.i * n + rows.j, self.bound, assume_unique=False)
         if self.motion is not None and self.motion.shape[0] == n:
-            keep |= slack(rows, self.motion) < _near(rho)
+            keep |= slack(rows, _full_speed(self.motion, rho)) < _near(rho)
+        if np.count_nonzero(keep) > WHOLE * keep.size:
+            keep[:] = True
         return keep
 
     def grow(self, rows: PairRows, rho: np.ndarray, keep: np.ndarray, dx: np.ndarray) -> np.ndarray:
@@ -99,3 +106,10 @@ class WorkingSet:
 def _near(rho: np.ndarray) -> float:
     """The slack under which a row left out is near breaking (NEAR)."""
     return NEAR * 2.0 * float(rho.max(initial=0.0))
+
+
+def _full_speed(dx: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """The previous motion's directions at this step's full step bounds (an agent that moved
+    less last step may move its whole bound now)."""
+    norm = np.linalg.norm(dx, axis=1)
+    return dx * (rho / np.maximum(norm, 1e-300))[:, None] * (norm > 0.0)[:, None]
