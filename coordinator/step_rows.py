@@ -18,7 +18,7 @@ import numpy as np
 
 from coordinator.solvers.data import BandCaps, PairCones, PairRows
 from coordinator.solvers.outcome import OFF
-from coordinator.solvers.pairs import components, meeting_pairs, pairs_within, spanning_tree
+from coordinator.solvers.pairs import components, delaunay_links, meeting_pairs, pairs_within, spanning_tree
 
 # A capped pair ends strictly inside its limit, with room for the solver's tolerance; a pair
 # already closer to the limit than that is capped where it is (dx = 0 stays feasible).
@@ -108,8 +108,18 @@ def max_spanning_tree(x: np.ndarray, q_min: float, q_max: float) -> Tree:
     spanning tree (f_N falls with the length). Its links are no longer than the bottleneck
     distance, so the pairs within a radius r already hold it once they connect the team: the
     radius starts at q_max / 8 and doubles up to q_max (a dense team never lists all its
-    links: at 10,000 agents those within q_max are ~10^6)."""
+    links: at 10,000 agents those within q_max are ~10^6). Where Qhull triangulates the team,
+    the tree is taken from the Delaunay edges (pairs.delaunay_links) instead, when they span."""
     n, r = x.shape[0], q_max / 8.0
+    links = delaunay_links(x)
+    if links is not None:
+        i, j = links
+        dist = np.linalg.norm(x[i] - x[j], axis=1)
+        within = dist <= q_max
+        i, j, dist = i[within], j[within], dist[within]
+        pick = spanning_tree(n, i, j, dist)
+        if pick.size == n - 1:  # a forest here: the radius search below decides
+            return Tree(n=n, i=i[pick], j=j[pick])
     while True:
         i, j, dist = pairs_within(x, r)
         if r >= q_max or components(n, i, j) == 1:

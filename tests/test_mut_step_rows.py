@@ -302,3 +302,57 @@ def test_a_tree_of_a_smaller_team_is_no_certificate():
     x = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [9.0, 0.0]])
     chain = Tree(n=3, i=np.array([0, 1]), j=np.array([1, 2]))
     assert chain.holds(x, 1.0) and not step_rows.connected(x, 1.0, chain)
+
+
+def dense_msf_length(x: np.ndarray, q_max: float) -> tuple[int, float]:
+    """(edges, total length) of a minimum spanning forest of the links within q_max, dense."""
+    dense = np.linalg.norm(x[:, None] - x[None], axis=2)
+    links = np.where(dense <= q_max, dense + 1e-9, 0.0)
+    np.fill_diagonal(links, 0.0)
+    want = minimum_spanning_tree(links)
+    return want.nnz, float(want.sum() - 1e-9 * want.nnz)
+
+
+@pytest.mark.parametrize("d,seed", [(2, s) for s in range(4)] + [(3, s) for s in range(4)])
+def test_delaunay_tree_is_a_minimum_spanning_tree_of_the_links(d, seed):
+    """The tree from the Delaunay edges (a team Qhull triangulates) against the dense minimum
+    spanning tree of every link, in R^2 and R^3; the edges are few (<= 3n in R^2)."""
+    from coordinator.solvers.pairs import delaunay_links
+
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(d + 2, 60))
+    x = rng.normal(0.0, 0.3, (n, d))
+    links = delaunay_links(x)
+    assert links is not None and np.all(links[0] < links[1])
+    if d == 2:
+        assert links[0].size <= 3 * n
+    q_max = 0.8
+    t = step_rows.max_spanning_tree(x, 0.1, q_max)
+    edges, length = dense_msf_length(x, q_max)
+    assert t.i.size == edges and t.lengths(x).sum() == pytest.approx(length, rel=1e-9)
+
+
+def test_delaunay_links_leave_degenerate_teams_to_the_radius_search():
+    from coordinator.solvers.pairs import delaunay_links
+
+    assert delaunay_links(line(6, 0.5)) is None  # on a line
+    assert delaunay_links(np.zeros((3, 2))) is None  # fewer than d + 2
+    x = np.random.default_rng(1).uniform(0, 1, (10, 2))
+    assert delaunay_links(x) is not None
+    x[3] = x[4]  # coincident agents: Qhull leaves one out
+    assert delaunay_links(x) is None
+    t = step_rows.max_spanning_tree(x, 0.1, 2.0)  # the radius search keeps both
+    assert t.spanning and t.lengths(x).min() == 0.0
+    flat = np.concatenate([np.random.default_rng(2).uniform(0, 1, (8, 2)), np.zeros((8, 1))], axis=1)
+    assert delaunay_links(flat) is None  # a plane in R^3
+    assert step_rows.max_spanning_tree(flat, 0.1, 2.0).spanning
+
+
+def test_a_team_in_two_clusters_beyond_q_max_gets_the_forest():
+    """Delaunay edges that do not span within q_max fall through to the radius search: the
+    same forest (two trees), not a tree through a link longer than q_max."""
+    rng = np.random.default_rng(3)
+    a = rng.uniform(0, 0.2, (8, 2))
+    x = np.concatenate([a, a + [5.0, 0.0]])
+    t = step_rows.max_spanning_tree(x, 0.1, 1.0)
+    assert not t.spanning and t.i.size == 14 and t.lengths(x).max() <= 1.0

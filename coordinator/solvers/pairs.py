@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
-from scipy.spatial import cKDTree
+from scipy.spatial import Delaunay, QhullError, cKDTree
 
 
 def pairs_within(x: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -30,6 +30,28 @@ def meeting_pairs(x: np.ndarray, rho: np.ndarray, d_min: float) -> tuple[np.ndar
     i, j, dist = pairs_within(x, d_min + reach)
     keep = dist <= d_min + rho[i] + rho[j]
     return i[keep], j[keep], dist[keep]
+
+
+def delaunay_links(x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(i, j), i < j, the edges of x's Delaunay triangulation: they hold a Euclidean minimum
+    spanning tree, so the minimum spanning forest of the links within any radius is among them
+    (~3n edges in R^2, ~7n in R^3, against ~10^5 pairs within q_max for a dense team of 1000).
+    None where Qhull leaves points out or cannot triangulate: coincident agents, a team on a
+    line (or a plane in R^3), fewer than d + 2 agents."""
+    n, d = x.shape
+    if n < d + 2:
+        return None
+    try:
+        tri = Delaunay(x)
+    except (QhullError, ValueError):
+        return None
+    if tri.coplanar.shape[0]:
+        return None
+    indptr, nbr = tri.vertex_neighbor_vertices
+    i = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    j = nbr.astype(np.int64)
+    keep = i < j
+    return i[keep], j[keep]
 
 
 def components(n: int, i: np.ndarray, j: np.ndarray) -> int:
