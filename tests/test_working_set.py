@@ -165,3 +165,35 @@ def test_planner_steps_keep_separation_with_the_working_set():
     for _ in range(6):
         x = planner.step(x, o).waypoints
         assert closest(x) >= floor - 1e-9
+
+
+@pytest.mark.parametrize("status,rounds", [("solver_error", 2), ("max_iterations", 2), ("infeasible", 1),
+                                           ("stopped", 1), ("time_limit", 1)])
+def test_a_failed_round_is_decided_by_the_whole_program_unless_it_says_enough(monkeypatch, status, rounds):
+    """A numerical failure on part of the rows: the whole program is solved. Infeasible (the
+    part is a relaxation: the whole is infeasible too), stopped (SIGTERM) and time_limit end
+    the step at once."""
+    from coordinator.solvers.outcome import SolveOutcome
+
+    shape, solves = recorded(monkeypatch, 300, 3, 2, steps=4)
+    step = ConicStep(shape)
+    for data in solves[:-1]:  # the memory of the earlier steps
+        step.solve(data, "CLARABEL", {})
+    data = solves[-1]
+    sizes = []
+    real = ConicStep._solve
+
+    def failing_once(self, part, options):
+        sizes.append(part.collision.size)
+        if len(sizes) == 1:
+            return SolveOutcome(status, None, None, 1.0, 1.0)
+        return real(self, part, options)
+
+    monkeypatch.setattr(ConicStep, "_solve", failing_once)
+    out = step.solve(data, "CLARABEL", {})
+    assert step.rounds == rounds and len(sizes) == rounds
+    assert sizes[0] < data.collision.size
+    if rounds == 2:
+        assert out.ok and sizes[1] == data.collision.size
+    else:
+        assert out.status == status and not out.ok and step.work.motion is None

@@ -71,7 +71,7 @@ class ConicStep:
             out = self._solve(replace(data, collision=subset(rows, keep)), options)
             solver_ms += out.solver_ms or 0.0
             self.rounds += 1
-            if out.dx is None and out.status not in ("infeasible", "stopped") and not keep.all():
+            if out.dx is None and out.status not in ("infeasible", "stopped", "time_limit") and not keep.all():
                 keep[:] = True  # a numerical failure on part of the rows: the whole program decides
                 continue
             if out.dx is None:
