@@ -392,9 +392,11 @@ class Planner:
             bound = min(c.margin, 0.5 * now.lambda2_network) if now.connectivity else OFF
             network = NetworkLmi(PairLinear(model.net.f, model.net.g), bound)
         collision, tree = fixed
+        collision = step_rows.rows_within_reach(collision, rho)  # the rows and cones this solve can break
         links = None
         if c.network is not None and x.shape[0] > 1:
             links = step_rows.join_cones(step_rows.link_caps(x, memory.capped, c.network.q_max), tree)
+            links = step_rows.cones_within_reach(links, rho)
         bands = None
         if c.formulation == "sdp" and ladder.tracks.any():
             s = c.sensing

@@ -22,14 +22,12 @@ sum_j weight_j tr(T_j).
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 
 import numpy as np
 
 from coordinator.solvers.conic import Program, svec
 from coordinator.solvers.data import StepData
 from coordinator.solvers.outcome import OFF, SolveOutcome
-from coordinator.solvers.working_set import MIN_ROWS, WorkingSet, subset
 
 OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion", "min_trace_covariance")
 TRACE = "min_trace_covariance"
@@ -47,43 +45,12 @@ def eligible(shape) -> bool:
 
 
 class ConicStep:
-    """The step of one team shape solved by Clarabel on a sparse program built every solve;
-    collision rows as a working set (coordinator.solvers.working_set)."""
+    """The step of one team shape solved by Clarabel on a sparse program built every solve."""
 
     def __init__(self, shape) -> None:
         self.shape = shape
-        self.work = WorkingSet()
-        self.rounds = 0  # programs solved by the last solve (1 without a working set)
 
     def solve(self, data: StepData, solver: str, options: dict) -> SolveOutcome:
-        rows = data.collision
-        if rows is None or rows.size < MIN_ROWS or data.pushing:
-            self.rounds = 1
-            out = self._solve(data, options)
-            if rows is not None and out.dx is not None:
-                self.work.remember(rows, np.asarray(data.rho, dtype=float), out.dx)
-            return out
-        start = time.perf_counter()
-        rho = np.asarray(data.rho, dtype=float)
-        keep = self.work.guess(rows, rho)
-        solver_ms, self.rounds = 0.0, 0
-        while True:
-            out = self._solve(replace(data, collision=subset(rows, keep)), options)
-            solver_ms += out.solver_ms or 0.0
-            self.rounds += 1
-            if out.dx is None and out.status not in ("infeasible", "stopped", "time_limit") and not keep.all():
-                keep[:] = True  # a numerical failure on part of the rows: the whole program decides
-                continue
-            if out.dx is None:
-                self.work.forget()
-                return replace(out, solve_ms=1e3 * (time.perf_counter() - start), solver_ms=solver_ms)
-            more = self.work.grow(rows, rho, keep, out.dx)
-            if not more.any():
-                self.work.remember(rows, rho, out.dx)
-                return replace(out, solve_ms=1e3 * (time.perf_counter() - start), solver_ms=solver_ms)
-            keep |= more
-
-    def _solve(self, data: StepData, options: dict) -> SolveOutcome:
         start = time.perf_counter()
         layout = _Layout(data)
         prog = layout.program
@@ -232,27 +199,35 @@ def _coverage(prog: Program, layout: _Layout, data: StepData, shape, t: int) -> 
 def _sum_smallest(prog: Program, layout: _Layout, data: StepData, ks, t: int) -> None:
     """t (n - k_j + 1) <= sum_smallest(w_j(dx), n - k_j + 1) per target (module docstring)."""
     f, g, n = data.at.f, data.at.g, data.n
-    for j, k in enumerate(ks):
+    ks = np.asarray(ks, dtype=int)
+    two = np.flatnonzero(ks == 2)
+    if two.size:
+        _all_but_largest(prog, layout, f, g, two, n, t)
+    for j in np.flatnonzero(ks != 2):
         active = np.flatnonzero((f[:, j] != 0.0) | layout.at_pull[:, j])
-        if int(k) == 2:
-            _all_but_largest(prog, layout, f[active, j], g[active, j, :], active, n, t)
-        else:
-            _smallest(prog, layout, f[active, j], g[active, j, :], active, n - int(k) + 1, n, t)
+        _smallest(prog, layout, f[active, j], g[active, j, :], active, n - int(ks[j]) + 1, n, t)
 
 
-def _all_but_largest(prog: Program, layout: _Layout, f, g, active, n: int, t: int) -> None:
-    """k = 2 without one auxiliary per agent: the n - 1 smallest are the sum less the largest,
-    so (n - 1) t <= sum_i v_i - L with L >= v_i (and L >= 0, the zero weights, when any)."""
-    a = active.size
-    L = prog.var(1)
-    rows = np.arange(a)
-    r, c, v = layout.terms(active, -g, np.zeros(a, dtype=np.int64))  # -sum_i g_i . dx_i
-    prog.nonneg(np.concatenate([[0, 0], r]), np.concatenate([[t, L], c]),
-                np.concatenate([[n - 1.0, 1.0], v]), np.array([f.sum()]))
-    r, c, v = layout.terms(active, g, rows)  # g_i . dx_i - L <= -f_i
-    extra = 1 if a < n else 0
-    prog.nonneg(np.concatenate([r, rows, np.arange(a, a + extra)]), np.concatenate([c, np.full(a + extra, L)]),
-                np.concatenate([v, -np.ones(a + extra)]), np.concatenate([-f, np.zeros(extra)]))
+def _all_but_largest(prog: Program, layout: _Layout, f, g, targets: np.ndarray, n: int, t: int) -> None:
+    """k = 2 for these targets, without one auxiliary per agent: the n - 1 smallest are the sum
+    less the largest, so (n - 1) t <= sum_i v_ij - L_j with L_j >= v_ij (and L_j >= 0, the zero
+    weights, when any), over each target's active agents (a weight that is not 0 or moves).
+    All targets at once: the active pairs (q, i) target-major, q indexing `targets`."""
+    m = targets.size
+    active = (f[:, targets] != 0.0) | layout.at_pull[:, targets]
+    q, i = np.nonzero(active.T)
+    fv, gv = f[i, targets[q]], g[i, targets[q], :]
+    L = prog.var(m) + np.arange(m)
+    each = np.arange(m)
+    r, c, v = layout.terms(i, -gv, q)  # row q: (n - 1) t + L_q - sum_i g_iq . dx_i <= sum_i f_iq
+    prog.nonneg(np.concatenate([each, each, r]), np.concatenate([np.full(m, t), L, c]),
+                np.concatenate([np.full(m, n - 1.0), np.ones(m), v]), np.bincount(q, weights=fv, minlength=m))
+    pairs = np.arange(i.size)
+    r, c, v = layout.terms(i, gv, pairs)  # g_iq . dx_i - L_q <= -f_iq
+    short = np.flatnonzero(np.bincount(q, minlength=m) < n)  # -L_q <= 0
+    extra = i.size + np.arange(short.size)
+    prog.nonneg(np.concatenate([r, pairs, extra]), np.concatenate([c, L[q], L[short]]),
+                np.concatenate([v, -np.ones(i.size + short.size)]), np.concatenate([-fv, np.zeros(short.size)]))
 
 
 def _smallest(prog: Program, layout: _Layout, f, g, active, size: int, n: int, t: int) -> None:

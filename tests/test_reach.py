@@ -1,0 +1,137 @@
+"""The collision rows and pair cones a solve cannot break are left out of its program
+(coordinator.step_rows.rows_within_reach / cones_within_reach, issue 13): the rows are made
+once a step for the full step bounds, and a solve on a smaller scale (the trust region, the
+fallback ladder) reaches fewer of them. Left out means: no step in the cones breaks them, so
+the program's optimum is the same.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from coordinator import step_rows
+from coordinator.bench import instance
+from coordinator.config import (CollisionConfig, CoverageConfig, NetworkConfig, PlannerConfig, SensingConfig,
+                                SolverConfig)
+from coordinator.planner import Planner
+from coordinator.solvers.data import PairCones, PairRows
+from coordinator.solvers.outcome import OFF
+from coordinator.solvers.socp_step import ConicStep
+from coordinator.step_rows import REACH_ROOM, cones_within_reach, rows_within_reach
+
+
+def rows(rhs, i, j, push=None):
+    k = len(rhs)
+    return PairRows(i=np.asarray(i), j=np.asarray(j), u=np.tile([1.0, 0.0], (k, 1)), rhs=np.asarray(rhs, dtype=float),
+                    push=None if push is None else np.asarray(push, dtype=float))
+
+
+def test_a_row_beyond_the_reach_is_left_out_and_one_inside_kept():
+    rho = np.array([0.1, 0.2, 0.0])  # pair (0, 1): reach 0.3
+    edge = (0.1 + 0.2) * (1.0 + REACH_ROOM)  # as the rule computes it
+    got = rows_within_reach(rows([-0.29, -edge, -np.nextafter(edge, 0.0), -1.0, 0.0], [0] * 5, [1] * 5), rho)
+    assert got.rhs.tolist() == [-0.29, -np.nextafter(edge, 0.0), 0.0]
+    # no motion at all (rho 0): every row holds at dx = 0, the one at its bound too (rhs 0)
+    assert rows_within_reach(rows([0.0, -1e-12], [2, 2], [2, 2]), np.zeros(3)).size == 0
+
+
+def test_soft_rows_are_kept_and_nothing_left_is_the_same_object():
+    rho = np.full(2, 0.01)
+    r = rows([-1.0, -1.0], [0, 0], [1, 1], push=[0.005, OFF])
+    got = rows_within_reach(r, rho)
+    assert got.rhs.tolist() == [-1.0] and got.push.tolist() == [0.005]
+    near = rows([-0.001], i=[0], j=[1])
+    assert rows_within_reach(near, rho) is near
+    assert rows_within_reach(None, rho) is None
+
+
+def test_cones_beyond_the_reach_are_left_out():
+    rho = np.array([0.1, 0.1, 0.1])
+    p = np.array([[0.5, 0.0], [0.79, 0.0], [0.8 - 0.2 * (1 + REACH_ROOM), 0.0]])
+    cones = PairCones(i=np.array([0, 1, 0]), j=np.array([1, 2, 2]), p=p, cap=np.array([1.0, 0.98, 0.8]),
+                      tree=np.array([True, False, True]))
+    got = cones_within_reach(cones, rho)
+    assert got.i.tolist() == [1] and got.tree.tolist() == [False]  # 0.5 + 0.2 <= 1; 0.79 + 0.2 > 0.98; the edge holds
+    assert cones_within_reach(PairCones(cones.i[:1], cones.j[:1], p[:1], cones.cap[:1], cones.tree[:1]), rho) is None
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_no_step_in_the_cones_breaks_what_was_left_out(seed):
+    """Random rows and cones, and steps on and inside the cones' boundaries, the worst ones
+    (each agent straight at the other) included."""
+    rng = np.random.default_rng(seed)
+    n, k = 40, 400
+    x = rng.uniform(0, 0.3, (n, 2))
+    rho = rng.uniform(0, 0.02, n)
+    i, j = rng.integers(0, n, k), rng.integers(0, n, k)
+    i, j = i[i != j], j[i != j]
+    p = x[i] - x[j]
+    dist = np.linalg.norm(p, axis=1)
+    u = p / dist[:, None]
+    r = PairRows(i=i, j=j, u=u, rhs=np.minimum(0.01, dist) - dist)
+    kept = rows_within_reach(r, rho)
+    out = ~np.isin(r.rhs, kept.rhs)  # the rhs are distinct floats: they name the rows
+    assert out.any()
+    cones = PairCones(i=i, j=j, p=p, cap=np.maximum(0.2, dist), tree=np.ones(i.size, dtype=bool))
+    kept_cones = cones_within_reach(cones, rho)
+    left = ~np.isin(p[:, 0], kept_cones.p[:, 0]) if kept_cones is not None else np.ones(i.size, bool)
+    assert left.any()
+    for _ in range(200):
+        direction = rng.normal(size=(n, 2))
+        dx = direction / np.linalg.norm(direction, axis=1, keepdims=True) * (rho * rng.choice([1.0, rng.uniform()]))[:, None]
+        assert np.all(np.einsum("pd,pd->p", u[out], dx[i[out]] - dx[j[out]]) - r.rhs[out] >= -1e-15)
+        assert np.all(np.linalg.norm(p[left] + dx[i[left]] - dx[j[left]], axis=1) <= cones.cap[left] + 1e-15)
+    # the worst step: each agent of a pair straight at the other
+    worst = np.einsum("pd,pd->p", u, -u) * (rho[i] + rho[j]) - r.rhs
+    assert np.all(worst[out] >= -1e-15)
+
+
+def config(dim=2):
+    return PlannerConfig(
+        dim=dim, dt=0.1, speeds=0.2, formulation="socp",
+        sensing=SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free", agent_agent=0.0),
+        network=NetworkConfig(0.1, 0.6, "spanning_tree"), coverage=CoverageConfig(k=2, method="sum_smallest"),
+        collision=CollisionConfig(0.01), solver=SolverConfig("auto"), max_backtracks=0)
+
+
+@pytest.mark.parametrize("dim,n", [(2, 300), (3, 500)])
+def test_the_solves_of_a_crowded_run_have_the_whole_programs_optima(monkeypatch, dim, n):
+    """A crowded team's run (the bench instance: agents packed at each target's standoff): the
+    trust region shrinks the solves' step bounds, rows are left out, and each solve agrees with
+    the same solve given every row of the step; its step keeps every row."""
+    planner = Planner(config(dim))
+    step = planner.problem_for(n, 3)
+    assert isinstance(step, ConicStep)
+    full, seen = [], []
+    keep_rows = step_rows.rows_within_reach
+
+    def spy_rows(r, rho):
+        full.append(r)
+        return keep_rows(r, rho)
+
+    solve = ConicStep.solve
+
+    def spy_solve(self, data, solver, options):
+        seen.append(data)
+        return solve(self, data, solver, options)
+
+    monkeypatch.setattr(step_rows, "rows_within_reach", spy_rows)
+    monkeypatch.setattr(ConicStep, "solve", spy_solve)
+    x, o = instance(n, 3, dim, seed=3)
+    for _ in range(6):
+        x = planner.step(x, o).waypoints
+    monkeypatch.undo()
+    assert len(full) == len(seen)
+    smaller = 0
+    for whole_rows, data in zip(full, seen):
+        if whole_rows is None or data.collision is None:
+            continue
+        smaller += data.collision.size < whole_rows.size
+        got = step.solve(data, "CLARABEL", {})
+        ref = step.solve(replace(data, collision=whole_rows), "CLARABEL", {})
+        assert got.ok and ref.ok
+        assert got.t == pytest.approx(ref.t, abs=1e-6 * max(1.0, abs(ref.t)))
+        slack = np.einsum("pd,pd->p", whole_rows.u, got.dx[whole_rows.i] - got.dx[whole_rows.j]) - whole_rows.rhs
+        assert slack.min() >= -1e-7
+    assert smaller >= 2
