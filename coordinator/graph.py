@@ -7,7 +7,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -243,7 +243,7 @@ class Assessment:
 
     lambda2_visibility: float | None  # None: not computed (a large SOCP team, see visibility_reported)
     lambda2_network: float | None
-    lambda2_targets: tuple[float, ...]
+    lambda2_targets: tuple[float, ...] | None  # None: not computed (assess(lambdas=False))
     observers: tuple[int, ...]
     min_distance: float | None
     coverage: bool
@@ -262,7 +262,7 @@ class Assessment:
 
 def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: float = 1e-9,
            band: tuple[Weights, np.ndarray] | None = None, diagnostics: bool = True,
-           net: Weights | None = None, tree=None) -> Assessment:
+           net: Weights | None = None, tree=None, lambdas: bool = True) -> Assessment:
     """Evaluate every guarantee exactly at (agents, targets) with the band weights (`band`:
     weights.target_band at these positions when the caller has it).
 
@@ -273,7 +273,9 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     diagnostics=False: lambda2(L_V) and the distance only where they are guarantees.
     net: network_weights at these positions when the caller has them; tree: the spanning tree
     the planner keeps (network.method "spanning_tree"), whose links within q_max certify
-    connectivity (else the components of the links do, exactly).
+    connectivity (else the components of the links do, exactly). lambdas=False: the per-target
+    lambda2s (a report, not a guarantee: coverage counts observers) are left out (None); the
+    planner's assessment before the step needs them only where it holds (with_target_lambdas).
     """
     n, m = agents.shape[0], targets.shape[0]
     at, seen = target_band(agents, targets, config.sensing) if band is None else band
@@ -292,7 +294,18 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     lam_n, conn, cert = _network(config, agents, tol, net, tree)
     dmin = min_distance(agents) if config.collision is not None or (diagnostics and n <= PAIRWISE_MAX) else None
     sep = None if config.collision is None else (dmin is None or dmin >= config.collision.d_min * (1 - 1e-9))
-    return Assessment(lam_v, lam_n, target_lambda2s(at.f, ks), tuple(obs.tolist()), dmin, coverage, conn, sep, cert)
+    lam_t = target_lambda2s(at.f, ks) if lambdas else None
+    return Assessment(lam_v, lam_n, lam_t, tuple(obs.tolist()), dmin, coverage, conn, sep, cert)
+
+
+def with_target_lambdas(config: PlannerConfig, assessment: Assessment, w_at: np.ndarray) -> Assessment:
+    """The assessment with its per-target lambda2s, at the band weights w_at (n, m) it was made
+    at (a no-op where it has them)."""
+    if assessment.lambda2_targets is not None:
+        return assessment
+    m = w_at.shape[1]
+    ks = config.coverage.k_per_target(m) if config.coverage else (1,) * m
+    return replace(assessment, lambda2_targets=target_lambda2s(w_at, ks))
 
 
 def _network(config: PlannerConfig, agents: np.ndarray, tol: float, net: Weights | None, tree):

@@ -149,7 +149,7 @@ class Planner:
             memory.tree = step_rows.keep_tree(memory.tree, x, rho_full, self.config.network.q_min,
                                               self.config.network.q_max)
         band = target_band(x, o, self.config.sensing)
-        now = graph.assess(self.config, x, o, band=band, diagnostics=False, net=net, tree=memory.tree)
+        now = graph.assess(self.config, x, o, band=band, diagnostics=False, net=net, tree=memory.tree, lambdas=False)
         promised = {k: v for k, v in now.guarantees().items() if v}
         model = self._model(x, o, tracking=now.coverage, band=band[0], net=net)
         if prior is not None:
@@ -161,7 +161,7 @@ class Planner:
             dx = np.zeros(x.shape)
             new_x = x + dx
             new = (graph.assess(self.config, x, o, band=band, net=net, tree=memory.tree)
-                   if graph.diagnostics_extra(self.config, n, m) else now)
+                   if graph.diagnostics_extra(self.config, n, m) else graph.with_target_lambdas(self.config, now, band[0].f))
         else:  # the accepted candidate was judged at x + dx: its positions and assessment
             dx, (new_x, new) = outcome.dx, ladder.judged
         self._remember(memory, new_x, rho_full)

@@ -13,12 +13,20 @@ undefined and the gradient is 0. Arrays: agents (n, d), targets (m, d); weights 
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from coordinator.config import NetworkConfig, SensingConfig
 from swarm.visibility import band_weight, in_band, link_weight, zeros_as  # noqa: F401  (in_band re-exported)
+
+
+# Past this many agent-target pairs target_band takes the pairs in the band from a k-d tree
+# (_sparse_band) instead of the n x m offsets: at 10,000 agents and 200 targets, 1 % of the
+# pairs are in the band, and the dense offsets are 48 MB a call.
+SPARSE_BAND = 200_000
 
 
 @dataclass(frozen=True)
@@ -104,12 +112,51 @@ def target_band(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig,
                 gradient: bool = True) -> tuple[Weights, np.ndarray]:
     """The band weights (eq. 9 with the cutoff: what the guarantees count) and the observed
     mask (n, m) bool, from one distance computation; gradient=False: g is None (a check)."""
+    if agents.shape[0] * targets.shape[0] > SPARSE_BAND:
+        return _sparse_band(agents, targets, sensing, gradient)
     diff, dist = target_offsets(agents, targets)
     band = in_band(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high)
     if not gradient:
         f = band_weight(dist, sensing.standoff, sensing.tolerance_low, sensing.tolerance_high, sensing.gamma_value)
         return Weights(f=f, g=None), band
     return gaussian_weights(diff, dist, sensing.standoff, sensing.gamma_value, band, 0.0), band
+
+
+def _sparse_band(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig,
+                 gradient: bool) -> tuple[Weights, np.ndarray]:
+    """target_band of a large team from the pairs a k-d tree finds within the band's outer
+    radius, never the n x m offsets: the same distances (x_i - o_j, squared and summed one
+    axis at a time, as target_offsets does), the same weights and gradients as _band_only, in
+    the same target-major layouts (f and the mask are views of (m, n) arrays, g of (m, d, n));
+    everything outside the band is exactly 0."""
+    n, d = agents.shape
+    m = targets.shape[0]
+    r, low, high = sensing.standoff, sensing.tolerance_low, sensing.tolerance_high
+    found = cKDTree(agents).query_ball_point(targets, (r + high) * (1.0 + 1e-9) + 1e-300, return_sorted=True)
+    j = np.repeat(np.arange(m), [len(a) for a in found])
+    i = np.fromiter(itertools.chain.from_iterable(found), dtype=np.int64, count=j.size)
+    diff = agents[i] - targets[j]  # (P, d)
+    sq = diff[:, 0] * diff[:, 0]
+    for k in range(1, d):
+        sq = sq + diff[:, k] * diff[:, k]
+    dist = np.sqrt(sq)
+    inside = in_band(dist, r, low, high)
+    i, j, diff, dist = i[inside], j[inside], diff[inside], dist[inside]
+    band_base = np.zeros((m, n), dtype=bool)
+    band_base[j, i] = True
+    off = dist - r
+    gamma = sensing.gamma_value
+    f_at = np.exp((-0.5 * gamma**2) * (off * off))
+    f_base = np.zeros((m, n))
+    f_base[j, i] = f_at
+    if not gradient:
+        return Weights(f=f_base.T, g=None), band_base.T
+    tau = np.divide(off * f_at, dist, out=np.zeros_like(dist), where=dist > 0.0)
+    tau *= -(gamma**2)
+    g_base = np.zeros((m, d, n))
+    for k in range(d):
+        g_base[j, k, i] = tau * diff[:, k]
+    return Weights(f=f_base.T, g=g_base.transpose(2, 0, 1)), band_base.T
 
 
 def observed(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig) -> np.ndarray:

@@ -498,3 +498,47 @@ def test_socp_metric_with_a_visibility_objective_if_allowed():
     rng = np.random.default_rng(5)
     w_at, w_aa = rng.uniform(0, 1, (4, 2)), np.zeros((4, 4))
     assert graph.t_metric(c, w_at, w_aa) == pytest.approx(w_at.mean(axis=0).min(), rel=1e-14)
+
+
+def test_assessment_without_the_target_lambdas_and_filled_in():
+    """assess(lambdas=False) leaves the per-target lambda2s out (the planner's assessment before
+    the step: coverage counts observers); with_target_lambdas fills in the same values."""
+    from coordinator.config import CoverageConfig, PlannerConfig, SensingConfig
+    from coordinator.weights import target_band
+
+    cfg = PlannerConfig(dim=2, dt=0.1, speeds=0.2, formulation="socp",
+                        sensing=SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1,
+                                              gamma="scale_free", agent_agent=0.0),
+                        coverage=CoverageConfig(k=2, method="sum_smallest"))
+    rng = np.random.default_rng(2)
+    o = np.array([[0.0, 0.0], [1.0, 0.0]])
+    x = o[np.arange(12) % 2] + 0.2 * np.stack([np.cos(a := rng.uniform(0, 6.3, 12)), np.sin(a)], axis=1)
+    band = target_band(x, o, cfg.sensing)
+    full = graph.assess(cfg, x, o, band=band)
+    part = graph.assess(cfg, x, o, band=band, lambdas=False)
+    assert part.lambda2_targets is None and full.lambda2_targets and min(full.lambda2_targets) > 0.0
+    assert graph.with_target_lambdas(cfg, part, band[0].f) == full
+    assert graph.with_target_lambdas(cfg, full, band[0].f) is full
+
+
+def test_a_held_step_reports_the_target_lambdas_at_its_positions(monkeypatch):
+    """The planner's assessment before the step has no per-target lambda2s; a step that holds
+    position reports them, exact, at x."""
+    from coordinator.config import CoverageConfig, PlannerConfig, SensingConfig, SolverConfig
+    from coordinator.planner import Planner
+    from coordinator.solvers.outcome import SolveOutcome
+    from coordinator.solvers.socp_step import ConicStep
+    from coordinator.weights import target_band
+
+    cfg = PlannerConfig(dim=2, dt=0.1, speeds=0.2, formulation="socp",
+                        sensing=SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1,
+                                              gamma="scale_free", agent_agent=0.0),
+                        coverage=CoverageConfig(k=2, method="sum_smallest"), solver=SolverConfig("auto"))
+    o = np.array([[0.0, 0.0], [1.0, 0.0]])
+    a = np.linspace(0.0, 6.0, 12)
+    x = o[np.arange(12) % 2] + 0.2 * np.stack([np.cos(a), np.sin(a)], axis=1)
+    monkeypatch.setattr(ConicStep, "solve", lambda self, data, solver, options: SolveOutcome("solver_error", None, None, 0.1, 0.1))
+    plan = Planner(cfg).step(x, o)
+    assert np.array_equal(plan.waypoints, x)
+    want = graph.assess(cfg, x, o, band=target_band(x, o, cfg.sensing)).lambda2_targets
+    assert plan.report.lambda2_targets == want and len(want) == 2

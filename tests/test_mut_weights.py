@@ -235,3 +235,50 @@ def test_band_only_weights_against_the_formula(dim):
     mixed = W.gaussian_weights(np.ascontiguousarray(diff), dist, 0.3, 5.0, band)  # the layouts of its inputs
     np.testing.assert_array_equal(mixed.g, w.g)
     assert mixed.g.flags.c_contiguous and mixed.f.strides == dist.strides
+
+
+def _band_team(rng, n, m, d, standoff=0.2, tol=0.1):
+    """Agents around m targets at about the standoff, some exactly on the band's edges and one
+    on a target (distance 0)."""
+    o = rng.uniform(-2.0, 2.0, (m, d))
+    direction = rng.normal(size=(n, d))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    radius = rng.uniform(0.0, 2.0 * standoff, n)
+    radius[:6] = [standoff - tol, standoff + tol, standoff, 0.0, standoff + tol, standoff - tol]
+    x = o[np.arange(n) % m] + radius[:, None] * direction
+    x[3] = o[3 % m]
+    return x, o
+
+
+@pytest.mark.parametrize("d,gradient", [(2, True), (2, False), (3, True), (3, False)])
+def test_sparse_band_is_the_dense_band_bit_for_bit(monkeypatch, d, gradient):
+    """target_band from a k-d tree's pairs (a large team) against the n x m offsets: the same
+    weights, gradients and mask bit for bit, in the same memory layouts, edges and a zero
+    distance included."""
+    s = SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free", agent_agent=0.0)
+    x, o = _band_team(np.random.default_rng(d + 10 * gradient), 3000, 40, d)
+    monkeypatch.setattr(W, "SPARSE_BAND", 10**12)
+    dense, dense_band = W.target_band(x, o, s, gradient)
+    monkeypatch.setattr(W, "SPARSE_BAND", 0)
+    sparse, sparse_band = W.target_band(x, o, s, gradient)
+    assert dense_band.any() and not dense_band.all()
+    assert np.array_equal(sparse_band, dense_band) and sparse_band.strides == dense_band.strides
+    assert np.array_equal(sparse.f, dense.f) and sparse.f.strides == dense.f.strides
+    if gradient:
+        assert np.array_equal(sparse.g, dense.g) and sparse.g.strides == dense.g.strides
+        assert np.all(sparse.g[3, 3 % 40] == 0.0)  # on the target: no direction, gradient 0
+    else:
+        assert sparse.g is None and dense.g is None
+
+
+def test_sparse_band_is_taken_past_the_pair_count(monkeypatch):
+    s = SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free", agent_agent=0.0)
+    x, o = _band_team(np.random.default_rng(5), 200, 10, 2)
+    calls = []
+    real = W._sparse_band
+    monkeypatch.setattr(W, "_sparse_band", lambda *a: calls.append(a) or real(*a))
+    W.target_band(x, o, s)
+    assert not calls  # 2,000 pairs: the dense offsets
+    monkeypatch.setattr(W, "SPARSE_BAND", 1999)
+    W.target_band(x, o, s)
+    assert len(calls) == 1
