@@ -135,3 +135,44 @@ def test_the_solves_of_a_crowded_run_have_the_whole_programs_optima(monkeypatch,
         slack = np.einsum("pd,pd->p", whole_rows.u, got.dx[whole_rows.i] - got.dx[whole_rows.j]) - whole_rows.rhs
         assert slack.min() >= -1e-7
     assert smaller >= 2
+
+
+@pytest.mark.parametrize("dim,n", [(2, 300), (3, 400)])
+def test_k2_rows_that_cannot_bind_are_left_out_with_the_same_optimum(monkeypatch, dim, n):
+    """The k = 2 rows L_j >= v_ij of agents that cannot be target j's largest weight within the
+    step cones are left out (socp_step._all_but_largest): on a crowded run's solves the program
+    is smaller, its optimum the same as with every row (BIND_ROOM infinite keeps them all), and
+    its step keeps the k = 2 metric: (n - 1) t <= sum_i v_ij - max_i v_ij for every target."""
+    import coordinator.solvers.socp_step as socp_step
+
+    planner = Planner(config(dim))
+    step = planner.problem_for(n, 3)
+    seen = []
+    solve = ConicStep.solve
+    monkeypatch.setattr(ConicStep, "solve", lambda self, data, solver, options: seen.append(data) or solve(self, data, solver, options))
+    x, o = instance(n, 3, dim, seed=7)
+    for _ in range(5):
+        x = planner.step(x, o).waypoints
+    monkeypatch.undo()
+    heights = {}
+    real = socp_step._all_but_largest
+
+    def measured(prog, *args):
+        start = prog.height
+        real(prog, *args)
+        heights.setdefault("rows", []).append(prog.height - start)
+
+    monkeypatch.setattr(socp_step, "_all_but_largest", measured)
+    fewer = 0
+    for data in seen:
+        got = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(socp_step, "BIND_ROOM", float("inf"))
+        ref = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(socp_step, "BIND_ROOM", 1e-9)
+        pruned, whole = heights["rows"][-2:]
+        fewer += pruned < whole
+        assert got.ok and ref.ok
+        assert got.t == pytest.approx(ref.t, abs=1e-6 * max(1.0, abs(ref.t)))
+        v = data.at.f + np.einsum("imk,ik->im", data.at.g, got.dx)
+        assert np.all((n - 1) * got.t <= v.sum(axis=0) - v.max(axis=0) + 1e-6)
+    assert fewer >= 3
