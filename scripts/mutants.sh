@@ -24,7 +24,7 @@ declare -A TARGETS=(
   [deploy/gen_acl.py]="tests/test_gen_acl.py tests/test_deploy.py|identities _check_run _rule _role_rules _shared_rules acl_block"
   [swarm/bus.py]="tests/test_bus.py tests/test_log_records.py|key_matches _chunks_match"
   [coordinator/weights.py]="tests/test_weights_graph.py tests/test_graph_assess.py tests/test_guarantee_edges.py tests/test_mut_graph.py tests/test_mut_weights.py|"
-  [coordinator/step_rows.py]="tests/test_guarantee_edges.py tests/test_mut_step_rows.py|collision_rows virtual_directions pair_cones join_cones band_caps Tree max_spanning_tree keep_tree tree_cones connected link_caps lost_links at_risk"
+  [coordinator/step_rows.py]="tests/test_guarantee_edges.py tests/test_mut_step_rows.py tests/test_reach.py|collision_rows rows_within_reach cones_within_reach virtual_directions pair_cones join_cones band_caps Tree max_spanning_tree keep_tree tree_cones connected link_caps lost_links at_risk"
   [coordinator/formulation/collision.py]="tests/test_mut_formulation.py|"
   [coordinator/formulation/kcoverage.py]="tests/test_mut_formulation.py tests/test_kcoverage_agree.py|"
   [coordinator/formulation/caps.py]="tests/test_mut_formulation.py|"
@@ -34,7 +34,8 @@ declare -A TARGETS=(
   [worldsim/recorder.py]="tests/test_mut_flush.py|Recorder.flush"
   [coordinator/solvers/socp_fast.py]="tests/test_guarantee_edges.py tests/test_mut_socp_gap.py|_finish _single"
   [coordinator/solvers/sdp_ipm.py]="tests/test_guarantee_edges.py tests/test_mut_sdp_ipm.py|_verdict _residuals"
-  [coordinator/solvers/pairs.py]="tests/test_guarantee_edges.py|pairs_within meeting_pairs"
+  [coordinator/solvers/pairs.py]="tests/test_guarantee_edges.py tests/test_mut_step_rows.py|pairs_within meeting_pairs delaunay_links"
+  [coordinator/solvers/socp_step.py]="tests/test_reach.py|_all_but_largest"
   [worldsim/logtools.py]="tests/test_log_records.py tests/test_recorder.py|recover _copy_records"
 )
 
