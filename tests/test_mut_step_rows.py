@@ -142,8 +142,17 @@ def test_tree_spanning_lengths_holds():
     assert not Tree(n=4, i=np.array([0, 1, 2, 0]), j=np.array([1, 2, 3, 3])).spanning
 
 
+@pytest.fixture(params=["delaunay", "radius"])
+def tree_path(request, monkeypatch):
+    """Both ways max_spanning_tree finds its tree: the Delaunay edges (where Qhull triangulates
+    the team) and the radius search (delaunay_links None: what a degenerate team takes)."""
+    if request.param == "radius":
+        monkeypatch.setattr(step_rows, "delaunay_links", lambda x: None)
+    return request.param
+
+
 @pytest.mark.parametrize("seed", range(6))
-def test_max_spanning_tree_is_a_minimum_spanning_tree_of_the_links(seed):
+def test_max_spanning_tree_is_a_minimum_spanning_tree_of_the_links(seed, tree_path):
     rng = np.random.default_rng(seed)
     n = int(rng.integers(3, 30))
     x = rng.uniform(0, 2.0, (n, 2))
@@ -159,7 +168,7 @@ def test_max_spanning_tree_is_a_minimum_spanning_tree_of_the_links(seed):
     assert t.spanning == brute_connected(x, q_max)
 
 
-def test_max_spanning_tree_needs_the_full_radius():
+def test_max_spanning_tree_needs_the_full_radius(tree_path):
     """A chain of links of 0.9 q_max: the radius must double all the way to q_max."""
     x = line(6, 0.9)
     t = step_rows.max_spanning_tree(x, 0.1, 1.0)
@@ -170,7 +179,7 @@ def test_max_spanning_tree_needs_the_full_radius():
     assert step_rows.max_spanning_tree(x, 0.1, 1.0).i.size == 0
 
 
-def test_max_spanning_tree_dense_team_uses_short_links():
+def test_max_spanning_tree_dense_team_uses_short_links(tree_path):
     x = line(9, 0.1)  # connected at q_max / 8 already
     t = step_rows.max_spanning_tree(x, 0.1, 1.0)
     assert t.spanning and np.allclose(t.lengths(x), 0.1)
@@ -272,7 +281,7 @@ def test_a_tree_of_a_smaller_or_larger_team_is_not_kept_nor_a_certificate():
     assert step_rows.connected(line(3, 0.5), 1.0, big)  # the links decide: connected
 
 
-def test_max_spanning_tree_does_not_stop_at_a_forest():
+def test_max_spanning_tree_does_not_stop_at_a_forest(tree_path):
     """Two tight clusters 0.3 apart: at q_max / 8 they are two components; the tree spans them."""
     a = np.array([[0.0, 0.0], [0.05, 0.0], [0.0, 0.05]])
     x = np.concatenate([a, a + [0.35, 0.0]])
@@ -280,7 +289,7 @@ def test_max_spanning_tree_does_not_stop_at_a_forest():
     assert t.spanning and t.lengths(x).max() == pytest.approx(0.3, rel=1e-12)
 
 
-def test_max_spanning_tree_of_a_wide_team_doubles_to_q_max():
+def test_max_spanning_tree_of_a_wide_team_doubles_to_q_max(tree_path):
     """q_max = 100, links of 90: the radius 12.5 doubles to 100 and ends (a schedule that does
     not reach q_max never ends)."""
     t = step_rows.max_spanning_tree(line(5, 90.0), 5.0, 100.0)
@@ -356,3 +365,38 @@ def test_a_team_in_two_clusters_beyond_q_max_gets_the_forest():
     x = np.concatenate([a, a + [5.0, 0.0]])
     t = step_rows.max_spanning_tree(x, 0.1, 1.0)
     assert not t.spanning and t.i.size == 14 and t.lengths(x).max() <= 1.0
+
+
+def test_radius_search_lists_the_fewest_pairs(monkeypatch):
+    """The radius search starts at q_max / 8 and doubles only until the pairs connect the team:
+    a dense team never lists its pairs within q_max."""
+    monkeypatch.setattr(step_rows, "delaunay_links", lambda x: None)
+    radii = []
+    real = step_rows.pairs_within
+    monkeypatch.setattr(step_rows, "pairs_within", lambda x, r: radii.append(r) or real(x, r))
+    step_rows.max_spanning_tree(line(9, 0.1), 0.1, 1.0)
+    assert radii == [0.125]
+    radii.clear()
+    step_rows.max_spanning_tree(line(6, 0.9), 0.1, 1.0)
+    assert radii == [0.125, 0.25, 0.5, 1.0]
+    radii.clear()
+    step_rows.max_spanning_tree(line(5, 90.0), 5.0, 100.0)
+    assert radii == [12.5, 25.0, 50.0, 100.0]
+
+
+def test_a_team_qhull_triangulates_takes_the_delaunay_tree(monkeypatch):
+    """No radius search where the Delaunay edges within q_max span the team, also when the
+    longest tree link is exactly q_max; the tree is the minimum spanning tree."""
+    def no_search(x, r):
+        raise AssertionError("the radius search ran")
+
+    monkeypatch.setattr(step_rows, "pairs_within", no_search)
+    rng = np.random.default_rng(11)
+    x = rng.uniform(0, 1.0, (40, 2))
+    t = step_rows.max_spanning_tree(x, 0.1, 2.0)
+    edges, length = dense_msf_length(x, 2.0)
+    assert t.spanning and t.lengths(x).sum() == pytest.approx(length, rel=1e-12)
+    a = np.array([[0.0, 0.0], [-0.3, 0.4], [-0.3, -0.4]])  # two triangles whose closest pair is 1.0 apart, exactly
+    x = np.concatenate([a, a * [-1.0, 1.0] + [1.0, 0.0]])
+    t = step_rows.max_spanning_tree(x, 0.1, 1.0)
+    assert t.spanning and t.lengths(x).max() == 1.0

@@ -54,6 +54,10 @@ def test_cones_beyond_the_reach_are_left_out():
     got = cones_within_reach(cones, rho)
     assert got.i.tolist() == [1] and got.tree.tolist() == [False]  # 0.5 + 0.2 <= 1; 0.79 + 0.2 > 0.98; the edge holds
     assert cones_within_reach(PairCones(cones.i[:1], cones.j[:1], p[:1], cones.cap[:1], cones.tree[:1]), rho) is None
+    # inside the room: a cone whose reach is short of its cap by less than REACH_ROOM is kept
+    inside = PairCones(i=np.array([0]), j=np.array([1]), p=np.array([[0.8 - 0.2 * (1 + 0.5 * REACH_ROOM), 0.0]]),
+                       cap=np.array([0.8]), tree=np.array([True]))
+    assert cones_within_reach(inside, rho) is inside
 
 
 @pytest.mark.parametrize("seed", range(4))
