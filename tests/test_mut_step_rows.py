@@ -400,3 +400,19 @@ def test_a_team_qhull_triangulates_takes_the_delaunay_tree(monkeypatch):
     x = np.concatenate([a, a * [-1.0, 1.0] + [1.0, 0.0]])
     t = step_rows.max_spanning_tree(x, 0.1, 1.0)
     assert t.spanning and t.lengths(x).max() == 1.0
+
+
+def test_delaunay_links_need_d_plus_two_agents():
+    """Fewer than d + 2 agents: None (the radius search); d + 2 in general position: the edges."""
+    from coordinator.solvers.pairs import delaunay_links
+
+    tri = np.array([[0.0, 0.0], [1.0, 0.1], [0.2, 1.0]])
+    assert delaunay_links(tri) is None
+    four = np.concatenate([tri, [[1.0, 1.0]]])
+    links = delaunay_links(four)
+    assert links is not None and 5 <= links[0].size <= 6 and np.all(links[0] < links[1])
+    tet = np.array([[0.0, 0.0, 0.0], [1.0, 0.1, 0.0], [0.2, 1.0, 0.1], [0.1, 0.2, 1.0]])
+    assert delaunay_links(tet) is None
+    five = np.concatenate([tet, [[1.0, 1.0, 1.0]]])
+    links = delaunay_links(five)
+    assert links is not None and links[0].size >= 9

@@ -250,13 +250,14 @@ def _band_team(rng, n, m, d, standoff=0.2, tol=0.1):
     return x, o
 
 
-@pytest.mark.parametrize("d,gradient", [(2, True), (2, False), (3, True), (3, False)])
-def test_sparse_band_is_the_dense_band_bit_for_bit(monkeypatch, d, gradient):
+@pytest.mark.parametrize("d,gradient,low", [(2, True, 0.1), (2, False, 0.1), (3, True, 0.1), (3, False, 0.1),
+                                             (2, True, 0.2), (3, True, 0.2)])
+def test_sparse_band_is_the_dense_band_bit_for_bit(monkeypatch, d, gradient, low):
     """target_band from a k-d tree's pairs (a large team) against the n x m offsets: the same
     weights, gradients and mask bit for bit, in the same memory layouts, edges and a zero
-    distance included."""
-    s = SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free", agent_agent=0.0)
-    x, o = _band_team(np.random.default_rng(d + 10 * gradient), 3000, 40, d)
+    distance included (inside the band when it reaches the target: tolerance_low = standoff)."""
+    s = SensingConfig(standoff=0.2, tolerance_low=low, tolerance_high=0.1, gamma="scale_free", agent_agent=0.0)
+    x, o = _band_team(np.random.default_rng(d + 10 * gradient), 3000, 40, d, tol=0.1)
     monkeypatch.setattr(W, "SPARSE_BAND", 10**12)
     dense, dense_band = W.target_band(x, o, s, gradient)
     monkeypatch.setattr(W, "SPARSE_BAND", 0)
@@ -267,6 +268,7 @@ def test_sparse_band_is_the_dense_band_bit_for_bit(monkeypatch, d, gradient):
     if gradient:
         assert np.array_equal(sparse.g, dense.g) and sparse.g.strides == dense.g.strides
         assert np.all(sparse.g[3, 3 % 40] == 0.0)  # on the target: no direction, gradient 0
+        assert sparse_band[3, 3 % 40] == (low >= 0.2) and np.all(np.isfinite(sparse.g))
     else:
         assert sparse.g is None and dense.g is None
 
@@ -279,6 +281,9 @@ def test_sparse_band_is_taken_past_the_pair_count(monkeypatch):
     monkeypatch.setattr(W, "_sparse_band", lambda *a: calls.append(a) or real(*a))
     W.target_band(x, o, s)
     assert not calls  # 2,000 pairs: the dense offsets
+    monkeypatch.setattr(W, "SPARSE_BAND", 2000)
+    W.target_band(x, o, s)
+    assert not calls  # exactly the limit: still dense
     monkeypatch.setattr(W, "SPARSE_BAND", 1999)
     W.target_band(x, o, s)
     assert len(calls) == 1
