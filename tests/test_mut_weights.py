@@ -287,3 +287,19 @@ def test_sparse_band_is_taken_past_the_pair_count(monkeypatch):
     monkeypatch.setattr(W, "SPARSE_BAND", 1999)
     W.target_band(x, o, s)
     assert len(calls) == 1
+
+
+def test_sparse_band_looks_only_at_the_pairs_within_the_outer_radius(monkeypatch):
+    """The k-d tree's query is the band's outer radius: the candidates the sparse band checks
+    are the pairs within standoff + tolerance_high (as counted densely), not more."""
+    s = SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free", agent_agent=0.0)
+    x, o = _band_team(np.random.default_rng(8), 3000, 40, 2)
+    _, dist = W.target_offsets(x, o)
+    within = int(np.count_nonzero(dist <= 0.3 * (1 + 1e-9)))  # the radius with its room for rounding
+    assert within > np.count_nonzero(dist <= 0.3)  # agents on the edge: the room matters
+    sizes = []
+    real = W.in_band
+    monkeypatch.setattr(W, "in_band", lambda d, *a: sizes.append(np.size(d)) or real(d, *a))
+    monkeypatch.setattr(W, "SPARSE_BAND", 0)
+    W.target_band(x, o, s)
+    assert sizes == [within] and 0 < within < dist.size // 4
