@@ -180,3 +180,37 @@ def test_k2_rows_that_cannot_bind_are_left_out_with_the_same_optimum(monkeypatch
         v = data.at.f + np.einsum("imk,ik->im", data.at.g, got.dx)
         assert np.all((n - 1) * got.t <= v.sum(axis=0) - v.max(axis=0) + 1e-6)
     assert fewer >= 3
+
+
+def test_k2_rows_of_a_target_every_agent_sees_and_an_agent_at_the_standoff(monkeypatch):
+    """A team that all sees one target (every agent active: no zero weights' row L >= 0) with
+    an agent exactly at the standoff (weight 1, gradient exactly 0): the pruned k = 2 rows give
+    the cvxpy reference's optimum (StepProblem: every row, its own formulation)."""
+    from coordinator.formulation.problem import StepProblem
+
+    cfg = PlannerConfig(
+        dim=2, dt=0.1, speeds=0.2, formulation="socp",
+        sensing=SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free", agent_agent=0.0),
+        coverage=CoverageConfig(k=2, method="sum_smallest"), solver=SolverConfig("auto"), max_backtracks=0)
+    o = np.zeros((1, 2))
+    angle = np.linspace(0.0, 2.0 * np.pi, 10, endpoint=False)
+    radius = np.array([0.2, 0.13, 0.27, 0.15, 0.25, 0.18, 0.22, 0.12, 0.28, 0.21])
+    x = radius[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    x[0] = [0.2, 0.0]  # exactly at the standoff: the gradient is exactly 0
+    planner = Planner(cfg)
+    step = planner.problem_for(10, 1)
+    assert isinstance(step, ConicStep)
+    seen = []
+    solve = ConicStep.solve
+    monkeypatch.setattr(ConicStep, "solve", lambda self, data, solver, options: seen.append(data) or solve(self, data, solver, options))
+    for _ in range(3):
+        x = planner.step(x, o).waypoints
+    monkeypatch.undo()
+    data = seen[0]
+    assert np.all(data.at.f > 0.0) and np.all(data.at.g[0] == 0.0) and data.at.f[0, 0] == 1.0
+    ref = StepProblem(step.shape)
+    for data in seen:
+        got = step.solve(data, "CLARABEL", {})
+        want = ref.solve(data, "CLARABEL", {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10})
+        assert got.ok and want.ok
+        assert got.t == pytest.approx(want.t, abs=1e-6 * max(1.0, abs(want.t)))
