@@ -24,7 +24,7 @@ from coordinator.solvers.pairs import components, delaunay_links, meeting_pairs,
 # already closer to the limit than that is capped where it is (dx = 0 stays feasible).
 CAP_FRACTION = 1e-4
 # A spanning tree with links at risk is recomputed after this many steps (a new maximum
-# spanning tree costs a k-d tree query over every link: 70 ms at 10,000 agents).
+# spanning tree costs a Delaunay triangulation of the team: 38 ms at 10,000 agents).
 REFRESH_STEPS = 10
 # Relative room when a row or cone is judged out of a solve's reach (rows_within_reach).
 REACH_ROOM = 1e-6

@@ -79,11 +79,7 @@ def _band_only(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float, band:
     major = dist.T.flags.c_contiguous and diff.transpose(1, 2, 0).flags.c_contiguous
     base, dbase = (dist.T, diff.transpose(1, 2, 0)) if major else (dist, diff)
     at = np.nonzero(band.T if major else band)  # (target, agent) pairs if major, else (agent, target)
-    d_at = base[at]
-    off = d_at - r
-    f_at = np.exp((-0.5 * gamma**2) * (off * off))
-    tau = np.divide(off * f_at, d_at, out=np.zeros_like(d_at), where=d_at > 0.0)
-    tau *= -(gamma**2)
+    f_at, tau = _gauss_at(base[at], r, gamma)
     f, g = zeros_as(dist), zeros_as(diff)
     f_base, g_base = (f.T, g.transpose(1, 2, 0)) if major else (f, g)
     f_base[at] = f_at
@@ -93,6 +89,16 @@ def _band_only(diff: np.ndarray, dist: np.ndarray, r: float, gamma: float, band:
     else:
         g_base[at] = tau[:, None] * dbase[at]
     return Weights(f=f, g=g)
+
+
+def _gauss_at(d_at: np.ndarray, r: float, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """(f, tau) of the Gaussian weight at the distances d_at (1-D, the pairs in the band), as
+    gaussian_weights computes them: g = tau (x_i - o_j), tau 0 where d = 0."""
+    off = d_at - r
+    f_at = np.exp((-0.5 * gamma**2) * (off * off))
+    tau = np.divide(off * f_at, d_at, out=np.zeros_like(d_at), where=d_at > 0.0)
+    tau *= -(gamma**2)
+    return f_at, tau
 
 
 def target_weights(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig,
@@ -144,15 +150,11 @@ def _sparse_band(agents: np.ndarray, targets: np.ndarray, sensing: SensingConfig
     i, j, diff, dist = i[inside], j[inside], diff[inside], dist[inside]
     band_base = np.zeros((m, n), dtype=bool)
     band_base[j, i] = True
-    off = dist - r
-    gamma = sensing.gamma_value
-    f_at = np.exp((-0.5 * gamma**2) * (off * off))
+    f_at, tau = _gauss_at(dist, r, sensing.gamma_value)
     f_base = np.zeros((m, n))
     f_base[j, i] = f_at
     if not gradient:
         return Weights(f=f_base.T, g=None), band_base.T
-    tau = np.divide(off * f_at, dist, out=np.zeros_like(dist), where=dist > 0.0)
-    tau *= -(gamma**2)
     g_base = np.zeros((m, d, n))
     for k in range(d):
         g_base[j, k, i] = tau * diff[:, k]
