@@ -284,7 +284,7 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     if visibility_reported(config, n, m) and (diagnostics or guarantee):
         lam_v = lambda2(visibility_laplacian(at.f, agent_weights(agents, config.sensing, outside=0.0).f))
     obs = seen.sum(axis=0)
-    ks = config.coverage.k_per_target(m) if config.coverage else (1,) * m
+    ks = _coverage_ks(config, m)
     if config.coverage is not None:
         coverage = bool(np.all(obs >= np.array(ks)))
     elif config.formulation == "socp":
@@ -303,9 +303,12 @@ def with_target_lambdas(config: PlannerConfig, assessment: Assessment, w_at: np.
     at (a no-op where it has them)."""
     if assessment.lambda2_targets is not None:
         return assessment
-    m = w_at.shape[1]
-    ks = config.coverage.k_per_target(m) if config.coverage else (1,) * m
-    return replace(assessment, lambda2_targets=target_lambda2s(w_at, ks))
+    return replace(assessment, lambda2_targets=target_lambda2s(w_at, _coverage_ks(config, w_at.shape[1])))
+
+
+def _coverage_ks(config: PlannerConfig, m: int) -> tuple[int, ...]:
+    """k per target (1 without k-coverage)."""
+    return config.coverage.k_per_target(m) if config.coverage else (1,) * m
 
 
 def _network(config: PlannerConfig, agents: np.ndarray, tol: float, net: Weights | None, tree):
