@@ -49,7 +49,8 @@ def bench_config(ns: argparse.Namespace) -> PlannerConfig:
     formulation = "socp" if ns.formulation == "socp" else "sdp"
     with_network = ns.network if ns.network is not None else formulation == "sdp" and ns.formulation != "kcoverage"
     method = ns.network_method or ("lmi" if formulation == "sdp" else "spanning_tree")
-    network = NetworkConfig(q_min=ns.q_min, q_max=ns.q_max, method=method) if with_network else None
+    network = (NetworkConfig(q_min=ns.q_min, q_max=ns.q_max, method=method, edge_connectivity=ns.edge_connectivity)
+               if with_network else None)
     coverage = CoverageConfig(k=k, method=ns.method) if k is not None else None
     collision = CollisionConfig(ns.collision) if ns.collision is not None else None
     return PlannerConfig(dim=ns.dim, dt=0.1, speeds=0.2, formulation=formulation, sensing=sensing, network=network,
@@ -98,6 +99,7 @@ def run_bench(ns: argparse.Namespace) -> dict:
     if config.coverage is not None:
         out.update({"k": config.coverage.k, "method": ns.method})
     out.update({"collision": ns.collision, "network_method": None if config.network is None else config.network.method,
+                "edge_connectivity": None if config.network is None else config.network.edge_connectivity,
                 "backend": planner.backend(ns.agents, ns.targets), "peak_rss_mib": _peak_rss_mib()})
     return out
 
@@ -139,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep the network connected (default: on for the SDP, off for the SOCP)")
     p.add_argument("--network-method", choices=("lmi", "spanning_tree"), default=None,
                    help="how (default: lmi for the SDP, spanning_tree for the SOCP)")
+    p.add_argument("--edge-connectivity", type=int, choices=(1, 2), default=1,
+                   help="spanning_tree: 2 also keeps the links that cover the tree's edges (default 1)")
     p.add_argument("--q-min", type=float, default=0.2, help="f_N's q_min (default 0.2)")
     p.add_argument("--q-max", type=float, default=2.0, help="f_N's q_max (default 2.0)")
     p.add_argument("--collision", type=float, default=None, metavar="D_MIN",
@@ -172,6 +176,8 @@ def checked(ns: argparse.Namespace) -> argparse.Namespace:
         raise ValueError(f"--collision: expected a distance > 0, got {ns.collision}")
     if ns.k is not None and not 1 <= ns.k <= ns.agents:
         raise ValueError(f"--k: expected 1 <= k <= --agents, got {ns.k}")
+    if ns.edge_connectivity == 2 and (ns.network_method or ("lmi" if ns.formulation != "socp" else "spanning_tree")) != "spanning_tree":
+        raise ValueError("--edge-connectivity 2: needs --network-method spanning_tree")
     if not 0 < ns.q_min < ns.q_max:
         raise ValueError(f"--q-min, --q-max: expected 0 < q_min < q_max, got {ns.q_min}, {ns.q_max}")
     return ns

@@ -93,16 +93,25 @@ class NetworkConfig:
     method  "lmi": lambda2(L_N) >= margin as an LMI (eq. 7); "spanning_tree": every link of a
             maximum spanning tree of f_N stays within q_max (a second-order cone per link at
             risk: connected by construction, O(n)).
+    edge_connectivity  2 (spanning_tree only): the links that cover the tree's edges are
+            kept within q_max as well, so the kept links are 2-edge-connected where the links
+            allow (the loss of any one link leaves the team connected).
     """
 
     q_min: float
     q_max: float
     method: str = "lmi"
+    edge_connectivity: int = 1
 
     def __post_init__(self) -> None:
         _positive("network.q_min", self.q_min)
         if self.method not in NETWORK_METHODS:
             raise ConfigError(f"network.method: expected one of {NETWORK_METHODS}, got {self.method!r}")
+        if isinstance(self.edge_connectivity, bool) or self.edge_connectivity not in (1, 2):
+            raise ConfigError(f"network.edge_connectivity: expected 1 or 2, got {self.edge_connectivity!r}")
+        if self.edge_connectivity == 2 and self.method != "spanning_tree":
+            raise ConfigError("network.edge_connectivity: 2 needs method = 'spanning_tree', got method "
+                              f"{self.method!r}")
         if not self.q_max > self.q_min:
             raise ConfigError(f"network.q_max: expected a number > q_min = {self.q_min}, got {self.q_max!r}")
 

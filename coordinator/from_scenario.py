@@ -14,7 +14,8 @@ def planner_config(sc: Scenario) -> PlannerConfig:
                             gamma=s.gamma, agent_agent=s.agent_agent, agent_standoff=s.agent_standoff,
                             agent_tolerance=s.agent_tolerance, cutoff=s.cutoff,
                             acquire_tails=s.acquire_tails, track_tails=s.track_tails)
-    network = NetworkConfig(sc.network.q_min, sc.network.q_max, sc.network.method) if sc.network else None
+    network = (NetworkConfig(sc.network.q_min, sc.network.q_max, sc.network.method, sc.network.edge_connectivity)
+               if sc.network else None)
     coverage = None
     if sc.coverage:  # one k for every target stays one number: it then holds for any subset of them
         ks = tuple(sc.coverage.k)

@@ -249,7 +249,7 @@ class Assessment:
     coverage: bool
     connectivity: bool | None
     separation: bool | None
-    network_certificate: str | None = None  # what showed lambda2(L_N) > 0 (or not): lambda2, spanning_tree, components
+    network_certificate: str | None = None  # what showed lambda2(L_N) > 0 (or not): lambda2, spanning_tree, two_edge_connected, components
 
     def guarantees(self) -> dict[str, bool]:
         out = {"coverage": self.coverage}
@@ -323,7 +323,7 @@ def _network(config: PlannerConfig, agents: np.ndarray, tol: float, net: Weights
     if c.method == "lmi":
         return lam, lam > tol, "lambda2"
     if tree is not None and tree.n == n and tree.holds(agents, c.q_max):
-        return lam, True, "spanning_tree"
+        return lam, True, "two_edge_connected" if tree.two_edge else "spanning_tree"
     return lam, n < 2 or connected(agents, c.q_max), "components"
 
 

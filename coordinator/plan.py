@@ -38,7 +38,7 @@ class PlanReport:
     capped_links: int = 0  # radio links held within q_max by a cap in the returned step
     solves: int = 0  # convex solves this step
     trust_scale: float = 1.0  # the step fraction remembered for the next step (trust region)
-    network_certificate: str | None = None  # what showed connectivity: lambda2, spanning_tree, components
+    network_certificate: str | None = None  # what showed connectivity: lambda2, spanning_tree, two_edge_connected, components
 
 
 @dataclass(frozen=True)

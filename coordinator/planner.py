@@ -147,7 +147,7 @@ class Planner:
         net = self._net_weights(x)
         if self.tree_method:
             memory.tree = step_rows.keep_tree(memory.tree, x, rho_full, self.config.network.q_min,
-                                              self.config.network.q_max)
+                                              self.config.network.q_max, self.config.network.edge_connectivity)
         band = target_band(x, o, self.config.sensing)
         now = graph.assess(self.config, x, o, band=band, diagnostics=False, net=net, tree=memory.tree, lambdas=False)
         promised = {k: v for k, v in now.guarantees().items() if v}

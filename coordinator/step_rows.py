@@ -15,10 +15,12 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from coordinator.solvers.data import BandCaps, PairCones, PairRows
 from coordinator.solvers.outcome import OFF
-from coordinator.solvers.pairs import components, delaunay_links, meeting_pairs, pairs_within, spanning_tree
+from coordinator.solvers.pairs import (RootedForest, components, cover_tree, delaunay_links, meeting_pairs, pairs_within,
+                                      spanning_tree)
 
 # A capped pair ends strictly inside its limit, with room for the solver's tolerance; a pair
 # already closer to the limit than that is capped where it is (dx = 0 stays feasible).
@@ -29,6 +31,9 @@ REFRESH_STEPS = 10
 # Relative room when a row or cone is judged out of a solve's reach (rows_within_reach).
 REACH_ROOM = 1e-6
 NO_PAIRS = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+# network.edge_connectivity = 2: the bridges left by the Delaunay links are looked for among all
+# the links within q_max (a k-d tree query from the smaller side) for at most this many of them.
+BRIDGE_SEARCH = 32
 
 
 def collision_rows(x: np.ndarray, rho: np.ndarray, d_min: float, push: bool) -> PairRows:
@@ -118,35 +123,51 @@ def band_caps(x: np.ndarray, o: np.ndarray, capped: np.ndarray, low: float, high
 
 @dataclass(frozen=True)
 class Tree:
-    """A spanning tree (a forest where the links do not connect the team) of the radio links:
-    edges (i, j), i < j, over n agents."""
+    """The kept links: a spanning tree (a forest where the links do not connect the team) of
+    the radio links, its first `size` edges (i, j), i < j, over n agents; after them, for
+    network.edge_connectivity = 2, the links that cover its edges (2-edge-connected where the
+    links allow; `bridges` tree edges are left uncovered)."""
 
     n: int
     i: np.ndarray
     j: np.ndarray
     age: int = 0  # steps since it was computed
+    size: int = -1  # the spanning tree's edges (-1: all of i, j)
+    bridges: int = -1  # tree edges no kept link covers (-1: not asked for)
+
+    @property
+    def tree_edges(self) -> int:
+        return self.i.shape[0] if self.size < 0 else self.size
 
     @property
     def spanning(self) -> bool:
-        return self.i.shape[0] == self.n - 1
+        return self.tree_edges == self.n - 1
+
+    @property
+    def two_edge(self) -> bool:
+        """Whether the kept links are 2-edge-connected (no link's loss disconnects them)."""
+        return self.spanning and self.bridges == 0 and self.n > 2
 
     def lengths(self, x: np.ndarray) -> np.ndarray:
         return np.linalg.norm(x[self.i] - x[self.j], axis=1)
 
     def holds(self, x: np.ndarray, q_max: float) -> bool:
-        """Every agent connected through tree links within range at x: lambda2(L_N) > 0."""
+        """Every kept link within range at x: the tree connects every agent, lambda2(L_N) > 0
+        (and with 2-edge-connected links, the loss of any one link leaves it connected)."""
         return self.spanning and bool(np.all(self.lengths(x) <= q_max))
 
 
-def max_spanning_tree(x: np.ndarray, q_min: float, q_max: float) -> Tree:
+def max_spanning_tree(x: np.ndarray, q_min: float, q_max: float, edge_connectivity: int = 1) -> Tree:
     """A maximum spanning tree of f_N over the links within q_max: the Euclidean minimum
     spanning tree (f_N falls with the length). Its links are no longer than the bottleneck
     distance, so the pairs within a radius r already hold it once they connect the team: the
     radius starts at q_max / 8 and doubles up to q_max (a dense team never lists all its
     links: at 10,000 agents those within q_max are ~10^6). Where Qhull triangulates the team,
-    the tree is taken from the Delaunay edges (pairs.delaunay_links) instead, when they span."""
+    the tree is taken from the Delaunay edges (pairs.delaunay_links) instead, when they span.
+    edge_connectivity = 2: with the links that cover its edges (two_edge_links)."""
     n, r = x.shape[0], q_max / 8.0
     links = delaunay_links(x)
+    tree = None
     if links is not None:
         i, j = links
         dist = np.linalg.norm(x[i] - x[j], axis=1)
@@ -154,30 +175,93 @@ def max_spanning_tree(x: np.ndarray, q_min: float, q_max: float) -> Tree:
         i, j, dist = i[within], j[within], dist[within]
         pick = spanning_tree(n, i, j, dist)
         if pick.size == n - 1:  # a forest here: the radius search below decides
-            return Tree(n=n, i=i[pick], j=j[pick])
-    while True:
-        i, j, dist = pairs_within(x, r)
-        if r >= q_max or components(n, i, j) == 1:
-            break
-        r = min(q_max, 2.0 * r)
-    pick = spanning_tree(n, i, j, dist)
-    return Tree(n=n, i=i[pick], j=j[pick])
+            tree = Tree(n=n, i=i[pick], j=j[pick])
+    if tree is None:
+        while True:
+            i, j, dist = pairs_within(x, r)
+            if r >= q_max or components(n, i, j) == 1:
+                break
+            r = min(q_max, 2.0 * r)
+        pick = spanning_tree(n, i, j, dist)
+        tree = Tree(n=n, i=i[pick], j=j[pick])
+    return two_edge_links(tree, x, q_max, links) if edge_connectivity == 2 else tree
 
 
-def keep_tree(old: Tree | None, x: np.ndarray, rho: np.ndarray, q_min: float, q_max: float) -> Tree:
-    """The tree for this step: the last one while it spans and holds at x, and either none of
-    its links can reach q_max within one step (it constrains nothing) or it is younger than
-    REFRESH_STEPS; else a new maximum spanning tree of the current links (the most slack).
-    A kept tree is as good a certificate as a new one: only the slack differs."""
-    if old is not None and old.n == x.shape[0] and old.holds(x, q_max):
+def two_edge_links(tree: Tree, x: np.ndarray, q_max: float, links=None) -> Tree:
+    """The tree with links (within q_max) that cover its edges, so that the kept links are
+    2-edge-connected where the links allow it. The Delaunay links within q_max are tried
+    shortest first (pairs.cover_tree: each picked link covers a tree edge no shorter one
+    does), or where Qhull cannot triangulate the team the pairs within twice the tree's longest
+    link; a tree edge they leave uncovered is a bridge of their graph, and is looked for among
+    all the links within q_max, the shortest one across it (BRIDGE_SEARCH of them at most).
+    Where no link crosses, the edge stays a bridge (`bridges` counts them)."""
+    n = tree.n
+    ti, tj = tree.i[:tree.tree_edges], tree.j[:tree.tree_edges]
+    forest = RootedForest(n, ti, tj)
+    covered = np.zeros(ti.shape[0], dtype=bool)
+    extra = [NO_PAIRS]
+    links = delaunay_links(x) if links is None else links
+    if links is None and ti.size:  # no triangulation: the pairs within twice the longest tree link
+        i, j, _ = pairs_within(x, min(q_max, 2.0 * float(tree.lengths(x)[:ti.size].max())))
+        links = i, j
+    if links is not None:
+        i, j = links
+        dist = np.linalg.norm(x[i] - x[j], axis=1)
+        on_tree = np.isin(i * n + j, ti * n + tj)
+        keep = (dist <= q_max) & ~on_tree
+        i, j, dist = i[keep], j[keep], dist[keep]
+        order = np.argsort(dist, kind="stable")
+        picked = order[cover_tree(forest, i[order], j[order], covered)]
+        extra.append((i[picked], j[picked]))
+    open_edges = np.flatnonzero(~covered)
+    for e in open_edges[:BRIDGE_SEARCH]:
+        if not covered[e]:
+            link = _across(x, forest, int(e), q_max, ti, tj)
+            if link is not None:
+                a, b = np.array([link[0]]), np.array([link[1]])
+                cover_tree(forest, a, b, covered)
+                extra.append((a, b))
+    ei = np.concatenate([p[0] for p in extra]).astype(np.int64)
+    ej = np.concatenate([p[1] for p in extra]).astype(np.int64)
+    lo, hi = np.minimum(ei, ej), np.maximum(ei, ej)
+    return Tree(n=n, i=np.concatenate([ti, lo]), j=np.concatenate([tj, hi]), age=tree.age,
+                size=ti.shape[0], bridges=int((~covered).sum()))
+
+
+def _across(x: np.ndarray, forest: RootedForest, e: int, q_max: float, ti: np.ndarray, tj: np.ndarray):
+    """The shortest link within q_max across tree edge e (between the subtree below it and the
+    rest of its component), other than e itself, or None."""
+    child = int(ti[e]) if forest.parent[ti[e]] == tj[e] else int(tj[e])
+    inside = forest.below(child)
+    rest = (forest.comp == forest.comp[child]) & ~inside
+    a, b = np.flatnonzero(inside), np.flatnonzero(rest)
+    if a.size == 0 or b.size == 0:
+        return None
+    pairs = cKDTree(x[a]).sparse_distance_matrix(cKDTree(x[b]), q_max, output_type="ndarray")
+    pa, pb, dist = a[pairs["i"]], b[pairs["j"]], pairs["v"]
+    other = ~(((pa == ti[e]) & (pb == tj[e])) | ((pa == tj[e]) & (pb == ti[e])))
+    if not other.any():
+        return None
+    k = np.flatnonzero(other)[np.argmin(dist[other])]
+    return int(pa[k]), int(pb[k])
+
+
+def keep_tree(old: Tree | None, x: np.ndarray, rho: np.ndarray, q_min: float, q_max: float,
+              edge_connectivity: int = 1) -> Tree:
+    """The kept links for this step: the last ones while they span and hold at x, and either
+    none of them can reach q_max within one step (they constrain nothing) or they are younger
+    than REFRESH_STEPS; else a new maximum spanning tree of the current links (the most slack),
+    with its covering links for edge_connectivity = 2. A kept tree is as good a certificate as
+    a new one: only the slack differs."""
+    if old is not None and old.n == x.shape[0] and old.holds(x, q_max) and (old.bridges >= 0) == (edge_connectivity == 2):
         relaxed = np.all(old.lengths(x) + rho[old.i] + rho[old.j] <= (1.0 - CAP_FRACTION) * q_max)
         if relaxed or old.age < REFRESH_STEPS:
-            return Tree(old.n, old.i, old.j, old.age + 1)
-    return max_spanning_tree(x, q_min, q_max)
+            return replace(old, age=old.age + 1)
+    return max_spanning_tree(x, q_min, q_max, edge_connectivity)
 
 
 def tree_cones(tree: Tree, x: np.ndarray, rho: np.ndarray, q_max: float) -> PairCones | None:
-    """Cones on the tree's links that can reach q_max within one step (the others cannot break)."""
+    """Cones on the kept links that can reach q_max within one step (the others cannot break)."""
     length = tree.lengths(x)
     risk = length + rho[tree.i] + rho[tree.j] > (1.0 - CAP_FRACTION) * q_max
     if not np.any(risk):

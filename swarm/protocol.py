@@ -131,7 +131,7 @@ class Clock(_Message):
     }
 
 
-NETWORK_CERTIFICATES = ("", "lambda2", "spanning_tree", "components")
+NETWORK_CERTIFICATES = ("", "lambda2", "spanning_tree", "two_edge_connected", "components")
 COORDINATOR_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
@@ -166,8 +166,9 @@ class StepReport(_Message):
     dropped: tuple[tuple[str, int], ...] = ()  # bad messages dropped, by reason
     waypoints: tuple[tuple[float, ...], ...] = ()  # one row per planned agent
     # what showed connectivity at the planned positions: "lambda2" (the network LMI's
-    # eigenvalue), "spanning_tree" (the kept tree's links within range), "components" (the
-    # links' components); "" without a network
+    # eigenvalue), "spanning_tree" (the kept tree's links within range), "two_edge_connected"
+    # (network.edge_connectivity = 2: the kept links, 2-edge-connected, within range),
+    # "components" (the links' components); "" without a network
     network_certificate: str = ""
     # who planned the step (coordinator.leader): the planning coordinator's name (its
     # ``--name``), its leader epoch (1 for the first leader of a run, +1 at every takeover),

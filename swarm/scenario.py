@@ -28,6 +28,7 @@ FORMULATIONS = ("sdp", "socp")
 OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion", "min_trace_covariance")
 COVERAGE_METHODS = ("combinations", "sum_smallest")
 NETWORK_METHODS = ("lmi", "spanning_tree")
+EDGE_CONNECTIVITY = (1, 2)  # [network] edge_connectivity: 2 keeps links that cover the tree's
 GAMMA_RULES = ("paper", "scale_free")
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
@@ -69,11 +70,14 @@ class NetworkSpec:
     method: how connectivity is kept: "lmi" (lambda2(L_N) >= margin, eq. 7: the SDP's default)
     or "spanning_tree" (every link of a maximum spanning tree stays within q_max, a cone per
     link: the SOCP's default, O(n)).
+    edge_connectivity: 2 (spanning_tree only) also keeps the links that cover the tree's
+    edges, so that the loss of any one link leaves the team connected where the links allow.
     """
 
     q_min: float
     q_max: float
     method: str = "lmi"
+    edge_connectivity: int = 1
 
 
 @dataclass(frozen=True)
@@ -261,7 +265,7 @@ def _build(top: Fields, text: str) -> Scenario:
     objective = top.choice("objective", OBJECTIVES, "max_lambda2_visibility")
     margin, max_backtracks = top.num("margin", 1e-4, positive=True), top.integer("max_backtracks", 0, 3)
     sensing = _sensing(top.table("sensing", _SENSING_KEYS, required=True))
-    network = _network(top.table("network", ("q_min", "q_max", "method")), formulation)
+    network = _network(top.table("network", ("q_min", "q_max", "method", "edge_connectivity")), formulation)
     collision = _collision(top.table("collision", ("d_min",)))
     agents = _agents(top.table("agents", ("speed", "positions", "random"), required=True), dim, seed)
     targets = parse_targets(top, dim)
@@ -340,7 +344,10 @@ def _network(t: Fields | None, formulation: str) -> NetworkSpec | None:
     if not q_max > q_min:
         raise ScenarioError(t.src, t.fld("q_max"), f"a number > network.q_min = {q_min}", t.data["q_max"])
     method = t.choice("method", NETWORK_METHODS, "lmi" if formulation == "sdp" else "spanning_tree")
-    return NetworkSpec(q_min, q_max, method)
+    edges = t.choice("edge_connectivity", EDGE_CONNECTIVITY, 1)
+    if edges == 2 and method != "spanning_tree":
+        raise ScenarioError(t.src, t.fld("edge_connectivity"), "1 with method = 'lmi' (2 needs method = 'spanning_tree')", edges)
+    return NetworkSpec(q_min, q_max, method, edges)
 
 
 def _coverage(t: Fields | None, n: int, m: int) -> CoverageSpec | None:

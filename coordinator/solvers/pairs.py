@@ -1,13 +1,14 @@
 """Agent pairs found with a spatial index (scipy.spatial.cKDTree), never an n x n array: the
 pairs that can meet within one step (collision rows), the radio links and a maximum spanning
-tree of them (connectivity without an LMI, DESIGN §4). Memory O(n + pairs).
+tree of them (connectivity without an LMI, DESIGN §4), and the links that make that tree
+2-edge-connected (cover_tree). Memory O(n + pairs).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+from scipy.sparse.csgraph import connected_components, depth_first_order, minimum_spanning_tree
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
 
@@ -77,3 +78,82 @@ def spanning_tree(n: int, i: np.ndarray, j: np.ndarray, length: np.ndarray) -> n
     keys = i.astype(np.int64) * n + j
     order = np.argsort(keys)
     return order[np.searchsorted(keys[order], ti.astype(np.int64) * n + tj)]
+
+
+class RootedForest:
+    """A forest (i, j) on n nodes rooted in each component: parent (-1 at a root), depth,
+    the edge to the parent (`up`, -1 at a root), the component of each node, and a depth-first
+    preorder (`tin`: each node's place in it; `size`: its subtree's, which follows it there)."""
+
+    def __init__(self, n: int, i: np.ndarray, j: np.ndarray) -> None:
+        graph = coo_matrix((np.ones(i.shape[0]), (i, j)), shape=(n, n)).tocsr()
+        _, comp = connected_components(graph, directed=False)
+        self.n, self.comp = n, comp
+        self.parent = np.full(n, -1, dtype=np.int64)
+        sym = (graph + graph.T).tocsr()
+        orders = []
+        for root in np.unique(comp, return_index=True)[1]:
+            order, pred = depth_first_order(sym, int(root), directed=False)
+            self.parent[order[1:]] = pred[order[1:]]
+            orders.append(order)
+        order = np.concatenate(orders)
+        self.tin = np.empty(n, dtype=np.int64)
+        self.tin[order] = np.arange(n)
+        depth, size, par = [0] * n, [1] * n, self.parent.tolist()
+        for v in order.tolist():  # parents come first in a preorder
+            if par[v] >= 0:
+                depth[v] = depth[par[v]] + 1
+        for v in reversed(order.tolist()):
+            if par[v] >= 0:
+                size[par[v]] += size[v]
+        self.depth, self.size = np.asarray(depth, dtype=np.int64), np.asarray(size, dtype=np.int64)
+        child = np.where(self.parent[i] == j, i, j)  # each edge's end below the other
+        self.up = np.full(n, -1, dtype=np.int64)
+        self.up[child] = np.arange(i.shape[0])
+
+    def below(self, v: int) -> np.ndarray:
+        """Whether each node is in v's subtree (v included)."""
+        return (self.tin >= self.tin[v]) & (self.tin < self.tin[v] + self.size[v])
+
+
+def cover_tree(forest: RootedForest, ci: np.ndarray, cj: np.ndarray, covered: np.ndarray) -> np.ndarray:
+    """Greedily, in the order given (shortest first), the candidate links (ci, cj) (none of them
+    a forest edge) that each cover a forest edge still uncovered: a link covers the edges of the
+    forest path between its ends, and a forest edge with a covering link is no bridge of the
+    forest plus the links. `covered` (bool per forest edge) is updated in place; returns the
+    indices of the links picked. A union-find climbs past covered edges, so each edge is
+    covered once: O((n + links) alpha(n))."""
+    parent, depth, up, comp = forest.parent, forest.depth, forest.up, forest.comp
+    top = np.arange(forest.n)  # top[v] == v while the edge above v is uncovered (or v is a root)
+    top[up >= 0] = np.where(covered[up[up >= 0]], parent[up >= 0], np.flatnonzero(up >= 0))
+    top = top.tolist()
+    par, dep, upl, comps = parent.tolist(), depth.tolist(), up.tolist(), comp.tolist()
+    cov = covered.tolist()
+    left = cov.count(False)
+
+    def find(v: int) -> int:
+        while top[v] != v:
+            top[v] = top[top[v]]
+            v = top[v]
+        return v
+
+    picked = []
+    for k, (a, b) in enumerate(zip(ci.tolist(), cj.tolist())):
+        if left == 0:
+            break
+        if comps[a] != comps[b]:
+            continue
+        a, b = find(a), find(b)
+        used = False
+        while a != b:
+            if dep[a] < dep[b]:
+                a, b = b, a
+            cov[upl[a]] = True  # the uncovered edge above the deeper end
+            left -= 1
+            used = True
+            top[a] = par[a]
+            a = find(a)
+        if used:
+            picked.append(k)
+    covered[:] = cov
+    return np.asarray(picked, dtype=np.int64)

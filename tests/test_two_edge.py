@@ -1,0 +1,297 @@
+"""[network] edge_connectivity = 2 (issue #13's "optionally add the edges that make it
+2-edge-connected, for slack"): the links kept with the spanning tree, the union-find that picks
+them (pairs.cover_tree over a pairs.RootedForest), the search across the bridges the Delaunay
+links leave, the configuration's checks, and planner runs whose radio network stays
+2-edge-connected on every step, measured exactly (every link within q_max removed in turn).
+"""
+
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+import pytest
+
+from coordinator import step_rows
+from coordinator.config import NetworkConfig
+from coordinator.errors import ConfigError
+from coordinator.solvers.pairs import RootedForest, components, cover_tree, pairs_within
+from coordinator.step_rows import BRIDGE_SEARCH, Tree
+from swarm.errors import ScenarioError
+from swarm.run.sim import run_sim
+from swarm.scenario import find_scenario, load_scenario
+
+
+def bridges(n: int, i: np.ndarray, j: np.ndarray) -> int | None:
+    """The bridges of the graph (i, j) on n nodes, by removing each edge in turn (None: not
+    connected)."""
+    if components(n, i, j) != 1:
+        return None
+    keep = np.ones(i.shape[0], dtype=bool)
+    count = 0
+    for k in range(i.shape[0]):
+        keep[k] = False
+        count += components(n, i[keep], j[keep]) != 1
+        keep[k] = True
+    return count
+
+
+def link_bridges(x: np.ndarray, q_max: float) -> int | None:
+    i, j, _ = pairs_within(x, q_max)
+    return bridges(x.shape[0], i, j)
+
+
+def team(seed: int) -> tuple[np.ndarray, float]:
+    """Small teams of every kind the tree search meets: random, with coincident agents, flat
+    (a line in R^2, a plane in R^3: no triangulation), on a grid."""
+    rng = np.random.default_rng(seed)
+    n, d = int(rng.integers(3, 36)), int(rng.integers(2, 4))
+    x = rng.normal(size=(n, d)) * rng.uniform(0.1, 1.0)
+    kind = seed % 4
+    if kind == 1:
+        x[1] = x[0]
+    elif kind == 2:
+        x[:, -1] = 0.0
+    elif kind == 3:
+        x = np.round(x * 3.0) / 3.0
+    return x, float(rng.uniform(0.2, 1.5))
+
+
+@pytest.mark.parametrize("seed", range(120))
+def test_kept_links_are_two_edge_connected_where_the_links_are(seed):
+    x, q_max = team(seed)
+    n = x.shape[0]
+    t = step_rows.max_spanning_tree(x, 0.05, q_max, edge_connectivity=2)
+    assert np.all(t.lengths(x) <= q_max)  # links only
+    assert np.all(t.i < t.j) and t.size == t.tree_edges
+    keys = t.i * n + t.j
+    assert np.unique(keys).size == keys.size  # no link kept twice, none of the tree's again
+    plain = step_rows.max_spanning_tree(x, 0.05, q_max)
+    assert np.array_equal(t.i[:t.size], plain.i) and np.array_equal(t.j[:t.size], plain.j)  # the same tree first
+    links = link_bridges(x, q_max)
+    if links is None:  # the links do not connect the team: a forest, not promised
+        assert not t.spanning
+        return
+    kept = bridges(n, t.i, t.j)
+    assert t.spanning and kept is not None
+    assert kept == t.bridges  # the count it reports is exact
+    assert t.two_edge == (kept == 0 and n > 2)
+    if links == 0:
+        assert kept == 0  # where the links allow it, the kept ones are 2-edge-connected
+
+
+def test_each_kept_link_covers_a_bridge_no_shorter_one_does():
+    """A ring of 8 at 0.5 with a chord: the tree is 7 ring links, the one more ring link closes
+    the ring; nothing else is kept."""
+    angle = 2 * np.pi * np.arange(8) / 8
+    x = np.column_stack([np.cos(angle), np.sin(angle)]) * (0.5 / (2 * np.sin(np.pi / 8)))
+    t = step_rows.max_spanning_tree(x, 0.05, 0.55, edge_connectivity=2)
+    assert t.size == 7 and t.i.size == 8 and t.bridges == 0 and t.two_edge
+    assert np.allclose(t.lengths(x), 0.5)
+
+
+def test_a_bridge_of_the_links_stays_and_is_counted():
+    """Two triangles joined by one link: that link is a bridge of every graph of links."""
+    tri = np.array([[0.0, 0.0], [0.3, 0.0], [0.15, 0.25]])
+    x = np.vstack([tri, tri + [0.8, 0.0]])
+    t = step_rows.max_spanning_tree(x, 0.05, 0.55, edge_connectivity=2)
+    assert link_bridges(x, 0.55) == 1
+    assert t.spanning and t.bridges == 1 and not t.two_edge
+    assert bridges(6, t.i, t.j) == 1 and t.i.size == 7  # 5 tree links and one that closes each triangle
+    assert step_rows.max_spanning_tree(x, 0.05, 0.55).bridges == -1  # not asked for
+
+
+def test_two_agents_are_never_two_edge_connected():
+    x = np.array([[0.0, 0.0], [0.1, 0.0]])
+    t = step_rows.max_spanning_tree(x, 0.05, 0.5, edge_connectivity=2)
+    assert t.spanning and t.bridges == 1 and not t.two_edge
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_bridges_the_candidates_leave_are_found_among_all_links(seed):
+    """No candidates but the tree's own links (links=): every tree edge is a bridge of them, so
+    the search across bridges (pairs within q_max) does all the work, BRIDGE_SEARCH at most."""
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(4, 30))
+    x = rng.uniform(0, 1.0, (n, 2))
+    q_max = 0.6
+    tree = step_rows.max_spanning_tree(x, 0.05, q_max)
+    if not tree.spanning:
+        pytest.skip("a forest")
+    t = step_rows.two_edge_links(tree, x, q_max, links=(tree.i, tree.j))
+    assert np.all(t.lengths(x) <= q_max)
+    assert bridges(n, t.i, t.j) == t.bridges
+    if link_bridges(x, q_max) == 0 and n - 1 <= BRIDGE_SEARCH:
+        assert t.bridges == 0
+
+
+def test_the_bridge_search_stops_after_bridge_search_edges():
+    x = np.zeros((BRIDGE_SEARCH + 12, 2))
+    x[:, 0] = 0.1 * np.arange(x.shape[0])
+    x[1::2, 1] = 0.05  # a zigzag: every agent links to its next two
+    tree = Tree(n=x.shape[0], i=np.arange(x.shape[0] - 1), j=np.arange(1, x.shape[0]))
+    t = step_rows.two_edge_links(tree, x, 0.25, links=(tree.i, tree.j))
+    assert link_bridges(x, 0.25) == 0
+    assert t.bridges > 0  # the search gave up: what it reports is what is left
+    assert bridges(x.shape[0], t.i, t.j) == t.bridges
+
+
+@pytest.mark.parametrize("seed", range(15))
+def test_rooted_forest_against_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 40))
+    x = rng.uniform(0, 1.0, (n, 2))
+    tree = step_rows.max_spanning_tree(x, 0.05, float(rng.uniform(0.1, 0.5)))
+    f = RootedForest(n, tree.i, tree.j)
+    children = collections.defaultdict(list)
+    for v in range(n):
+        if f.parent[v] >= 0:
+            children[f.parent[v]].append(v)
+            assert f.depth[v] == f.depth[f.parent[v]] + 1
+            e = f.up[v]
+            assert {int(tree.i[e]), int(tree.j[e])} == {v, int(f.parent[v])}
+        else:
+            assert f.depth[v] == 0 and f.up[v] == -1
+    assert np.array_equal(np.sort(f.up[f.up >= 0]), np.arange(tree.i.size))  # each edge above one node
+    assert np.array_equal(np.sort(f.tin), np.arange(n))
+    for v in range(n):
+        sub, todo = set(), [v]
+        while todo:
+            a = todo.pop()
+            sub.add(a)
+            todo += children[a]
+        assert set(np.flatnonzero(f.below(v)).tolist()) == sub and f.size[v] == len(sub)
+
+
+def test_cover_tree_counts_each_edge_once_and_skips_links_across_components():
+    # two paths 0-1-2-3 and 4-5; link 0-3 covers the first's three edges, 1-2 then nothing, 3-4 joins components
+    f = RootedForest(6, np.array([0, 1, 2, 4]), np.array([1, 2, 3, 5]))
+    covered = np.zeros(4, dtype=bool)
+    picked = cover_tree(f, np.array([0, 1, 3]), np.array([3, 2, 4]), covered)
+    assert picked.tolist() == [0] and covered.tolist() == [True, True, True, False]
+    covered = np.array([False, True, False, False])  # already covered edges are not counted again
+    assert cover_tree(f, np.array([1]), np.array([3]), covered).tolist() == [0]
+    assert covered.tolist() == [False, True, True, False]
+    assert cover_tree(f, np.array([1]), np.array([2]), covered).size == 0
+
+
+def test_keep_tree_keeps_the_covering_links_and_recomputes_when_asked_otherwise():
+    angle = 2 * np.pi * np.arange(8) / 8
+    x = np.column_stack([np.cos(angle), np.sin(angle)]) * (0.5 / (2 * np.sin(np.pi / 8)))
+    rho = np.full(8, 0.01)
+    t = step_rows.keep_tree(None, x, rho, 0.05, 0.55, edge_connectivity=2)
+    kept = step_rows.keep_tree(t, x, rho, 0.05, 0.55, edge_connectivity=2)
+    assert kept.age == 1 and np.array_equal(kept.i, t.i) and kept.bridges == 0 and kept.size == 7
+    plain = step_rows.keep_tree(t, x, rho, 0.05, 0.55, edge_connectivity=1)
+    assert plain.bridges == -1 and plain.i.size == 7 and plain.age == 0  # the setting changed: a new tree
+    cones = step_rows.tree_cones(kept, x, np.full(8, 0.1), 0.55)
+    assert cones.i.size == 8 and cones.tree.all()  # every kept link at risk gets its cone
+    moved = x.copy()
+    moved[0] *= 1.5  # the closing link breaks: recomputed
+    assert not kept.holds(moved, 0.55)
+
+
+def test_configuration_checks():
+    with pytest.raises(ConfigError, match="network.edge_connectivity: 2 needs method = 'spanning_tree'"):
+        NetworkConfig(0.1, 0.6, "lmi", edge_connectivity=2)
+    with pytest.raises(ConfigError, match="network.edge_connectivity: expected 1 or 2, got 3"):
+        NetworkConfig(0.1, 0.6, "spanning_tree", edge_connectivity=3)
+    with pytest.raises(ConfigError, match="expected 1 or 2, got True"):
+        NetworkConfig(0.1, 0.6, "spanning_tree", edge_connectivity=True)
+    assert NetworkConfig(0.1, 0.6).edge_connectivity == 1
+
+
+SCENARIO = """
+name = "relay"
+description = "two targets further apart than q_max: the team must relay between them"
+dim = 2
+dt = 0.1
+steps = 60
+seed = 0
+formulation = "{formulation}"
+[sensing]
+standoff = 0.2
+tolerance = 0.1
+gamma = "scale_free"
+[agents]
+speed = 0.2
+random = {{ count = {count}, center = [0.0, 0.0], sigma = 0.1 }}
+[network]
+q_min = 0.1
+q_max = {q_max}
+method = "spanning_tree"
+{edges}
+[collision]
+d_min = 0.02
+[[targets]]
+position = [-0.6, 0.0]
+motion = "random_walk"
+sigma = 0.01
+[[targets]]
+position = [0.6, 0.0]
+motion = "random_walk"
+sigma = 0.01
+"""
+
+
+def run(tmp_path, edges: str, formulation: str, count: int, q_max: float, steps: int):
+    path = tmp_path / "relay.toml"
+    path.write_text(SCENARIO.format(edges=edges, formulation=formulation, count=count, q_max=q_max)
+                    .replace("steps = 60", f"steps = {steps}"))
+    result = run_sim(load_scenario(path), progress=False)
+    return [np.asarray(r.waypoints) for r in result.reports], result.reports
+
+
+def relay_run(tmp_path, edges: int):
+    """The shipped `relay` scenario with network.edge_connectivity = edges."""
+    text = find_scenario("relay").read_text()
+    assert "edge_connectivity = 2" in text
+    path = tmp_path / f"relay-{edges}.toml"
+    path.write_text(text.replace("edge_connectivity = 2", f"edge_connectivity = {edges}"))
+    result = run_sim(load_scenario(path), progress=False)
+    return [np.asarray(r.waypoints) for r in result.reports], result.reports
+
+
+def test_the_network_stays_two_edge_connected_on_every_step(tmp_path):
+    """`relay`: two targets 1.2 apart, links of at most 0.3. With edge_connectivity = 2 the
+    network has no bridge on any step (every link within q_max removed in turn) and the
+    reports say so; with the tree alone the same run relays through single links."""
+    positions, reports = relay_run(tmp_path, 2)
+    assert len(positions) == 80
+    assert [link_bridges(x, 0.3) for x in positions] == [0] * 80
+    assert {r.network_certificate for r in reports} == {"two_edge_connected"}
+    assert all(dict(r.guarantees)["connectivity"] and dict(r.guarantees)["separation"] for r in reports)
+    covered = [dict(r.guarantees)["coverage"] for r in reports]
+    assert True in covered and all(covered[covered.index(True):])  # acquired, then held
+    positions, reports = relay_run(tmp_path, 1)
+    counts = [link_bridges(x, 0.3) for x in positions]
+    assert None not in counts and sum(c > 0 for c in counts) >= 10  # the setting matters
+    assert {r.network_certificate for r in reports} == {"spanning_tree"}
+
+
+def test_the_sdp_interior_point_takes_the_covering_links(tmp_path):
+    from coordinator.from_scenario import planner_config
+    from coordinator.planner import Planner
+
+    path = tmp_path / "relay.toml"
+    path.write_text(SCENARIO.format(edges="edge_connectivity = 2", formulation="sdp", count=14, q_max=0.3))
+    assert Planner(planner_config(load_scenario(path))).backend(14, 2) == "sdp_ipm"
+    positions, reports = run(tmp_path, "edge_connectivity = 2", formulation="sdp", count=14, q_max=0.3, steps=8)
+    assert [link_bridges(x, 0.3) for x in positions] == [0] * len(positions)
+    assert {r.network_certificate for r in reports} == {"two_edge_connected"}
+
+
+@pytest.mark.parametrize("value, message", [
+    ("edge_connectivity = 3", "network.edge_connectivity"),
+    ("edge_connectivity = 2.0", "network.edge_connectivity"),
+    ('edge_connectivity = 2\nmethod = "lmi"', "network.edge_connectivity"),
+])
+def test_scenario_field_checks(tmp_path, value, message):
+    path = tmp_path / "bad.toml"
+    text = SCENARIO.format(edges=value, formulation="socp", count=10, q_max=0.3)
+    if "lmi" in value:
+        text = text.replace('method = "spanning_tree"\n', "")
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=message) as err:
+        load_scenario(path)
+    assert str(path) in str(err.value)
