@@ -234,9 +234,7 @@ def _across(x: np.ndarray, forest: RootedForest, e: int, q_max: float, ti: np.nd
     child = int(ti[e]) if forest.parent[ti[e]] == tj[e] else int(tj[e])
     inside = forest.below(child)
     rest = (forest.comp == forest.comp[child]) & ~inside
-    a, b = np.flatnonzero(inside), np.flatnonzero(rest)
-    if a.size == 0 or b.size == 0:
-        return None
+    a, b = np.flatnonzero(inside), np.flatnonzero(rest)  # never empty: e's ends are one on each side
     pairs = cKDTree(x[a]).sparse_distance_matrix(cKDTree(x[b]), q_max, output_type="ndarray")
     pa, pb, dist = a[pairs["i"]], b[pairs["j"]], pairs["v"]
     other = ~(((pa == ti[e]) & (pb == tj[e])) | ((pa == tj[e]) & (pb == ti[e])))

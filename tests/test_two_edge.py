@@ -8,6 +8,7 @@ links leave, the configuration's checks, and planner runs whose radio network st
 from __future__ import annotations
 
 import collections
+import itertools
 
 import numpy as np
 import pytest
@@ -105,6 +106,10 @@ def test_two_agents_are_never_two_edge_connected():
     x = np.array([[0.0, 0.0], [0.1, 0.0]])
     t = step_rows.max_spanning_tree(x, 0.05, 0.5, edge_connectivity=2)
     assert t.spanning and t.bridges == 1 and not t.two_edge
+    empty = np.zeros(0, dtype=np.int64)  # nor one: fewer than 3 agents have no two disjoint paths to keep
+    assert Tree(n=1, i=empty, j=empty, size=0, bridges=0).spanning
+    assert not Tree(n=1, i=empty, j=empty, size=0, bridges=0).two_edge
+    assert Tree(n=3, i=np.array([0, 1, 0]), j=np.array([1, 2, 2]), size=2, bridges=0).two_edge
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -123,6 +128,43 @@ def test_bridges_the_candidates_leave_are_found_among_all_links(seed):
     assert bridges(n, t.i, t.j) == t.bridges
     if link_bridges(x, q_max) == 0 and n - 1 <= BRIDGE_SEARCH:
         assert t.bridges == 0
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_across_is_the_shortest_link_across_the_edge(seed):
+    """step_rows._across against brute force: for every tree edge, the shortest pair within
+    q_max with one end below the edge and the other in the rest of the component, the edge
+    itself left out (on a grid, so that links share ends)."""
+    rng = np.random.default_rng(200 + seed)
+    n = int(rng.integers(4, 25))
+    x = np.round(rng.uniform(0, 1.0, (n, 2)) * 6) / 6 + rng.normal(0, 1e-3, (n, 2))
+    q_max = float(rng.uniform(0.3, 0.7))
+    tree = step_rows.max_spanning_tree(x, 0.05, q_max)
+    forest = RootedForest(n, tree.i, tree.j)
+    for e in range(tree.i.size):
+        child = tree.i[e] if forest.parent[tree.i[e]] == tree.j[e] else tree.j[e]
+        inside = forest.below(int(child))
+        best = None
+        for a, b in itertools.product(np.flatnonzero(inside), np.flatnonzero(~inside & (forest.comp == forest.comp[child]))):
+            d = np.linalg.norm(x[a] - x[b])
+            if d <= q_max and {int(a), int(b)} != {int(tree.i[e]), int(tree.j[e])} and (best is None or d < best[0]):
+                best = (d, {int(a), int(b)})
+        got = step_rows._across(x, forest, e, q_max, tree.i, tree.j)
+        assert (got is None) == (best is None)
+        if got is not None:
+            assert set(got) == best[1]
+
+
+def test_a_long_line_is_covered_by_the_pairs_within_twice_its_longest_tree_link():
+    """60 agents on a line, 0.1 apart, links up to 0.25 (Qhull cannot triangulate a line): the
+    tree is the 59 links between neighbours, and the links to the agent after next (0.2, twice
+    the longest tree link) cover them all, more tree edges than the bridge search would take."""
+    x = np.zeros((60, 2))
+    x[:, 0] = 0.1 * np.arange(60)
+    assert step_rows.delaunay_links(x) is None
+    t = step_rows.max_spanning_tree(x, 0.05, 0.25, edge_connectivity=2)
+    assert t.size == 59 > BRIDGE_SEARCH and t.bridges == 0 and t.two_edge
+    assert np.allclose(t.lengths(x)[59:], 0.2)
 
 
 def test_the_bridge_search_stops_after_bridge_search_edges():
@@ -184,6 +226,8 @@ def test_keep_tree_keeps_the_covering_links_and_recomputes_when_asked_otherwise(
     assert kept.age == 1 and np.array_equal(kept.i, t.i) and kept.bridges == 0 and kept.size == 7
     plain = step_rows.keep_tree(t, x, rho, 0.05, 0.55, edge_connectivity=1)
     assert plain.bridges == -1 and plain.i.size == 7 and plain.age == 0  # the setting changed: a new tree
+    again = step_rows.keep_tree(plain, x, rho, 0.05, 0.55, edge_connectivity=2)
+    assert again.bridges == 0 and again.i.size == 8 and again.age == 0  # and back: the covering links again
     cones = step_rows.tree_cones(kept, x, np.full(8, 0.1), 0.55)
     assert cones.i.size == 8 and cones.tree.all()  # every kept link at risk gets its cone
     moved = x.copy()
