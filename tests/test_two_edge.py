@@ -193,7 +193,7 @@ def test_rooted_forest_against_brute_force(seed):
             e = f.up[v]
             assert {int(tree.i[e]), int(tree.j[e])} == {v, int(f.parent[v])}
         else:
-            assert f.depth[v] == 0 and f.up[v] == -1
+            assert f.parent[v] == -1 and f.depth[v] == 0 and f.up[v] == -1
     assert np.array_equal(np.sort(f.up[f.up >= 0]), np.arange(tree.i.size))  # each edge above one node
     assert np.array_equal(np.sort(f.tin), np.arange(n))
     for v in range(n):
@@ -209,12 +209,23 @@ def test_cover_tree_counts_each_edge_once_and_skips_links_across_components():
     # two paths 0-1-2-3 and 4-5; link 0-3 covers the first's three edges, 1-2 then nothing, 3-4 joins components
     f = RootedForest(6, np.array([0, 1, 2, 4]), np.array([1, 2, 3, 5]))
     covered = np.zeros(4, dtype=bool)
-    picked = cover_tree(f, np.array([0, 1, 3]), np.array([3, 2, 4]), covered)
-    assert picked.tolist() == [0] and covered.tolist() == [True, True, True, False]
+    picked = cover_tree(f, np.array([3, 0, 1]), np.array([4, 3, 2]), covered)
+    assert picked.tolist() == [1] and covered.tolist() == [True, True, True, False]
     covered = np.array([False, True, False, False])  # already covered edges are not counted again
     assert cover_tree(f, np.array([1]), np.array([3]), covered).tolist() == [0]
     assert covered.tolist() == [False, True, True, False]
     assert cover_tree(f, np.array([1]), np.array([2]), covered).size == 0
+    covered = np.zeros(4, dtype=bool)  # a link from the second component to the first: skipped too
+    assert cover_tree(f, np.array([4, 5]), np.array([3, 0]), covered).size == 0 and not covered.any()
+
+
+def test_cover_tree_goes_on_until_every_edge_is_covered():
+    """A path of 4 edges and two links covering 2 each: both are needed (the count of edges left
+    ends the loop early only at 0)."""
+    f = RootedForest(5, np.array([0, 1, 2, 3]), np.array([1, 2, 3, 4]))
+    covered = np.zeros(4, dtype=bool)
+    assert cover_tree(f, np.array([0, 2, 1]), np.array([2, 4, 3]), covered).tolist() == [0, 1]
+    assert covered.all()
 
 
 def test_keep_tree_keeps_the_covering_links_and_recomputes_when_asked_otherwise():
