@@ -100,6 +100,36 @@ def test_a_bridge_of_the_links_stays_and_is_counted():
     assert t.spanning and t.bridges == 1 and not t.two_edge
     assert bridges(6, t.i, t.j) == 1 and t.i.size == 7  # 5 tree links and one that closes each triangle
     assert step_rows.max_spanning_tree(x, 0.05, 0.55).bridges == -1  # not asked for
+    rho = np.full(6, 0.01)
+    kept = step_rows.keep_tree(t, x, rho, 0.05, 0.55, edge_connectivity=2)
+    assert kept.age == 1 and kept.bridges == 1  # a bridge left is no reason to recompute
+
+
+def test_a_plain_tree_is_not_reported_two_edge_connected():
+    angle = 2 * np.pi * np.arange(8) / 8
+    x = np.column_stack([np.cos(angle), np.sin(angle)]) * (0.5 / (2 * np.sin(np.pi / 8)))
+    plain = step_rows.max_spanning_tree(x, 0.05, 0.55)
+    assert plain.spanning and plain.bridges == -1 and not plain.two_edge
+
+
+def test_a_covering_link_of_exactly_q_max_is_a_link():
+    """A square of side 0.5 with q_max = 0.5: the sides are links (f_N > 0 up to q_max
+    inclusive), so the fourth closes the tree's three."""
+    x = np.array([[0.0, 0.0], [0.5, 0.0], [0.5, 0.5], [0.0, 0.5]])
+    t = step_rows.max_spanning_tree(x, 0.05, 0.5, edge_connectivity=2)
+    assert t.size == 3 and t.i.size == 4 and t.bridges == 0 and t.two_edge
+    assert np.all(t.lengths(x) == 0.5)
+
+
+def test_the_delaunay_links_alone_cover_what_they_can(monkeypatch):
+    """Without the search across bridges (BRIDGE_SEARCH = 0) the candidates do it alone: the
+    square's fourth side (exactly q_max) and the ring's closing link."""
+    monkeypatch.setattr(step_rows, "BRIDGE_SEARCH", 0)
+    x = np.array([[0.0, 0.0], [0.5, 0.0], [0.5, 0.5], [0.0, 0.5]])
+    assert step_rows.max_spanning_tree(x, 0.05, 0.5, edge_connectivity=2).bridges == 0
+    angle = 2 * np.pi * np.arange(8) / 8
+    ring = np.column_stack([np.cos(angle), np.sin(angle)]) * (0.5 / (2 * np.sin(np.pi / 8)))
+    assert step_rows.max_spanning_tree(ring, 0.05, 0.55, edge_connectivity=2).bridges == 0
 
 
 def test_two_agents_are_never_two_edge_connected():
