@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import collections
 import itertools
+import re
 
 import numpy as np
 import pytest
@@ -286,53 +287,22 @@ def test_configuration_checks():
     assert NetworkConfig(0.1, 0.6).edge_connectivity == 1
 
 
-SCENARIO = """
-name = "relay"
-description = "two targets further apart than q_max: the team must relay between them"
-dim = 2
-dt = 0.1
-steps = 60
-seed = 0
-formulation = "{formulation}"
-[sensing]
-standoff = 0.2
-tolerance = 0.1
-gamma = "scale_free"
-[agents]
-speed = 0.2
-random = {{ count = {count}, center = [0.0, 0.0], sigma = 0.1 }}
-[network]
-q_min = 0.1
-q_max = {q_max}
-method = "spanning_tree"
-{edges}
-[collision]
-d_min = 0.02
-[[targets]]
-position = [-0.6, 0.0]
-motion = "random_walk"
-sigma = 0.01
-[[targets]]
-position = [0.6, 0.0]
-motion = "random_walk"
-sigma = 0.01
-"""
-
-
-def run(tmp_path, edges: str, formulation: str, count: int, q_max: float, steps: int):
-    path = tmp_path / "relay.toml"
-    path.write_text(SCENARIO.format(edges=edges, formulation=formulation, count=count, q_max=q_max)
-                    .replace("steps = 60", f"steps = {steps}"))
-    result = run_sim(load_scenario(path), progress=False)
-    return [np.asarray(r.waypoints) for r in result.reports], result.reports
-
-
-def relay_run(tmp_path, edges: int):
-    """The shipped `relay` scenario with network.edge_connectivity = edges."""
+def relay_text(**swaps: str) -> str:
+    """The shipped `relay` scenario's text with some of its settings swapped (by key: edges,
+    formulation, count, steps; each setting's own line, not the comments)."""
     text = find_scenario("relay").read_text()
-    assert "edge_connectivity = 2" in text
+    patterns = {"edges": r"^edge_connectivity = 2$", "formulation": r'^formulation = "socp"$',
+                "count": r"count = 24,", "steps": r"^steps = 80$"}
+    for key, new in swaps.items():
+        text, count = re.subn(patterns[key], lambda _m, new=new: new, text, flags=re.M)
+        assert count == 1, key
+    return text
+
+
+def relay_run(tmp_path, edges: int, **swaps: str):
+    """The shipped `relay` scenario with network.edge_connectivity = edges."""
     path = tmp_path / f"relay-{edges}.toml"
-    path.write_text(text.replace("edge_connectivity = 2", f"edge_connectivity = {edges}"))
+    path.write_text(relay_text(edges=f"edge_connectivity = {edges}", **swaps))
     result = run_sim(load_scenario(path), progress=False)
     return [np.asarray(r.waypoints) for r in result.reports], result.reports
 
@@ -358,25 +328,23 @@ def test_the_sdp_interior_point_takes_the_covering_links(tmp_path):
     from coordinator.from_scenario import planner_config
     from coordinator.planner import Planner
 
-    path = tmp_path / "relay.toml"
-    path.write_text(SCENARIO.format(edges="edge_connectivity = 2", formulation="sdp", count=14, q_max=0.3))
+    swaps = {"formulation": 'formulation = "sdp"', "count": "count = 14,", "steps": "steps = 8"}
+    path = tmp_path / "relay-sdp.toml"
+    path.write_text(relay_text(**swaps))
     assert Planner(planner_config(load_scenario(path))).backend(14, 2) == "sdp_ipm"
-    positions, reports = run(tmp_path, "edge_connectivity = 2", formulation="sdp", count=14, q_max=0.3, steps=8)
+    positions, reports = relay_run(tmp_path, 2, **swaps)
     assert [link_bridges(x, 0.3) for x in positions] == [0] * len(positions)
     assert {r.network_certificate for r in reports} == {"two_edge_connected"}
 
 
-@pytest.mark.parametrize("value, message", [
-    ("edge_connectivity = 3", "network.edge_connectivity"),
-    ("edge_connectivity = 2.0", "network.edge_connectivity"),
-    ('edge_connectivity = 2\nmethod = "lmi"', "network.edge_connectivity"),
-])
-def test_scenario_field_checks(tmp_path, value, message):
+@pytest.mark.parametrize("value", ["edge_connectivity = 3", "edge_connectivity = 2.0",
+                                   'edge_connectivity = 2\nmethod = "lmi"'])
+def test_scenario_field_checks(tmp_path, value):
     path = tmp_path / "bad.toml"
-    text = SCENARIO.format(edges=value, formulation="socp", count=10, q_max=0.3)
+    text = relay_text(edges=value)
     if "lmi" in value:
         text = text.replace('method = "spanning_tree"\n', "")
     path.write_text(text)
-    with pytest.raises(ScenarioError, match=message) as err:
+    with pytest.raises(ScenarioError, match="network.edge_connectivity") as err:
         load_scenario(path)
     assert str(path) in str(err.value)
