@@ -77,22 +77,18 @@ def captured(ns: argparse.Namespace) -> dict:
     return programs[-1]
 
 
-def scaling(cones: list, rng: np.random.Generator) -> tuple[sp.csr_matrix, np.ndarray, list]:
-    """A random positive block-diagonal scaling W^2 with the cones' blocks; its row weights and
-    blocks."""
-    parts, diag, blocks = [], [], []
+def scaling(cones: list, rng: np.random.Generator) -> sp.csr_matrix:
+    """A random positive block-diagonal scaling W^2 with the cones' blocks: a diagonal for the
+    nonnegative rows, a positive definite block per cone."""
+    parts = []
     for kind, *rest in cones:
         if kind == "l":
-            w = rng.uniform(1e-2, 1e2, rest[0])
-            parts.append(sp.diags(w))
-            diag.append(w)
+            parts.append(sp.diags(rng.uniform(1e-2, 1e2, rest[0])))
         else:
             size, count = rest
             B = rng.normal(size=(count, size, size))
-            B = B @ B.transpose(0, 2, 1) + np.eye(size)
-            parts.extend(sp.csr_matrix(b) for b in B)
-            blocks.append(B)
-    return sp.block_diag(parts).tocsr(), (np.concatenate(diag) if diag else np.zeros(0)), blocks
+            parts.extend(sp.csr_matrix(b) for b in B @ B.transpose(0, 2, 1) + np.eye(size))
+    return sp.block_diag(parts).tocsr()
 
 
 def timed(f, repeat: int = 7) -> float:
@@ -132,7 +128,7 @@ def main(argv=None) -> int:
     clarabel_setup, clarabel_solve = 1e3 * statistics.median(setup), 1e3 * statistics.median(solve)
 
     rng = np.random.default_rng(0)
-    W2, _, _ = scaling(cones, rng)
+    W2 = scaling(cones, rng)
     kkt = sp.bmat([[1e-8 * sp.eye(n), A.T], [A, -(W2 + 1e-8 * sp.eye(m))]]).tocsc()
     upper = sp.triu(kkt).tocsc()
     full = qdldl.Solver(upper, upper=True)

@@ -47,14 +47,22 @@ def bench_config(ns: argparse.Namespace) -> PlannerConfig:
     sensing = SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free",
                             agent_agent=1.0 if k is None else 0.0)
     formulation = "socp" if ns.formulation == "socp" else "sdp"
-    with_network = ns.network if ns.network is not None else formulation == "sdp" and ns.formulation != "kcoverage"
-    method = ns.network_method or ("lmi" if formulation == "sdp" else "spanning_tree")
-    network = (NetworkConfig(q_min=ns.q_min, q_max=ns.q_max, method=method, edge_connectivity=ns.edge_connectivity)
-               if with_network else None)
+    network = (NetworkConfig(q_min=ns.q_min, q_max=ns.q_max, method=network_method(ns),
+                             edge_connectivity=ns.edge_connectivity) if network_on(ns) else None)
     coverage = CoverageConfig(k=k, method=ns.method) if k is not None else None
     collision = CollisionConfig(ns.collision) if ns.collision is not None else None
     return PlannerConfig(dim=ns.dim, dt=0.1, speeds=0.2, formulation=formulation, sensing=sensing, network=network,
                          coverage=coverage, collision=collision, solver=SolverConfig(ns.solver), max_backtracks=0)
+
+
+def network_on(ns: argparse.Namespace) -> bool:
+    """--network, or the formulation's default (on for the SDP, off for the SOCP and kcoverage)."""
+    return ns.network if ns.network is not None else ns.formulation == "sdp"
+
+
+def network_method(ns: argparse.Namespace) -> str:
+    """--network-method, or the formulation's default (lmi for the SDP and kcoverage)."""
+    return ns.network_method or ("spanning_tree" if ns.formulation == "socp" else "lmi")
 
 
 def run_bench(ns: argparse.Namespace) -> dict:
@@ -176,8 +184,8 @@ def checked(ns: argparse.Namespace) -> argparse.Namespace:
         raise ValueError(f"--collision: expected a distance > 0, got {ns.collision}")
     if ns.k is not None and not 1 <= ns.k <= ns.agents:
         raise ValueError(f"--k: expected 1 <= k <= --agents, got {ns.k}")
-    if ns.edge_connectivity == 2 and (ns.network_method or ("lmi" if ns.formulation != "socp" else "spanning_tree")) != "spanning_tree":
-        raise ValueError("--edge-connectivity 2: needs --network-method spanning_tree")
+    if ns.edge_connectivity == 2 and not (network_on(ns) and network_method(ns) == "spanning_tree"):
+        raise ValueError("--edge-connectivity 2: needs --network with --network-method spanning_tree")
     if not 0 < ns.q_min < ns.q_max:
         raise ValueError(f"--q-min, --q-max: expected 0 < q_min < q_max, got {ns.q_min}, {ns.q_max}")
     return ns

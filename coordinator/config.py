@@ -13,7 +13,7 @@ from coordinator.errors import ConfigError
 # One vocabulary with the scenario file: the solver's dataclass (and its default, "auto") and
 # the gamma rules are the scenario's own (swarm.scenario, swarm.visibility: pure leaves).
 from swarm.measurement import MeasurementModel
-from swarm.scenario import SensingSpec
+from swarm.scenario import EDGE_CONNECTIVITY, SensingSpec
 from swarm.scenario import SolverSpec as SolverConfig  # noqa: F401  (re-exported)
 from swarm.visibility import GAMMA_RULES, resolve_gamma  # noqa: F401  (re-exported)
 
@@ -107,7 +107,7 @@ class NetworkConfig:
         _positive("network.q_min", self.q_min)
         if self.method not in NETWORK_METHODS:
             raise ConfigError(f"network.method: expected one of {NETWORK_METHODS}, got {self.method!r}")
-        if isinstance(self.edge_connectivity, bool) or self.edge_connectivity not in (1, 2):
+        if isinstance(self.edge_connectivity, bool) or self.edge_connectivity not in EDGE_CONNECTIVITY:
             raise ConfigError(f"network.edge_connectivity: expected 1 or 2, got {self.edge_connectivity!r}")
         if self.edge_connectivity == 2 and self.method != "spanning_tree":
             raise ConfigError("network.edge_connectivity: 2 needs method = 'spanning_tree', got method "

@@ -202,7 +202,7 @@ def two_edge_links(tree: Tree, x: np.ndarray, q_max: float, links=None) -> Tree:
     extra = [NO_PAIRS]
     links = delaunay_links(x) if links is None else links
     if links is None and ti.size:  # no triangulation: the pairs within twice the longest tree link
-        i, j, _ = pairs_within(x, min(q_max, 2.0 * float(tree.lengths(x)[:ti.size].max())))
+        i, j, _ = pairs_within(x, min(q_max, 2.0 * float(np.linalg.norm(x[ti] - x[tj], axis=1).max())))
         links = i, j
     if links is not None:
         i, j = links
