@@ -22,6 +22,7 @@ sum_j weight_j tr(T_j).
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -34,6 +35,9 @@ from coordinator.solvers.outcome import OFF, SolveOutcome
 BIND_ROOM = 1e-9
 OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion", "min_trace_covariance")
 TRACE = "min_trace_covariance"
+# Agents whose one row is one target's coverage row take their best step outside the program
+# (_Layout, "folded"); False: every moving agent has columns (the tests' reference).
+FOLD = True
 
 
 def eligible(shape) -> bool:
@@ -55,7 +59,7 @@ class ConicStep:
 
     def solve(self, data: StepData, solver: str, options: dict) -> SolveOutcome:
         start = time.perf_counter()
-        layout = _Layout(data)
+        layout = _Layout(data, self.shape)
         prog = layout.program
         t = prog.var(1)
         _objective(prog, layout, data, self.shape, t)
@@ -71,34 +75,75 @@ class ConicStep:
 
 class _Layout:
     """Which agents have columns, and where: col[i] = the first of agent i's d columns, -1
-    for an agent held at dx = 0."""
+    for an agent whose step is not a variable: held at dx = 0 (nothing pulls it), or folded.
 
-    def __init__(self, data: StepData) -> None:
+    Folded: under the cost -t, an agent whose dx_i is in no row but one target's coverage row
+    (the SOCP's t <= mean_j, k = 2's target row, a sum_smallest row), where it enters as
+    -c g_ij . dx_i <= ... with c > 0, and its step cone. Raising g_ij . dx_i keeps every row
+    and t, so dx_i = rho_i g_ij / ||g_ij|| is an optimum of its own whatever the others do
+    (the plain dual Newton folds the same agents into F): the row's right side takes c rho_i
+    ||g_ij|| and the agent has no columns. gain (n,) is rho_i ||g_ij|| on the agent's one target
+    `target` (n,) (0 and -1 elsewhere). On a large team most agents are folded: only the ones
+    in a collision row, a link cone, a k = 2 row L_j >= v_ij or on two targets stay."""
+
+    def __init__(self, data: StepData, shape=None) -> None:
         n, d = data.n, data.d
         self.at_pull = np.any(data.at.g != 0.0, axis=2)  # (n, m): the coverage weights that move
         pulled = self.at_pull.any(axis=1)
+        other = np.zeros(n, dtype=bool)  # in a row or cone besides the coverage rows
         if data.obj is not None:
-            pulled |= np.any(data.obj.g != 0.0, axis=(1, 2))
+            other |= np.any(data.obj.g != 0.0, axis=(1, 2))
         if data.seen is not None and data.seen_rows().size:
-            pulled |= np.any(data.seen.g[:, data.seen_rows()] != 0.0, axis=(1, 2))
+            other |= np.any(data.seen.g[:, data.seen_rows()] != 0.0, axis=(1, 2))
         if data.trace is not None:
             if data.trace.lmi:
-                pulled[data.trace.agent[np.any(data.trace.dj != 0.0, axis=(1, 2, 3))]] = True
+                other[data.trace.agent[np.any(data.trace.dj != 0.0, axis=(1, 2, 3))]] = True
             else:
-                pulled |= np.any(data.trace.grad != 0.0, axis=1)
+                other |= np.any(data.trace.grad != 0.0, axis=1)
         for part in (data.links, data.collision):
             if part is not None and part.size:
-                pulled[part.i] = True
-                pulled[part.j] = True
+                other[part.i] = True
+                other[part.j] = True
         if data.band is not None and data.band.size:
-            pulled[data.band.agent] = True
-        moving = pulled & (np.asarray(data.rho) > 0.0)
-        self.agents = np.flatnonzero(moving)
+            other[data.band.agent] = True
+        rho = np.asarray(data.rho, dtype=float)
+        moving = (pulled | other) & (rho > 0.0)
+        self.largest = None  # _largest_rows of the k = 2 targets, made once
+        self.gain, self.target = np.zeros(n), np.full(n, -1, dtype=np.int64)
+        self.fixed = np.zeros((0, d))  # the folded agents' steps
+        fold = np.zeros(n, dtype=bool)
+        if FOLD and shape is not None and _cost_is_t(data, shape):
+            fold = moving & ~other & (self.at_pull.sum(axis=1) == 1)
+            ks = shape.coverage_ks
+            if ks is not None and fold.any():
+                two = np.flatnonzero(np.asarray(ks, dtype=int) == 2)
+                if two.size:
+                    self.largest = _largest_rows(data.at.f, data.at.g, two, n, rho, self.at_pull)
+                    fold[self.largest.i] = False
+            held = np.flatnonzero(fold)
+            j = np.argmax(self.at_pull[held], axis=1)
+            g = data.at.g[held, j]
+            big = np.abs(g).max(axis=1)  # > 0: the agent pulls on j; the norm scaled (no underflow)
+            unit = g / big[:, None]
+            size = np.linalg.norm(unit, axis=1)
+            self.target[held] = j
+            self.gain[held] = rho[held] * big * size
+            self.fixed = unit * (rho[held] / size)[:, None]
+        self.folded = np.flatnonzero(fold)
+        self.agents = np.flatnonzero(moving & ~fold)
         self.program = Program()
         base = self.program.var(self.agents.size * d)
         self.col = np.full(n, -1, dtype=np.int64)
         self.col[self.agents] = base + d * np.arange(self.agents.size)
         self.d = d
+        self._m = data.m
+
+    def target_gain(self, targets: np.ndarray) -> np.ndarray:
+        """sum_i g_ij . dx_i over the folded agents, for these targets."""
+        if not self.folded.size:
+            return np.zeros(targets.size)
+        total = np.bincount(self.target[self.folded], weights=self.gain[self.folded], minlength=self._m)
+        return total[targets]
 
     def terms(self, agents: np.ndarray, coef: np.ndarray, rows: np.ndarray):
         """COO entries coef[r] . dx_{agents[r]} in rows[r] (coef (R, d)), for moving agents."""
@@ -111,14 +156,20 @@ class _Layout:
         """dx (n, d) from the solution, scaled back onto the step cones (solver tolerance)."""
         dx = np.zeros((self.col.shape[0], self.d))
         dx[self.agents] = x[self.col[self.agents, None] + np.arange(self.d)]
+        dx[self.folded] = self.fixed
         norm = np.linalg.norm(dx, axis=1)
         scale = np.minimum(1.0, np.asarray(rho) / np.maximum(norm, 1e-300))
         return dx * scale[:, None]
 
 
+def _cost_is_t(data: StepData, shape) -> bool:
+    """Whether the program's cost is -t (maximise t): acquiring, or an ascent objective."""
+    return data.acquire or shape.objective not in ("min_motion", TRACE)
+
+
 def _objective(prog: Program, layout: _Layout, data: StepData, shape, t: int) -> None:
     """Cost: -t (maximise t), sum_i ||dx_i|| (min_motion: epigraph cones), or min_trace_covariance's."""
-    if data.acquire or shape.objective not in ("min_motion", TRACE):
+    if _cost_is_t(data, shape):
         prog.cost(t, -1.0)
         return
     if shape.objective == TRACE:
@@ -190,7 +241,7 @@ def _coverage(prog: Program, layout: _Layout, data: StepData, shape, t: int) -> 
     else:  # t <= (1/n) sum_i (f + g . dx_i)_j: b - A x >= 0 with A = [-g/n, +1 at t]
         r, c, v, b = _weights_rows(layout, data.at.f, data.at.g, np.arange(m), 1.0 / data.n, layout.at_pull)
         prog.nonneg(np.concatenate([r, np.arange(m)]), np.concatenate([c, np.full(m, t)]),
-                    np.concatenate([v, np.ones(m)]), b)
+                    np.concatenate([v, np.ones(m)]), b + layout.target_gain(np.arange(m)) / data.n)
     if data.coverage_on:
         prog.nonneg(np.zeros(1), np.full(1, t), -np.ones(1), np.array([-float(data.b_cov)]))
     seen = data.seen_rows()
@@ -208,7 +259,38 @@ def _sum_smallest(prog: Program, layout: _Layout, data: StepData, ks, t: int) ->
         _all_but_largest(prog, layout, f, g, two, n, t, np.asarray(data.rho, dtype=float))
     for j in np.flatnonzero(ks != 2):
         active = np.flatnonzero((f[:, j] != 0.0) | layout.at_pull[:, j])
-        _smallest(prog, layout, f[active, j], g[active, j, :], active, n - int(ks[j]) + 1, n, t)
+        _smallest(prog, layout, f[active, j], g[active, j, :], active, n - int(ks[j]) + 1, n, t, int(j))
+
+
+class _Largest(NamedTuple):
+    """The k = 2 targets' active pairs (q, i target-major, q indexing the targets), their
+    weights fv and gradients gv, the active count per target, and `can`: the pairs whose row
+    L_q >= v_iq can bind (_all_but_largest); i: the agents of those rows."""
+
+    q: np.ndarray
+    agents: np.ndarray
+    fv: np.ndarray
+    gv: np.ndarray
+    count: np.ndarray
+    can: np.ndarray
+
+    @property
+    def i(self) -> np.ndarray:
+        return self.agents[self.can]
+
+
+def _largest_rows(f, g, targets: np.ndarray, n: int, rho: np.ndarray, at_pull: np.ndarray) -> _Largest:
+    """_Largest of these k = 2 targets (the pruning is _all_but_largest's docstring)."""
+    m = targets.size
+    active = (f[:, targets] != 0.0) | at_pull[:, targets]
+    q, i = np.nonzero(active.T)
+    fv, gv = f[i, targets[q]], g[i, targets[q], :]
+    count = np.bincount(q, minlength=m)
+    reach = np.sqrt(np.einsum("pd,pd->p", gv, gv)) * rho[i]  # |v_iq(dx) - f_iq| <= reach in the cones
+    low = np.where(count < n, 0.0, -np.inf)  # L_q >= low_q wherever the kept rows hold
+    np.maximum.at(low, q, fv - reach)
+    can = fv + reach >= low[q] - BIND_ROOM * np.maximum(np.abs(low[q]), 1.0)
+    return _Largest(q, i, fv, gv, count, can)
 
 
 def _all_but_largest(prog: Program, layout: _Layout, f, g, targets: np.ndarray, n: int, t: int,
@@ -220,24 +302,21 @@ def _all_but_largest(prog: Program, layout: _Layout, f, g, targets: np.ndarray, 
 
     A row L_j >= v_ij that no step can make bind is left out: in the step cones v_ij stays
     within f_ij -+ ||g_ij|| rho_i, so the kept rows give L_j >= low_j, the largest lower end
-    (or 0, the zero weights' row), and a row whose upper end is below low_j holds wherever they
+    (or 0, the zero weights' row), and a row whose upper end is below it holds wherever they
     do. The feasible set is the same; only the agents that can be a target's largest weight
     keep a row (at 10,000 agents and 200 targets, once the trust region has settled, ~2,000 of
-    ~17,500 rows are left, and the step takes 0.30 s instead of 0.40 s)."""
+    ~17,500 rows are left, and the step takes 0.30 s instead of 0.40 s). A folded agent (in no
+    kept row) adds its gain to its target row's right side."""
     m = targets.size
-    active = (f[:, targets] != 0.0) | layout.at_pull[:, targets]
-    q, i = np.nonzero(active.T)
-    fv, gv = f[i, targets[q]], g[i, targets[q], :]
+    rows = layout.largest if layout.largest is not None else _largest_rows(f, g, targets, n, rho, layout.at_pull)
+    q, i, fv, gv, count = rows.q, rows.agents, rows.fv, rows.gv, rows.count
     L = prog.var(m) + np.arange(m)
     each = np.arange(m)
     r, c, v = layout.terms(i, -gv, q)  # row q: (n - 1) t + L_q - sum_i g_iq . dx_i <= sum_i f_iq
     prog.nonneg(np.concatenate([each, each, r]), np.concatenate([np.full(m, t), L, c]),
-                np.concatenate([np.full(m, n - 1.0), np.ones(m), v]), np.bincount(q, weights=fv, minlength=m))
-    count = np.bincount(q, minlength=m)
-    reach = np.sqrt(np.einsum("pd,pd->p", gv, gv)) * rho[i]  # |v_iq(dx) - f_iq| <= reach in the cones
-    low = np.where(count < n, 0.0, -np.inf)  # L_q >= low_q wherever the kept rows hold
-    np.maximum.at(low, q, fv - reach)
-    can = fv + reach >= low[q] - BIND_ROOM * np.maximum(np.abs(low[q]), 1.0)
+                np.concatenate([np.full(m, n - 1.0), np.ones(m), v]),
+                np.bincount(q, weights=fv, minlength=m) + layout.target_gain(targets))
+    can = rows.can
     q, i, fv, gv = q[can], i[can], fv[can], gv[can]
     pairs = np.arange(i.size)
     r, c, v = layout.terms(i, gv, pairs)  # g_iq . dx_i - L_q <= -f_iq
@@ -247,7 +326,7 @@ def _all_but_largest(prog: Program, layout: _Layout, f, g, targets: np.ndarray, 
                 np.concatenate([v, -np.ones(i.size + short.size)]), np.concatenate([-fv, np.zeros(short.size)]))
 
 
-def _smallest(prog: Program, layout: _Layout, f, g, active, size: int, n: int, t: int) -> None:
+def _smallest(prog: Program, layout: _Layout, f, g, active, size: int, n: int, t: int, j: int) -> None:
     """size t <= sum_smallest(v, size) by its dual (module docstring): mu, w, z per agent."""
     a, c_zero = active.size, n - active.size
     mu, w = prog.var(1), prog.var(1)
@@ -258,8 +337,9 @@ def _smallest(prog: Program, layout: _Layout, f, g, active, size: int, n: int, t
     # mu - z_i - g_i . dx_i <= f_i ; -z_i <= 0 ; mu - w <= 0 ; -w <= 0
     rows = np.arange(a)
     r, c, v = layout.terms(active, -g, rows)
+    gain = np.where(layout.target[active] == j, layout.gain[active], 0.0)  # folded agents on this target
     prog.nonneg(np.concatenate([rows, rows, r]), np.concatenate([np.full(a, mu), za, c]),
-                np.concatenate([np.ones(a), -np.ones(a), v]), f)
+                np.concatenate([np.ones(a), -np.ones(a), v]), f + gain)
     prog.nonneg(np.concatenate([rows, [a, a, a + 1]]), np.concatenate([za, [mu, w, w]]),
                 np.concatenate([-np.ones(a), [1.0, -1.0, -1.0]]), np.zeros(a + 2))
 

@@ -1,0 +1,183 @@
+"""Folded agents (coordinator/solvers/socp_step.py `_Layout`): under the cost -t, an agent whose
+step is in no row but one target's coverage row takes rho_i g_ij / ||g_ij|| outside the program.
+
+On the planner's own solves of spread-out teams (several targets, so most agents see one), for
+the SOCP and the SDP's sum_smallest program, with and without collision rows and spanning-tree
+links, k = 1, 2 (the target row and L_j >= v_ij rows) and 3 (sum_smallest's own rows), in R^2
+and R^3: the folded program's optimum is the unfolded one's and the cvxpy reference's to 1e-6,
+its step keeps every row (checked from StepData alone), some agents were folded, and each
+folded agent's step is its full step along its one gradient.
+"""
+
+import itertools
+import zlib
+
+import numpy as np
+import pytest
+
+import coordinator.solvers.socp_step as socp_step
+from coordinator.config import (CollisionConfig, CoverageConfig, NetworkConfig, PlannerConfig, SensingConfig,
+                                SolverConfig)
+from coordinator.formulation.problem import StepProblem
+from coordinator.planner import Planner
+from coordinator.solvers.data import Linear, PairRows, StepData
+from coordinator.solvers.socp_step import ConicStep
+from test_fast_paths_agree import TIGHT, recorded, violation
+
+COMBOS = [c for c in itertools.product(("socp", "sdp"), (None, 0.06), (None, "spanning_tree"), (None, 2, 3), (2, 3))
+          if (c[0] == "socp" and c[1:4] != (None, None, None))  # the plain SOCP: the dual Newton (it folds too)
+          or (c[0] == "sdp" and c[2] is None and c[3] is not None)]  # the SDP's cone program: k, no network LMI
+
+
+def config(formulation, collision, network, k, dim, objective="max_lambda2_visibility"):
+    return PlannerConfig(
+        dim=dim, dt=0.1, speeds=0.2, formulation=formulation, objective=objective,
+        sensing=SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free",
+                              agent_agent=0.0),
+        network=None if network is None else NetworkConfig(0.05, 0.9, network),
+        coverage=None if k is None else CoverageConfig(k=k, method="sum_smallest"),
+        collision=None if collision is None else CollisionConfig(collision),
+        solver=SolverConfig("auto"), max_backtracks=1)
+
+
+def spread(rng, dim, m=4, per=5):
+    """m targets 0.6 apart on a line, per agents on an arc about each near its standoff (two
+    of them close, so some pairs can meet)."""
+    o = np.zeros((m, dim))
+    o[:, 0] = 0.6 * np.arange(m)
+    angle = rng.uniform(0.0, 2.0 * np.pi, (m, per))
+    angle[:, 1] = angle[:, 0] + 0.2
+    radius = rng.uniform(0.12, 0.28, (m, per))
+    x = np.repeat(o, per, axis=0)
+    x[:, 0] += (radius * np.cos(angle)).reshape(-1)
+    x[:, 1] += (radius * np.sin(angle)).reshape(-1)
+    if dim == 3:
+        x[:, 2] = rng.normal(0.0, 0.03, m * per)
+    return x, o
+
+
+def folded_steps(layout, data):
+    """The folded agents' steps as the module defines them: rho_i g_ij / ||g_ij||."""
+    f = layout.folded
+    g = data.at.g[f, layout.target[f]]
+    return g * (np.asarray(data.rho)[f] / np.linalg.norm(g, axis=1))[:, None]
+
+
+@pytest.mark.parametrize("formulation,collision,network,k,dim", COMBOS)
+def test_folded_program_has_the_same_optimum(monkeypatch, formulation, collision, network, k, dim):
+    rng = np.random.default_rng(zlib.crc32(repr((formulation, collision, network, k, dim)).encode()))
+    cfg = config(formulation, collision, network, k, dim)
+    x, o = spread(rng, dim)
+    backend, solves = recorded(monkeypatch, cfg, x, o, steps=3)
+    assert backend is ConicStep
+    folded = compared = 0
+    for step, data in solves:
+        layout = socp_step._Layout(data, step.shape)
+        folded += layout.folded.size
+        fast = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(socp_step, "FOLD", False)
+        whole = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(socp_step, "FOLD", True)
+        ref = StepProblem(step.shape).solve(data, "CLARABEL", TIGHT)
+        assert fast.ok == whole.ok == ref.ok, (fast.status, whole.status, ref.status)
+        if not fast.ok:
+            continue
+        compared += 1
+        scale = 1e-6 * max(1.0, abs(ref.t))
+        assert fast.t == pytest.approx(whole.t, abs=scale) and fast.t == pytest.approx(ref.t, abs=scale)
+        assert violation(data, step.shape, fast.dx, fast.t) <= 1e-6
+        if layout.folded.size:
+            assert np.allclose(fast.dx[layout.folded], folded_steps(layout, data), rtol=0, atol=1e-12)
+            assert np.all(layout.col[layout.folded] == -1)
+    assert compared >= 1
+    assert folded > 0, "no agent was folded: the test's teams do not reach the fold"
+
+
+def one_target_each(n=4, d=2, g=None):
+    """n agents, two targets: agents 0, 1 pull on target 0, agents 2, 3 on target 1."""
+    f = np.zeros((n, 2))
+    f[:2, 0], f[2:, 1] = 0.5, 0.4
+    grad = np.zeros((n, 2, d))
+    grad[:2, 0, 0] = 1.0
+    grad[2:, 1, 1] = -2.0
+    if g is not None:
+        grad = g
+    return StepData(rho=np.full(n, 0.1), at=Linear(f, grad))
+
+
+def shape_of(n=4, m=2, d=2, objective="max_lambda2_visibility", k=None, collision=False):
+    planner = Planner(PlannerConfig(
+        dim=d, dt=0.1, speeds=1.0, formulation="socp", objective=objective,
+        sensing=SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free",
+                              agent_agent=0.0),
+        coverage=None if k is None else CoverageConfig(k=k, method="sum_smallest"),
+        collision=CollisionConfig(0.01) if collision else None, solver=SolverConfig("auto")))
+    return planner._shape(n, m)
+
+
+def test_every_single_target_agent_is_folded_and_moves_along_its_gradient():
+    data = one_target_each()
+    shape = shape_of()
+    layout = socp_step._Layout(data, shape)
+    assert layout.folded.tolist() == [0, 1, 2, 3] and layout.agents.size == 0
+    assert layout.target.tolist() == [0, 0, 1, 1]
+    assert layout.gain == pytest.approx([0.1, 0.1, 0.2, 0.2])
+    out = ConicStep(shape).solve(data, "CLARABEL", {})
+    assert out.ok
+    assert out.dx == pytest.approx(np.array([[0.1, 0.0], [0.1, 0.0], [0.0, -0.1], [0.0, -0.1]]), abs=1e-12)
+    # t <= mean_j (f + g . dx): target 0: (2 * 0.5 + 2 * 0.1) / 4 = 0.3, target 1: (0.8 + 0.4) / 4 = 0.3
+    assert out.t == pytest.approx(0.3, abs=1e-7)
+
+
+def test_an_agent_on_two_targets_or_in_a_pair_row_keeps_its_columns():
+    grad = np.zeros((4, 2, 2))
+    grad[0, 0, 0] = grad[0, 1, 1] = 1.0  # agent 0 pulls on both targets
+    grad[1:, 0, 0] = 1.0
+    data = one_target_each(g=grad)
+    layout = socp_step._Layout(data, shape_of())
+    assert layout.folded.tolist() == [1, 2, 3] and layout.agents.tolist() == [0]
+    rows = PairRows(np.array([1]), np.array([2]), np.array([[1.0, 0.0]]), np.array([-1.0]))
+    data = StepData(rho=data.rho, at=data.at, collision=rows)
+    layout = socp_step._Layout(data, shape_of(collision=True))
+    assert layout.folded.tolist() == [3] and layout.agents.tolist() == [0, 1, 2]
+
+
+def test_no_fold_when_the_cost_is_not_t_unless_acquiring():
+    data = one_target_each()
+    assert socp_step._Layout(data, shape_of(objective="min_motion")).folded.size == 0
+    acquiring = StepData(rho=data.rho, at=data.at, acquire=True)
+    assert socp_step._Layout(acquiring, shape_of(objective="min_motion")).folded.size == 4
+    assert socp_step._Layout(data, None).folded.size == 0
+
+
+def test_k2_agents_that_can_be_the_largest_weight_are_not_folded(monkeypatch):
+    """Target 0's two agents: the one that can be its largest weight keeps its L_0 >= v row (and
+    its columns); the one far below it is folded. (k = 2 per target.)"""
+    f = np.array([[0.9, 0.0], [0.1, 0.0], [0.0, 0.5], [0.0, 0.5]])
+    grad = np.zeros((4, 2, 2))
+    grad[:2, 0, 0] = 1.0
+    grad[2:, 1, 1] = 1.0
+    data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad))
+    shape = shape_of(k=2)
+    layout = socp_step._Layout(data, shape)
+    assert 0 in layout.agents and 1 in layout.folded  # 0.1 + 0.1 < 0.9 - 0.1: agent 1 is never the largest
+    assert {2, 3} <= set(layout.agents.tolist())  # equal weights: either can be the largest
+    out = ConicStep(shape).solve(data, "CLARABEL", {})
+    monkeypatch.setattr(socp_step, "FOLD", False)
+    whole = ConicStep(shape).solve(data, "CLARABEL", {})
+    assert out.ok and whole.ok and out.t == pytest.approx(whole.t, abs=1e-7)
+    assert out.dx[1] == pytest.approx([0.1, 0.0], abs=1e-12)
+
+
+def test_a_tiny_gradient_folds_to_a_full_finite_step():
+    """A gradient of 1e-200 (its square underflows): the folded step is still rho_i along it."""
+    grad = np.zeros((4, 2, 2))
+    grad[:2, 0, :] = [3e-200, 4e-200]
+    grad[2:, 1, 1] = 1.0
+    data = one_target_each(g=grad)
+    layout = socp_step._Layout(data, shape_of())
+    assert layout.folded.tolist() == [0, 1, 2, 3]
+    assert np.all(np.isfinite(layout.fixed))
+    assert layout.fixed[:2] == pytest.approx(np.array([[0.06, 0.08], [0.06, 0.08]]), abs=1e-15)
+    out = ConicStep(shape_of()).solve(data, "CLARABEL", {})
+    assert out.ok and np.all(np.isfinite(out.dx))
