@@ -181,3 +181,67 @@ def test_a_tiny_gradient_folds_to_a_full_finite_step():
     assert layout.fixed[:2] == pytest.approx(np.array([[0.06, 0.08], [0.06, 0.08]]), abs=1e-15)
     out = ConicStep(shape_of()).solve(data, "CLARABEL", {})
     assert out.ok and np.all(np.isfinite(out.dx))
+
+
+def _both(monkeypatch, data, shape):
+    """(folded solve, unfolded solve) of data."""
+    out = ConicStep(shape).solve(data, "CLARABEL", {})
+    monkeypatch.setattr(socp_step, "FOLD", False)
+    whole = ConicStep(shape).solve(data, "CLARABEL", {})
+    monkeypatch.setattr(socp_step, "FOLD", True)
+    assert out.ok and whole.ok
+    return out, whole
+
+
+def test_a_weight_that_does_not_move_gets_no_other_targets_gain(monkeypatch):
+    """k = 3 (sum_smallest's own rows): agent 0 has a weight on target 0 that does not move
+    (gradient 0) and pulls on target 1 only, so it is folded on target 1; target 0's row for it
+    keeps its weight alone."""
+    f = np.array([[0.05, 0.3], [0.2, 0.5], [0.3, 0.5], [0.5, 0.4]])  # agent 0 is target 0's smallest
+    grad = np.zeros((4, 2, 2))
+    grad[0, 1] = [0.0, 1.0]
+    grad[1:3, 0] = [1.0, 0.0]
+    grad[3, 1] = [0.0, 2.0]
+    data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad))
+    shape = shape_of(k=3)
+    layout = socp_step._Layout(data, shape)
+    assert 0 in layout.folded and layout.target[0] == 1
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7)
+    assert out.t == pytest.approx((0.05 + 0.3) / 2, abs=1e-7)  # target 0's two smallest: 0.05, 0.2 + 0.1
+
+
+def test_an_agent_in_a_seen_row_keeps_its_columns(monkeypatch):
+    """Acquiring, a seen row whose gradient points against the coverage gradient holds agent 0
+    back: it is not folded, and the step keeps the seen row."""
+    data = one_target_each()
+    seen_g = np.zeros((4, 2, 2))
+    seen_g[0, 0] = [-1.0, 0.0]
+    seen_f = np.zeros((4, 2))
+    seen_f[0, 0] = 0.1
+    data = StepData(rho=data.rho, at=data.at, acquire=True, seen=Linear(seen_f, seen_g),
+                    b_seen=np.array([0.07, socp_step.OFF]))  # 0.1 - dx_0x >= 0.07: dx_0x <= 0.03
+    shape = shape_of()
+    layout = socp_step._Layout(data, shape)
+    assert 0 in layout.agents and layout.folded.tolist() == [1, 2, 3]
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7)
+    assert violation(data, shape, out.dx, out.t) <= 1e-7
+    assert out.dx[0, 0] <= 0.03 + 1e-7
+
+
+def test_an_agent_with_a_band_cap_keeps_its_columns(monkeypatch):
+    """A band row u . dx_0 >= low that caps agent 0's step along its gradient: not folded, and
+    the step keeps the row."""
+    from coordinator.solvers.data import BandCaps
+
+    data = one_target_each()
+    band = BandCaps(agent=np.array([0]), target=np.array([0]), p=np.array([[0.2, 0.0]]),
+                    u=np.array([[-1.0, 0.0]]), cap=np.array([1.0]), low=np.array([-0.04]))
+    data = StepData(rho=data.rho, at=data.at, band=band)
+    shape = shape_of()
+    layout = socp_step._Layout(data, shape)
+    assert 0 in layout.agents and 0 not in layout.folded
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7)
+    assert out.dx[0, 0] <= 0.04 + 1e-7
