@@ -150,9 +150,11 @@ def test_no_fold_when_the_cost_is_not_t_unless_acquiring():
     assert socp_step._Layout(data, None).folded.size == 0
 
 
-def test_k2_agents_that_can_be_the_largest_weight_are_not_folded(monkeypatch):
-    """Target 0's two agents: the one that can be its largest weight keeps its L_0 >= v row (and
-    its columns); the one far below it is folded. (k = 2 per target.)"""
+def test_k2_the_largest_weight_is_folded_too(monkeypatch):
+    """k = 2: sum less the largest is nondecreasing in every weight, so the agents that can be a
+    target's largest weight are folded too; their L_j >= v_ij rows become one constant bound.
+    Target 0: weights 0.9 + 0.1 and 0.1 + 0.1 and two zeros, so 3 t <= 1.2 - 1.0; target 1:
+    0.5 + 0.1 twice, 3 t <= 0.6."""
     f = np.array([[0.9, 0.0], [0.1, 0.0], [0.0, 0.5], [0.0, 0.5]])
     grad = np.zeros((4, 2, 2))
     grad[:2, 0, 0] = 1.0
@@ -160,13 +162,28 @@ def test_k2_agents_that_can_be_the_largest_weight_are_not_folded(monkeypatch):
     data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad))
     shape = shape_of(k=2)
     layout = socp_step._Layout(data, shape)
-    assert 0 in layout.agents and 1 in layout.folded  # 0.1 + 0.1 < 0.9 - 0.1: agent 1 is never the largest
-    assert {2, 3} <= set(layout.agents.tolist())  # equal weights: either can be the largest
-    out = ConicStep(shape).solve(data, "CLARABEL", {})
-    monkeypatch.setattr(socp_step, "FOLD", False)
-    whole = ConicStep(shape).solve(data, "CLARABEL", {})
-    assert out.ok and whole.ok and out.t == pytest.approx(whole.t, abs=1e-7)
-    assert out.dx[1] == pytest.approx([0.1, 0.0], abs=1e-12)
+    assert layout.folded.tolist() == [0, 1, 2, 3] and layout.agents.size == 0
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7) and out.t == pytest.approx(0.2 / 3, abs=1e-7)
+    assert out.dx == pytest.approx(np.array([[0.1, 0.0], [0.1, 0.0], [0.0, 0.1], [0.0, 0.1]]), abs=1e-12)
+
+
+def test_k2_bound_of_held_and_folded_agents_is_their_largest_weight(monkeypatch):
+    """Every agent sees target 0 (no zero weights' row): the constant bound on L_0 is the largest
+    of the folded agents' weights at their steps (0.7 + 0.2), not the first nor 0; agent 3 does
+    not move (rho 0) and its weight 0.8 stays. 3 t <= (0.9 + 0.4 + 0.3 + 0.8) - 0.9."""
+    f = np.array([[0.7, 0.0], [0.2, 0.0], [0.3, 0.0], [0.8, 0.0]])
+    grad = np.zeros((4, 2, 2))
+    grad[:3, 0, 0] = [2.0, 2.0, 0.0]
+    grad[2, 0, 1] = 1e-9  # agent 2: moves 0.2 along y, its weight 0.3 + 2e-10
+    grad[3, 0, 0] = 1.0
+    data = StepData(rho=np.array([0.1, 0.1, 0.2, 0.0]), at=Linear(f, grad))
+    shape = shape_of(k=2, m=1)
+    layout = socp_step._Layout(data, shape)
+    assert layout.folded.tolist() == [0, 1, 2]
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7)
+    assert out.t == pytest.approx((0.9 + 0.4 + 0.3 + 0.8 - 0.9) / 3, abs=1e-7)
 
 
 def test_a_tiny_gradient_folds_to_a_full_finite_step():

@@ -158,6 +158,7 @@ def test_k2_rows_that_cannot_bind_are_left_out_with_the_same_optimum(monkeypatch
     for _ in range(5):
         x = planner.step(x, o).waypoints
     monkeypatch.undo()
+    monkeypatch.setattr(socp_step, "FOLD", False)  # every moving agent keeps its rows (test_fold.py folds them)
     heights = {}
     real = socp_step._all_but_largest
 

@@ -77,14 +77,16 @@ class _Layout:
     """Which agents have columns, and where: col[i] = the first of agent i's d columns, -1
     for an agent whose step is not a variable: held at dx = 0 (nothing pulls it), or folded.
 
-    Folded: under the cost -t, an agent whose dx_i is in no row but one target's coverage row
-    (the SOCP's t <= mean_j, k = 2's target row, a sum_smallest row), where it enters as
-    -c g_ij . dx_i <= ... with c > 0, and its step cone. Raising g_ij . dx_i keeps every row
-    and t, so dx_i = rho_i g_ij / ||g_ij|| is an optimum of its own whatever the others do
-    (the plain dual Newton folds the same agents into F): the row's right side takes c rho_i
-    ||g_ij|| and the agent has no columns. gain (n,) is rho_i ||g_ij|| on the agent's one target
-    `target` (n,) (0 and -1 elsewhere). On a large team most agents are folded: only the ones
-    in a collision row, a link cone, a k = 2 row L_j >= v_ij or on two targets stay."""
+    Folded: under the cost -t, an agent whose weight moves for one target j only and whose dx_i
+    is in no pair row or cone (collision, links, band caps, seen rows). Every coverage metric
+    is nondecreasing in each weight v_ij = f_ij + g_ij . dx_i: the mean (the SOCP), the sum of
+    the n - k + 1 smallest (sum_smallest), and for k = 2 the sum less the largest (raising
+    the largest raises both). So raising v_ij to its top in the cone, dx_i = rho_i g_ij /
+    ||g_ij||, keeps t feasible whatever the others do (the plain dual Newton folds the same
+    agents into F): the agent has no columns, and its weight is a constant f_ij + rho_i
+    ||g_ij|| in the rows (the target rows' right sides; k = 2's L_j >= v_ij, a bound on L_j).
+    gain (n,) is rho_i ||g_ij|| on the agent's one target `target` (n,) (0 and -1 elsewhere).
+    On a large team most agents are folded: the ones in a pair row or on two targets stay."""
 
     def __init__(self, data: StepData, shape=None) -> None:
         n, d = data.n, data.d
@@ -108,18 +110,11 @@ class _Layout:
             other[data.band.agent] = True
         rho = np.asarray(data.rho, dtype=float)
         moving = (pulled | other) & (rho > 0.0)
-        self.largest = None  # _largest_rows of the k = 2 targets, made once
         self.gain, self.target = np.zeros(n), np.full(n, -1, dtype=np.int64)
         self.fixed = np.zeros((0, d))  # the folded agents' steps
         fold = np.zeros(n, dtype=bool)
         if FOLD and shape is not None and _cost_is_t(data, shape):
             fold = moving & ~other & (self.at_pull.sum(axis=1) == 1)
-            ks = shape.coverage_ks
-            if ks is not None and fold.any():
-                two = np.flatnonzero(np.asarray(ks, dtype=int) == 2)
-                if two.size:
-                    self.largest = _largest_rows(data.at.f, data.at.g, two, n, rho, self.at_pull)
-                    fold[self.largest.i] = False
             held = np.flatnonzero(fold)
             j = np.argmax(self.at_pull[held], axis=1)
             g = data.at.g[held, j]
@@ -308,7 +303,7 @@ def _all_but_largest(prog: Program, layout: _Layout, f, g, targets: np.ndarray, 
     ~17,500 rows are left, and the step takes 0.30 s instead of 0.40 s). A folded agent (in no
     kept row) adds its gain to its target row's right side."""
     m = targets.size
-    rows = layout.largest if layout.largest is not None else _largest_rows(f, g, targets, n, rho, layout.at_pull)
+    rows = _largest_rows(f, g, targets, n, rho, layout.at_pull)
     q, i, fv, gv, count = rows.q, rows.agents, rows.fv, rows.gv, rows.count
     L = prog.var(m) + np.arange(m)
     each = np.arange(m)
@@ -318,12 +313,19 @@ def _all_but_largest(prog: Program, layout: _Layout, f, g, targets: np.ndarray, 
                 np.bincount(q, weights=fv, minlength=m) + layout.target_gain(targets))
     can = rows.can
     q, i, fv, gv = q[can], i[can], fv[can], gv[can]
+    var = layout.col[i] >= 0
+    # Agents without columns (held, folded) bound L_q by a constant, their v_iq at their step:
+    # one row per target, the largest of these and 0 (the zero weights, when any).
+    qc, ic = q[~var], i[~var]
+    bound = np.where(count < n, 0.0, -np.inf)
+    np.maximum.at(bound, qc, fv[~var] + np.where(layout.target[ic] == targets[qc], layout.gain[ic], 0.0))
+    q, i, fv, gv = q[var], i[var], fv[var], gv[var]
     pairs = np.arange(i.size)
     r, c, v = layout.terms(i, gv, pairs)  # g_iq . dx_i - L_q <= -f_iq
-    short = np.flatnonzero(count < n)  # -L_q <= 0
-    extra = i.size + np.arange(short.size)
-    prog.nonneg(np.concatenate([r, pairs, extra]), np.concatenate([c, L[q], L[short]]),
-                np.concatenate([v, -np.ones(i.size + short.size)]), np.concatenate([-fv, np.zeros(short.size)]))
+    low = np.flatnonzero(bound > -np.inf)  # -L_q <= -bound_q
+    extra = i.size + np.arange(low.size)
+    prog.nonneg(np.concatenate([r, pairs, extra]), np.concatenate([c, L[q], L[low]]),
+                np.concatenate([v, -np.ones(i.size + low.size)]), np.concatenate([-fv, -bound[low]]))
 
 
 def _smallest(prog: Program, layout: _Layout, f, g, active, size: int, n: int, t: int, j: int) -> None:
