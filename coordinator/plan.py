@@ -81,7 +81,7 @@ class _Ladder:
     solver_ms: float | None = None  # the solver's own time, summed over the solves
     status: str = "hold"
     ratio: float = 1.0  # exact / predicted gain of the last judged candidate
-    judged: tuple | None = None  # (new positions, their assessment) of the last judged candidate
+    judged: tuple | None = None  # (new positions, their assessment, band weights f there) of the last judged candidate
     trace: float | None = None  # min_trace_covariance: the exact sum_j tr(P+_j) at the last judged candidate
 
 

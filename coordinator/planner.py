@@ -163,7 +163,8 @@ class Planner:
             new = (graph.assess(self.config, x, o, band=band, net=net, tree=memory.tree)
                    if graph.diagnostics_extra(self.config, n, m) else graph.with_target_lambdas(self.config, now, band[0].f))
         else:  # the accepted candidate was judged at x + dx: its positions and assessment
-            dx, (new_x, new) = outcome.dx, ladder.judged
+            dx, (new_x, new, band_f) = outcome.dx, ladder.judged
+            new = graph.with_target_lambdas(self.config, new, band_f)  # a report: for the accepted one only
         self._remember(memory, new_x, rho_full)
         extra = {"step_scale": ladder.scale if outcome is not None else 0.0,
                  "capped_links": int(memory.capped[0].size), "solves": ladder.solves, "trust_scale": memory.scale,
@@ -243,8 +244,8 @@ class Planner:
         new_x = x + outcome.dx
         band = target_band(new_x, o, self.config.sensing, gradient=False)
         net = self._net_weights(new_x)
-        new = graph.assess(self.config, new_x, o, band=band, net=net, tree=memory.tree)
-        ladder.judged = (new_x, new)
+        new = graph.assess(self.config, new_x, o, band=band, net=net, tree=memory.tree, lambdas=False)
+        ladder.judged = (new_x, new, band[0].f)
         if model.info is not None:  # the exact objective at the candidate (judged and reported)
             ladder.trace = information.exact_trace(new_x, o, band[0].f, model.info.prior, self.config.measurement)
         holds = new.guarantees()

@@ -542,3 +542,29 @@ def test_a_held_step_reports_the_target_lambdas_at_its_positions(monkeypatch):
     assert np.array_equal(plan.waypoints, x)
     want = graph.assess(cfg, x, o, band=target_band(x, o, cfg.sensing)).lambda2_targets
     assert plan.report.lambda2_targets == want and len(want) == 2
+
+
+def test_an_accepted_step_reports_the_per_target_lambda2s_at_its_waypoints():
+    """The candidates are judged without the per-target lambda2s (a report, not a guarantee);
+    the accepted one's are computed at its waypoints: the exact values there, on every step of
+    a run that moves (k = 2, so each is a secular root, and k = 1 targets: 2 x the mean)."""
+    from coordinator.config import CoverageConfig, PlannerConfig, SensingConfig, SolverConfig
+    from coordinator.planner import Planner
+    from coordinator.weights import target_band
+
+    for k in (2, (2, 1)):
+        cfg = PlannerConfig(dim=2, dt=0.1, speeds=0.2, formulation="socp",
+                            sensing=SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1,
+                                                  gamma="scale_free", agent_agent=0.0),
+                            coverage=CoverageConfig(k=k, method="sum_smallest"), solver=SolverConfig("auto"))
+        o = np.array([[0.0, 0.0], [1.0, 0.0]])
+        a = np.linspace(0.0, 6.0, 12)
+        x = o[np.arange(12) % 2] + 0.27 * np.stack([np.cos(a), np.sin(a)], axis=1)
+        planner, moved = Planner(cfg), 0
+        for _ in range(4):
+            plan = planner.step(x, o)
+            moved += not np.array_equal(plan.waypoints, x)
+            x = plan.waypoints
+            want = graph.assess(cfg, x, o, band=target_band(x, o, cfg.sensing)).lambda2_targets
+            assert plan.report.lambda2_targets == want and len(want) == 2
+        assert moved >= 3
