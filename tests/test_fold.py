@@ -247,6 +247,28 @@ def test_an_agent_in_a_seen_row_keeps_its_columns(monkeypatch):
     assert out.dx[0, 0] <= 0.03 + 1e-7
 
 
+def test_a_seen_row_with_a_positive_gradient_keeps_its_agent_too(monkeypatch):
+    """The same with the signs turned: agent 0's coverage pulls along -x, its seen row along +x
+    (a gradient with no negative entry): still not folded, the seen row kept."""
+    f = np.zeros((4, 2))
+    f[:2, 0], f[2:, 1] = 0.5, 0.4
+    grad = np.zeros((4, 2, 2))
+    grad[:2, 0, 0] = -1.0
+    grad[2:, 1, 1] = -2.0
+    seen_g = np.zeros((4, 2, 2))
+    seen_g[0, 0] = [1.0, 0.0]
+    seen_f = np.zeros((4, 2))
+    seen_f[0, 0] = 0.1
+    data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad), acquire=True, seen=Linear(seen_f, seen_g),
+                    b_seen=np.array([0.07, socp_step.OFF]))  # 0.1 + dx_0x >= 0.07: dx_0x >= -0.03
+    shape = shape_of()
+    assert 0 in socp_step._Layout(data, shape).agents
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7)
+    assert violation(data, shape, out.dx, out.t) <= 1e-7
+    assert out.dx[0, 0] >= -0.03 - 1e-7
+
+
 def test_an_agent_with_a_band_cap_keeps_its_columns(monkeypatch):
     """A band row u . dx_0 >= low that caps agent 0's step along its gradient: not folded, and
     the step keeps the row."""
