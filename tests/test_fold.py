@@ -29,8 +29,8 @@ COMBOS = [c for c in itertools.product(("socp", "sdp"), (None, 0.06), (None, "sp
           or (c[0] == "sdp" and c[2] is None and c[3] is not None)]  # the SDP's cone program: k, no network LMI
 
 
-def config(formulation, collision, network, k, dim, objective="max_lambda2_visibility"):
-    return PlannerConfig(
+def config(formulation, collision, network, k, dim, objective="max_lambda2_visibility", **kw):
+    return PlannerConfig(**kw,
         dim=dim, dt=0.1, speeds=0.2, formulation=formulation, objective=objective,
         sensing=SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free",
                               agent_agent=0.0),
@@ -91,6 +91,47 @@ def test_folded_program_has_the_same_optimum(monkeypatch, formulation, collision
             assert np.all(layout.col[layout.folded] == -1)
     assert compared >= 1
     assert folded > 0, "no agent was folded: the test's teams do not reach the fold"
+
+
+@pytest.mark.parametrize("objective", ["max_min_coverage", "min_motion", "min_trace_covariance"])
+@pytest.mark.parametrize("k", [None, 2])
+def test_every_objective_folds_only_under_the_cost_t(monkeypatch, objective, k):
+    """The other objectives on the SOCP with collision rows and spanning-tree links, from a start
+    where target 0 is unseen (acquiring, then tracking): the same optimum as unfolded under the
+    cost -t, every row kept; while tracking max_min_coverage (cost -t) folds, min_motion and
+    min_trace_covariance (their own costs) do not. (Acquiring, the weights' Gaussian tails pull
+    every agent toward several targets: nothing folds there.)"""
+    rng = np.random.default_rng(zlib.crc32(repr((objective, k)).encode()))
+    from swarm.measurement import MeasurementModel
+
+    model = MeasurementModel(model="bearing", sigma_bearing=0.02) if objective == "min_trace_covariance" else None
+    cfg = config("socp", 0.06, "spanning_tree", k, 2, objective=objective, measurement=model)
+    x, o = spread(rng, 2)
+    x[:5] = o[0] + 0.31 * (x[:5] - o[0]) / np.linalg.norm(x[:5] - o[0], axis=1)[:, None]  # target 0 unseen
+    solves, solve = [], ConicStep.solve
+    monkeypatch.setattr(ConicStep, "solve", lambda self, data, solver, options: solves.append((self, data))
+                        or solve(self, data, solver, options))
+    planner, prior = Planner(cfg), np.tile(0.01 * np.eye(2), (o.shape[0], 1, 1))
+    for _ in range(3):
+        x = planner.step(x, o, covariances=prior).waypoints
+    monkeypatch.undo()
+    folded = {True: 0, False: 0}
+    for step, data in solves:
+        layout = socp_step._Layout(data, step.shape)
+        folded[data.acquire] += layout.folded.size
+        fast = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(socp_step, "FOLD", False)
+        whole = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(socp_step, "FOLD", True)
+        assert fast.ok and whole.ok
+        if data.acquire or objective == "max_min_coverage":
+            assert fast.t == pytest.approx(whole.t, abs=1e-6 * max(1.0, abs(whole.t)))
+        assert violation(data, step.shape, fast.dx, fast.t if fast.t is not None else -np.inf) <= 1e-6
+    if objective == "max_min_coverage":
+        assert folded[False] > 0
+    else:
+        assert folded[False] == 0
+    assert any(d.acquire for _, d in solves) and any(not d.acquire for _, d in solves)
 
 
 def one_target_each(n=4, d=2, g=None):
