@@ -325,3 +325,104 @@ def test_an_agent_with_a_band_cap_keeps_its_columns(monkeypatch):
     out, whole = _both(monkeypatch, data, shape)
     assert out.t == pytest.approx(whole.t, abs=1e-7)
     assert out.dx[0, 0] <= 0.04 + 1e-7
+
+
+# -- held agents: nothing pulls them, their pair rows cannot break while they stay put ----------
+
+
+def _rows(pairs, rhs, d=2):
+    """Collision rows u = e_x for the pairs (i, j) with these right sides."""
+    i, j = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    u = np.zeros((len(pairs), d))
+    u[:, 0] = 1.0
+    return PairRows(i, j, u, np.asarray(rhs, dtype=float))
+
+
+def idle_team(rows=None, links=None, n=5, rho=0.1):
+    """Agent 0 pulls on the one target; agents 1.. see nothing."""
+    f = np.zeros((n, 1))
+    f[0, 0] = 0.5
+    grad = np.zeros((n, 1, 2))
+    grad[0, 0, 0] = 1.0
+    return StepData(rho=np.full(n, rho), at=Linear(f, grad), collision=rows, links=links)
+
+
+def test_idle_agents_whose_rows_cannot_break_are_held():
+    """1-2: both idle, apart (rhs <= 0): held. 0-3: 3 idle next to the pulled agent 0, which
+    cannot reach it (-rhs >= rho_0): held. 0-4: 0 can run into 4 (-rhs < rho_0): 4 must be free
+    to make way."""
+    data = idle_team(_rows([(1, 2), (0, 3), (0, 4)], [-0.01, -0.11, -0.05]))
+    shape = shape_of(n=5, m=1, collision=True)
+    layout = socp_step._Layout(data, shape)
+    assert layout.held.tolist() == [1, 2, 3]
+    assert layout.keep_collision.tolist() == [False, False, True]
+    assert sorted(layout.agents.tolist()) == [0, 4]
+
+
+def test_holding_is_dropped_along_a_chain_until_every_row_holds():
+    """2 must stay free (0 can reach it); then 1's row with the free 2 is one 2 can break
+    (-rhs < rho_2): 1 is free too; 3's row with 1 cannot be broken by 1 (-rhs >= rho_1): held."""
+    data = idle_team(_rows([(0, 2), (1, 2), (1, 3)], [-0.05, -0.05, -0.2]))
+    layout = socp_step._Layout(data, shape_of(n=5, m=1, collision=True))
+    assert layout.held.tolist() == [3]  # 4 has no row and no pull: it has no columns either way
+    assert sorted(layout.agents.tolist()) == [0, 1, 2]
+
+
+def test_a_row_broken_at_rest_or_a_soft_row_is_never_held():
+    """Two idle agents closer than d_min now (rhs > 0: dx = 0 breaks the row) stay free; so do
+    the agents of a soft row (its slack is paid for)."""
+    data = idle_team(_rows([(1, 2)], [0.003]))
+    layout = socp_step._Layout(data, shape_of(n=5, m=1, collision=True))
+    assert layout.held.size == 0 and {1, 2} <= set(layout.agents.tolist())
+    soft = PairRows(np.array([1]), np.array([2]), np.array([[1.0, 0.0]]), np.array([-0.01]),
+                    push=np.array([0.005]), w_sep=1.0)
+    layout = socp_step._Layout(idle_team(soft), shape_of(n=5, m=1, collision=True))
+    assert layout.held.size == 0
+
+
+def test_link_cones_hold_an_idle_agent_only_where_the_other_end_cannot_stretch_them():
+    """A link 0-1 of length 0.3 with cap 0.45: agent 0 moves 0.1 at most, so 1 is held; with cap
+    0.35, 0 could stretch it: 1 stays free. A link between two idle agents within its cap: held."""
+    from coordinator.solvers.data import PairCones
+
+    def link(cap, pair=(0, 1)):
+        return PairCones(np.array([pair[0]]), np.array([pair[1]]), np.array([[0.3, 0.0]]), np.array([cap]),
+                         np.array([True]))
+
+    shape = shape_of(n=5, m=1)
+    assert socp_step._Layout(idle_team(links=link(0.45)), shape).held.tolist() == [1]
+    assert socp_step._Layout(idle_team(links=link(0.35)), shape).held.size == 0
+    assert socp_step._Layout(idle_team(links=link(0.31, (2, 3))), shape).held.tolist() == [2, 3]
+
+
+@pytest.mark.parametrize("collision,network,k,dim", list(itertools.product((0.06,), (None, "spanning_tree"),
+                                                                          (None, 2), (2, 3))))
+def test_held_agents_leave_the_optimum_as_it_is(monkeypatch, collision, network, k, dim):
+    """Teams with a crowd of agents that see no target next to the ones that do (the planner's
+    own solves): some agents are held, the optimum is the one with every agent free and every
+    row kept, to 1e-6, and the step keeps every row."""
+    rng = np.random.default_rng(zlib.crc32(repr((collision, network, k, dim)).encode()))
+    cfg = config("socp", collision, network, k, dim)
+    x, o = spread(rng, dim, m=2, per=6)
+    grid = np.stack(np.meshgrid(0.08 * np.arange(4), 0.08 * np.arange(2)), axis=-1).reshape(-1, 2)
+    crowd = np.zeros((8, dim))
+    crowd[:, :2] = o[0, :2] + [-0.62, -0.04] + grid  # outside target 0's band (0.3), 0.08 apart
+    crowd[-1, 0] += 0.26  # the last one near target 0's agents, the next 0.34 - 0.08 away
+    x = np.concatenate([x, crowd])
+    backend, solves = recorded(monkeypatch, cfg, x, o, steps=3)
+    assert backend is ConicStep
+    held = 0
+    for step, data in solves:
+        layout = socp_step._Layout(data, step.shape)
+        held += layout.held.size
+        fast = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(socp_step, "HOLD", False)
+        monkeypatch.setattr(socp_step, "FOLD", False)
+        whole = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(socp_step, "HOLD", True)
+        monkeypatch.setattr(socp_step, "FOLD", True)
+        assert fast.ok and whole.ok
+        assert fast.t == pytest.approx(whole.t, abs=1e-6 * max(1.0, abs(whole.t)))
+        assert violation(data, step.shape, fast.dx, fast.t) <= 1e-6
+        assert np.all(fast.dx[layout.held] == 0.0)
+    assert held > 0

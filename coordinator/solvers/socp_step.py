@@ -38,6 +38,9 @@ TRACE = "min_trace_covariance"
 # Agents whose one row is one target's coverage row take their best step outside the program
 # (_Layout, "folded"); False: every moving agent has columns (the tests' reference).
 FOLD = True
+# Agents that nothing pulls and whose pair rows hold wherever their neighbours go while they
+# stay put are held at dx = 0 with those rows left out (_Layout, "held"); False: they keep them.
+HOLD = True
 
 
 def eligible(shape) -> bool:
@@ -86,7 +89,16 @@ class _Layout:
     agents into F): the agent has no columns, and its weight is a constant f_ij + rho_i
     ||g_ij|| in the rows (the target rows' right sides; k = 2's L_j >= v_ij, a bound on L_j).
     gain (n,) is rho_i ||g_ij|| on the agent's one target `target` (n,) (0 and -1 elsewhere).
-    On a large team most agents are folded: the ones in a pair row or on two targets stay."""
+    On a large team most agents are folded: the ones in a pair row or on two targets stay.
+
+    Held: an agent that nothing pulls (no coverage weight, seen row, band cap, soft collision
+    row or objective term moves with it) does not change the cost but through its pair rows,
+    and dx = 0 is an optimum of its own where they cannot break: a set H of such agents stays
+    at dx = 0 when each pair row or cone of an agent of H holds at dx = 0 for both ends (both in
+    H) or for every step of the other end in its cone (`_held`: u . (dx_i - dx_j) >= rhs with
+    -rhs >= rho_j ||u||; ||p|| + rho_j <= cap). Those rows are left out (`keep_collision`,
+    `keep_links`). On huge-full's first steps, ~700 of 1000 agents see no target and half of
+    them, with half the collision rows, are held."""
 
     def __init__(self, data: StepData, shape=None) -> None:
         n, d = data.n, data.d
@@ -110,6 +122,17 @@ class _Layout:
             other[data.band.agent] = True
         rho = np.asarray(data.rho, dtype=float)
         moving = (pulled | other) & (rho > 0.0)
+        self.keep_collision = self.keep_links = None  # None: every row and cone
+        hold = np.zeros(n, dtype=bool)
+        if HOLD:
+            idle = moving & ~pulled & ~_pulled_otherwise(data)
+            if idle.any():
+                hold = _held(data, idle, rho)
+                for name, part in (("keep_collision", data.collision), ("keep_links", data.links)):
+                    if part is not None and part.size:
+                        setattr(self, name, ~(hold[part.i] | hold[part.j]))
+        moving &= ~hold
+        self.held = np.flatnonzero(hold)
         self.gain, self.target = np.zeros(n), np.full(n, -1, dtype=np.int64)
         self.fixed = np.zeros((0, d))  # the folded agents' steps
         fold = np.zeros(n, dtype=bool)
@@ -155,6 +178,58 @@ class _Layout:
         norm = np.linalg.norm(dx, axis=1)
         scale = np.minimum(1.0, np.asarray(rho) / np.maximum(norm, 1e-300))
         return dx * scale[:, None]
+
+
+def _pulled_otherwise(data: StepData) -> np.ndarray:
+    """(n,) the agents whose step moves something besides their pair rows and coverage
+    weights: a seen row, the objective's weights or its trace terms, a band cap, a soft
+    collision row (its slack's cost)."""
+    out = np.zeros(data.n, dtype=bool)
+    if data.obj is not None:
+        out |= np.any(data.obj.g != 0.0, axis=(1, 2))
+    if data.seen is not None and data.seen_rows().size:
+        out |= np.any(data.seen.g[:, data.seen_rows()] != 0.0, axis=(1, 2))
+    if data.trace is not None:
+        if data.trace.lmi:
+            out[data.trace.agent[np.any(data.trace.dj != 0.0, axis=(1, 2, 3))]] = True
+        else:
+            out |= np.any(data.trace.grad != 0.0, axis=1)
+    if data.band is not None and data.band.size:
+        out[data.band.agent] = True
+    if data.pushing:
+        c = data.collision
+        soft = c.push > 0.5 * OFF
+        out[c.i[soft]] = True
+        out[c.j[soft]] = True
+    return out
+
+
+def _held(data: StepData, idle: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """(n,) the largest set within `idle` that can stay at dx = 0 (_Layout's docstring): start
+    from all of them and drop, until none is dropped, each agent of a row or cone that breaks
+    (both ends held: at dx = 0; one end held: for some step of the other end)."""
+    hold = idle.copy()
+    parts = []
+    c = data.collision
+    if c is not None and c.size:  # u . (dx_i - dx_j) >= rhs
+        reach = np.linalg.norm(c.u, axis=1) * (1.0 + 1e-12)
+        parts.append((c.i, c.j, c.rhs <= 0.0, -c.rhs >= rho[c.j] * reach, -c.rhs >= rho[c.i] * reach))
+    links = data.links
+    if links is not None and links.size:  # ||p + dx_i - dx_j|| <= cap
+        length = np.linalg.norm(links.p, axis=1) * (1.0 + 1e-12)
+        parts.append((links.i, links.j, length <= links.cap, length + rho[links.j] <= links.cap,
+                      length + rho[links.i] <= links.cap))
+    while hold.any():
+        drop = np.zeros(hold.size, dtype=bool)
+        for i, j, still, i_still, j_still in parts:
+            hi, hj = hold[i], hold[j]
+            both = hi & hj & ~still
+            drop[i[both | (hi & ~hj & ~i_still)]] = True
+            drop[j[both | (hj & ~hi & ~j_still)]] = True
+        if not drop.any():
+            break
+        hold &= ~drop
+    return hold
 
 
 def _cost_is_t(data: StepData, shape) -> bool:
@@ -350,10 +425,11 @@ def _pairs(prog: Program, layout: _Layout, data: StepData) -> None:
     """Collision rows (hard, and soft with slacks), band inner rows; then their cones."""
     c = data.collision
     if c is not None and c.size:
-        rows = np.arange(c.size)
-        ri, ci, vi = layout.terms(c.i, -c.u, rows)
-        rj, cj, vj = layout.terms(c.j, c.u, rows)
-        prog.nonneg(np.concatenate([ri, rj]), np.concatenate([ci, cj]), np.concatenate([vi, vj]), -c.rhs)
+        keep = np.arange(c.size) if layout.keep_collision is None else np.flatnonzero(layout.keep_collision)
+        rows = np.arange(keep.size)
+        ri, ci, vi = layout.terms(c.i[keep], -c.u[keep], rows)
+        rj, cj, vj = layout.terms(c.j[keep], c.u[keep], rows)
+        prog.nonneg(np.concatenate([ri, rj]), np.concatenate([ci, cj]), np.concatenate([vi, vj]), -c.rhs[keep])
         if data.pushing:
             soft = np.flatnonzero(c.push > 0.5 * OFF)
             s = prog.var(soft.size)
@@ -380,7 +456,8 @@ def _steps(prog: Program, layout: _Layout, data: StepData) -> None:
     prog.soc(d + 1, rows, cols, -np.ones(rows.size), b.reshape(-1))
     links = data.links
     if links is not None and links.size:  # (cap, p + dx_i - dx_j)
-        _pair_cones(prog, layout, links.i, links.j, links.p, links.cap)
+        k = slice(None) if layout.keep_links is None else layout.keep_links
+        _pair_cones(prog, layout, links.i[k], links.j[k], links.p[k], links.cap[k])
     band = data.band
     if band is not None and band.size:
         _pair_cones(prog, layout, band.agent, None, band.p, band.cap)
