@@ -374,10 +374,55 @@ def test_a_row_broken_at_rest_or_a_soft_row_is_never_held():
     data = idle_team(_rows([(1, 2)], [0.003]))
     layout = socp_step._Layout(data, shape_of(n=5, m=1, collision=True))
     assert layout.held.size == 0 and {1, 2} <= set(layout.agents.tolist())
-    soft = PairRows(np.array([1]), np.array([2]), np.array([[1.0, 0.0]]), np.array([-0.01]),
-                    push=np.array([0.005]), w_sep=1.0)
+    soft = PairRows(np.array([1]), np.array([2]), np.array([[1.0, 0.0]]), np.array([-0.2]),
+                    push=np.array([0.005]), w_sep=1.0)  # far enough that either end alone could stay
     layout = socp_step._Layout(idle_team(soft), shape_of(n=5, m=1, collision=True))
     assert layout.held.size == 0
+
+
+def test_the_other_ends_own_step_bound_decides():
+    """Agent 4 pulls and may move 0.2, idle agent 1 only 0.05: the row 1-4 (rhs -0.1) can be
+    broken by 4, so 1 stays free; with 4's bound 0.05 it cannot, and 1 is held. The same for a
+    link 1-4 (length 0.3, cap 0.45). A row exactly at the other end's reach (-rhs = rho) is not
+    trusted: the agent stays free."""
+    from coordinator.solvers.data import PairCones
+
+    f = np.zeros((5, 1))
+    f[4, 0] = 0.5
+    grad = np.zeros((5, 1, 2))
+    grad[4, 0, 0] = 1.0
+    rows = PairRows(np.array([1]), np.array([4]), np.array([[1.0, 0.0]]), np.array([-0.1]))
+    link = PairCones(np.array([1]), np.array([4]), np.array([[0.3, 0.0]]), np.array([0.45]), np.array([True]))
+    shape = shape_of(n=5, m=1, collision=True)
+    for part in ({"collision": rows}, {"links": link}):
+        for rho4, held in ((0.2, []), (0.05, [1])):
+            data = StepData(rho=np.array([0.1, 0.05, 0.1, 0.1, rho4]), at=Linear(f, grad), **part)
+            assert socp_step._Layout(data, shape).held.tolist() == held, (part, rho4)
+    tight = PairRows(np.array([1]), np.array([4]), np.array([[1.0, 0.0]]), np.array([-0.05]))
+    data = StepData(rho=np.array([0.1, 0.05, 0.1, 0.1, 0.05]), at=Linear(f, grad), collision=tight)
+    assert socp_step._Layout(data, shape).held.size == 0
+    snug = PairCones(np.array([1]), np.array([4]), np.array([[0.3, 0.0]]), np.array([0.3 + 0.05]), np.array([True]))
+    data = StepData(rho=np.array([0.1, 0.05, 0.1, 0.1, 0.05]), at=Linear(f, grad), links=snug)
+    assert socp_step._Layout(data, shape).held.size == 0
+    # the idle agent as the pair's second end: 0 pulls (idle_team), 3 is idle
+    rows = PairRows(np.array([0]), np.array([3]), np.array([[1.0, 0.0]]), np.array([-0.1]))
+    link = PairCones(np.array([0]), np.array([3]), np.array([[0.3, 0.0]]), np.array([0.45]), np.array([True]))
+    base = idle_team()
+    for part in ({"collision": rows}, {"links": link}):
+        for rho0, held in ((0.2, []), (0.05, [3])):
+            data = StepData(rho=np.array([rho0, 0.1, 0.1, 0.05, 0.1]), at=base.at, **part)
+            assert socp_step._Layout(data, shape).held.tolist() == held, (part, rho0)
+
+
+def test_an_idle_agent_with_a_band_cap_is_not_held():
+    from coordinator.solvers.data import BandCaps
+
+    band = BandCaps(agent=np.array([1]), target=np.array([0]), p=np.array([[0.25, 0.0]]), u=np.array([[-1.0, 0.0]]),
+                    cap=np.array([0.3]), low=np.array([-0.2]))
+    data = idle_team(_rows([(1, 2)], [-0.01]))
+    data = StepData(rho=data.rho, at=data.at, collision=data.collision, band=band)
+    layout = socp_step._Layout(data, shape_of(n=5, m=1, collision=True))
+    assert 1 not in layout.held and 1 in layout.agents
 
 
 def test_link_cones_hold_an_idle_agent_only_where_the_other_end_cannot_stretch_them():
