@@ -177,7 +177,7 @@ def test_an_agent_on_two_targets_or_in_a_pair_row_keeps_its_columns():
     data = one_target_each(g=grad)
     layout = socp_step._Layout(data, shape_of())
     assert layout.folded.tolist() == [1, 2, 3] and layout.agents.tolist() == [0]
-    rows = PairRows(np.array([1]), np.array([2]), np.array([[1.0, 0.0]]), np.array([-1.0]))
+    rows = PairRows(np.array([1]), np.array([2]), np.array([[1.0, 0.0]]), np.array([0.05]))  # 1, 2 must part
     data = StepData(rho=data.rho, at=data.at, collision=rows)
     layout = socp_step._Layout(data, shape_of(collision=True))
     assert layout.folded.tolist() == [3] and layout.agents.tolist() == [0, 1, 2]
@@ -339,11 +339,11 @@ def _rows(pairs, rhs, d=2):
 
 
 def idle_team(rows=None, links=None, n=5, rho=0.1):
-    """Agent 0 pulls on the one target; agents 1.. see nothing."""
-    f = np.zeros((n, 1))
-    f[0, 0] = 0.5
-    grad = np.zeros((n, 1, 2))
-    grad[0, 0, 0] = 1.0
+    """Agent 0 pulls on both targets (so it is never folded); agents 1.. see nothing."""
+    f = np.zeros((n, 2))
+    f[0] = 0.5
+    grad = np.zeros((n, 2, 2))
+    grad[0, 0, 0] = grad[0, 1, 1] = 1.0
     return StepData(rho=np.full(n, rho), at=Linear(f, grad), collision=rows, links=links)
 
 
@@ -352,7 +352,7 @@ def test_idle_agents_whose_rows_cannot_break_are_held():
     cannot reach it (-rhs >= rho_0): held. 0-4: 0 can run into 4 (-rhs < rho_0): 4 must be free
     to make way."""
     data = idle_team(_rows([(1, 2), (0, 3), (0, 4)], [-0.01, -0.11, -0.05]))
-    shape = shape_of(n=5, m=1, collision=True)
+    shape = shape_of(n=5, m=2, collision=True)
     layout = socp_step._Layout(data, shape)
     assert layout.held.tolist() == [1, 2, 3]
     assert layout.keep_collision.tolist() == [False, False, True]
@@ -363,7 +363,7 @@ def test_holding_is_dropped_along_a_chain_until_every_row_holds():
     """2 must stay free (0 can reach it); then 1's row with the free 2 is one 2 can break
     (-rhs < rho_2): 1 is free too; 3's row with 1 cannot be broken by 1 (-rhs >= rho_1): held."""
     data = idle_team(_rows([(0, 2), (1, 2), (1, 3)], [-0.05, -0.05, -0.2]))
-    layout = socp_step._Layout(data, shape_of(n=5, m=1, collision=True))
+    layout = socp_step._Layout(data, shape_of(n=5, m=2, collision=True))
     assert layout.held.tolist() == [3]  # 4 has no row and no pull: it has no columns either way
     assert sorted(layout.agents.tolist()) == [0, 1, 2]
 
@@ -372,28 +372,28 @@ def test_a_row_broken_at_rest_or_a_soft_row_is_never_held():
     """Two idle agents closer than d_min now (rhs > 0: dx = 0 breaks the row) stay free; so do
     the agents of a soft row (its slack is paid for)."""
     data = idle_team(_rows([(1, 2)], [0.003]))
-    layout = socp_step._Layout(data, shape_of(n=5, m=1, collision=True))
+    layout = socp_step._Layout(data, shape_of(n=5, m=2, collision=True))
     assert layout.held.size == 0 and {1, 2} <= set(layout.agents.tolist())
     soft = PairRows(np.array([1]), np.array([2]), np.array([[1.0, 0.0]]), np.array([-0.2]),
                     push=np.array([0.005]), w_sep=1.0)  # far enough that either end alone could stay
-    layout = socp_step._Layout(idle_team(soft), shape_of(n=5, m=1, collision=True))
+    layout = socp_step._Layout(idle_team(soft), shape_of(n=5, m=2, collision=True))
     assert layout.held.size == 0
 
 
 def test_the_other_ends_own_step_bound_decides():
-    """Agent 4 pulls and may move 0.2, idle agent 1 only 0.05: the row 1-4 (rhs -0.1) can be
+    """Agent 4 pulls (on two targets) and may move 0.2, idle agent 1 only 0.05: the row 1-4 (rhs -0.1) can be
     broken by 4, so 1 stays free; with 4's bound 0.05 it cannot, and 1 is held. The same for a
     link 1-4 (length 0.3, cap 0.45). A row exactly at the other end's reach (-rhs = rho) is not
     trusted: the agent stays free."""
     from coordinator.solvers.data import PairCones
 
-    f = np.zeros((5, 1))
-    f[4, 0] = 0.5
-    grad = np.zeros((5, 1, 2))
-    grad[4, 0, 0] = 1.0
+    f = np.zeros((5, 2))
+    f[4] = 0.5
+    grad = np.zeros((5, 2, 2))
+    grad[4, 0, 0] = grad[4, 1, 1] = 1.0  # on both targets: never folded
     rows = PairRows(np.array([1]), np.array([4]), np.array([[1.0, 0.0]]), np.array([-0.1]))
     link = PairCones(np.array([1]), np.array([4]), np.array([[0.3, 0.0]]), np.array([0.45]), np.array([True]))
-    shape = shape_of(n=5, m=1, collision=True)
+    shape = shape_of(n=5, m=2, collision=True)
     for part in ({"collision": rows}, {"links": link}):
         for rho4, held in ((0.2, []), (0.05, [1])):
             data = StepData(rho=np.array([0.1, 0.05, 0.1, 0.1, rho4]), at=Linear(f, grad), **part)
@@ -421,7 +421,7 @@ def test_an_idle_agent_with_a_band_cap_is_not_held():
                     cap=np.array([0.3]), low=np.array([-0.2]))
     data = idle_team(_rows([(1, 2)], [-0.01]))
     data = StepData(rho=data.rho, at=data.at, collision=data.collision, band=band)
-    layout = socp_step._Layout(data, shape_of(n=5, m=1, collision=True))
+    layout = socp_step._Layout(data, shape_of(n=5, m=2, collision=True))
     assert 1 not in layout.held and 1 in layout.agents
 
 
@@ -434,7 +434,7 @@ def test_link_cones_hold_an_idle_agent_only_where_the_other_end_cannot_stretch_t
         return PairCones(np.array([pair[0]]), np.array([pair[1]]), np.array([[0.3, 0.0]]), np.array([cap]),
                          np.array([True]))
 
-    shape = shape_of(n=5, m=1)
+    shape = shape_of(n=5, m=2)
     assert socp_step._Layout(idle_team(links=link(0.45)), shape).held.tolist() == [1]
     assert socp_step._Layout(idle_team(links=link(0.35)), shape).held.size == 0
     assert socp_step._Layout(idle_team(links=link(0.31, (2, 3))), shape).held.tolist() == [2, 3]
@@ -471,3 +471,25 @@ def test_held_agents_leave_the_optimum_as_it_is(monkeypatch, collision, network,
         assert violation(data, step.shape, fast.dx, fast.t) <= 1e-6
         assert np.all(fast.dx[layout.held] == 0.0)
     assert held > 0
+
+
+def test_an_agent_whose_step_keeps_its_rows_is_folded_and_one_that_would_run_in_is_not(monkeypatch):
+    """Agents 0 and 1 pull on target 0, 2 and 3 on target 1, all along +x, each first agent
+    behind the second (u = (x_i - x_j) / |x_i - x_j| = -x). Rows u . (dx_i - dx_j) >= rhs: 0-1
+    with rhs -0.01 holds at their steps (moving alike: 0 >= -0.01), so both are folded; 2-3
+    with rhs 0.05 (they must part by 0.05) breaks there, so both keep their columns. The optimum
+    is the unfolded one."""
+    f = np.array([[0.5, 0.0], [0.5, 0.0], [0.0, 0.4], [0.0, 0.4]])
+    grad = np.zeros((4, 2, 2))
+    grad[:2, 0, 0] = 1.0
+    grad[2:, 1, 0] = 1.0
+    rows = PairRows(np.array([0, 2]), np.array([1, 3]), np.array([[-1.0, 0.0], [-1.0, 0.0]]), np.array([-0.01, 0.05]))
+    data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad), collision=rows)
+    shape = shape_of(collision=True)
+    layout = socp_step._Layout(data, shape)
+    assert layout.folded.tolist() == [0, 1] and sorted(layout.agents.tolist()) == [2, 3]
+    assert layout.keep_collision.tolist() == [False, True]
+    monkeypatch.setattr(socp_step, "HOLD", True)
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7)
+    assert violation(data, shape, out.dx, out.t) <= 1e-7

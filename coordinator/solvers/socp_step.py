@@ -35,11 +35,12 @@ from coordinator.solvers.outcome import OFF, SolveOutcome
 BIND_ROOM = 1e-9
 OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion", "min_trace_covariance")
 TRACE = "min_trace_covariance"
-# Agents whose one row is one target's coverage row take their best step outside the program
-# (_Layout, "folded"); False: every moving agent has columns (the tests' reference).
+# Agents whose weight moves for one target only take their best step outside the program where
+# their pair rows allow (_Layout, "folded"); False: every pulled agent has columns (the tests'
+# reference).
 FOLD = True
-# Agents that nothing pulls and whose pair rows hold wherever their neighbours go while they
-# stay put are held at dx = 0 with those rows left out (_Layout, "held"); False: they keep them.
+# Agents that nothing pulls are held at dx = 0 where their pair rows allow, and those rows left
+# out (_Layout, "held"); False: they keep their columns.
 HOLD = True
 
 
@@ -80,73 +81,66 @@ class _Layout:
     """Which agents have columns, and where: col[i] = the first of agent i's d columns, -1
     for an agent whose step is not a variable: held at dx = 0 (nothing pulls it), or folded.
 
-    Folded: under the cost -t, an agent whose weight moves for one target j only and whose dx_i
-    is in no pair row or cone (collision, links, band caps, seen rows). Every coverage metric
+    Folded: under the cost -t, an agent whose weight moves for one target j only (and no seen
+    row, band cap, soft collision row or objective term moves with it). Every coverage metric
     is nondecreasing in each weight v_ij = f_ij + g_ij . dx_i: the mean (the SOCP), the sum of
     the n - k + 1 smallest (sum_smallest), and for k = 2 the sum less the largest (raising
     the largest raises both). So raising v_ij to its top in the cone, dx_i = rho_i g_ij /
     ||g_ij||, keeps t feasible whatever the others do (the plain dual Newton folds the same
-    agents into F): the agent has no columns, and its weight is a constant f_ij + rho_i
-    ||g_ij|| in the rows (the target rows' right sides; k = 2's L_j >= v_ij, a bound on L_j).
-    gain (n,) is rho_i ||g_ij|| on the agent's one target `target` (n,) (0 and -1 elsewhere).
-    On a large team most agents are folded: the ones in a pair row or on two targets stay.
+    agents into F), as long as its pair rows hold there (below): the agent has no columns, and
+    its weight is a constant f_ij + rho_i ||g_ij|| in the rows (the target rows' right sides;
+    k = 2's L_j >= v_ij, a bound on L_j). gain (n,) is rho_i ||g_ij|| on the agent's one target
+    `target` (n,) (0 and -1 elsewhere).
 
     Held: an agent that nothing pulls (no coverage weight, seen row, band cap, soft collision
-    row or objective term moves with it) does not change the cost but through its pair rows,
-    and dx = 0 is an optimum of its own where they cannot break: a set H of such agents stays
-    at dx = 0 when each pair row or cone of an agent of H holds at dx = 0 for both ends (both in
-    H) or for every step of the other end in its cone (`_held`: u . (dx_i - dx_j) >= rhs with
-    -rhs >= rho_j ||u||; ||p|| + rho_j <= cap). Those rows are left out (`keep_collision`,
-    `keep_links`). On huge-full's first steps, ~700 of 1000 agents see no target and half of
-    them, with half the collision rows, are held."""
+    row or objective term moves with it) changes the cost only through its pair rows, and dx = 0
+    is an optimum of its own (for any of the costs here) as long as they hold there.
+
+    Either takes its step when each of its pair rows and cones holds there for every step of
+    the other end in its cone, or at the other end's step where that one is fixed too
+    (`_fixed`: for u . (dx_i - dx_j) >= rhs with dx_i = s_i, u . s_i - rho_j ||u|| >= rhs;
+    ||p + s_i|| + rho_j <= cap). Those rows are left out (`keep_collision`, `keep_links`). On a
+    large team most agents are fixed: the ones on two targets, and the ones a neighbour could
+    run into, stay. On huge-full's first steps ~700 of 1000 agents see no target; a third to a
+    half of them are held, with as many of the collision rows."""
 
     def __init__(self, data: StepData, shape=None) -> None:
         n, d = data.n, data.d
         self.at_pull = np.any(data.at.g != 0.0, axis=2)  # (n, m): the coverage weights that move
         pulled = self.at_pull.any(axis=1)
-        other = np.zeros(n, dtype=bool)  # in a row or cone besides the coverage rows
-        if data.obj is not None:
-            other |= np.any(data.obj.g != 0.0, axis=(1, 2))
-        if data.seen is not None and data.seen_rows().size:
-            other |= np.any(data.seen.g[:, data.seen_rows()] != 0.0, axis=(1, 2))
-        if data.trace is not None:
-            if data.trace.lmi:
-                other[data.trace.agent[np.any(data.trace.dj != 0.0, axis=(1, 2, 3))]] = True
-            else:
-                other |= np.any(data.trace.grad != 0.0, axis=1)
+        special = _pulled_otherwise(data)
+        paired = np.zeros(n, dtype=bool)  # in a collision row or a pair cone
         for part in (data.links, data.collision):
             if part is not None and part.size:
-                other[part.i] = True
-                other[part.j] = True
-        if data.band is not None and data.band.size:
-            other[data.band.agent] = True
+                paired[part.i] = True
+                paired[part.j] = True
         rho = np.asarray(data.rho, dtype=float)
-        moving = (pulled | other) & (rho > 0.0)
-        self.keep_collision = self.keep_links = None  # None: every row and cone
-        hold = np.zeros(n, dtype=bool)
-        if HOLD:
-            idle = moving & ~pulled & ~_pulled_otherwise(data)
-            if idle.any():
-                hold = _held(data, idle, rho)
-                for name, part in (("keep_collision", data.collision), ("keep_links", data.links)):
-                    if part is not None and part.size:
-                        setattr(self, name, ~(hold[part.i] | hold[part.j]))
-        moving &= ~hold
-        self.held = np.flatnonzero(hold)
+        moving = (pulled | special | paired) & (rho > 0.0)
         self.gain, self.target = np.zeros(n), np.full(n, -1, dtype=np.int64)
-        self.fixed = np.zeros((0, d))  # the folded agents' steps
-        fold = np.zeros(n, dtype=bool)
+        step = np.zeros((n, d))  # the candidates' steps: their best (folded) or 0 (held)
+        cand = moving & ~pulled & ~special if HOLD else np.zeros(n, dtype=bool)
         if FOLD and shape is not None and _cost_is_t(data, shape):
-            fold = moving & ~other & (self.at_pull.sum(axis=1) == 1)
-            held = np.flatnonzero(fold)
-            j = np.argmax(self.at_pull[held], axis=1)
-            g = data.at.g[held, j]
+            one = np.flatnonzero(moving & ~special & (self.at_pull.sum(axis=1) == 1))
+            j = np.argmax(self.at_pull[one], axis=1)
+            g = data.at.g[one, j]
             big = np.abs(g).max(axis=1)  # > 0: the agent pulls on j; the norm scaled (no underflow)
             unit = g / big[:, None]
             size = np.linalg.norm(unit, axis=1)
-            self.target[held] = j
-            self.gain[held] = rho[held] * big * size
-            self.fixed = unit * (rho[held] / size)[:, None]
+            step[one] = unit * (rho[one] / size)[:, None]
+            self.target[one] = j
+            self.gain[one] = rho[one] * big * size
+            cand[one] = True
+        fixed = _fixed(data, cand, step, rho) if cand.any() else cand
+        self.target[~fixed] = -1
+        self.gain[~fixed] = 0.0
+        fold, hold = fixed & pulled, fixed & ~pulled
+        self.fixed = step[fold]  # the folded agents' steps
+        self.held = np.flatnonzero(hold)
+        self.keep_collision = self.keep_links = None  # None: every row and cone
+        for name, part in (("keep_collision", data.collision), ("keep_links", data.links)):
+            if part is not None and part.size and fixed.any():
+                setattr(self, name, ~(fixed[part.i] | fixed[part.j]))
+        moving &= ~hold
         self.folded = np.flatnonzero(fold)
         self.agents = np.flatnonzero(moving & ~fold)
         self.program = Program()
@@ -204,32 +198,40 @@ def _pulled_otherwise(data: StepData) -> np.ndarray:
     return out
 
 
-def _held(data: StepData, idle: np.ndarray, rho: np.ndarray) -> np.ndarray:
-    """(n,) the largest set within `idle` that can stay at dx = 0 (_Layout's docstring): start
-    from all of them and drop, until none is dropped, each agent of a row or cone that breaks
-    (both ends held: at dx = 0; one end held: for some step of the other end)."""
-    hold = idle.copy()
+def _fixed(data: StepData, cand: np.ndarray, step: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """(n,) the largest set within `cand` whose agents can take their `step` (n, d) whatever the
+    free agents do (_Layout's docstring): start from all of them and drop, until none is dropped,
+    each agent of a row or cone that can break, with both ends fixed (at their steps) or one
+    (for some step of the free end in its cone). The room of 1e-12 is for rounding."""
+    fixed = cand.copy()
     parts = []
     c = data.collision
     if c is not None and c.size:  # u . (dx_i - dx_j) >= rhs
         reach = np.linalg.norm(c.u, axis=1) * (1.0 + 1e-12)
-        parts.append((c.i, c.j, c.rhs <= 0.0, -c.rhs >= rho[c.j] * reach, -c.rhs >= rho[c.i] * reach))
+        ui = np.einsum("pk,pk->p", c.u, step[c.i])
+        uj = np.einsum("pk,pk->p", c.u, step[c.j])
+        both = ui - uj
+        parts.append((c.i, c.j, both - 1e-12 * np.abs(both) >= c.rhs,
+                      ui - 1e-12 * np.abs(ui) - rho[c.j] * reach >= c.rhs,
+                      -uj - 1e-12 * np.abs(uj) - rho[c.i] * reach >= c.rhs))
     links = data.links
     if links is not None and links.size:  # ||p + dx_i - dx_j|| <= cap
-        length = np.linalg.norm(links.p, axis=1) * (1.0 + 1e-12)
-        parts.append((links.i, links.j, length <= links.cap, length + rho[links.j] <= links.cap,
-                      length + rho[links.i] <= links.cap))
-    while hold.any():
-        drop = np.zeros(hold.size, dtype=bool)
+        grow = 1.0 + 1e-12
+        pi, pj = links.p + step[links.i], links.p - step[links.j]
+        parts.append((links.i, links.j, np.linalg.norm(pi - step[links.j], axis=1) * grow <= links.cap,
+                      (np.linalg.norm(pi, axis=1) + rho[links.j]) * grow <= links.cap,
+                      (np.linalg.norm(pj, axis=1) + rho[links.i]) * grow <= links.cap))
+    while fixed.any():
+        drop = np.zeros(fixed.size, dtype=bool)
         for i, j, still, i_still, j_still in parts:
-            hi, hj = hold[i], hold[j]
-            both = hi & hj & ~still
-            drop[i[both | (hi & ~hj & ~i_still)]] = True
-            drop[j[both | (hj & ~hi & ~j_still)]] = True
+            fi, fj = fixed[i], fixed[j]
+            both = fi & fj & ~still
+            drop[i[both | (fi & ~fj & ~i_still)]] = True
+            drop[j[both | (fj & ~fi & ~j_still)]] = True
         if not drop.any():
             break
-        hold &= ~drop
-    return hold
+        fixed &= ~drop
+    return fixed
 
 
 def _cost_is_t(data: StepData, shape) -> bool:
