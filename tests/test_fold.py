@@ -493,3 +493,71 @@ def test_an_agent_whose_step_keeps_its_rows_is_folded_and_one_that_would_run_in_
     out, whole = _both(monkeypatch, data, shape)
     assert out.t == pytest.approx(whole.t, abs=1e-7)
     assert violation(data, shape, out.dx, out.t) <= 1e-7
+
+
+def test_a_still_agent_and_an_overlong_solver_step_give_finite_steps_within_bounds():
+    """The step read back from the solution: an agent with rho 0 (a live agent that cannot
+    move) gets exactly 0, never NaN; a solver step beyond rho (its tolerance) is scaled back
+    onto the cone, not past it."""
+    data = one_target_each()
+    data = StepData(rho=np.array([0.1, 0.0, 0.1, 0.1]), at=data.at)
+    monkey = socp_step._Layout(data, None)  # nothing folded: every moving agent has columns
+    x = np.zeros(monkey.program.size)
+    x[monkey.col[0]:monkey.col[0] + 2] = [0.2, 0.0]  # twice agent 0's bound
+    dx = monkey.steps(x, data.rho)
+    assert np.all(np.isfinite(dx)) and np.all(dx[1] == 0.0)
+    assert dx[0] == pytest.approx([0.1, 0.0], abs=1e-15)
+
+
+def test_k2_a_folded_agents_constant_weight_on_another_target_bounds_it_without_its_gain(monkeypatch):
+    """Agent 0 pulls on target 1 only (folded there) and holds target 0's largest weight as a
+    constant (its gradient for target 0 is 0); agent 3 the other way round. Each target's bound
+    on L_j is that constant weight, without the agent's gain on its other target. Target 0:
+    3 t <= (0.6 + 0.3 + 0.3 + 0.2) - 0.6; target 1: 3 t <= (0.4 + 0.16 + 0.16 + 0.9) - 0.9, the
+    smaller."""
+    f = np.array([[0.6, 0.3], [0.2, 0.16], [0.2, 0.16], [0.1, 0.9]])
+    grad = np.zeros((4, 2, 2))
+    grad[0, 1] = [0.0, 1.0]
+    grad[1:3, 0] = [1.0, 0.0]
+    grad[3, 0] = [1.0, 0.0]
+    data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad))
+    shape = shape_of(k=2)
+    layout = socp_step._Layout(data, shape)
+    assert layout.target[0] == 1 and layout.target[3] == 0 and {0, 3} <= set(layout.folded.tolist())
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7)
+    assert out.t == pytest.approx(0.72 / 3, abs=1e-7)
+
+
+def test_a_weight_that_does_not_move_on_a_later_target_gets_no_gain_either(monkeypatch):
+    """k = 3, the mirror of the test above: agent 3 is folded on target 0 and is target 1's
+    smallest weight, a constant 0.05."""
+    f = np.array([[0.3, 0.5], [0.2, 0.2], [0.3, 0.3], [0.4, 0.05]])
+    grad = np.zeros((4, 2, 2))
+    grad[:2, 0] = [1.0, 0.0]
+    grad[2, 1] = [0.0, 1.0]
+    grad[1, 1] = [0.0, 0.0]
+    grad[3, 0] = [1.0, 0.0]
+    grad[0, 1] = [0.0, 0.0]
+    data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad))
+    shape = shape_of(k=3)
+    layout = socp_step._Layout(data, shape)
+    assert 3 in layout.folded and layout.target[3] == 0
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7)
+    assert out.t == pytest.approx((0.05 + 0.2) / 2, abs=1e-7)  # target 1: 0.05 and agent 1's 0.2
+
+
+def test_an_agent_with_a_trace_gradient_is_not_held():
+    """min_trace_covariance while tracking (the SOCP's linearised trace): an agent that sees no
+    target but whose step moves the trace keeps its columns; one without a trace gradient, in a
+    row that cannot break, is held."""
+    from coordinator.solvers.data import TraceCost
+
+    base = idle_team(_rows([(1, 2), (3, 4)], [-0.01, -0.01]))
+    grad = np.zeros((5, 2))
+    grad[1] = [0.3, 0.0]
+    trace = TraceCost(grad=grad, curv=np.tile(np.eye(2), (5, 1, 1)))
+    data = StepData(rho=base.rho, at=base.at, collision=base.collision, trace=trace)
+    layout = socp_step._Layout(data, shape_of(n=5, m=2, objective="min_motion", collision=True))
+    assert 1 in layout.agents and layout.held.tolist() == [3, 4]
