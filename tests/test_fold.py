@@ -556,8 +556,103 @@ def test_an_agent_with_a_trace_gradient_is_not_held():
 
     base = idle_team(_rows([(1, 2), (3, 4)], [-0.01, -0.01]))
     grad = np.zeros((5, 2))
-    grad[1] = [0.3, 0.0]
+    grad[1] = [-0.3, 0.0]
     trace = TraceCost(grad=grad, curv=np.tile(np.eye(2), (5, 1, 1)))
+    data = StepData(rho=base.rho, at=base.at, collision=base.collision, trace=trace)
+    layout = socp_step._Layout(data, shape_of(n=5, m=2, objective="min_motion", collision=True))
+    assert 1 in layout.agents and layout.held.tolist() == [3, 4]
+
+
+def _two_on_one_target(direction_0, direction_1, rows=None, links=None, rho=0.1):
+    """Agents 0 and 1 pull on target 0 along these directions (folding candidates); agents 2 and
+    3 pull on both targets (never folded)."""
+    f = np.array([[0.5, 0.0], [0.5, 0.0], [0.3, 0.3], [0.3, 0.3]])
+    grad = np.zeros((4, 2, 2))
+    grad[0, 0], grad[1, 0] = direction_0, direction_1
+    grad[2:, 0, 0] = grad[2:, 1, 1] = 1.0
+    return StepData(rho=np.full(4, rho), at=Linear(f, grad), collision=rows, links=links)
+
+
+def test_two_agents_whose_steps_run_into_each_other_are_not_folded(monkeypatch):
+    """0 at x_1 + (0.06, 0) steps -x, 1 steps +x: u . (s_0 - s_1) = -0.2 breaks the row
+    (rhs -0.05) at their steps, and neither end alone can keep it (the other's cone reaches
+    0.1): both keep their columns, and the step keeps the row."""
+    rows = PairRows(np.array([0]), np.array([1]), np.array([[1.0, 0.0]]), np.array([-0.05]))
+    data = _two_on_one_target([-1.0, 0.0], [1.0, 0.0], rows=rows)
+    shape = shape_of(collision=True)
+    layout = socp_step._Layout(data, shape)
+    assert layout.folded.size == 0 and {0, 1} <= set(layout.agents.tolist())
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7)
+    assert violation(data, shape, out.dx, out.t) <= 1e-7
+    # both stepping -x, 1 a little slower (0.09): the gap shrinks by 0.01 only, within the 0.05
+    slow = StepData(rho=np.array([0.1, 0.09, 0.1, 0.1]), at=_two_on_one_target([-1.0, 0.0], [-1.0, 0.0]).at,
+                    collision=rows)
+    layout = socp_step._Layout(slow, shape)
+    assert layout.folded.tolist() == [0, 1] and layout.keep_collision.tolist() == [False]
+
+
+def _free_first(direction_1, rows=None, links=None):
+    """Agent 0 pulls on both targets (free); agent 1 pulls on target 0 along direction_1 (a
+    folding candidate, the pair's second end)."""
+    f = np.array([[0.3, 0.3], [0.5, 0.0], [0.3, 0.3], [0.3, 0.3]])
+    grad = np.zeros((4, 2, 2))
+    grad[0, 0, 0] = grad[0, 1, 1] = grad[2:, 0, 0] = grad[2:, 1, 1] = 1.0
+    grad[1, 0] = direction_1
+    return StepData(rho=np.full(4, 0.1), at=Linear(f, grad), collision=rows, links=links)
+
+
+def test_the_fixed_ends_own_step_is_what_keeps_the_row():
+    """A row u . (dx_i - dx_j) >= -0.05 with u = +x (i on j's +x side) and the free end's reach
+    0.1: it holds for every step of the free end only with the fixed end's own step away from
+    it (0.1 - 0.1 >= -0.05), not at rest. Agent 1 as the second end stepping -x (away from 0):
+    folded, the row left out; stepping +y (not away): not folded. The same with agent 1 as the
+    first end: the pair 1-2 with u = -x (1 on 2's -x side), stepping -x (away) folded, +x not."""
+    rows = PairRows(np.array([0]), np.array([1]), np.array([[1.0, 0.0]]), np.array([-0.05]))
+    shape = shape_of(collision=True)
+    layout = socp_step._Layout(_free_first([-1.0, 0.0], rows=rows), shape)
+    assert 1 in layout.folded and layout.keep_collision.tolist() == [False]
+    assert 1 not in socp_step._Layout(_free_first([0.0, 1.0], rows=rows), shape).folded
+    rows = PairRows(np.array([1]), np.array([2]), np.array([[-1.0, 0.0]]), np.array([-0.05]))
+    layout = socp_step._Layout(_free_first([-1.0, 0.0], rows=rows), shape)
+    assert 1 in layout.folded and layout.keep_collision.tolist() == [False]
+    assert 1 not in socp_step._Layout(_free_first([1.0, 0.0], rows=rows), shape).folded
+
+
+def test_link_cones_at_the_folded_steps():
+    """Links of length 0.3, cap 0.45, the free ends' reach 0.1. Two candidates stepping apart:
+    0.5 at their steps, neither folded; moving alike: 0.3, both folded. A candidate stepping away
+    from a free agent: 0.4 + 0.1 breaks the cap, not folded; toward it: 0.2 + 0.1, folded (as
+    the link's first end, and as its second)."""
+    from coordinator.solvers.data import PairCones
+
+    def link(i, j, p, cap=0.45):
+        return PairCones(np.array([i]), np.array([j]), np.array([p]), np.array([cap]), np.array([True]))
+
+    shape = shape_of()
+    apart = _two_on_one_target([1.0, 0.0], [-1.0, 0.0], links=link(0, 1, [0.3, 0.0]))
+    assert socp_step._Layout(apart, shape).folded.size == 0
+    toward = _two_on_one_target([1.0, 0.0], [1.0, 0.0], links=link(0, 1, [0.3, 0.0]))
+    assert socp_step._Layout(toward, shape).folded.tolist() == [0, 1]  # moving alike: 0.3 <= 0.45
+    away = _two_on_one_target([0.0, 1.0], [-1.0, 0.0], links=link(1, 2, [-0.3, 0.0]))
+    assert 1 not in socp_step._Layout(away, shape).folded
+    near = _two_on_one_target([0.0, 1.0], [1.0, 0.0], links=link(1, 2, [-0.3, 0.0]))
+    assert 1 in socp_step._Layout(near, shape).folded
+    # agent 1 as the link's second end, agent 0 free: p = x_0 - x_1 = +x
+    assert 1 not in socp_step._Layout(_free_first([-1.0, 0.0], links=link(0, 1, [0.3, 0.0])), shape).folded
+    assert 1 in socp_step._Layout(_free_first([1.0, 0.0], links=link(0, 1, [0.3, 0.0])), shape).folded
+
+
+def test_trace_lmi_agents_are_not_held():
+    """The SDP's trace LMIs (min_trace_covariance while tracking): an idle agent whose step
+    moves a target's information matrix keeps its columns; the one that does not is held."""
+    from coordinator.solvers.data import TraceCost
+
+    base = idle_team(_rows([(1, 2), (3, 4)], [-0.01, -0.01]))
+    dj = np.zeros((2, 2, 2, 2))
+    dj[0, 0, 0, 0] = -0.5  # agent 1 moves target 0's J
+    trace = TraceCost(j0=np.tile(np.eye(2), (2, 1, 1)), agent=np.array([1, 2]), target=np.array([0, 1]),
+                      dj=dj, weight=np.ones(2))
     data = StepData(rho=base.rho, at=base.at, collision=base.collision, trace=trace)
     layout = socp_step._Layout(data, shape_of(n=5, m=2, objective="min_motion", collision=True))
     assert 1 in layout.agents and layout.held.tolist() == [3, 4]
