@@ -251,6 +251,16 @@ def _both(monkeypatch, data, shape):
     return out, whole
 
 
+def _folded_case(monkeypatch, f, grad, k):
+    """(layout, folded solve) of four agents with weights f, gradients grad (rho 0.1), k-coverage
+    by sum_smallest; the folded optimum is the unfolded one."""
+    data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad))
+    shape = shape_of(k=k)
+    out, whole = _both(monkeypatch, data, shape)
+    assert out.t == pytest.approx(whole.t, abs=1e-7)
+    return socp_step._Layout(data, shape), out
+
+
 def test_a_weight_that_does_not_move_gets_no_other_targets_gain(monkeypatch):
     """k = 3 (sum_smallest's own rows): agent 0 has a weight on target 0 that does not move
     (gradient 0) and pulls on target 1 only, so it is folded on target 1; target 0's row for it
@@ -260,12 +270,8 @@ def test_a_weight_that_does_not_move_gets_no_other_targets_gain(monkeypatch):
     grad[0, 1] = [0.0, 1.0]
     grad[1:3, 0] = [1.0, 0.0]
     grad[3, 1] = [0.0, 2.0]
-    data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad))
-    shape = shape_of(k=3)
-    layout = socp_step._Layout(data, shape)
+    layout, out = _folded_case(monkeypatch, f, grad, 3)
     assert 0 in layout.folded and layout.target[0] == 1
-    out, whole = _both(monkeypatch, data, shape)
-    assert out.t == pytest.approx(whole.t, abs=1e-7)
     assert out.t == pytest.approx((0.05 + 0.3) / 2, abs=1e-7)  # target 0's two smallest: 0.05, 0.2 + 0.1
 
 
@@ -520,12 +526,8 @@ def test_k2_a_folded_agents_constant_weight_on_another_target_bounds_it_without_
     grad[0, 1] = [0.0, 1.0]
     grad[1:3, 0] = [1.0, 0.0]
     grad[3, 0] = [1.0, 0.0]
-    data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad))
-    shape = shape_of(k=2)
-    layout = socp_step._Layout(data, shape)
+    layout, out = _folded_case(monkeypatch, f, grad, 2)
     assert layout.target[0] == 1 and layout.target[3] == 0 and {0, 3} <= set(layout.folded.tolist())
-    out, whole = _both(monkeypatch, data, shape)
-    assert out.t == pytest.approx(whole.t, abs=1e-7)
     assert out.t == pytest.approx(0.72 / 3, abs=1e-7)
 
 
@@ -539,12 +541,8 @@ def test_a_weight_that_does_not_move_on_a_later_target_gets_no_gain_either(monke
     grad[1, 1] = [0.0, 0.0]
     grad[3, 0] = [1.0, 0.0]
     grad[0, 1] = [0.0, 0.0]
-    data = StepData(rho=np.full(4, 0.1), at=Linear(f, grad))
-    shape = shape_of(k=3)
-    layout = socp_step._Layout(data, shape)
+    layout, out = _folded_case(monkeypatch, f, grad, 3)
     assert 3 in layout.folded and layout.target[3] == 0
-    out, whole = _both(monkeypatch, data, shape)
-    assert out.t == pytest.approx(whole.t, abs=1e-7)
     assert out.t == pytest.approx((0.05 + 0.2) / 2, abs=1e-7)  # target 1: 0.05 and agent 1's 0.2
 
 
