@@ -384,6 +384,11 @@ def test_a_row_broken_at_rest_or_a_soft_row_is_never_held():
                     push=np.array([0.005]), w_sep=1.0)  # far enough that either end alone could stay
     layout = socp_step._Layout(idle_team(soft), shape_of(n=5, m=2, collision=True))
     assert layout.held.size == 0
+    # a hard-only row (push OFF) next to a soft one: only the soft row's agents stay free
+    mixed = PairRows(np.array([1, 3]), np.array([2, 4]), np.array([[1.0, 0.0], [1.0, 0.0]]), np.array([-0.01, -0.2]),
+                     push=np.array([socp_step.OFF, 0.005]), w_sep=1.0)
+    layout = socp_step._Layout(idle_team(mixed), shape_of(n=5, m=2, collision=True))
+    assert layout.held.tolist() == [1, 2] and {3, 4} <= set(layout.agents.tolist())
 
 
 def test_the_other_ends_own_step_bound_decides():
@@ -646,11 +651,12 @@ def test_trace_lmi_agents_are_not_held():
     moves a target's information matrix keeps its columns; the one that does not is held."""
     from coordinator.solvers.data import TraceCost
 
-    base = idle_team(_rows([(1, 2), (3, 4)], [-0.01, -0.01]))
-    dj = np.zeros((2, 2, 2, 2))
-    dj[0, 0, 0, 0] = -0.5  # agent 1 moves target 0's J
-    trace = TraceCost(j0=np.tile(np.eye(2), (2, 1, 1)), agent=np.array([1, 2]), target=np.array([0, 1]),
-                      dj=dj, weight=np.ones(2))
-    data = StepData(rho=base.rho, at=base.at, collision=base.collision, trace=trace)
-    layout = socp_step._Layout(data, shape_of(n=5, m=2, objective="min_motion", collision=True))
-    assert 1 in layout.agents and layout.held.tolist() == [3, 4]
+    base = idle_team(_rows([(1, 3), (2, 4)], [-0.01, -0.01]), n=6)
+    for sign in (1.0, -1.0):
+        dj = np.zeros((3, 2, 2, 2))
+        dj[0, 0, 0, 0] = 0.5 * sign  # agent 1 moves target 0's J; agents 2 and 5's pairs have dj = 0
+        trace = TraceCost(j0=np.tile(np.eye(2), (2, 1, 1)), agent=np.array([1, 2, 5]), target=np.array([0, 1, 0]),
+                          dj=dj, weight=np.ones(2))
+        data = StepData(rho=base.rho, at=base.at, collision=base.collision, trace=trace)
+        layout = socp_step._Layout(data, shape_of(n=6, m=2, objective="min_motion", collision=True))
+        assert {1, 3} <= set(layout.agents.tolist()) and layout.held.tolist() == [2, 4]
