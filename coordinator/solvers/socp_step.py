@@ -22,7 +22,6 @@ sum_j weight_j tr(T_j).
 from __future__ import annotations
 
 import time
-from typing import NamedTuple
 
 import numpy as np
 
@@ -140,15 +139,18 @@ class _Layout:
         for name, part in (("keep_collision", data.collision), ("keep_links", data.links)):
             if part is not None and part.size and fixed.any():
                 setattr(self, name, ~(fixed[part.i] | fixed[part.j]))
-        moving &= ~hold
         self.folded = np.flatnonzero(fold)
-        self.agents = np.flatnonzero(moving & ~fold)
+        self.agents = np.flatnonzero(moving & ~fixed)
         self.program = Program()
         base = self.program.var(self.agents.size * d)
         self.col = np.full(n, -1, dtype=np.int64)
         self.col[self.agents] = base + d * np.arange(self.agents.size)
         self.d = d
         self._m = data.m
+
+    def gain_on(self, agents: np.ndarray, targets) -> np.ndarray:
+        """rho_i ||g_ij|| of these agents where they are folded on these targets, else 0."""
+        return np.where(self.target[agents] == targets, self.gain[agents], 0.0)
 
     def target_gain(self, targets: np.ndarray) -> np.ndarray:
         """sum_i g_ij . dx_i over the folded agents, for these targets."""
@@ -181,8 +183,9 @@ def _pulled_otherwise(data: StepData) -> np.ndarray:
     out = np.zeros(data.n, dtype=bool)
     if data.obj is not None:
         out |= np.any(data.obj.g != 0.0, axis=(1, 2))
-    if data.seen is not None and data.seen_rows().size:
-        out |= np.any(data.seen.g[:, data.seen_rows()] != 0.0, axis=(1, 2))
+    seen = data.seen_rows()
+    if seen.size:
+        out |= np.any(data.seen.g[:, seen] != 0.0, axis=(1, 2))
     if data.trace is not None:
         if data.trace.lmi:
             out[data.trace.agent[np.any(data.trace.dj != 0.0, axis=(1, 2, 3))]] = True
@@ -334,37 +337,6 @@ def _sum_smallest(prog: Program, layout: _Layout, data: StepData, ks, t: int) ->
         _smallest(prog, layout, f[active, j], g[active, j, :], active, n - int(ks[j]) + 1, n, t, int(j))
 
 
-class _Largest(NamedTuple):
-    """The k = 2 targets' active pairs (q, i target-major, q indexing the targets), their
-    weights fv and gradients gv, the active count per target, and `can`: the pairs whose row
-    L_q >= v_iq can bind (_all_but_largest); i: the agents of those rows."""
-
-    q: np.ndarray
-    agents: np.ndarray
-    fv: np.ndarray
-    gv: np.ndarray
-    count: np.ndarray
-    can: np.ndarray
-
-    @property
-    def i(self) -> np.ndarray:
-        return self.agents[self.can]
-
-
-def _largest_rows(f, g, targets: np.ndarray, n: int, rho: np.ndarray, at_pull: np.ndarray) -> _Largest:
-    """_Largest of these k = 2 targets (the pruning is _all_but_largest's docstring)."""
-    m = targets.size
-    active = (f[:, targets] != 0.0) | at_pull[:, targets]
-    q, i = np.nonzero(active.T)
-    fv, gv = f[i, targets[q]], g[i, targets[q], :]
-    count = np.bincount(q, minlength=m)
-    reach = np.sqrt(np.einsum("pd,pd->p", gv, gv)) * rho[i]  # |v_iq(dx) - f_iq| <= reach in the cones
-    low = np.where(count < n, 0.0, -np.inf)  # L_q >= low_q wherever the kept rows hold
-    np.maximum.at(low, q, fv - reach)
-    can = fv + reach >= low[q] - BIND_ROOM * np.maximum(np.abs(low[q]), 1.0)
-    return _Largest(q, i, fv, gv, count, can)
-
-
 def _all_but_largest(prog: Program, layout: _Layout, f, g, targets: np.ndarray, n: int, t: int,
                      rho: np.ndarray) -> None:
     """k = 2 for these targets, without one auxiliary per agent: the n - 1 smallest are the sum
@@ -377,25 +349,31 @@ def _all_but_largest(prog: Program, layout: _Layout, f, g, targets: np.ndarray, 
     (or 0, the zero weights' row), and a row whose upper end is below it holds wherever they
     do. The feasible set is the same; only the agents that can be a target's largest weight
     keep a row (at 10,000 agents and 200 targets, once the trust region has settled, ~2,000 of
-    ~17,500 rows are left, and the step takes 0.30 s instead of 0.40 s). A folded agent (in no
-    kept row) adds its gain to its target row's right side."""
+    ~17,500 rows are left, and the step takes 0.30 s instead of 0.40 s). An agent without
+    columns (held or folded: _Layout) is its weight at its step: a constant on the target
+    row's right side and, where its row is kept, a constant bound on L_j."""
     m = targets.size
-    rows = _largest_rows(f, g, targets, n, rho, layout.at_pull)
-    q, i, fv, gv, count = rows.q, rows.agents, rows.fv, rows.gv, rows.count
+    active = (f[:, targets] != 0.0) | layout.at_pull[:, targets]
+    q, i = np.nonzero(active.T)
+    fv, gv = f[i, targets[q]], g[i, targets[q], :]
     L = prog.var(m) + np.arange(m)
     each = np.arange(m)
     r, c, v = layout.terms(i, -gv, q)  # row q: (n - 1) t + L_q - sum_i g_iq . dx_i <= sum_i f_iq
     prog.nonneg(np.concatenate([each, each, r]), np.concatenate([np.full(m, t), L, c]),
                 np.concatenate([np.full(m, n - 1.0), np.ones(m), v]),
                 np.bincount(q, weights=fv, minlength=m) + layout.target_gain(targets))
-    can = rows.can
+    count = np.bincount(q, minlength=m)
+    reach = np.sqrt(np.einsum("pd,pd->p", gv, gv)) * rho[i]  # |v_iq(dx) - f_iq| <= reach in the cones
+    low = np.where(count < n, 0.0, -np.inf)  # L_q >= low_q wherever the kept rows hold
+    np.maximum.at(low, q, fv - reach)
+    can = fv + reach >= low[q] - BIND_ROOM * np.maximum(np.abs(low[q]), 1.0)
     q, i, fv, gv = q[can], i[can], fv[can], gv[can]
     var = layout.col[i] >= 0
     # Agents without columns (held, folded) bound L_q by a constant, their v_iq at their step:
     # one row per target, the largest of these and 0 (the zero weights, when any).
     qc, ic = q[~var], i[~var]
     bound = np.where(count < n, 0.0, -np.inf)
-    np.maximum.at(bound, qc, fv[~var] + np.where(layout.target[ic] == targets[qc], layout.gain[ic], 0.0))
+    np.maximum.at(bound, qc, fv[~var] + layout.gain_on(ic, targets[qc]))
     q, i, fv, gv = q[var], i[var], fv[var], gv[var]
     pairs = np.arange(i.size)
     r, c, v = layout.terms(i, gv, pairs)  # g_iq . dx_i - L_q <= -f_iq
@@ -416,9 +394,8 @@ def _smallest(prog: Program, layout: _Layout, f, g, active, size: int, n: int, t
     # mu - z_i - g_i . dx_i <= f_i ; -z_i <= 0 ; mu - w <= 0 ; -w <= 0
     rows = np.arange(a)
     r, c, v = layout.terms(active, -g, rows)
-    gain = np.where(layout.target[active] == j, layout.gain[active], 0.0)  # folded agents on this target
     prog.nonneg(np.concatenate([rows, rows, r]), np.concatenate([np.full(a, mu), za, c]),
-                np.concatenate([np.ones(a), -np.ones(a), v]), f + gain)
+                np.concatenate([np.ones(a), -np.ones(a), v]), f + layout.gain_on(active, j))
     prog.nonneg(np.concatenate([rows, [a, a, a + 1]]), np.concatenate([za, [mu, w, w]]),
                 np.concatenate([-np.ones(a), [1.0, -1.0, -1.0]]), np.zeros(a + 2))
 
