@@ -18,8 +18,10 @@ from coordinator.weights import Weights, agent_weights, network_weights, pair_of
 
 # Above this many combinations per target the exact k-coverage graph is not materialised.
 MAX_COMBINATIONS = 2000
-# lambda2(L_V) is the SDP's coverage guarantee and always computed there. For the SOCP (whose
-# guarantee is per target) it is a diagnostic, computed while n + m <= this: an eigensolve of
+# lambda2(L_V) is the SDP's coverage guarantee without k-coverage and always computed there.
+# For the SOCP and for k-coverage (whose guarantees are per target) it is a diagnostic, computed
+# while n + m <= this (the SDP with k = 2 at 1000 agents spent 270 of its 280 ms a step on three
+# such eigensolves and the n x n agent-agent weights behind them): an eigensolve of
 # the (n + m)^2 Laplacian costs 0.02 ms at 13, 0.14 ms at 53 (0.5 ms under load), 1.3 ms at 153
 # and grows as (n + m)^3 (measured): at 153 more than the whole rest of the SOCP step.
 VISIBILITY_EIG_MAX = 32
@@ -217,7 +219,7 @@ def min_distance(agents: np.ndarray) -> float | None:
 
 def visibility_reported(config: PlannerConfig, n: int, m: int) -> bool:
     """Whether lambda2(L_V) is computed for a team of n agents and m targets (see VISIBILITY_EIG_MAX)."""
-    return config.formulation == "sdp" or n + m <= VISIBILITY_EIG_MAX
+    return (config.formulation == "sdp" and config.coverage is None) or n + m <= VISIBILITY_EIG_MAX
 
 
 def diagnostics_extra(config: PlannerConfig, n: int, m: int) -> bool:
@@ -241,7 +243,7 @@ def target_lambda2s(w_at: np.ndarray, ks: tuple[int, ...]) -> tuple[float, ...]:
 class Assessment:
     """The exact state of the guarantees at one configuration (band weights, no linearisation)."""
 
-    lambda2_visibility: float | None  # None: not computed (a large SOCP team, see visibility_reported)
+    lambda2_visibility: float | None  # None: not computed (a large SOCP or k-coverage team, see visibility_reported)
     lambda2_network: float | None
     lambda2_targets: tuple[float, ...] | None  # None: not computed (assess(lambdas=False))
     observers: tuple[int, ...]

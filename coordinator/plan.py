@@ -22,7 +22,7 @@ class PlanReport:
     mode: str  # "track" (coverage promised) or "acquire" (coverage not yet held)
     objective: float | None
     objective_linear: float | None
-    lambda2_visibility: float | None  # None: not computed (large SOCP teams, graph.visibility_reported)
+    lambda2_visibility: float | None  # None: not computed (large SOCP or k-coverage teams, graph.visibility_reported)
     lambda2_visibility_linear: float | None
     lambda2_network: float | None
     lambda2_network_linear: float | None

@@ -364,7 +364,9 @@ class Planner:
         elif net is None and self.config.network is not None:
             net = network_weights(x, self.config.network)
         aa = None
-        if self.config.formulation == "sdp" or (not check and graph.visibility_reported(self.config, *x.shape[:1], o.shape[0])):
+        c = self.config
+        lmi = c.formulation == "sdp" and (c.coverage is None or isinstance(s.agent_agent, str))  # L_V in the program
+        if lmi or (not check and graph.visibility_reported(c, *x.shape[:1], o.shape[0])):
             aa = agent_weights(x, s, outside=None if tracking else max(s.acquire_tails, configured))
         return _Model(at=at, obj=obj, aa=aa, net=net)
 

@@ -188,6 +188,8 @@ def test_visibility_reported_and_diagnostics_extra():
     sdp, socp = cfg(), cfg(formulation="socp", objective="max_min_coverage")
     limit = graph.VISIBILITY_EIG_MAX
     assert graph.visibility_reported(sdp, 500, 10)
+    kcov = cfg(coverage=CoverageConfig(k=2, method="sum_smallest"))  # per-target guarantees: a diagnostic
+    assert graph.visibility_reported(kcov, limit - 1, 1) and not graph.visibility_reported(kcov, limit, 1)
     assert graph.visibility_reported(socp, limit - 1, 1) and not graph.visibility_reported(socp, limit, 1)
     assert graph.visibility_reported(socp, 2, 1)
     # the SDP's lambda2(L_V) is the guarantee; without collision the distance is a diagnostic
