@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from coordinator.solvers import blocks
 from coordinator.solvers.outcome import STOP
 
 
@@ -56,6 +57,7 @@ class Program:
     b: list = field(default_factory=list)
     cones: list = field(default_factory=list)  # ("l", rows) or ("q", cone size, count)
     height: int = 0
+    ascent: int | None = None  # the column t of the cost -t (`maximise`), else None
 
     def var(self, k: int) -> int:
         """Reserve k columns; the first one's index."""
@@ -66,6 +68,12 @@ class Program:
     def cost(self, cols: np.ndarray, values: np.ndarray | float) -> None:
         cols = np.atleast_1d(np.asarray(cols, dtype=np.int64))
         self.q.append((cols, np.broadcast_to(np.asarray(values, dtype=float), cols.shape)))
+
+    def maximise(self, t: int) -> None:
+        """The cost -t, t one column: where the other columns fall into blocks that share no
+        row, `solve` solves them apart (coordinator.solvers.blocks)."""
+        self.cost(t, -1.0)
+        self.ascent = int(t)
 
     def quadratic(self, rows: np.ndarray, cols: np.ndarray, values: np.ndarray) -> None:
         """Entries of P (the cost's 1/2 x^T P x), upper triangle only (row <= column); repeated
@@ -111,31 +119,61 @@ class Program:
         """(status, x or None, solver seconds); statuses as cvxpy names them."""
         import clarabel
 
-        A = sp.csc_matrix((np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
-                          shape=(self.height, self.size))
+        rows, cols, vals = (np.concatenate(part) for part in (self.rows, self.cols, self.vals))
         q = np.zeros(self.size)
-        for cols, values in self.q:
-            np.add.at(q, cols, values)
+        for c, values in self.q:
+            np.add.at(q, c, values)
+        A_b = np.concatenate(self.b)
+        options = options or {}
+        parts = None
+        start = time.perf_counter()
+        if self.ascent is not None and not self.quad and np.count_nonzero(q) == 1:
+            parts = blocks.split(rows, cols, vals, A_b, self.cones, self.size, self.ascent)
+        if parts is not None:
+            limit = options.get("time_limit")
+            deadline = None if limit is None else start + float(limit)
+
+            def one(block):
+                own = options
+                if deadline is not None:  # the scenario's limit is on the whole solve
+                    left = deadline - time.perf_counter()
+                    if left <= 0.0:
+                        return "time_limit", None
+                    own = {**options, "time_limit": left}
+                return _answer(_solve(clarabel, sp.csc_matrix((block.cols.size, block.cols.size)), block.q,
+                                      block.A, block.b, _cones(clarabel, block.cones), own))
+            status, x = blocks.solve(parts, self.size, self.ascent, one, blocks.threads_for(options, len(parts)))
+            return status, x, time.perf_counter() - start
+        A = sp.csc_matrix((vals, (rows, cols)), shape=(self.height, self.size))
         if self.quad:
             r, c, v = (np.concatenate(part) for part in zip(*self.quad))
             P = sp.csc_matrix((v, (r, c)), shape=(self.size, self.size))
         else:
             P = sp.csc_matrix((self.size, self.size))
-        A_b = np.concatenate(self.b)
         cones = _cones(clarabel, self.cones)
-        options = options or {}
-        start = time.perf_counter()
-        sol = _run(clarabel, P, q, A, A_b, cones, {**FAST, **options})
-        if str(sol.status) in _RETRY and not FAST.keys() <= options.keys():
-            sol = _run(clarabel, P, q, A, A_b, cones, options)  # Clarabel's own defaults, once
-        seconds = time.perf_counter() - start
-        name = str(sol.status)
-        if name in _OK:
-            x = np.asarray(sol.x, dtype=float)
-            if np.all(np.isfinite(x)):
-                return _OK[name], x, seconds
-            return "solver_error", None, seconds
-        return _STATUS.get(name, name.lower()), None, seconds
+        start = time.perf_counter()  # the solver's time: the program as Clarabel takes it, solved
+        status, x = _answer(_solve(clarabel, P, q, A, A_b, cones, options))
+        return status, x, time.perf_counter() - start
+
+
+def _solve(clarabel, P, q, A, b, cones, options: dict):
+    """Clarabel's solution with the FAST settings, and once more with its defaults on a
+    numerical failure (unless the scenario sets them)."""
+    sol = _run(clarabel, P, q, A, b, cones, {**FAST, **options})
+    if str(sol.status) in _RETRY and not FAST.keys() <= options.keys():
+        sol = _run(clarabel, P, q, A, b, cones, options)  # Clarabel's own defaults, once
+    return sol
+
+
+def _answer(sol) -> tuple[str, np.ndarray | None]:
+    """(status as cvxpy names it, x or None)."""
+    name = str(sol.status)
+    if name in _OK:
+        x = np.asarray(sol.x, dtype=float)
+        if np.all(np.isfinite(x)):
+            return _OK[name], x
+        return "solver_error", None
+    return _STATUS.get(name, name.lower()), None
 
 
 def _run(clarabel, P, q, A, b, cones, options: dict):

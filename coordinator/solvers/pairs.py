@@ -157,3 +157,76 @@ def cover_tree(forest: RootedForest, ci: np.ndarray, cj: np.ndarray, covered: np
             picked.append(k)
     covered[:] = cov
     return np.asarray(picked, dtype=np.int64)
+
+
+def implied_rows(i: np.ndarray, j: np.ndarray, u: np.ndarray, rhs: np.ndarray, rho: np.ndarray,
+                 room: float = 1e-6, nearest: int = 1 << 30) -> np.ndarray:
+    """(P,) bool: the collision rows u_p . (dx_i - dx_j) >= rhs_p (i < j, u unit) that two
+    shorter ones imply in the step cones ||dx|| <= rho, through a common neighbour k.
+
+    With w = u_p and the rows of (i, k) and (k, j) oriented as w1 . (dx_i - dx_k) >= r1 and
+    w2 . (dx_k - dx_j) >= r2: w . (dx_i - dx_j) = w1 . (dx_i - dx_k) + (w - w1) . (dx_i - dx_k)
+    + w2 . (dx_k - dx_j) + (w - w2) . (dx_k - dx_j) >= r1 + r2 - ||w - w1|| (rho_i + rho_k) -
+    ||w - w2|| (rho_k + rho_j). Where that is >= rhs_p (with `room` rho_i + rho_j to spare, for
+    the solver's tolerance on the rows kept), row p holds wherever the other two do. Only rows
+    with a larger rhs (shorter pairs) imply one, so the implications have no cycle: by induction
+    on rhs the rows that are not implied imply every row, and the program without the implied
+    ones has the same feasible set. In a crowd packed closer than the rows' reach (d_min + rho_i
+    + rho_j), a pair across a neighbour is such a row: on the issue's N(0, 0.3) scenario at 1000
+    agents, 3,281 of its 7,523 rows."""
+    P = i.shape[0]
+    out = np.zeros(P, dtype=bool)
+    if P < 3:
+        return out
+    n = int(max(i.max(), j.max())) + 1
+    # the oriented edges (a -> b, row, sign: sign u_row . (dx_a - dx_b) >= rhs_row), each
+    # agent's shortest first (the largest rhs): the rows shorter than one of an agent's rows
+    # are the ones before it in the agent's list
+    src = np.concatenate([i, j])
+    dst = np.concatenate([j, i])
+    row = np.concatenate([np.arange(P), np.arange(P)])
+    by_rhs = np.empty(P, dtype=np.int64)
+    by_rhs[np.argsort(-rhs)] = np.arange(P)  # each row's place, shortest first
+    order = np.argsort(src * P + by_rhs[row])
+    src, dst, row = src[order], dst[order], row[order]
+    sgn = np.where(src == i[row], 1.0, -1.0)
+    indptr = np.searchsorted(src, np.arange(n + 1))
+    rank = np.empty(2 * P, dtype=np.int64)
+    rank[order] = np.arange(2 * P) - indptr[src]  # an edge's place in its agent's list
+    key = src * n + dst
+    by_key = np.argsort(key)
+    key_sorted = key[by_key]
+    # from the end where fewer rows are shorter: a = start, b = end, w . (dx_a - dx_b) >= rhs
+    flip = rank[P:] < rank[:P]
+    a, b = np.where(flip, j, i), np.where(flip, i, j)
+    w = np.where(flip[:, None], -u, u)
+    count = np.minimum(np.minimum(rank[:P], rank[P:]), nearest)
+    total = int(count.sum())
+    if total == 0:
+        return out
+    e1 = np.repeat(indptr[a] - np.cumsum(count) + count, count) + np.arange(total)
+    # the row (a, k) alone, with the row (k, b) at its loosest (rhs <= 0 here, ||w - w2|| >= 0),
+    # must already reach rhs_p: k lies nearly on the way from a to b. 1-D gathers throughout
+    # (edge-ordered copies of rhs and of the oriented directions' coordinates)
+    r_edge = rhs[row]
+    w_edge = sgn[:, None] * u[row]
+    cos = np.zeros(total)
+    for c in range(u.shape[1]):
+        cos += np.repeat(w[:, c], count) * np.ascontiguousarray(w_edge[:, c])[e1]
+    rp = np.repeat(rhs, count)
+    r1, k = r_edge[e1], dst[e1]
+    spread = np.repeat(rho[a], count) + rho[k]
+    d1 = np.sqrt(np.maximum(2.0 - 2.0 * cos, 0.0))  # ||w - w1|| of unit vectors
+    near = np.flatnonzero((r1 > rp) & (r1 - d1 * spread >= rp))
+    p = np.repeat(np.arange(P), count)[near]
+    k, r1, d1, spread = k[near], r1[near], d1[near], spread[near]
+    query = k * n + b[p]
+    at = np.minimum(np.searchsorted(key_sorted, query), key_sorted.size - 1)
+    found = key_sorted[at] == query
+    p, e2, k, r1, d1, spread = p[found], by_key[at[found]], k[found], r1[found], d1[found], spread[found]
+    r2, rp = r_edge[e2], rhs[p]
+    d2 = np.sqrt(np.maximum(2.0 - 2.0 * np.einsum("pd,pd->p", w[p], w_edge[e2]), 0.0))
+    low = r1 + r2 - d1 * spread - d2 * (rho[k] + rho[b[p]])
+    ok = (r2 > rp) & (low >= rp + room * (rho[a[p]] + rho[b[p]]))
+    out[p[ok]] = True
+    return out

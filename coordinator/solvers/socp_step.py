@@ -22,12 +22,14 @@ sum_j weight_j tr(T_j).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from coordinator.solvers.conic import Program, svec
 from coordinator.solvers.data import StepData
 from coordinator.solvers.outcome import OFF, SolveOutcome
+from coordinator.solvers.pairs import implied_rows
 
 # Room for rounding when a k = 2 row L_j >= v_ij is judged unable to bind (_all_but_largest),
 # relative to the weights (at most 1).
@@ -41,6 +43,11 @@ FOLD = True
 # Agents that nothing pulls are held at dx = 0 where their pair rows allow, and those rows left
 # out (_Layout, "held"); False: they keep their columns.
 HOLD = True
+# Collision rows an agent (of those in rows) from which the rows that two shorter ones imply are
+# looked for and left out (_implied); 0: always (the tests), a large number: never.
+IMPLIED_DENSITY = 4.0
+# Each row is checked against this many of its end's shortest rows (pairs.implied_rows).
+IMPLIED_NEAREST = 8
 
 
 def eligible(shape) -> bool:
@@ -114,6 +121,7 @@ class _Layout:
                 paired[part.i] = True
                 paired[part.j] = True
         rho = np.asarray(data.rho, dtype=float)
+        self.implied = _implied(data.collision, paired, rho)
         moving = (pulled | special | paired) & (rho > 0.0)
         self.gain, self.target = np.zeros(n), np.full(n, -1, dtype=np.int64)
         step = np.zeros((n, d))  # the candidates' steps: their best (folded) or 0 (held)
@@ -129,7 +137,7 @@ class _Layout:
             self.target[one] = j
             self.gain[one] = rho[one] * big * size
             cand[one] = True
-        fixed = _fixed(data, cand, step, rho) if cand.any() else cand
+        fixed = _fixed(data, cand, step, rho, self.implied) if cand.any() else cand
         self.target[~fixed] = -1
         self.gain[~fixed] = 0.0
         fold, hold = fixed & pulled, fixed & ~pulled
@@ -139,6 +147,8 @@ class _Layout:
         for name, part in (("keep_collision", data.collision), ("keep_links", data.links)):
             if part is not None and part.size and fixed.any():
                 setattr(self, name, ~(fixed[part.i] | fixed[part.j]))
+        if self.implied is not None:
+            self.keep_collision = ~self.implied if self.keep_collision is None else self.keep_collision & ~self.implied
         self.folded = np.flatnonzero(fold)
         self.agents = np.flatnonzero(moving & ~fixed)
         self.program = Program()
@@ -201,7 +211,18 @@ def _pulled_otherwise(data: StepData) -> np.ndarray:
     return out
 
 
-def _fixed(data: StepData, cand: np.ndarray, step: np.ndarray, rho: np.ndarray) -> np.ndarray:
+def _implied(rows, paired: np.ndarray, rho: np.ndarray) -> np.ndarray | None:
+    """(P,) the collision rows two shorter ones imply (pairs.implied_rows), or None where the
+    rows are too few for any to be: fewer than IMPLIED_DENSITY rows an agent in them (a crowd
+    at d_min spacing has 2-3, and none implied; one packed closer than the rows' reach, 10-25)."""
+    if rows is None or rows.size < IMPLIED_DENSITY * max(int(paired.sum()), 1):
+        return None
+    implied = implied_rows(rows.i, rows.j, rows.u, rows.rhs, rho, nearest=IMPLIED_NEAREST)
+    return implied if implied.any() else None
+
+
+def _fixed(data: StepData, cand: np.ndarray, step: np.ndarray, rho: np.ndarray,
+           implied: np.ndarray | None = None) -> np.ndarray:
     """(n,) the largest set within `cand` whose agents can take their `step` (n, d) whatever the
     free agents do (_Layout's docstring): start from all of them and drop, until none is dropped,
     each agent of a row or cone that can break, with both ends fixed (at their steps) or one
@@ -209,6 +230,8 @@ def _fixed(data: StepData, cand: np.ndarray, step: np.ndarray, rho: np.ndarray) 
     fixed = cand.copy()
     parts = []
     c = data.collision
+    if c is not None and implied is not None:  # the rows the others imply hold where those do
+        c = replace(c, i=c.i[~implied], j=c.j[~implied], u=c.u[~implied], rhs=c.rhs[~implied], push=None)
     if c is not None and c.size:  # u . (dx_i - dx_j) >= rhs
         reach = np.linalg.norm(c.u, axis=1) * (1.0 + 1e-12)
         ui = np.einsum("pk,pk->p", c.u, step[c.i])
@@ -245,7 +268,7 @@ def _cost_is_t(data: StepData, shape) -> bool:
 def _objective(prog: Program, layout: _Layout, data: StepData, shape, t: int) -> None:
     """Cost: -t (maximise t), sum_i ||dx_i|| (min_motion: epigraph cones), or min_trace_covariance's."""
     if _cost_is_t(data, shape):
-        prog.cost(t, -1.0)
+        prog.maximise(t)
         return
     if shape.objective == TRACE:
         if data.trace is not None:

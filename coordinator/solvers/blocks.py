@@ -1,0 +1,198 @@
+"""Independent blocks of a cone program whose cost is -t (coordinator.solvers.conic): the
+columns other than t fall into groups that share no row, and each group with its rows is solved
+on its own, as max t_B over its rows. The program's optimum is t* = min_B t_B, at the blocks'
+own solutions put side by side: a row holds at t* because t enters every row with other columns
+with a coefficient >= 0 in b - A x >= 0 (lowering t only loosens it), and the rows in t alone
+(t >= b_cov) are in every block. A block whose rows have no t is a feasibility problem (cost 0).
+
+On the planner's programs the blocks are the crowds around the targets once the agents that
+fold or are held have left the program (socp_step._Layout): 3 at 1000 agents and 3 targets,
+each a jam of ~330 agents with ~700 collision rows. Solving them apart (and on several cores:
+Clarabel releases the GIL) costs less than the one program: its KKT system is the sum of theirs
+and each interior point iteration factors all of it. Blocks of fewer than MIN_COLUMNS columns
+are solved together as one (several small solves cost more than one), and a program is split
+only where at least two blocks are that large.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+# The least columns of a block solved apart (smaller blocks are solved together as one).
+MIN_COLUMNS = 192
+# The least entries of A of a program that is split (a smaller one is solved whole: its solve is
+# mostly Clarabel's fixed costs, and the split's own ~1 ms would not pay).
+MIN_ENTRIES = 8000
+# The most threads the blocks take where the scenario does not set `max_threads`.
+MAX_THREADS = 8
+_POOL: dict[int, ThreadPoolExecutor] = {}
+
+
+@dataclass(frozen=True)
+class Block:
+    """One block: its rows and columns (sorted original indices; `t` the block's index of the
+    program's t, -1 where its rows have no t), its A (CSC), b, q and cone spec (Program.cones'
+    format, the rows in the order of the spec)."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    t: int
+    A: sp.csc_matrix
+    b: np.ndarray
+    q: np.ndarray
+    cones: list
+
+
+def split(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray, cones: list, size: int,
+          t: int) -> list[Block] | None:
+    """The blocks of the program min -t s.t. b - A x in K (A's COO entries, K by Program.cones),
+    or None where it does not split into two or more blocks of MIN_COLUMNS columns, or where t
+    enters a row in a way that does not allow it (a cone row, or a negative coefficient in a
+    row with other columns)."""
+    if size < 2 * MIN_COLUMNS + 1 or rows.size < MIN_ENTRIES:
+        return None
+    height = b.shape[0]
+    group, linear = _groups(cones, height)
+    at_t = cols == t
+    other = ~at_t
+    n_nodes = height + size
+    r, c = group[rows[other]], height + cols[other]
+    graph = sp.coo_matrix((np.ones(r.size, dtype=np.int8), (r, c)), shape=(n_nodes, n_nodes))
+    _, label = connected_components(graph, directed=False)
+    touched_col = np.zeros(size, dtype=bool)
+    touched_col[cols[other]] = True
+    touched_col[t] = False
+    touched_row = np.zeros(height, dtype=bool)
+    touched_row[group[rows[other]]] = True
+    touched_row = touched_row[group]  # a row of a touched cone is touched
+    # t: in linear rows only, with a coefficient >= 0 where the row has other columns
+    t_rows, t_vals = rows[at_t], vals[at_t]
+    if not linear[t_rows].all() or np.any(t_vals[touched_row[t_rows]] < 0.0):
+        return None
+    col_label = label[height + np.arange(size)]
+    counts = np.bincount(col_label[touched_col], minlength=label.max() + 1)
+    big = np.flatnonzero(counts >= MIN_COLUMNS)
+    if big.size < 2:
+        return None
+    # block ids: each big component its own, the rest (small components) one block, last
+    block_of = np.full(label.max() + 1, big.size, dtype=np.int64)
+    block_of[big] = np.arange(big.size)
+    n_blocks = big.size + int(np.any(touched_col & (counts[col_label] < MIN_COLUMNS)))
+    row_block = np.where(touched_row, block_of[label[group]], -1)  # -1: in t alone, or constant
+    only_t = np.zeros(height, dtype=bool)
+    only_t[t_rows[~touched_row[t_rows]]] = True
+    col_block = np.where(touched_col, block_of[col_label], -1)
+    entry_block = row_block[rows]
+    has_t = np.zeros(n_blocks, dtype=bool)
+    has_t[entry_block[at_t & (entry_block >= 0)]] = True
+    shared = np.flatnonzero(only_t)  # rows in t alone: every block with t
+    constant = np.flatnonzero(~touched_row & ~only_t)  # rows of no column: the first block
+    order = np.argsort(entry_block, kind="stable")
+    bounds = np.searchsorted(entry_block[order], np.arange(n_blocks + 1))
+    shared_entries = np.flatnonzero(np.isin(rows, shared)) if shared.size else np.zeros(0, dtype=np.int64)
+    out = []
+    for k in range(n_blocks):
+        entries = order[bounds[k]:bounds[k + 1]]
+        block_rows = np.flatnonzero(row_block == k)
+        if has_t[k] and shared.size:
+            entries = np.concatenate([entries, shared_entries])
+            block_rows = np.union1d(block_rows, shared)
+        if k == 0 and constant.size:
+            block_rows = np.union1d(block_rows, constant)
+        block_cols = np.flatnonzero(col_block == k)
+        if has_t[k]:
+            block_cols = np.union1d(block_cols, [t])
+        else:
+            entries = entries[cols[entries] != t]
+        ri = np.searchsorted(block_rows, rows[entries])
+        ci = np.searchsorted(block_cols, cols[entries])
+        A = sp.csc_matrix((vals[entries], (ri, ci)), shape=(block_rows.size, block_cols.size))
+        q = np.zeros(block_cols.size)
+        bt = int(np.searchsorted(block_cols, t)) if has_t[k] else -1
+        if bt >= 0:
+            q[bt] = -1.0
+        out.append(Block(block_rows, block_cols, bt, A, b[block_rows], q, _spec(cones, block_rows, height)))
+    return out
+
+
+def solve(blocks: list[Block], size: int, t: int, run, threads: int):
+    """Solve each block by run(A, b, q, cones) -> (status name, x or None); (status, x) of the
+    whole program: the first block that is not solved gives its status; else x side by side with
+    x[t] = the least of the blocks' t and status the worst of "optimal" / "optimal_inaccurate"."""
+    work = sorted(range(len(blocks)), key=lambda k: -blocks[k].A.nnz)  # the largest first
+    if threads > 1 and len(blocks) > 1:
+        pool = _POOL.get(threads)
+        if pool is None:
+            pool = _POOL[threads] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="conic-block")
+        results = dict(zip(work, pool.map(lambda k: run(blocks[k]), work)))
+    else:
+        results = {k: run(blocks[k]) for k in work}
+    x = np.zeros(size)
+    status, best = "optimal", np.inf
+    for k, block in enumerate(blocks):
+        name, xb = results[k]
+        if xb is None:
+            return name, None
+        if name != "optimal":
+            status = name
+        x[block.cols] = xb
+        if block.t >= 0:
+            best = min(best, float(xb[block.t]))
+    x[t] = best
+    return status, x
+
+
+def threads_for(options: dict, blocks: int) -> int:
+    """Threads for the blocks: one a block (more than the cores: 3 blocks on 2 cores take 1.5
+    solves' time, not 2), at most the scenario's Clarabel `max_threads` where it is set (> 0),
+    else MAX_THREADS."""
+    n = int(options.get("max_threads", 0) or 0)
+    return max(1, min(blocks, n if n > 0 else MAX_THREADS))
+
+
+def _groups(cones: list, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """(group (height,): a row's cone as the index of its first row, a nonnegative row its own;
+    linear (height,): the nonnegative rows)."""
+    group = np.arange(height)
+    linear = np.zeros(height, dtype=bool)
+    start = 0
+    for kind, *rest in cones:
+        if kind == "l":
+            linear[start:start + rest[0]] = True
+            start += rest[0]
+            continue
+        size, count = rest
+        dim = size if kind == "q" else size * (size + 1) // 2
+        span = dim * count
+        group[start:start + span] = start + (np.arange(span) // dim) * dim
+        start += span
+    return group, linear
+
+
+def _spec(cones: list, rows: np.ndarray, height: int) -> list:
+    """The cone spec of these rows (sorted) of a program with spec `cones`: each segment of the
+    spec keeps the rows it has (whole cones, the split never cuts one)."""
+    out = []
+    start = 0
+    for kind, *rest in cones:
+        if kind == "l":
+            span = rest[0]
+        else:
+            size, count = rest
+            span = (size if kind == "q" else size * (size + 1) // 2) * count
+        have = int(np.searchsorted(rows, start + span) - np.searchsorted(rows, start))
+        start += span
+        if not have:
+            continue
+        if kind == "l":
+            out.append(("l", have))
+        else:
+            size = rest[0]
+            dim = size if kind == "q" else size * (size + 1) // 2
+            out.append((kind, size, have // dim))
+    return out

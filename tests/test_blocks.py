@@ -1,0 +1,287 @@
+"""Independent blocks of the cone program (coordinator/solvers/blocks.py) and the collision rows
+two shorter ones imply (coordinator/solvers/pairs.py `implied_rows`).
+
+Blocks: on the planner's own solves of teams around targets far apart (one crowd each), for
+every combination of the cone program, split into blocks whatever their size and solved on one
+thread and on several: the optimum is the one program's and the cvxpy reference's to 1e-6, and
+the step keeps every row (checked from StepData alone). The split itself, on small programs
+built by hand: which programs it refuses, rows in t alone in every block, a block without t,
+small blocks solved together, a verdict from one block, the time limit over all of them.
+
+Implied rows: against a plain search over every common neighbour; each row found implied is
+never below its rhs where the rows kept hold (its least value over the kept rows and the step
+cones, by cvxpy); and on packed crowds the program without them has the same optimum.
+"""
+
+import itertools
+import time
+import zlib
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+import coordinator.solvers.blocks as blocks
+import coordinator.solvers.socp_step as socp_step
+from coordinator.formulation.problem import StepProblem
+from coordinator.solvers.conic import Program
+from coordinator.solvers.pairs import implied_rows, meeting_pairs
+from coordinator.solvers.socp_step import ConicStep
+from coordinator.step_rows import collision_rows
+from test_fast_paths_agree import TIGHT, recorded, violation
+from test_fold import COMBOS, config, spread
+
+
+@pytest.fixture(autouse=True)
+def any_size(monkeypatch):
+    """Programs of any size may split here (blocks.MIN_ENTRIES keeps small ones whole)."""
+    monkeypatch.setattr(blocks, "MIN_ENTRIES", 0)
+
+
+def _split_spy(monkeypatch):
+    """Every split's block count, recorded."""
+    counts = []
+    split = blocks.split
+
+    def spy(*args, **kw):
+        out = split(*args, **kw)
+        counts.append(0 if out is None else len(out))
+        return out
+
+    monkeypatch.setattr(blocks, "split", spy)
+    return counts
+
+
+@pytest.mark.parametrize("formulation,collision,network,k,dim", COMBOS)
+def test_blocks_solved_apart_have_the_one_programs_optimum(monkeypatch, formulation, collision, network, k, dim):
+    rng = np.random.default_rng(zlib.crc32(repr(("blocks", formulation, collision, network, k, dim)).encode()))
+    cfg = config(formulation, collision, network, k, dim)
+    x, o = spread(rng, dim)
+    backend, solves = recorded(monkeypatch, cfg, x, o, steps=3)
+    assert backend is ConicStep
+    monkeypatch.setattr(blocks, "MIN_ENTRIES", 0)  # again: recorded() undid the fixture's
+    monkeypatch.setattr(socp_step, "FOLD", False)  # every agent in the program: crowds, not singletons
+    monkeypatch.setattr(socp_step, "HOLD", False)
+    counts = _split_spy(monkeypatch)
+    compared = 0
+    for step, data in solves:
+        monkeypatch.setattr(blocks, "MIN_COLUMNS", 10**9)
+        whole = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(blocks, "MIN_COLUMNS", 1)
+        apart = [step.solve(data, "CLARABEL", {"max_threads": threads}) for threads in (1, 3)]
+        ref = StepProblem(step.shape).solve(data, "CLARABEL", TIGHT)
+        assert whole.ok == ref.ok and all(a.ok == ref.ok for a in apart), (whole.status, ref.status)
+        if not ref.ok:
+            continue
+        compared += 1
+        scale = 1e-6 * max(1.0, abs(ref.t))
+        for a in apart:
+            assert a.t == pytest.approx(whole.t, abs=scale) and a.t == pytest.approx(ref.t, abs=scale)
+            assert violation(data, step.shape, a.dx, a.t) <= 1e-6
+    assert compared >= 1
+    assert max(counts) >= 2, "no program split: the test's teams do not reach the blocks"
+
+
+# -- the split on programs built by hand -------------------------------------------------------
+
+def _two_crowds(gains=(1.0, 2.0), bound=None, per=3):
+    """max t s.t. t <= sum of each crowd's steps along +x (one row a crowd, t's coefficient 1),
+    |dx_i| <= 1 (boxes as rows), t >= bound where given: crowd c's optimum is gains[c] * per."""
+    prog = Program()
+    cols = [prog.var(per) for _ in gains]
+    t = prog.var(1)
+    prog.maximise(t)
+    for c, g in zip(cols, gains):  # t - g sum x <= 0
+        prog.nonneg(np.zeros(per + 1), np.concatenate([[t], c + np.arange(per)]),
+                    np.concatenate([[1.0], -g * np.ones(per)]), np.zeros(1))
+        prog.nonneg(np.arange(per), c + np.arange(per), np.ones(per), np.ones(per))  # x <= 1
+    if bound is not None:
+        prog.nonneg(np.zeros(1), np.full(1, t), -np.ones(1), np.array([-bound]))
+    return prog, t
+
+
+def test_two_crowds_give_the_least_of_their_optima(monkeypatch):
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 1)
+    counts = _split_spy(monkeypatch)
+    prog, t = _two_crowds()
+    status, x, _ = prog.solve({})
+    assert counts == [2]
+    assert status == "optimal" and x[t] == pytest.approx(3.0, abs=1e-7)
+    assert np.all(x[:3] == pytest.approx(1.0, abs=1e-6))  # the bottleneck crowd at its optimum
+
+
+def test_a_row_in_t_alone_is_in_every_block(monkeypatch):
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 1)
+    prog, t = _two_crowds(bound=3.5)  # t >= 3.5 > crowd 0's optimum 3
+    status, x, _ = prog.solve({})
+    assert status == "infeasible" and x is None
+    prog, t = _two_crowds(bound=2.5)
+    status, x, _ = prog.solve({})
+    assert status == "optimal" and x[t] == pytest.approx(3.0, abs=1e-7)
+
+
+def test_a_block_whose_rows_have_no_t_is_only_made_feasible(monkeypatch):
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 1)
+    prog, t = _two_crowds()
+    free = prog.var(2)  # 1 <= y_0 + y_1 <= 2, y >= 0: rows without t
+    prog.nonneg(np.array([0, 0, 1, 1, 2, 3]), free + np.array([0, 1, 0, 1, 0, 1]),
+                np.array([1.0, 1.0, -1.0, -1.0, -1.0, -1.0]), np.array([2.0, -1.0, 0.0, 0.0]))
+    counts = _split_spy(monkeypatch)
+    status, x, _ = prog.solve({})
+    assert counts == [3]
+    assert status == "optimal" and x[t] == pytest.approx(3.0, abs=1e-7)
+    y = x[free:free + 2]
+    assert 1.0 - 1e-7 <= y.sum() <= 2.0 + 1e-7 and np.all(y >= -1e-7)
+
+
+@pytest.mark.parametrize("case", ["negative t", "t in a cone", "one block", "small blocks"])
+def test_programs_that_are_not_split(monkeypatch, case):
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 4 if case == "small blocks" else 1)
+    prog, t = _two_crowds(gains=(1.0,) if case == "one block" else (1.0, 2.0))
+    if case == "negative t":  # t enters a row with other columns with a coefficient < 0
+        prog.nonneg(np.zeros(2), np.array([t, 0]), np.array([-1.0, 1.0]), np.array([5.0]))
+    if case == "t in a cone":
+        prog.soc(2, np.array([1, 1]), np.array([t, 0]), np.array([-1.0, -1.0]), np.array([10.0, 0.0]))
+    counts = _split_spy(monkeypatch)
+    status, x, _ = prog.solve({})
+    assert counts == [0]
+    assert status == "optimal"
+
+
+def test_small_blocks_are_solved_together(monkeypatch):
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 3)
+    prog, t = _two_crowds(gains=(1.0, 2.0, 0.5, 0.25), per=3)
+    small = prog.var(1)  # a crowd of one column: t <= 4 y, y <= 1
+    prog.nonneg(np.zeros(2), np.array([t, small]), np.array([1.0, -4.0]), np.zeros(1))
+    prog.nonneg(np.zeros(1), np.array([small]), np.ones(1), np.ones(1))
+    rows, cols, vals = (np.concatenate(p) for p in (prog.rows, prog.cols, prog.vals))
+    parts = blocks.split(rows, cols, vals, np.concatenate(prog.b), prog.cones, prog.size, t)
+    assert [p.cols.size for p in parts] == [4, 4, 4, 4, 2]  # 4 crowds of 3 (+ t), the one column (+ t)
+    status, x, _ = prog.solve({})
+    assert status == "optimal" and x[t] == pytest.approx(0.75, abs=1e-7)
+
+
+def test_a_time_limit_is_on_the_whole_solve(monkeypatch):
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 1)
+    prog, t = _two_crowds()
+    status, x, _ = prog.solve({"time_limit": 1e-9, "max_threads": 1})
+    assert status == "time_limit" and x is None
+
+
+# -- implied rows ----------------------------------------------------------------------------
+
+def _slow_implied(i, j, u, rhs, rho, room=1e-6):
+    """Every row against every common neighbour (the definition, one triple at a time)."""
+    rows = {}
+    for p, (a, b) in enumerate(zip(i.tolist(), j.tolist())):
+        rows[(a, b)], rows[(b, a)] = (p, 1.0), (p, -1.0)
+    nbr = {}
+    for a, b in zip(i.tolist(), j.tolist()):
+        nbr.setdefault(a, set()).add(b)
+        nbr.setdefault(b, set()).add(a)
+    out = np.zeros(i.size, dtype=bool)
+    for p, (a, b) in enumerate(zip(i.tolist(), j.tolist())):
+        for k in nbr[a] & nbr[b]:
+            p1, s1 = rows[(a, k)]
+            p2, s2 = rows[(k, b)]
+            if not (rhs[p1] > rhs[p] and rhs[p2] > rhs[p]):
+                continue
+            low = (rhs[p1] + rhs[p2] - np.linalg.norm(u[p] - s1 * u[p1]) * (rho[a] + rho[k])
+                   - np.linalg.norm(u[p] - s2 * u[p2]) * (rho[k] + rho[b]))
+            if low >= rhs[p] + room * (rho[a] + rho[b]):
+                out[p] = True
+                break
+    return out
+
+
+def _crowd(seed, n, d, spacing, rho):
+    """n agents packed at about `spacing` in R^d (jittered grid), their collision rows for
+    d_min = spacing and step bounds rho."""
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil(n ** (1.0 / d)))
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * d, indexing="ij"), axis=-1).reshape(-1, d)[:n]
+    x = spacing * (grid + rng.uniform(-0.2, 0.2, (n, d)))
+    r = np.full(n, rho) * rng.uniform(0.5, 1.0, n)
+    return x, r, collision_rows(x, r, spacing, push=False)
+
+
+@pytest.mark.parametrize("seed,d", [(0, 2), (1, 2), (2, 3), (3, 2)])
+def test_implied_rows_are_the_definitions(seed, d):
+    x, r, rows = _crowd(seed, 60 if d == 2 else 64, d, 0.01, 0.02)
+    fast = implied_rows(rows.i, rows.j, rows.u, rows.rhs, r)
+    slow = _slow_implied(rows.i, rows.j, rows.u, rows.rhs, r)
+    assert fast.any()
+    assert np.array_equal(fast, slow)
+    few = implied_rows(rows.i, rows.j, rows.u, rows.rhs, r, nearest=2)
+    assert np.all(few <= fast) and few.sum() < fast.sum()  # fewer neighbours looked at: a subset
+
+
+@pytest.mark.parametrize("seed,d", [(4, 2), (5, 3)])
+def test_an_implied_row_holds_wherever_the_kept_rows_do(seed, d):
+    x, r, rows = _crowd(seed, 30 if d == 2 else 27, d, 0.01, 0.02)
+    implied = implied_rows(rows.i, rows.j, rows.u, rows.rhs, r, room=0.0)
+    assert implied.any()
+    keep = ~implied
+    dx = cp.Variable((x.shape[0], d))
+    cons = [cp.norm(dx, 2, axis=1) <= r,
+            cp.sum(cp.multiply(rows.u[keep], dx[rows.i[keep]] - dx[rows.j[keep]]), axis=1) >= rows.rhs[keep]]
+    for p in np.flatnonzero(implied)[:12]:
+        lhs = rows.u[p] @ (dx[rows.i[p]] - dx[rows.j[p]])
+        cp.Problem(cp.Minimize(lhs), cons).solve(solver="CLARABEL")
+        assert lhs.value >= rows.rhs[p] - 1e-7
+
+
+def test_rows_that_no_shorter_pair_explains_are_kept():
+    # three agents on a line 0.01 apart (d_min 0.01): (0, 2) is implied through 1; turn the
+    # middle one aside and it is not
+    x = np.array([[0.0, 0.0], [0.01, 0.0], [0.02, 0.0]])
+    r = np.full(3, 0.006)  # (0, 2) is a row: 0.02 <= 0.01 + 2 * 0.006
+    rows = collision_rows(x, r, 0.01, push=False)
+    far = np.flatnonzero((rows.i == 0) & (rows.j == 2))
+    assert implied_rows(rows.i, rows.j, rows.u, rows.rhs, r)[far].all()
+    x[1, 1] = 0.006
+    rows = collision_rows(x, r, 0.01, push=False)
+    far = np.flatnonzero((rows.i == 0) & (rows.j == 2))
+    assert not implied_rows(rows.i, rows.j, rows.u, rows.rhs, r)[far].any()
+
+
+@pytest.mark.parametrize("k,dim", list(itertools.product((None, 2), (2, 3))))
+def test_the_program_without_implied_rows_has_the_same_optimum(monkeypatch, k, dim):
+    """A crowd packed closer than the rows' reach (d_min 0.01, steps 0.02): the planner's own
+    solves, with and without the implied rows, against the cvxpy reference."""
+    rng = np.random.default_rng(zlib.crc32(repr(("implied", k, dim)).encode()))
+    cfg = config("socp", 0.01, None, k, dim)
+    o = np.zeros((2, dim))
+    o[1, 0] = 0.3
+    grid = np.stack(np.meshgrid(np.arange(5), np.arange(4), indexing="ij"), axis=-1).reshape(-1, 2)
+    blob = np.zeros((20, dim))
+    blob[:, :2] = 0.0125 * grid + rng.uniform(-0.001, 0.001, (20, 2))
+    x = np.concatenate([o[0] + blob, o[1] + blob])
+    x[:20, 0] -= 0.19 + 0.05  # a crowd outside each target's standoff, agents 0.0125 apart
+    x[20:, 0] += 0.19
+    backend, solves = recorded(monkeypatch, cfg, x, o, steps=2)
+    assert backend is ConicStep
+    monkeypatch.setattr(socp_step, "IMPLIED_DENSITY", 0.0)
+    found = 0
+    for step, data in solves:
+        layout = socp_step._Layout(data, step.shape)
+        found += 0 if layout.implied is None else int(layout.implied.sum())
+        fast = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(socp_step, "IMPLIED_DENSITY", 1e9)
+        every = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(socp_step, "IMPLIED_DENSITY", 0.0)
+        ref = StepProblem(step.shape).solve(data, "CLARABEL", TIGHT)
+        assert fast.ok == every.ok == ref.ok
+        if not ref.ok:
+            continue
+        scale = 1e-6 * max(1.0, abs(ref.t))
+        assert fast.t == pytest.approx(every.t, abs=scale) and fast.t == pytest.approx(ref.t, abs=scale)
+        assert violation(data, step.shape, fast.dx, fast.t) <= 1e-6
+    assert found > 0, "no row was implied: the crowd is not packed closer than the rows' reach"
+
+
+def test_meeting_pairs_of_a_crowd_include_pairs_across_a_neighbour():
+    """The premise: at d_min 0.01 and steps of 0.02 a row reaches 0.05, five spacings."""
+    x, r, rows = _crowd(6, 100, 2, 0.01, 0.02)
+    i, j, dist = meeting_pairs(x, r, 0.01)
+    assert dist.max() > 0.03 and i.size > 4 * x.shape[0]
