@@ -285,3 +285,19 @@ def test_meeting_pairs_of_a_crowd_include_pairs_across_a_neighbour():
     x, r, rows = _crowd(6, 100, 2, 0.01, 0.02)
     i, j, dist = meeting_pairs(x, r, 0.01)
     assert dist.max() > 0.03 and i.size > 4 * x.shape[0]
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_the_stop_flag_ends_every_blocks_solve(monkeypatch, threads):
+    """SIGTERM / Ctrl-C set outcome.STOP (swarm/run/cli.py): each block's solve ends at its next
+    iteration, on whichever thread, and the program reports "stopped" (the planner holds)."""
+    from coordinator.solvers.outcome import STOP
+
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 1)
+    prog, t = _two_crowds()
+    STOP.set()
+    try:
+        status, x, _ = prog.solve({"max_threads": threads})
+    finally:
+        STOP.clear()
+    assert status == "stopped" and x is None
