@@ -35,9 +35,10 @@ _POOL: dict[int, ThreadPoolExecutor] = {}
 
 @dataclass(frozen=True)
 class Block:
-    """One block: its rows and columns (sorted original indices; `t` the block's index of the
-    program's t, -1 where its rows have no t), its A (CSC), b, q and cone spec (Program.cones'
-    format, the rows in the order of the spec)."""
+    """One block: its rows and columns (original indices: its own in their order, then the
+    rows in t alone and, for the first block, the rows of no column; its own columns, then t),
+    `t` the block's index of the program's t (-1 where its rows have no t), its A (CSC), b, q
+    and cone spec (Program.cones' format, in the order of its rows)."""
 
     rows: np.ndarray
     cols: np.ndarray
@@ -90,33 +91,49 @@ def split(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray, c
     entry_block = row_block[rows]
     has_t = np.zeros(n_blocks, dtype=bool)
     has_t[entry_block[at_t & (entry_block >= 0)]] = True
-    shared = np.flatnonzero(only_t)  # rows in t alone: every block with t
-    constant = np.flatnonzero(~touched_row & ~only_t)  # rows of no column: the first block
+    shared = np.flatnonzero(only_t)  # rows in t alone: every block with t, after its own rows
+    constant = np.flatnonzero(~touched_row & ~only_t)  # rows of no column: the first block's, last
+    if not linear[constant].all():
+        return None
+    # each row and column's place among its block's own (their order kept: the cones stay whole)
+    row_order = np.argsort(row_block, kind="stable")
+    row_starts = np.searchsorted(row_block[row_order], np.arange(-1, n_blocks + 1))
+    row_pos = np.empty(height, dtype=np.int64)
+    row_pos[row_order] = np.arange(height) - row_starts[row_block[row_order] + 1]
+    col_order = np.argsort(col_block, kind="stable")
+    col_starts = np.searchsorted(col_block[col_order], np.arange(-1, n_blocks + 1))
+    col_pos = np.empty(size, dtype=np.int64)
+    col_pos[col_order] = np.arange(size) - col_starts[col_block[col_order] + 1]
+    entry_block = row_block[rows]
     order = np.argsort(entry_block, kind="stable")
-    bounds = np.searchsorted(entry_block[order], np.arange(n_blocks + 1))
-    shared_entries = np.flatnonzero(np.isin(rows, shared)) if shared.size else np.zeros(0, dtype=np.int64)
+    bounds = np.searchsorted(entry_block[order], np.arange(-1, n_blocks + 1))
+    shared_entries = order[bounds[0]:bounds[1]]  # the entries of the rows in t alone (all at t)
+    shared_entries = shared_entries[only_t[rows[shared_entries]]]
+    shared_at = np.searchsorted(shared, rows[shared_entries])
     out = []
     for k in range(n_blocks):
-        entries = order[bounds[k]:bounds[k + 1]]
-        block_rows = np.flatnonzero(row_block == k)
-        if has_t[k] and shared.size:
-            entries = np.concatenate([entries, shared_entries])
-            block_rows = np.union1d(block_rows, shared)
-        if k == 0 and constant.size:
-            block_rows = np.union1d(block_rows, constant)
-        block_cols = np.flatnonzero(col_block == k)
-        if has_t[k]:
-            block_cols = np.union1d(block_cols, [t])
-        else:
+        own_rows = row_order[row_starts[k + 1]:row_starts[k + 2]]
+        own_cols = col_order[col_starts[k + 1]:col_starts[k + 2]]
+        entries = order[bounds[k + 1]:bounds[k + 2]]
+        if not has_t[k]:
             entries = entries[cols[entries] != t]
-        ri = np.searchsorted(block_rows, rows[entries])
-        ci = np.searchsorted(block_cols, cols[entries])
-        A = sp.csc_matrix((vals[entries], (ri, ci)), shape=(block_rows.size, block_cols.size))
+        ri, ci, vi = row_pos[rows[entries]], col_pos[cols[entries]], vals[entries]
+        ci = np.where(cols[entries] == t, own_cols.size, ci)  # t after the block's own columns
+        extra = [shared] if has_t[k] and shared.size else []
+        if has_t[k] and shared.size:
+            ri = np.concatenate([ri, own_rows.size + shared_at])
+            ci = np.concatenate([ci, np.full(shared_entries.size, own_cols.size)])
+            vi = np.concatenate([vi, vals[shared_entries]])
+        if k == 0 and constant.size:
+            extra.append(constant)
+        block_rows = np.concatenate([own_rows, *extra])
+        block_cols = np.concatenate([own_cols, [t]]) if has_t[k] else own_cols
+        A = sp.csc_matrix((vi, (ri, ci)), shape=(block_rows.size, block_cols.size))
         q = np.zeros(block_cols.size)
-        bt = int(np.searchsorted(block_cols, t)) if has_t[k] else -1
-        if bt >= 0:
-            q[bt] = -1.0
-        out.append(Block(block_rows, block_cols, bt, A, b[block_rows], q, _spec(cones, block_rows, height)))
+        if has_t[k]:
+            q[-1] = -1.0
+        spec = _spec(cones, own_rows, height) + [("l", int(e.size)) for e in extra]
+        out.append(Block(block_rows, block_cols, own_cols.size if has_t[k] else -1, A, b[block_rows], q, spec))
     return out
 
 
