@@ -161,8 +161,8 @@ def cover_tree(forest: RootedForest, ci: np.ndarray, cj: np.ndarray, covered: np
 
 def implied_rows(i: np.ndarray, j: np.ndarray, u: np.ndarray, rhs: np.ndarray, rho: np.ndarray,
                  room: float = 1e-6, nearest: int = 1 << 30) -> np.ndarray:
-    """(P,) bool: the collision rows u_p . (dx_i - dx_j) >= rhs_p (i < j, u unit) that two
-    shorter ones imply in the step cones ||dx|| <= rho, through a common neighbour k.
+    """(P,) bool: the collision rows u_p . (dx_i - dx_j) >= rhs_p (i < j) that two shorter ones
+    imply in the step cones ||dx|| <= rho, through a common neighbour k.
 
     With w = u_p and the rows of (i, k) and (k, j) oriented as w1 . (dx_i - dx_k) >= r1 and
     w2 . (dx_k - dx_j) >= r2: w . (dx_i - dx_j) = w1 . (dx_i - dx_k) + (w - w1) . (dx_i - dx_k)
@@ -205,18 +205,19 @@ def implied_rows(i: np.ndarray, j: np.ndarray, u: np.ndarray, rhs: np.ndarray, r
     if total == 0:
         return out
     e1 = np.repeat(indptr[a] - np.cumsum(count) + count, count) + np.arange(total)
-    # the row (a, k) alone, with the row (k, b) at its loosest (rhs <= 0 here, ||w - w2|| >= 0),
-    # must already reach rhs_p: k lies nearly on the way from a to b. 1-D gathers throughout
-    # (edge-ordered copies of rhs and of the oriented directions' coordinates)
+    # the row (a, k) alone, with the row (k, b) at its loosest (r2 <= 0 for these rows, ||w -
+    # w2|| >= 0), must already reach rhs_p: k lies nearly on the way from a to b. 1-D gathers
+    # throughout (edge-ordered copies of rhs and of the oriented directions' coordinates)
     r_edge = rhs[row]
     w_edge = sgn[:, None] * u[row]
+    sq = np.einsum("pd,pd->p", u, u)  # 1 up to rounding (unit directions), used as it is
     cos = np.zeros(total)
     for c in range(u.shape[1]):
         cos += np.repeat(w[:, c], count) * np.ascontiguousarray(w_edge[:, c])[e1]
     rp = np.repeat(rhs, count)
     r1, k = r_edge[e1], dst[e1]
     spread = np.repeat(rho[a], count) + rho[k]
-    d1 = np.sqrt(np.maximum(2.0 - 2.0 * cos, 0.0))  # ||w - w1|| of unit vectors
+    d1 = np.sqrt(np.maximum(np.repeat(sq, count) + sq[row[e1]] - 2.0 * cos, 0.0))  # ||w - w1||
     near = np.flatnonzero((r1 > rp) & (r1 - d1 * spread >= rp))
     p = np.repeat(np.arange(P), count)[near]
     k, r1, d1, spread = k[near], r1[near], d1[near], spread[near]
@@ -225,7 +226,7 @@ def implied_rows(i: np.ndarray, j: np.ndarray, u: np.ndarray, rhs: np.ndarray, r
     found = key_sorted[at] == query
     p, e2, k, r1, d1, spread = p[found], by_key[at[found]], k[found], r1[found], d1[found], spread[found]
     r2, rp = r_edge[e2], rhs[p]
-    d2 = np.sqrt(np.maximum(2.0 - 2.0 * np.einsum("pd,pd->p", w[p], w_edge[e2]), 0.0))
+    d2 = np.sqrt(np.maximum(sq[p] + sq[row[e2]] - 2.0 * np.einsum("pd,pd->p", w[p], w_edge[e2]), 0.0))
     low = r1 + r2 - d1 * spread - d2 * (rho[k] + rho[b[p]])
     ok = (r2 > rp) & (low >= rp + room * (rho[a[p]] + rho[b[p]]))
     out[p[ok]] = True
