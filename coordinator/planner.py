@@ -193,8 +193,9 @@ class Planner:
         c = self.config
         problem = self.problem_for(x.shape[0], o.shape[0])
         tested = self._trust_tested(now)
-        fixed = self._fixed_rows(x, now, rho_full, memory)  # the same for every solve of this step
         ladder = _Ladder(scale=memory.scale if tested else 1.0, tracks=np.zeros((x.shape[0], o.shape[0]), dtype=bool))
+        # the same for every solve of this step: the ladder's bounds only shrink from the first's
+        fixed = self._fixed_rows(x, now, rho_full if ladder.scale == 1.0 else rho_full * ladder.scale, memory)
         base = None if not tested else model.info.value if model.info is not None else self._metric(model)
         while True:
             rho = rho_full if ladder.scale == 1.0 else rho_full * ladder.scale
@@ -371,8 +372,9 @@ class Planner:
         return _Model(at=at, obj=obj, aa=aa, net=net)
 
     def _fixed_rows(self, x, now: graph.Assessment, rho_full, memory: _Memory):
-        """(collision rows, spanning-tree cones) of this step: they depend on the positions and
-        the full step bounds only, so every solve of the ladder shares them."""
+        """(collision rows, spanning-tree cones) of this step for the first solve's step bounds
+        (`rho_full`: the full bounds times the trust region's scale): every solve of the ladder
+        shares them (its bounds only shrink, and rows_within_reach keeps the ones in reach)."""
         c = self.config
         collision = tree = None
         if c.collision is not None and x.shape[0] > 1:

@@ -43,8 +43,10 @@ def collision_rows(x: np.ndarray, rho: np.ndarray, d_min: float, push: bool) -> 
     n, d = x.shape
     i, j, dist = meeting_pairs(x, rho, d_min)
     p = x[i] - x[j]
-    u = virtual_directions(n, d, i, j)  # any unit vector is a subgradient at p = 0
-    np.divide(p, dist[:, None], out=u, where=dist[:, None] > 0.0)
+    u = np.divide(p, dist[:, None], out=np.zeros_like(p), where=dist[:, None] > 0.0)
+    same = np.flatnonzero(dist == 0.0)
+    if same.size:  # any unit vector is a subgradient at p = 0
+        u[same] = virtual_directions(n, d, i[same], j[same])
     rhs = np.minimum(d_min, dist) - dist
     soft = np.where(dist < d_min, d_min - dist, OFF) if push else None
     return PairRows(i=i, j=j, u=u, rhs=rhs, push=soft, w_sep=10.0 / d_min if push else 0.0)

@@ -102,25 +102,29 @@ def config(dim=2):
 @pytest.mark.parametrize("dim,n", [(2, 300), (3, 500)])
 def test_the_solves_of_a_crowded_run_have_the_whole_programs_optima(monkeypatch, dim, n):
     """A crowded team's run (the bench instance: agents packed at each target's standoff): the
-    trust region shrinks the solves' step bounds, rows are left out, and each solve agrees with
-    the same solve given every row of the step; its step keeps every row."""
+    trust region shrinks the solves' step bounds, and the rows are made for the step's first
+    solve (Planner._fixed_rows) and kept where the solve can reach them (rows_within_reach).
+    Each solve agrees with the same solve given every row the full step bounds make; its step
+    keeps every one of those rows."""
     planner = Planner(config(dim))
     step = planner.problem_for(n, 3)
     assert isinstance(step, ConicStep)
     full, seen = [], []
-    keep_rows = step_rows.rows_within_reach
-
-    def spy_rows(r, rho):
-        full.append(r)
-        return keep_rows(r, rho)
-
+    fixed_rows = Planner._fixed_rows
     solve = ConicStep.solve
+
+    def spy_fixed(self, x, now, rho, memory):
+        every = fixed_rows(self, x, now, self._rho(x.shape[0], None), memory)[0]  # the full bounds'
+        out = fixed_rows(self, x, now, rho, memory)
+        spy_fixed.every = every
+        return out
 
     def spy_solve(self, data, solver, options):
         seen.append(data)
+        full.append(spy_fixed.every)
         return solve(self, data, solver, options)
 
-    monkeypatch.setattr(step_rows, "rows_within_reach", spy_rows)
+    monkeypatch.setattr(Planner, "_fixed_rows", spy_fixed)
     monkeypatch.setattr(ConicStep, "solve", spy_solve)
     x, o = instance(n, 3, dim, seed=3)
     for _ in range(6):
