@@ -24,6 +24,7 @@ import pytest
 import coordinator.solvers.blocks as blocks
 import coordinator.solvers.socp_step as socp_step
 from coordinator.formulation.problem import StepProblem
+from coordinator.planner import Planner
 from coordinator.solvers.conic import Program
 from coordinator.solvers.pairs import implied_rows, meeting_pairs
 from coordinator.solvers.socp_step import ConicStep
@@ -301,3 +302,44 @@ def test_the_stop_flag_ends_every_blocks_solve(monkeypatch, threads):
     finally:
         STOP.clear()
     assert status == "stopped" and x is None
+
+
+@pytest.mark.parametrize("objective", ["max_min_coverage", "min_motion", "min_trace_covariance"])
+def test_every_objective_acquiring_and_tracking(monkeypatch, objective):
+    """The other objectives, from a start where target 0 is unseen (acquiring, the cost -t;
+    then tracking), every block whatever its size: under the cost -t the program's optimum is
+    the one program's, and max_min_coverage splits while tracking; min_motion and
+    min_trace_covariance (their own costs) are never split; every row holds."""
+    from swarm.measurement import MeasurementModel
+
+    rng = np.random.default_rng(zlib.crc32(repr(("blocks", objective)).encode()))
+    model = MeasurementModel(model="bearing", sigma_bearing=0.02) if objective == "min_trace_covariance" else None
+    cfg = config("socp", 0.06, None, 2, 2, objective=objective, measurement=model)
+    x, o = spread(rng, 2)
+    x[:5] = o[0] + 0.31 * (x[:5] - o[0]) / np.linalg.norm(x[:5] - o[0], axis=1)[:, None]  # target 0 unseen
+    solves, solve = [], ConicStep.solve
+    monkeypatch.setattr(ConicStep, "solve", lambda self, data, solver, options: solves.append((self, data))
+                        or solve(self, data, solver, options))
+    planner, prior = Planner(cfg), np.tile(0.01 * np.eye(2), (o.shape[0], 1, 1))
+    for _ in range(3):
+        x = planner.step(x, o, covariances=prior).waypoints
+    monkeypatch.undo()
+    monkeypatch.setattr(blocks, "MIN_ENTRIES", 0)
+    monkeypatch.setattr(socp_step, "FOLD", False)
+    monkeypatch.setattr(socp_step, "HOLD", False)
+    counts = _split_spy(monkeypatch)
+    split = {True: 0, False: 0}
+    for step, data in solves:
+        monkeypatch.setattr(blocks, "MIN_COLUMNS", 10**9)
+        whole = step.solve(data, "CLARABEL", {})
+        monkeypatch.setattr(blocks, "MIN_COLUMNS", 1)
+        before = len(counts)
+        apart = step.solve(data, "CLARABEL", {})
+        split[data.acquire] += sum(c >= 2 for c in counts[before:])
+        assert apart.ok and whole.ok
+        if data.acquire or objective == "max_min_coverage":
+            assert apart.t == pytest.approx(whole.t, abs=1e-6 * max(1.0, abs(whole.t)))
+        assert violation(data, step.shape, apart.dx, apart.t if apart.t is not None else -np.inf) <= 1e-6
+    # (acquiring, the weights' Gaussian tails pull every agent toward several targets: one block)
+    assert (split[False] > 0) == (objective == "max_min_coverage")
+    assert any(d.acquire for _, d in solves) and any(not d.acquire for _, d in solves)
