@@ -101,13 +101,30 @@ def _two_crowds(gains=(1.0, 2.0), bound=None, per=3):
     return prog, t
 
 
+def _feasible(prog, x, tol=1e-7) -> bool:
+    """Whether b - A x is in the program's cones at x (nonnegative rows, second-order cones)."""
+    rows, cols, vals = (np.concatenate(p) for p in (prog.rows, prog.cols, prog.vals))
+    slack = np.concatenate(prog.b) - np.bincount(rows, weights=vals * x[cols], minlength=prog.height)
+    start, ok = 0, True
+    for kind, *rest in prog.cones:
+        if kind == "l":
+            ok &= bool(np.all(slack[start:start + rest[0]] >= -tol))
+            start += rest[0]
+        else:
+            size, count = rest
+            s = slack[start:start + size * count].reshape(count, size)
+            ok &= bool(np.all(s[:, 0] >= np.linalg.norm(s[:, 1:], axis=1) - tol))
+            start += size * count
+    return ok
+
+
 def test_two_crowds_give_the_least_of_their_optima(monkeypatch):
     monkeypatch.setattr(blocks, "MIN_COLUMNS", 1)
     counts = _split_spy(monkeypatch)
     prog, t = _two_crowds()
     status, x, _ = prog.solve({})
     assert counts == [2]
-    assert status == "optimal" and x[t] == pytest.approx(3.0, abs=1e-7)
+    assert status == "optimal" and x[t] == pytest.approx(3.0, abs=1e-7) and _feasible(prog, x)
     assert np.all(x[:3] == pytest.approx(1.0, abs=1e-6))  # the bottleneck crowd at its optimum
 
 
@@ -118,7 +135,7 @@ def test_a_row_in_t_alone_is_in_every_block(monkeypatch):
     assert status == "infeasible" and x is None
     prog, t = _two_crowds(bound=2.5)
     status, x, _ = prog.solve({})
-    assert status == "optimal" and x[t] == pytest.approx(3.0, abs=1e-7)
+    assert status == "optimal" and x[t] == pytest.approx(3.0, abs=1e-7) and _feasible(prog, x)
 
 
 def test_a_block_whose_rows_have_no_t_is_only_made_feasible(monkeypatch):
@@ -132,7 +149,7 @@ def test_a_block_whose_rows_have_no_t_is_only_made_feasible(monkeypatch):
     assert counts == [3]
     assert status == "optimal" and x[t] == pytest.approx(3.0, abs=1e-7)
     y = x[free:free + 2]
-    assert 1.0 - 1e-7 <= y.sum() <= 2.0 + 1e-7 and np.all(y >= -1e-7)
+    assert 1.0 - 1e-7 <= y.sum() <= 2.0 + 1e-7 and np.all(y >= -1e-7) and _feasible(prog, x)
 
 
 @pytest.mark.parametrize("case", ["negative t", "t in a cone", "one block", "small blocks"])
@@ -146,7 +163,7 @@ def test_programs_that_are_not_split(monkeypatch, case):
     counts = _split_spy(monkeypatch)
     status, x, _ = prog.solve({})
     assert counts == [0]
-    assert status == "optimal"
+    assert status == "optimal" and _feasible(prog, x)
 
 
 def test_small_blocks_are_solved_together(monkeypatch):
@@ -159,7 +176,105 @@ def test_small_blocks_are_solved_together(monkeypatch):
     parts = blocks.split(rows, cols, vals, np.concatenate(prog.b), prog.cones, prog.size, t)
     assert [p.cols.size for p in parts] == [4, 4, 4, 4, 2]  # 4 crowds of 3 (+ t), the one column (+ t)
     status, x, _ = prog.solve({})
-    assert status == "optimal" and x[t] == pytest.approx(0.75, abs=1e-7)
+    assert status == "optimal" and x[t] == pytest.approx(0.75, abs=1e-7) and _feasible(prog, x)
+
+
+def _balls(gains=(1.0, 2.0), per=2, coef=1.0, free_first=False, bound=None):
+    """max t s.t. t <= coef^-1 g_c (sum of crowd c's x-steps), each agent's step (x, y) in a
+    ball of radius 1 (a second-order cone of 3 rows); free_first: a crowd without t (its step
+    cone only, y_0 >= 0.5) whose columns come before t's."""
+    prog = Program()
+    free = prog.var(2) if free_first else None
+    agents = [prog.var(2 * per) for _ in gains]
+    t = prog.var(1)
+    prog.maximise(t)
+    for c, g in zip(agents, gains):  # coef t - g sum x_i <= 0
+        prog.nonneg(np.zeros(per + 1), np.concatenate([[t], c + 2 * np.arange(per)]),
+                    np.concatenate([[coef], -g * np.ones(per)]), np.zeros(1))
+    if free is not None:  # -y_0 <= -0.5
+        prog.nonneg(np.zeros(1), np.array([free]), -np.ones(1), -0.5 * np.ones(1))
+    if bound is not None:
+        prog.nonneg(np.zeros(1), np.full(1, t), -np.ones(1), np.array([-bound]))
+    starts = [a + 2 * k for a in agents for k in range(per)] + ([free] if free is not None else [])
+    for a in starts:  # (1, x, y) in Q^3
+        prog.soc(3, np.array([1, 2]), np.array([a, a + 1]), -np.ones(2), np.array([1.0, 0.0, 0.0]))
+    return prog, t, free
+
+
+@pytest.mark.parametrize("coef", [1.0, 0.5])
+def test_agents_step_cones_stay_whole_in_their_blocks(monkeypatch, coef):
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 4)
+    prog, t, _ = _balls(per=2, coef=coef)  # two crowds of 2 agents: 4 columns each (2 MIN + 1 in all)
+    rows, cols, vals = (np.concatenate(p) for p in (prog.rows, prog.cols, prog.vals))
+    parts = blocks.split(rows, cols, vals, np.concatenate(prog.b), prog.cones, prog.size, t)
+    assert [(p.cols.size, p.A.shape[0], p.cones) for p in parts] == [(5, 7, [("l", 1), ("q", 3, 1), ("q", 3, 1)])] * 2
+    status, x, _ = prog.solve({})
+    assert status == "optimal" and x[t] == pytest.approx(2.0 / coef, abs=1e-6) and _feasible(prog, x)
+
+
+def test_a_block_without_t_whose_columns_come_first(monkeypatch):
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 2)
+    for bound in (None, 1.0):
+        prog, t, free = _balls(free_first=True, bound=bound)
+        counts = _split_spy(monkeypatch)
+        status, x, _ = prog.solve({})
+        assert counts == [3]
+        assert status == "optimal" and x[t] == pytest.approx(2.0, abs=1e-6) and _feasible(prog, x)
+        assert x[free] >= 0.5 - 1e-7
+
+
+def test_a_row_of_no_column_is_kept_once(monkeypatch):
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 1)
+    for b, want in ((1.0, "optimal"), (-1.0, "infeasible")):
+        prog, t = _two_crowds()
+        prog.nonneg(np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0), np.array([b]))  # 0 <= b
+        counts = _split_spy(monkeypatch)
+        status, x, _ = prog.solve({})
+        assert counts == [2] and status == want
+
+
+def test_programs_below_the_size_floor_are_solved_whole(monkeypatch):
+    prog, t = _two_crowds(per=3)
+    nnz = sum(r.size for r in prog.rows)
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 3)  # 7 columns = 2 * 3 + 1: just large enough
+    monkeypatch.setattr(blocks, "MIN_ENTRIES", nnz)
+    counts = _split_spy(monkeypatch)
+    prog.solve({})
+    monkeypatch.setattr(blocks, "MIN_ENTRIES", nnz + 1)
+    prog.solve({})
+    monkeypatch.setattr(blocks, "MIN_ENTRIES", 0)
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 4)
+    prog.solve({})
+    assert counts == [2, 0, 0]
+
+
+def test_threads_for_the_blocks():
+    assert blocks.threads_for({}, 3) == 3
+    assert blocks.threads_for({}, 50) == blocks.MAX_THREADS
+    assert blocks.threads_for({"max_threads": 0}, 3) == 3
+    assert blocks.threads_for({"max_threads": 1}, 3) == 1
+    assert blocks.threads_for({"max_threads": 2}, 5) == 2
+    assert blocks.threads_for({"max_threads": 4}, 1) == 1
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_worst_verdict_of_the_blocks_is_the_programs(threads):
+    """blocks.solve's bookkeeping with a stand-in for Clarabel (pure code): x side by side, t the
+    least, "optimal_inaccurate" if one block is, the first failure otherwise."""
+    prog, t = _two_crowds()
+    rows, cols, vals = (np.concatenate(p) for p in (prog.rows, prog.cols, prog.vals))
+    saved = blocks.MIN_COLUMNS
+    blocks.MIN_COLUMNS = 1
+    try:
+        parts = blocks.split(rows, cols, vals, np.concatenate(prog.b), prog.cones, prog.size, t)
+    finally:
+        blocks.MIN_COLUMNS = saved
+    answers = {0: ("optimal", np.array([1.0, 2.0, 3.0, 5.0])), 1: ("optimal_inaccurate", np.array([4.0, 5.0, 6.0, 7.0]))}
+    run = lambda block: answers[int(block.cols[0] >= 3)]  # noqa: E731
+    status, x = blocks.solve(parts, prog.size, t, run, threads)
+    assert status == "optimal_inaccurate" and np.array_equal(x, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 5.0])
+    answers[0] = ("infeasible", None)
+    assert blocks.solve(parts, prog.size, t, run, threads) == ("infeasible", None)
 
 
 def test_a_time_limit_is_on_the_whole_solve(monkeypatch):

@@ -52,11 +52,11 @@ class Block:
 def split(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray, cones: list, size: int,
           t: int) -> list[Block] | None:
     """The blocks of the program min -t s.t. b - A x in K (A's COO entries, K by Program.cones),
-    or None where it does not split into two or more blocks of MIN_COLUMNS columns, or where t
-    enters a row in a way that does not allow it (a cone row, or a negative coefficient in a
-    row with other columns)."""
-    if size < 2 * MIN_COLUMNS + 1 or rows.size < MIN_ENTRIES:
-        return None
+    or None where it does not split into two or more blocks of MIN_COLUMNS columns, where it is
+    smaller than MIN_ENTRIES entries, has PSD cones, or t enters a row in a way that does not
+    allow it (a cone row, or a negative coefficient in a row with other columns)."""
+    if size < 2 * MIN_COLUMNS + 1 or rows.size < MIN_ENTRIES or any(kind == "s" for kind, *_ in cones):
+        return None  # (PSD cones come with min_trace_covariance's cost, never -t)
     height = b.shape[0]
     group, linear = _groups(cones, height)
     at_t = cols == t
@@ -132,7 +132,7 @@ def split(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray, c
         q = np.zeros(block_cols.size)
         if has_t[k]:
             q[-1] = -1.0
-        spec = _spec(cones, own_rows, height) + [("l", int(e.size)) for e in extra]
+        spec = _spec(cones, own_rows) + [("l", int(e.size)) for e in extra]
         out.append(Block(block_rows, block_cols, own_cols.size if has_t[k] else -1, A, b[block_rows], q, spec))
     return out
 
@@ -174,7 +174,7 @@ def threads_for(options: dict, blocks: int) -> int:
 
 def _groups(cones: list, height: int) -> tuple[np.ndarray, np.ndarray]:
     """(group (height,): a row's cone as the index of its first row, a nonnegative row its own;
-    linear (height,): the nonnegative rows)."""
+    linear (height,): the nonnegative rows). Second-order cones only (split refuses PSD ones)."""
     group = np.arange(height)
     linear = np.zeros(height, dtype=bool)
     start = 0
@@ -184,32 +184,22 @@ def _groups(cones: list, height: int) -> tuple[np.ndarray, np.ndarray]:
             start += rest[0]
             continue
         size, count = rest
-        dim = size if kind == "q" else size * (size + 1) // 2
-        span = dim * count
-        group[start:start + span] = start + (np.arange(span) // dim) * dim
+        span = size * count
+        group[start:start + span] = start + (np.arange(span) // size) * size
         start += span
     return group, linear
 
 
-def _spec(cones: list, rows: np.ndarray, height: int) -> list:
-    """The cone spec of these rows (sorted) of a program with spec `cones`: each segment of the
-    spec keeps the rows it has (whole cones, the split never cuts one)."""
+def _spec(cones: list, rows: np.ndarray) -> list:
+    """The cone spec of these rows (sorted) of a program with spec `cones` (nonnegative rows and
+    second-order cones): each segment of the spec keeps the rows it has (whole cones, the split
+    never cuts one)."""
     out = []
     start = 0
     for kind, *rest in cones:
-        if kind == "l":
-            span = rest[0]
-        else:
-            size, count = rest
-            span = (size if kind == "q" else size * (size + 1) // 2) * count
+        span = rest[0] if kind == "l" else rest[0] * rest[1]
         have = int(np.searchsorted(rows, start + span) - np.searchsorted(rows, start))
         start += span
-        if not have:
-            continue
-        if kind == "l":
-            out.append(("l", have))
-        else:
-            size = rest[0]
-            dim = size if kind == "q" else size * (size + 1) // 2
-            out.append((kind, size, have // dim))
+        if have:
+            out.append(("l", have) if kind == "l" else (kind, rest[0], have // rest[0]))
     return out
