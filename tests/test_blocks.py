@@ -136,6 +136,12 @@ def test_a_row_in_t_alone_is_in_every_block(monkeypatch):
     prog, t = _two_crowds(bound=2.5)
     status, x, _ = prog.solve({})
     assert status == "optimal" and x[t] == pytest.approx(3.0, abs=1e-7) and _feasible(prog, x)
+    prog, t = _two_crowds(bound=1.0)
+    prog.nonneg(np.zeros(1), np.full(1, t), np.ones(1), np.array([2.5]))  # and t <= 2.5: two such rows
+    counts = _split_spy(monkeypatch)
+    status, x, _ = prog.solve({})
+    assert counts == [2]
+    assert status == "optimal" and x[t] == pytest.approx(2.5, abs=1e-7) and _feasible(prog, x)
 
 
 def test_a_block_whose_rows_have_no_t_is_only_made_feasible(monkeypatch):
@@ -164,6 +170,16 @@ def test_programs_that_are_not_split(monkeypatch, case):
     status, x, _ = prog.solve({})
     assert counts == [0]
     assert status == "optimal" and _feasible(prog, x)
+
+
+def test_a_program_with_psd_cones_is_not_split(monkeypatch):
+    monkeypatch.setattr(blocks, "MIN_COLUMNS", 1)
+    prog, t = _two_crowds()
+    prog.psd(2, np.array([0, 2]), np.array([0, 1]), np.array([-1.0, -1.0]), np.array([2.0, 0.0, 2.0]))
+    rows, cols, vals = (np.concatenate(p) for p in (prog.rows, prog.cols, prog.vals))
+    assert blocks.split(rows, cols, vals, np.concatenate(prog.b), prog.cones, prog.size, t) is None
+    status, x, _ = prog.solve({})
+    assert status == "optimal" and x[t] == pytest.approx(3.0, abs=1e-6)
 
 
 def test_small_blocks_are_solved_together(monkeypatch):
@@ -255,6 +271,7 @@ def test_threads_for_the_blocks():
     assert blocks.threads_for({"max_threads": 1}, 3) == 1
     assert blocks.threads_for({"max_threads": 2}, 5) == 2
     assert blocks.threads_for({"max_threads": 4}, 1) == 1
+    assert blocks.threads_for({"max_threads": -2}, 3) == 3  # not a count: as if unset
 
 
 @pytest.mark.parametrize("threads", [1, 2])
