@@ -338,9 +338,10 @@ def _crowd(seed, n, d, spacing, rho):
     return x, r, collision_rows(x, r, spacing, push=False)
 
 
-@pytest.mark.parametrize("seed,d", [(0, 2), (1, 2), (2, 3), (3, 2)])
-def test_implied_rows_are_the_definitions(seed, d):
-    x, r, rows = _crowd(seed, 60 if d == 2 else 64, d, 0.01, 0.02)
+@pytest.mark.parametrize("seed,d,rho", [(0, 2, 0.02), (1, 2, 0.02), (2, 3, 0.02), (3, 2, 0.02), (7, 2, 0.008),
+                                        (8, 3, 0.03), (9, 2, 0.05)])
+def test_implied_rows_are_the_definitions(seed, d, rho):
+    x, r, rows = _crowd(seed, 60 if d == 2 else 64, d, 0.01, rho)
     fast = implied_rows(rows.i, rows.j, rows.u, rows.rhs, r)
     slow = _slow_implied(rows.i, rows.j, rows.u, rows.rhs, r)
     assert fast.any()
@@ -362,6 +363,49 @@ def test_an_implied_row_holds_wherever_the_kept_rows_do(seed, d):
         lhs = rows.u[p] @ (dx[rows.i[p]] - dx[rows.j[p]])
         cp.Problem(cp.Minimize(lhs), cons).solve(solver="CLARABEL")
         assert lhs.value >= rows.rhs[p] - 1e-7
+
+
+@pytest.mark.parametrize("middle", [0, 1, 2])
+def test_the_agent_between_may_have_any_index(middle):
+    """Three agents on a line 0.01 apart, the middle one numbered 0, 1 or 2 (the edge looked
+    up is then the first, a middle or the last of the sorted keys), and a fourth agent out of
+    everyone's reach but the first's (a lookup past every key)."""
+    order = [k for k in range(3) if k != middle]
+    x = np.zeros((4, 2))
+    x[order[0]], x[middle], x[order[1]] = [0.0, 0.0], [0.01, 0.0], [0.02, 0.0]
+    x[3] = [-0.011, 0.0]
+    r = np.full(4, 0.006)
+    rows = collision_rows(x, r, 0.01, push=False)
+    got = implied_rows(rows.i, rows.j, rows.u, rows.rhs, r)
+    far = (np.minimum(*order), np.maximum(*order))
+    want = (rows.i == far[0]) & (rows.j == far[1])
+    assert np.array_equal(got, want | _slow_implied(rows.i, rows.j, rows.u, rows.rhs, r)) and got[want].all()
+
+
+def test_the_room_is_for_both_ends_step_bounds():
+    """The room asked of an implication is room (rho_i + rho_j): found by bisection, the room at
+    which the far row of three agents nearly on a line stops being implied is its margin
+    divided by rho_i + rho_j, for unequal bounds."""
+    x = np.array([[0.0, 0.0], [0.01, 0.0005], [0.02, 0.0]])
+    r = np.array([0.002, 0.0045, 0.01])
+    rows = collision_rows(x, r, 0.01, push=False)
+    far = np.flatnonzero((rows.i == 0) & (rows.j == 2))
+
+    def implied(room):
+        return bool(implied_rows(rows.i, rows.j, rows.u, rows.rhs, r, room=room)[far][0])
+
+    assert implied(0.0)
+    lo, hi = 0.0, 10.0
+    assert not implied(hi)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if implied(mid) else (lo, mid)
+    p1 = np.flatnonzero((rows.i == 0) & (rows.j == 1))[0]
+    p2 = np.flatnonzero((rows.i == 1) & (rows.j == 2))[0]
+    u = rows.u[far[0]]
+    low = (rows.rhs[p1] + rows.rhs[p2] - np.linalg.norm(u - rows.u[p1]) * (r[0] + r[1])
+           - np.linalg.norm(u - rows.u[p2]) * (r[1] + r[2]))
+    assert lo == pytest.approx((low - rows.rhs[far[0]]) / (r[0] + r[2]), rel=1e-9)
 
 
 def test_rows_that_no_shorter_pair_explains_are_kept():

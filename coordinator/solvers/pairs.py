@@ -161,8 +161,9 @@ def cover_tree(forest: RootedForest, ci: np.ndarray, cj: np.ndarray, covered: np
 
 def implied_rows(i: np.ndarray, j: np.ndarray, u: np.ndarray, rhs: np.ndarray, rho: np.ndarray,
                  room: float = 1e-6, nearest: int = 1 << 30) -> np.ndarray:
-    """(P,) bool: the collision rows u_p . (dx_i - dx_j) >= rhs_p (i < j) that two shorter ones
-    imply in the step cones ||dx|| <= rho, through a common neighbour k.
+    """(P,) bool: the collision rows u_p . (dx_i - dx_j) >= rhs_p (i < j, rhs <= 0 as
+    step_rows.collision_rows makes them) that two shorter ones imply in the step cones ||dx|| <=
+    rho (n,), through a common neighbour k.
 
     With w = u_p and the rows of (i, k) and (k, j) oriented as w1 . (dx_i - dx_k) >= r1 and
     w2 . (dx_k - dx_j) >= r2: w . (dx_i - dx_j) = w1 . (dx_i - dx_k) + (w - w1) . (dx_i - dx_k)
@@ -178,7 +179,7 @@ def implied_rows(i: np.ndarray, j: np.ndarray, u: np.ndarray, rhs: np.ndarray, r
     out = np.zeros(P, dtype=bool)
     if P < 3:
         return out
-    n = int(max(i.max(), j.max())) + 1
+    n = rho.shape[0]
     # the oriented edges (a -> b, row, sign: sign u_row . (dx_a - dx_b) >= rhs_row), each
     # agent's shortest first (the largest rhs): the rows shorter than one of an agent's rows
     # are the ones before it in the agent's list
@@ -190,12 +191,12 @@ def implied_rows(i: np.ndarray, j: np.ndarray, u: np.ndarray, rhs: np.ndarray, r
     order = np.argsort(src * P + by_rhs[row])
     src, dst, row = src[order], dst[order], row[order]
     sgn = np.where(src == i[row], 1.0, -1.0)
-    indptr = np.searchsorted(src, np.arange(n + 1))
+    indptr = np.searchsorted(src, np.arange(n))  # each agent's first edge
     rank = np.empty(2 * P, dtype=np.int64)
     rank[order] = np.arange(2 * P) - indptr[src]  # an edge's place in its agent's list
     key = src * n + dst
     by_key = np.argsort(key)
-    key_sorted = key[by_key]
+    key_sorted = np.append(key[by_key], n * n)  # past every key: a lookup never runs off the end
     # from the end where fewer rows are shorter: a = start, b = end, w . (dx_a - dx_b) >= rhs
     flip = rank[P:] < rank[:P]
     a, b = np.where(flip, j, i), np.where(flip, i, j)
@@ -222,12 +223,12 @@ def implied_rows(i: np.ndarray, j: np.ndarray, u: np.ndarray, rhs: np.ndarray, r
     p = np.repeat(np.arange(P), count)[near]
     k, r1, d1, spread = k[near], r1[near], d1[near], spread[near]
     query = k * n + b[p]
-    at = np.minimum(np.searchsorted(key_sorted, query), key_sorted.size - 1)
+    at = np.searchsorted(key_sorted, query)
     found = key_sorted[at] == query
     p, e2, k, r1, d1, spread = p[found], by_key[at[found]], k[found], r1[found], d1[found], spread[found]
     r2, rp = r_edge[e2], rhs[p]
     d2 = np.sqrt(np.maximum(sq[p] + sq[row[e2]] - 2.0 * np.einsum("pd,pd->p", w[p], w_edge[e2]), 0.0))
     low = r1 + r2 - d1 * spread - d2 * (rho[k] + rho[b[p]])
-    ok = (r2 > rp) & (low >= rp + room * (rho[a[p]] + rho[b[p]]))
+    ok = (r1 > rp) & (r2 > rp) & (low >= rp + room * (rho[a[p]] + rho[b[p]]))  # shorter, and enough
     out[p[ok]] = True
     return out
