@@ -382,6 +382,37 @@ def test_the_agent_between_may_have_any_index(middle):
     assert np.array_equal(got, want | _slow_implied(rows.i, rows.j, rows.u, rows.rhs, r)) and got[want].all()
 
 
+def test_small_random_teams_match_the_definition():
+    """Teams of 4-8 agents in a 0.03 square, step bounds drawn from {0, 0.002, 0.01, 0.02}: rows
+    out of some pairs' reach, lookups of rows that are not there."""
+    for seed in range(150):
+        rng = np.random.default_rng(seed)
+        n = int(rng.integers(4, 9))
+        x = rng.uniform(0.0, 0.03, (n, 2))
+        r = rng.choice([0.0, 0.002, 0.01, 0.02], n)
+        rows = collision_rows(x, r, 0.01, push=False)
+        fast = implied_rows(rows.i, rows.j, rows.u, rows.rhs, r)
+        assert np.array_equal(fast, _slow_implied(rows.i, rows.j, rows.u, rows.rhs, r)), seed
+
+
+def test_rows_of_equal_length_never_imply_each_other():
+    """Agent 0 and two agents at one point 0.012 away, those two still (rho 0): the rows (0, 1)
+    and (0, 2) are equal and (1, 2) has rhs 0, so with no room each of the first two would imply
+    the other through the third agent; only a shorter row may imply one (else both would go)."""
+    x = np.array([[0.0, 0.0], [0.012, 0.0], [0.012, 0.0]])
+    r = np.array([0.01, 0.0, 0.0])
+    rows = collision_rows(x, r, 0.01, push=False)
+    assert rows.size == 3
+    assert not implied_rows(rows.i, rows.j, rows.u, rows.rhs, r, room=0.0).any()
+    # the mover numbered 1, with a still neighbour of its own (agent 3, 0.009 off): the row (1, 2)
+    # is then looked at from agent 2, through 0, and it is the row (0, 1) beyond that ties
+    x = np.array([[0.012, 0.0], [0.0, 0.0], [0.012, 0.0], [-0.009, 0.0]])
+    r = np.array([0.0, 0.01, 0.0, 0.0])
+    rows = collision_rows(x, r, 0.01, push=False)
+    assert rows.size == 4
+    assert not implied_rows(rows.i, rows.j, rows.u, rows.rhs, r, room=0.0).any()
+
+
 def test_the_room_is_for_both_ends_step_bounds():
     """The room asked of an implication is room (rho_i + rho_j): found by bisection, the room at
     which the far row of three agents nearly on a line stops being implied is its margin
