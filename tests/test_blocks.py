@@ -14,7 +14,6 @@ cones, by cvxpy); and on packed crowds the program without them has the same opt
 """
 
 import itertools
-import time
 import zlib
 
 import cvxpy as cp
@@ -24,13 +23,12 @@ import pytest
 import coordinator.solvers.blocks as blocks
 import coordinator.solvers.socp_step as socp_step
 from coordinator.formulation.problem import StepProblem
-from coordinator.planner import Planner
 from coordinator.solvers.conic import Program
 from coordinator.solvers.pairs import implied_rows, meeting_pairs
 from coordinator.solvers.socp_step import ConicStep
 from coordinator.step_rows import collision_rows
 from test_fast_paths_agree import TIGHT, recorded, violation
-from test_fold import COMBOS, config, spread
+from test_fold import COMBOS, acquiring_solves, config, spread
 
 
 @pytest.fixture(autouse=True)
@@ -517,20 +515,7 @@ def test_every_objective_acquiring_and_tracking(monkeypatch, objective):
     then tracking), every block whatever its size: under the cost -t the program's optimum is
     the one program's, and max_min_coverage splits while tracking; min_motion and
     min_trace_covariance (their own costs) are never split; every row holds."""
-    from swarm.measurement import MeasurementModel
-
-    rng = np.random.default_rng(zlib.crc32(repr(("blocks", objective)).encode()))
-    model = MeasurementModel(model="bearing", sigma_bearing=0.02) if objective == "min_trace_covariance" else None
-    cfg = config("socp", 0.06, None, 2, 2, objective=objective, measurement=model)
-    x, o = spread(rng, 2)
-    x[:5] = o[0] + 0.31 * (x[:5] - o[0]) / np.linalg.norm(x[:5] - o[0], axis=1)[:, None]  # target 0 unseen
-    solves, solve = [], ConicStep.solve
-    monkeypatch.setattr(ConicStep, "solve", lambda self, data, solver, options: solves.append((self, data))
-                        or solve(self, data, solver, options))
-    planner, prior = Planner(cfg), np.tile(0.01 * np.eye(2), (o.shape[0], 1, 1))
-    for _ in range(3):
-        x = planner.step(x, o, covariances=prior).waypoints
-    monkeypatch.undo()
+    solves = acquiring_solves(monkeypatch, objective, None, 2, zlib.crc32(repr(("blocks", objective)).encode()))
     monkeypatch.setattr(blocks, "MIN_ENTRIES", 0)
     monkeypatch.setattr(socp_step, "FOLD", False)
     monkeypatch.setattr(socp_step, "HOLD", False)

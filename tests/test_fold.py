@@ -93,20 +93,15 @@ def test_folded_program_has_the_same_optimum(monkeypatch, formulation, collision
     assert folded > 0, "no agent was folded: the test's teams do not reach the fold"
 
 
-@pytest.mark.parametrize("objective", ["max_min_coverage", "min_motion", "min_trace_covariance"])
-@pytest.mark.parametrize("k", [None, 2])
-def test_every_objective_folds_only_under_the_cost_t(monkeypatch, objective, k):
-    """The other objectives on the SOCP with collision rows and spanning-tree links, from a start
-    where target 0 is unseen (acquiring, then tracking): the same optimum as unfolded under the
-    cost -t, every row kept; while tracking max_min_coverage (cost -t) folds, min_motion and
-    min_trace_covariance (their own costs) do not. (Acquiring, the weights' Gaussian tails pull
-    every agent toward several targets: nothing folds there.)"""
-    rng = np.random.default_rng(zlib.crc32(repr((objective, k)).encode()))
+def acquiring_solves(monkeypatch, objective, network, k, seed):
+    """(backend, data) of every solve of 3 planner steps of the SOCP with collision rows (and
+    `network`, k) under `objective`, from a spread team whose target 0 no agent sees: acquiring,
+    then tracking (a bearing sensor and a prior for min_trace_covariance)."""
     from swarm.measurement import MeasurementModel
 
     model = MeasurementModel(model="bearing", sigma_bearing=0.02) if objective == "min_trace_covariance" else None
-    cfg = config("socp", 0.06, "spanning_tree", k, 2, objective=objective, measurement=model)
-    x, o = spread(rng, 2)
+    cfg = config("socp", 0.06, network, k, 2, objective=objective, measurement=model)
+    x, o = spread(np.random.default_rng(seed), 2)
     x[:5] = o[0] + 0.31 * (x[:5] - o[0]) / np.linalg.norm(x[:5] - o[0], axis=1)[:, None]  # target 0 unseen
     solves, solve = [], ConicStep.solve
     monkeypatch.setattr(ConicStep, "solve", lambda self, data, solver, options: solves.append((self, data))
@@ -115,6 +110,18 @@ def test_every_objective_folds_only_under_the_cost_t(monkeypatch, objective, k):
     for _ in range(3):
         x = planner.step(x, o, covariances=prior).waypoints
     monkeypatch.undo()
+    return solves
+
+
+@pytest.mark.parametrize("objective", ["max_min_coverage", "min_motion", "min_trace_covariance"])
+@pytest.mark.parametrize("k", [None, 2])
+def test_every_objective_folds_only_under_the_cost_t(monkeypatch, objective, k):
+    """The other objectives on the SOCP with collision rows and spanning-tree links, from a start
+    where target 0 is unseen (acquiring, then tracking): the same optimum as unfolded under the
+    cost -t, every row kept; while tracking max_min_coverage (cost -t) folds, min_motion and
+    min_trace_covariance (their own costs) do not. (Acquiring, the weights' Gaussian tails pull
+    every agent toward several targets: nothing folds there.)"""
+    solves = acquiring_solves(monkeypatch, objective, "spanning_tree", k, zlib.crc32(repr((objective, k)).encode()))
     folded = {True: 0, False: 0}
     for step, data in solves:
         layout = socp_step._Layout(data, step.shape)
