@@ -39,7 +39,7 @@ from coordinator.errors import ConfigError, InputError
 from coordinator.objectives import OBJECTIVES
 from coordinator.plan import Plan, PlanReport, _Ladder, _Memory, _Model, _array
 from coordinator.shape import ProblemShape
-from coordinator.solvers import fast_step, socp_step
+from coordinator.solvers import conic, fast_step, socp_step
 from coordinator.solvers import sdp_step
 from coordinator.solvers.data import Linear, NetworkLmi, PairLinear, StepData
 from coordinator.solvers.outcome import OFF, SolveOutcome
@@ -78,6 +78,8 @@ class Planner:
         self.tree_method = c.network is not None and c.network.method == "spanning_tree"
         self._solver = fast_step.cvxpy_solver(c.solver.name)
         self._options = c.solver.options_dict()
+        if name in (fast_step.AUTO, "CLARABEL"):
+            conic.check_options(self._options)
         self._problems: dict[tuple[int, int], object] = {}
         self._memory: dict[tuple[int, int], _Memory] = {}
         self._speeds: dict[int, np.ndarray] = {}
@@ -194,11 +196,14 @@ class Planner:
         problem = self.problem_for(x.shape[0], o.shape[0])
         tested = self._trust_tested(now)
         ladder = _Ladder(scale=memory.scale if tested else 1.0, tracks=np.zeros((x.shape[0], o.shape[0]), dtype=bool))
-        # the same for every solve of this step: the ladder's bounds only shrink from the first's
-        fixed = self._fixed_rows(x, now, rho_full if ladder.scale == 1.0 else rho_full * ladder.scale, memory)
+
+        def bounds():  # this solve's step bounds
+            return rho_full if ladder.scale == 1.0 else rho_full * ladder.scale
+
+        fixed = self._fixed_rows(x, now, bounds(), memory)  # every solve of the step: the ladder only shrinks them
         base = None if not tested else model.info.value if model.info is not None else self._metric(model)
         while True:
-            rho = rho_full if ladder.scale == 1.0 else rho_full * ladder.scale
+            rho = bounds()
             data = self._data(x, o, model, now, rho, band, memory, ladder, fixed)
             outcome = problem.solve(data, self._solver, self._options)
             ladder.solves += 1
@@ -371,19 +376,19 @@ class Planner:
             aa = agent_weights(x, s, outside=None if tracking else max(s.acquire_tails, configured))
         return _Model(at=at, obj=obj, aa=aa, net=net)
 
-    def _fixed_rows(self, x, now: graph.Assessment, rho_full, memory: _Memory):
+    def _fixed_rows(self, x, now: graph.Assessment, rho, memory: _Memory):
         """(collision rows, spanning-tree cones) of this step for the first solve's step bounds
-        (`rho_full`: the full bounds times the trust region's scale): every solve of the ladder
-        shares them (its bounds only shrink, and rows_within_reach keeps the ones in reach)."""
+        `rho` (the full bounds times the trust region's scale): every solve of the ladder shares
+        them (its bounds only shrink, and rows_within_reach keeps the ones in reach)."""
         c = self.config
         collision = tree = None
         if c.collision is not None and x.shape[0] > 1:
-            collision = step_rows.collision_rows(x, rho_full, c.collision.d_min, push=now.separation is False)
+            collision = step_rows.collision_rows(x, rho, c.collision.d_min, push=now.separation is False)
             # a binding row leaves a pair at d_min less the solver's tolerance, below what the exact
             # check accepts (d_min (1 - 1e-9)): ask for ROW_SLACK more wherever dx = 0 keeps it
             collision = replace(collision, rhs=np.minimum(collision.rhs + ROW_SLACK * c.collision.d_min, 0.0))
         if self.tree_method and x.shape[0] > 1:
-            tree = step_rows.tree_cones(memory.tree, x, rho_full, c.network.q_max)
+            tree = step_rows.tree_cones(memory.tree, x, rho, c.network.q_max)
         return collision, tree
 
     def _data(self, x, o, model: _Model, now: graph.Assessment, rho, band: Weights,

@@ -535,3 +535,35 @@ def test_every_objective_acquiring_and_tracking(monkeypatch, objective):
     # (acquiring, the weights' Gaussian tails pull every agent toward several targets: one block)
     assert (split[False] > 0) == (objective == "max_min_coverage")
     assert any(d.acquire for _, d in solves) and any(not d.acquire for _, d in solves)
+
+
+@pytest.mark.parametrize("options, field", [('{ max_threads = "two" }', "max_threads"), ("{ max_threads = -1 }", "max_threads"),
+                                            ("{ max_threads = 1.5 }", "max_threads"), ('{ tol_gap_abs = "tight" }', "tol_gap_abs"),
+                                            ('{ verbose = "yes" }', "verbose")])
+def test_a_clarabel_option_of_the_wrong_type_is_one_line_naming_it(tmp_path, options, field):
+    """`swarm sim` of a scenario whose [solver] option is one of Clarabel's settings with the
+    wrong type or range: exit 2 and one line that names the file and the field (Clarabel's own
+    check, before the run), not a traceback at the first solve. The right types run."""
+    import subprocess
+    import sys
+
+    from swarm.scenario import SCENARIO_DIR
+
+    base = (SCENARIO_DIR / "large-full.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(base + f'\n[solver]\nname = "auto"\noptions = {options}\n')
+    res = subprocess.run([sys.executable, "-m", "swarm.run.cli", "sim", str(bad), "--steps", "1"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr
+    assert f"bad.toml: solver.options.{field}: expected " in lines[0] and ", got " in lines[0]
+
+
+def test_clarabel_options_of_the_right_type_pass_the_check():
+    from coordinator.errors import ConfigError
+    from coordinator.solvers.conic import check_options
+
+    check_options({"max_threads": 1, "time_limit": 5, "tol_gap_abs": 1e-7, "verbose": False, "max_iters": "x"})
+    with pytest.raises(ConfigError, match=r"^solver\.options\.max_iter: expected an integer >= 0"):
+        check_options({"max_iter": 2.5})

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from coordinator.errors import ConfigError
 from coordinator.solvers import blocks
 from coordinator.solvers.outcome import STOP
 
@@ -201,6 +202,26 @@ def _cones(clarabel, spec) -> list:
             size, count = rest
             out.extend(clarabel.SecondOrderConeT(size) for _ in range(count))
     return out
+
+
+_KINDS = {bool: "true or false", int: "an integer >= 0", float: "a number", str: "a string"}
+
+
+def check_options(options: dict) -> None:
+    """Each option that is one of Clarabel's settings takes its type and range (Clarabel's own
+    check, on a fresh DefaultSettings): a wrong one is a ConfigError naming it, not a traceback
+    at the first solve."""
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    for key, value in options.items():
+        if not hasattr(settings, key):
+            continue
+        try:
+            setattr(settings, key, value)
+        except (TypeError, ValueError, OverflowError):
+            kind = _KINDS.get(type(getattr(settings, key)), "a value of Clarabel's type")
+            raise ConfigError(f"solver.options.{key}: expected {kind} (Clarabel's setting), got {value!r}") from None
 
 
 def _settings(clarabel, options: dict):
