@@ -156,8 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--collision", type=float, default=None, metavar="D_MIN",
                    help="collision avoidance with this d_min")
     p.add_argument("--k", type=int, default=None, help="k-coverage: k per target (kcoverage: default 2)")
-    p.add_argument("--method", choices=("combinations", "sum_smallest"), default="combinations",
-                   help="the k-coverage method")
+    p.add_argument("--method", choices=("combinations", "sum_smallest"), default="sum_smallest",
+                   help="the k-coverage method (default sum_smallest, as in a scenario)")
     p.add_argument("--solver", default="auto",
                    help="auto (solve_socp_fast where it applies, else Clarabel), FAST, or a cvxpy solver name")
     p.add_argument("--steps", type=int, default=5, help="timed steps after the first")

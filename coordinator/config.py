@@ -121,12 +121,13 @@ class CoverageConfig:
     """k-coverage (section 6): target j must be observed by at least k[j] agents.
 
     k       one int for every target, or a tuple with one per target.
-    method  "combinations" (eq. 16-17, exact, C(n, n-k+1) edges per target) or
-            "sum_smallest" (equivalent, O(n) per target: the n-k+1 smallest weights sum > 0).
+    method  "sum_smallest" (the default: O(n) per target, the n-k+1 smallest weights sum > 0)
+            or "combinations" (eq. 16-17, exact: a star of C(n, n-k+1) leaves per target, an
+            LMI; the same guarantee, >= k observers, at 0.5-0.8 s a step at 150 agents).
     """
 
     k: int | tuple[int, ...] = 1
-    method: str = "combinations"
+    method: str = "sum_smallest"
 
     def __post_init__(self) -> None:
         ks = (self.k,) if isinstance(self.k, int) else self.k

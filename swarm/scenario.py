@@ -27,6 +27,11 @@ DIMS = (2, 3)
 FORMULATIONS = ("sdp", "socp")
 OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion", "min_trace_covariance")
 COVERAGE_METHODS = ("combinations", "sum_smallest")
+# [coverage] method when a scenario does not say: sum_smallest keeps the same guarantee as the
+# combinations (>= k observers, Theorem 1) in O(n) per target and stays on the sparse cone
+# program at any team size; combinations (eq. 16-17, exact) is a star LMI of C(n, n-k+1) + 1
+# per target: 0.5-0.8 s a step at 150 agents with k = 2 (docs/planner.md).
+DEFAULT_COVERAGE_METHOD = "sum_smallest"
 NETWORK_METHODS = ("lmi", "spanning_tree")
 EDGE_CONNECTIVITY = (1, 2)  # [network] edge_connectivity: 2 keeps links that cover the tree's
 GAMMA_RULES = ("paper", "scale_free")
@@ -365,7 +370,7 @@ def _coverage(t: Fields | None, n: int, m: int) -> CoverageSpec | None:
     for f, v in fields:
         if v > n:
             raise ScenarioError(t.src, f, f"an integer <= the number of agents ({n})", v)
-    return CoverageSpec(k=ks, method=t.choice("method", COVERAGE_METHODS, "combinations"))
+    return CoverageSpec(k=ks, method=t.choice("method", COVERAGE_METHODS, DEFAULT_COVERAGE_METHOD))
 
 
 def _collision(t: Fields | None) -> CollisionSpec | None:

@@ -405,3 +405,24 @@ def test_acceleration_noise_is_the_filters_process_model():
     var = np.var(np.array(finals)[:, 0, :], axis=0)
     expected = 0.5 * 1.0**3 / 3.0  # t = 10 steps x dt 0.1
     assert np.all(np.abs(var / expected - 1.0) < 0.25), var / expected
+
+
+def test_coverage_method_defaults_to_sum_smallest_and_stays_on_the_cone_program(tmp_path) -> None:
+    """[coverage] without a method: sum_smallest (the same guarantee as the combinations, O(n) per
+    target), so k = 2 on a 150-agent team is the sparse cone program, not a star LMI of 151 per
+    target (0.5-0.8 s a step); method = "combinations" still asks for eq. 16-17."""
+    from coordinator.config import CoverageConfig
+    from coordinator.from_scenario import planner_config
+    from coordinator.planner import Planner
+
+    text = (SCENARIO_DIR / "large-full.toml").read_text().replace('method = "sum_smallest"\n', "")
+    assert 'method = "sum_smallest"' not in text and "k = 2" in text
+    path = tmp_path / "k2.toml"
+    path.write_text(text)
+    sc = load_scenario(path)
+    assert sc.coverage.method == "sum_smallest" and CoverageConfig(k=2).method == "sum_smallest"
+    assert Planner(planner_config(sc)).backend(150, 3) == "cone"
+    path.write_text(text.replace("\nk = 2\n", '\nk = 2\nmethod = "combinations"\n'))
+    explicit = load_scenario(path)
+    assert explicit.coverage.method == "combinations"
+    assert Planner(planner_config(explicit)).backend(150, 3) != "cone"
