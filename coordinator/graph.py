@@ -264,7 +264,8 @@ class Assessment:
 
 def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: float = 1e-9,
            band: tuple[Weights, np.ndarray] | None = None, diagnostics: bool = True,
-           net: Weights | None = None, tree=None, lambdas: bool = True) -> Assessment:
+           net: Weights | None = None, tree=None, lambdas: bool = True,
+           spacing: tuple[np.ndarray, float | None] | None = None) -> Assessment:
     """Evaluate every guarantee exactly at (agents, targets) with the band weights (`band`:
     weights.target_band at these positions when the caller has it).
 
@@ -278,6 +279,8 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     connectivity (else the components of the links do, exactly). lambdas=False: the per-target
     lambda2s (a report, not a guarantee: coverage counts observers) are left out (None); the
     planner's assessment before the step needs them only where it holds (with_target_lambdas).
+    spacing: (positions, their min_distance) known to the caller, used where `agents` equals
+    those positions exactly.
     """
     n, m = agents.shape[0], targets.shape[0]
     at, seen = target_band(agents, targets, config.sensing) if band is None else band
@@ -294,7 +297,10 @@ def assess(config: PlannerConfig, agents: np.ndarray, targets: np.ndarray, tol: 
     else:
         coverage = lam_v > tol
     lam_n, conn, cert = _network(config, agents, tol, net, tree)
-    dmin = min_distance(agents) if config.collision is not None or (diagnostics and n <= PAIRWISE_MAX) else None
+    dmin = None
+    if config.collision is not None or (diagnostics and n <= PAIRWISE_MAX):
+        known = spacing is not None and spacing[0].shape == agents.shape and np.array_equal(spacing[0], agents)
+        dmin = spacing[1] if known else min_distance(agents)
     sep = None if config.collision is None else (dmin is None or dmin >= config.collision.d_min * (1 - 1e-9))
     lam_t = target_lambda2s(at.f, ks) if lambdas else None
     return Assessment(lam_v, lam_n, lam_t, tuple(obs.tolist()), dmin, coverage, conn, sep, cert)

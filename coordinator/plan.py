@@ -66,6 +66,9 @@ class _Memory:
     # links (i, j), i < j, capped at q_max (the network LMI's caps at its cliff)
     capped: tuple[np.ndarray, np.ndarray] = NO_PAIRS
     tree: object | None = None  # step_rows.Tree: the spanning tree kept (network.method "spanning_tree")
+    # (positions, their smallest distance) of the last plan: where the next step starts exactly
+    # there (a lockstep run), its assessment takes the distance instead of another k-d tree
+    spacing: tuple[np.ndarray, float | None] | None = None
 
 
 @dataclass

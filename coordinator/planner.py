@@ -151,7 +151,8 @@ class Planner:
             memory.tree = step_rows.keep_tree(memory.tree, x, rho_full, self.config.network.q_min,
                                               self.config.network.q_max, self.config.network.edge_connectivity)
         band = target_band(x, o, self.config.sensing)
-        now = graph.assess(self.config, x, o, band=band, diagnostics=False, net=net, tree=memory.tree, lambdas=False)
+        now = graph.assess(self.config, x, o, band=band, diagnostics=False, net=net, tree=memory.tree, lambdas=False,
+                           spacing=memory.spacing)
         promised = {k: v for k, v in now.guarantees().items() if v}
         model = self._model(x, o, tracking=now.coverage, band=band[0], net=net)
         if prior is not None:
@@ -168,6 +169,7 @@ class Planner:
             dx, (new_x, new, band_f) = outcome.dx, ladder.judged
             new = graph.with_target_lambdas(self.config, new, band_f)  # a report: for the accepted one only
         self._remember(memory, new_x, rho_full)
+        memory.spacing = (new_x.copy(), new.min_distance)
         extra = {"step_scale": ladder.scale if outcome is not None else 0.0,
                  "capped_links": int(memory.capped[0].size), "solves": ladder.solves, "trust_scale": memory.scale,
                  "network_certificate": new.network_certificate}

@@ -570,3 +570,46 @@ def test_an_accepted_step_reports_the_per_target_lambda2s_at_its_waypoints():
             want = graph.assess(cfg, x, o, band=target_band(x, o, cfg.sensing)).lambda2_targets
             assert plan.report.lambda2_targets == want and len(want) == 2
         assert moved >= 3
+
+
+def test_known_spacing_is_taken_only_at_exactly_those_positions():
+    """assess(spacing=(positions, d)): d is the smallest distance where the agents are exactly
+    those positions (the planner's last plan, in a lockstep run), else it is computed."""
+    rng = np.random.default_rng(3)
+    agents = rng.uniform(-1.0, 1.0, (90, 2))  # past PAIRWISE_MAX: the k-d tree's path
+    c = cfg(collision=CollisionConfig(0.01))
+    exact = graph.min_distance(agents)
+    assert graph.assess(c, agents, TARGETS, diagnostics=False).min_distance == exact
+    assert graph.assess(c, agents, TARGETS, diagnostics=False, spacing=(agents.copy(), 123.0)).min_distance == 123.0
+    moved = agents.copy()
+    moved[5, 0] += 1e-12
+    got = graph.assess(c, moved, TARGETS, diagnostics=False, spacing=(agents, 123.0))
+    assert got.min_distance == graph.min_distance(moved) and got.min_distance != 123.0
+    fewer = graph.assess(c, agents[:-1], TARGETS, diagnostics=False, spacing=(agents, 123.0))
+    assert fewer.min_distance == graph.min_distance(agents[:-1])
+
+
+def test_a_lockstep_step_measures_the_spacing_once(monkeypatch):
+    """The planner takes its last plan's distance for the next step's assessment where the step
+    starts exactly at that plan: one k-d tree a step instead of two, the same plans as a planner
+    that measures both (its memory wiped before every step), and every report's distance exact."""
+    from coordinator.planner import Planner
+
+    rng = np.random.default_rng(4)
+    c = cfg(collision=CollisionConfig(0.05), formulation="socp")
+    x0 = rng.normal(0.0, 0.15, (70, 2)) + 0.06 * np.arange(70)[:, None] * np.array([[1.0, 0.0]])
+    calls = []
+    real = graph.min_distance
+    monkeypatch.setattr(graph, "min_distance", lambda a: calls.append(a.shape[0]) or real(a))
+    cached, fresh = Planner(c), Planner(c)
+    x = y = x0
+    for step in range(4):
+        before = len(calls)
+        plan = cached.step(x, TARGETS)
+        assert len(calls) - before == (2 if step == 0 else 1)
+        for memory in fresh._memory.values():
+            memory.spacing = None
+        other = fresh.step(y, TARGETS)
+        np.testing.assert_array_equal(plan.waypoints, other.waypoints)
+        assert plan.report.min_distance == real(plan.waypoints)
+        x, y = plan.waypoints, other.waypoints
