@@ -122,8 +122,8 @@ class CoverageConfig:
 
     k       one int for every target, or a tuple with one per target.
     method  "sum_smallest" (the default: O(n) per target, the n-k+1 smallest weights sum > 0)
-            or "combinations" (eq. 16-17, exact: a star of C(n, n-k+1) leaves per target, an
-            LMI; the same guarantee, >= k observers, at 0.5-0.8 s a step at 150 agents).
+            or "combinations" (eq. 16-17, exact: a star of C(n, n-k+1) leaves per target; the
+            same guarantee, >= k observers; second-order cones for k <= 2, an LMI for k >= 3).
     """
 
     k: int | tuple[int, ...] = 1

@@ -196,8 +196,8 @@ def t_metric(config: PlannerConfig, w_at: np.ndarray, w_aa: np.ndarray) -> float
     n, m = w_at.shape
     if config.coverage is not None:
         ks = config.coverage.k_per_target(m)
-        if config.coverage.method == "combinations":
-            return min(star_lambda2(combination_matrix(n, k) @ w_at[:, j]) for j, k in enumerate(ks))
+        if config.coverage.method == "combinations":  # k = 2 without the (n, n) combination matrix
+            return min(_combination_lambda2(w_at[:, j], k) for j, k in enumerate(ks))
         return min(smallest_combination_weight(w_at[:, j], k) for j, k in enumerate(ks))
     if config.formulation == "socp" or OBJECTIVES[config.objective].metric == "coverage":
         return float(w_at.sum(axis=0).min()) / n
@@ -333,6 +333,13 @@ def _network(config: PlannerConfig, agents: np.ndarray, tol: float, net: Weights
     if tree is not None and tree.n == n and tree.holds(agents, c.q_max):
         return lam, True, "two_edge_connected" if tree.two_edge else "spanning_tree"
     return lam, n < 2 or connected(agents, c.q_max), "components"
+
+
+def _combination_lambda2(w_col: np.ndarray, k: int) -> float:
+    """lambda2 of target j's combination star (kcoverage_lambda2, else from the combination matrix,
+    which refuses a star past MAX_COMBINATIONS leaves)."""
+    lam = kcoverage_lambda2(w_col, k)
+    return star_lambda2(combination_matrix(w_col.shape[0], k) @ w_col) if lam is None else lam
 
 
 def _target_lambda2(w_col: np.ndarray, k: int) -> float:

@@ -28,9 +28,9 @@ FORMULATIONS = ("sdp", "socp")
 OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion", "min_trace_covariance")
 COVERAGE_METHODS = ("combinations", "sum_smallest")
 # [coverage] method when a scenario does not say: sum_smallest keeps the same guarantee as the
-# combinations (>= k observers, Theorem 1) in O(n) per target and stays on the sparse cone
-# program at any team size; combinations (eq. 16-17, exact) is a star LMI of C(n, n-k+1) + 1
-# per target: 0.5-0.8 s a step at 150 agents with k = 2 (docs/planner.md).
+# combinations (>= k observers, Theorem 1) in O(n) per target for any k, on the sparse cone
+# program at any team size; combinations (eq. 16-17, exact) are second-order cones for k <= 2
+# (3-4x the step) and a star LMI of C(n, k - 1) + 1 per target for k >= 3 (docs/planner.md).
 DEFAULT_COVERAGE_METHOD = "sum_smallest"
 NETWORK_METHODS = ("lmi", "spanning_tree")
 EDGE_CONNECTIVITY = (1, 2)  # [network] edge_connectivity: 2 keeps links that cover the tree's

@@ -18,6 +18,7 @@ import pytest
 from coordinator.config import (CollisionConfig, CoverageConfig, NetworkConfig, PlannerConfig, SensingConfig,
                                 SolverConfig)
 from coordinator.formulation.problem import StepProblem
+from coordinator.graph import combination_matrix, star_laplacian
 from coordinator.planner import Planner
 
 TIGHT = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
@@ -78,6 +79,10 @@ def violation(data, shape, dx, t) -> float:
         for j, k in enumerate(shape.coverage_ks):
             size = data.n - k + 1
             worst.append(t - np.sort(w[:, j])[:size].mean())
+    elif shape.coverage_ks is not None:  # combinations: lambda2 of each star, in the shift form's terms
+        for j, k in enumerate(shape.coverage_ks):
+            leaves = combination_matrix(data.n, k) @ w[:, j]
+            worst.append(t - float(np.linalg.eigvalsh(star_laplacian(leaves) + 2.0)[0]))
     elif shape.formulation == "socp":
         worst.append(t - float(w.mean(axis=0).min()))
     if data.coverage_on:

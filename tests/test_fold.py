@@ -29,13 +29,13 @@ COMBOS = [c for c in itertools.product(("socp", "sdp"), (None, 0.06), (None, "sp
           or (c[0] == "sdp" and c[2] is None and c[3] is not None)]  # the SDP's cone program: k, no network LMI
 
 
-def config(formulation, collision, network, k, dim, objective="max_lambda2_visibility", **kw):
+def config(formulation, collision, network, k, dim, objective="max_lambda2_visibility", method="sum_smallest", **kw):
     return PlannerConfig(**kw,
         dim=dim, dt=0.1, speeds=0.2, formulation=formulation, objective=objective,
         sensing=SensingConfig(standoff=0.2, tolerance_low=0.1, tolerance_high=0.1, gamma="scale_free",
                               agent_agent=0.0),
         network=None if network is None else NetworkConfig(0.05, 0.9, network),
-        coverage=None if k is None else CoverageConfig(k=k, method="sum_smallest"),
+        coverage=None if k is None else CoverageConfig(k=k, method=method),
         collision=None if collision is None else CollisionConfig(collision),
         solver=SolverConfig("auto"), max_backtracks=1)
 

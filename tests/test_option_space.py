@@ -1,7 +1,8 @@
 """Every combination of the options a scenario allows, at the team sizes users run: each one is
 built on a fast path (the SOCP dual Newton, the sparse cone program, the structured SDP interior
 point) or refused before anything is built, in one line that names the scenario fields. The
-SOCP, and any formulation with k-coverage by its default method, never reaches cvxpy at any size.
+SOCP, and any formulation with k-coverage by sum_smallest (the default) or by combinations with
+k <= 2, never reaches cvxpy at any size.
 (benchmarks/sweep_scenarios.py times the same space as `swarm sim` runs it; docs/performance.md.)
 """
 
@@ -19,7 +20,7 @@ from swarm.measurement import MeasurementModel
 
 OBJECTIVES = ("max_lambda2_visibility", "max_min_coverage", "min_motion", "min_trace_covariance")
 NETWORKS = (None, "spanning_tree", "two_edge", "lmi")
-COVERAGE = (None, (2, None), (3, None), (2, "combinations"))  # (k, method); None: the default
+COVERAGE = (None, (2, None), (3, None), (2, "combinations"), (3, "combinations"))  # (k, method); None: the default
 SPACE = list(itertools.product(("socp", "sdp"), OBJECTIVES, (False, True), NETWORKS, COVERAGE, (2, 3)))
 FAST = {"newton", "cone", "sdp_ipm"}
 
@@ -42,10 +43,10 @@ def config(formulation, objective, collision, network, coverage, dim) -> Planner
 
 
 def always_sparse(combo) -> bool:
-    """No LMI in the program: the SOCP, or k-coverage by its default method (sum_smallest), with
-    no network LMI and no combination stars."""
+    """No LMI in the program: the SOCP, or k-coverage by its default method (sum_smallest) or by
+    combinations with k <= 2 (second-order cones), with no network LMI."""
     formulation, _, _, network, coverage, _ = combo
-    if network == "lmi" or (coverage is not None and coverage[1] == "combinations"):
+    if network == "lmi" or (coverage is not None and coverage[1] == "combinations" and coverage[0] > 2):
         return False
     return formulation == "socp" or coverage is not None
 

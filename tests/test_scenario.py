@@ -409,9 +409,10 @@ def test_acceleration_noise_is_the_filters_process_model():
 
 def test_coverage_method_defaults_to_sum_smallest_and_stays_on_the_cone_program(tmp_path) -> None:
     """[coverage] without a method: sum_smallest (the same guarantee as the combinations, O(n) per
-    target), so k = 2 on a 150-agent team is the sparse cone program, not a star LMI of 151 per
-    target (0.5-0.8 s a step); method = "combinations" still asks for eq. 16-17."""
+    target for any k), the sparse cone program; method = "combinations" still asks for eq. 16-17:
+    second-order cones for k = 2, a star LMI per target for k = 3."""
     from coordinator.config import CoverageConfig
+    from coordinator.errors import ConfigError
     from coordinator.from_scenario import planner_config
     from coordinator.planner import Planner
 
@@ -425,4 +426,8 @@ def test_coverage_method_defaults_to_sum_smallest_and_stays_on_the_cone_program(
     path.write_text(text.replace("\nk = 2\n", '\nk = 2\nmethod = "combinations"\n'))
     explicit = load_scenario(path)
     assert explicit.coverage.method == "combinations"
-    assert Planner(planner_config(explicit)).backend(150, 3) != "cone"
+    assert Planner(planner_config(explicit)).backend(150, 3) == "cone"
+    path.write_text(text.replace("\nk = 2\n", '\nk = 3\nmethod = "combinations"\n'))
+    with pytest.raises(ConfigError) as err:  # 150 agents, C(150, 2) leaves a target: refused in one line
+        planner_config(load_scenario(path))
+    assert "coverage.method = 'combinations'" in str(err.value) and "\n" not in str(err.value)

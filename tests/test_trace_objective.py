@@ -332,7 +332,7 @@ def test_every_combination_solves_a_step(formulation, collision, network, covera
     x, o = two_targets(rng, dim)
     cov = prior(2, dim)
     planner = Planner(cfg)
-    cone = network != "lmi" and (coverage == "sum_smallest" or (formulation == "socp" and coverage is None))
+    cone = network != "lmi" and (coverage is not None or formulation == "socp")  # combinations: k = 2, cones
     assert planner.backend(6, 2) == ("cone" if cone else "cvxpy")
     before = exact(cfg, x, o, cov)
     for _ in range(2):

@@ -1,7 +1,8 @@
 """The step as a sparse cone program for Clarabel's own API (coordinator.solvers.conic): every
-combination without an LMI — the SOCP (eq. 20), and the SDP with k-coverage by sum_smallest
-and no network LMI — with collision rows, pair cones (link caps, spanning-tree links), band
-caps and seen rows (the program of coordinator.solvers.data, the same as StepProblem's).
+combination without a network or visibility LMI — the SOCP (eq. 20), and the SDP with
+k-coverage (sum_smallest, or combinations with k <= 2) and no network LMI — with collision
+rows, pair cones (link caps, spanning-tree links), band caps and seen rows (the program of
+coordinator.solvers.data, the same as StepProblem's).
 
 Only agents that can matter get columns: those with a step bound > 0 and a gradient, or a
 pair row or cone. The others keep dx = 0, which is an optimum of theirs (nothing in the
@@ -12,6 +13,20 @@ t s <= s mu_j - c_j w_j - sum_{i in S_j} z_ij, z_ij >= 0, z_ij >= mu_j - v_ij(dx
 w_j >= mu_j, where S_j are the agents whose weight for target j is not identically 0 and the
 c_j others (weight 0) share one w_j.
 
+k-coverage (combinations, eq. 17, k <= 2): lambda2 of target j's star with leaves w_1..w_q (the
+combinations' mean weights, affine in dx) is >= t iff diag(w - t) + (t / N) 11^T >= 0 (N = q + 1;
+L - t (I - 11^T / N) in the basis (1, e_leaves)), iff diag(y) >= 0 on the complement of 1 with
+y = (w_1 - t, .., w_q - t, t / N) (v = (u, -sum u)). Split the coordinates into two groups A, B:
+min sum_A y_i v_i^2 over sum_A v_i = 1 is H_A = 1 / sum_A (1 / y_i), and diag(y) >= 0 there iff
+it holds on A and on B and H_A + H_B >= 0. So a binary tree over y: each node's H <= H_a H_b /
+(H_a + H_b) = H_a - H_a^2 / (H_a + H_b), concave where H_a + H_b > 0 and increasing in both (a
+rotated cone, `_star`), the root H_a + H_b >= 0: exact, with q - 1 cones of size 3. The leaves
+take S_j <= sum_i v_ij(dx) (one variable; the leaves only grow with it) and t_j >= t (one per
+target: t stays in linear rows, so far crowds are still blocks). The tree pairs the leaves in a
+reverse Cuthill-McKee order of the agents' pair rows (`_pair_order`), so its subtrees are pieces
+of the crowd and the KKT system's factor stays sparse. k = 1: one leaf, the mean: t <= 2 S_j / n.
+k >= 3 has C(n, k - 1) leaves (the agent pairs for k = 3): not built here.
+
 min_trace_covariance (data.TraceCost, while tracking): the SOCP's "linearised trace" is the
 cost grad . dx + 1/2 sum_i dx_i^T C_i dx_i (P's d x d blocks on the agents' columns); the SDP's
 "trace LMIs" (with k-coverage by sum_smallest and no network LMI, the only SDP shape here) are
@@ -21,10 +36,13 @@ sum_j weight_j tr(T_j).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from coordinator.solvers.conic import Program, svec
 from coordinator.solvers.data import StepData
@@ -52,11 +70,13 @@ IMPLIED_NEAREST = 8
 
 def eligible(shape) -> bool:
     """Whether the step of this ProblemShape is a cone program this module builds: no network
-    LMI, no visibility LMI, no combination stars (the only PSD blocks are min_trace_covariance's
-    small Schur LMIs)."""
+    LMI, no visibility LMI, combination stars only for k <= 2 (as second-order cones; the only
+    PSD blocks are min_trace_covariance's small Schur LMIs)."""
     if shape.network or shape.objective not in OBJECTIVES:
         return False
     if shape.coverage_ks is not None:
+        if shape.coverage_method == "combinations":  # k <= 2: the star's leaves are the agents (_star)
+            return max(shape.coverage_ks) <= 2
         return shape.coverage_method == "sum_smallest"
     return shape.formulation == "socp"
 
@@ -334,7 +354,9 @@ def _weights_rows(layout: _Layout, f: np.ndarray, g: np.ndarray, targets: np.nda
 def _coverage(prog: Program, layout: _Layout, data: StepData, shape, t: int) -> None:
     """t <= the metric; t >= b_cov when the guarantee is promised; seen rows."""
     m = data.m
-    if shape.coverage_ks is not None:
+    if shape.coverage_ks is not None and shape.coverage_method == "combinations":
+        _combinations(prog, layout, data, shape.coverage_ks, t)
+    elif shape.coverage_ks is not None:
         _sum_smallest(prog, layout, data, shape.coverage_ks, t)
     else:  # t <= (1/n) sum_i (f + g . dx_i)_j: b - A x >= 0 with A = [-g/n, +1 at t]
         r, c, v, b = _weights_rows(layout, data.at.f, data.at.g, np.arange(m), 1.0 / data.n, layout.at_pull)
@@ -404,6 +426,106 @@ def _all_but_largest(prog: Program, layout: _Layout, f, g, targets: np.ndarray, 
     extra = i.size + np.arange(low.size)
     prog.nonneg(np.concatenate([r, pairs, extra]), np.concatenate([c, L[q], L[low]]),
                 np.concatenate([v, -np.ones(i.size + low.size)]), np.concatenate([-fv, -bound[low]]))
+
+
+def _combinations(prog: Program, layout: _Layout, data: StepData, ks, t: int) -> None:
+    """t <= lambda2 of target j's star over its combinations (eq. 17), k_j in {1, 2}, as second-order
+    cones (module docstring): the leaves are the combinations' mean weights (k = 1: one, all n
+    agents; k = 2: n, all agents but a) through S_j <= sum_i v_ij(dx), one variable per target
+    (the leaves only grow with it, so the bound is exact); the agents whose weight for j is
+    identically 0 share one leaf value, c copies of it one item of value y / c with y >= 0."""
+    f, g, n = data.at.f, data.at.g, data.n
+    rank = _pair_order(data)
+    for j, k in enumerate(ks):
+        active = np.flatnonzero((f[:, j] != 0.0) | layout.at_pull[:, j])
+        active = active[np.argsort(rank[active], kind="stable")]  # neighbours in one subtree
+        # t <= t_j <= lambda2 of j's star: t only in linear rows, so far crowds stay apart (blocks)
+        tj = prog.var(1)
+        prog.nonneg(np.zeros(2, dtype=np.int64), np.array([t, tj]), np.array([1.0, -1.0]), np.zeros(1))
+        S = prog.var(1)
+        # S_j - sum_i g_ij . dx_i <= sum_i f_ij (+ the folded agents' gains)
+        r, c, v = layout.terms(active, -g[active, j, :], np.zeros(active.size, dtype=np.int64))
+        prog.nonneg(np.concatenate([[0], r]), np.concatenate([[S], c]), np.concatenate([[1.0], v]),
+                    np.array([f[active, j].sum() + layout.target_gain(np.array([j]))[0]]))
+        size = n - int(k) + 1  # the members of a combination
+        one = np.array([[S, tj]])
+        if k == 1:  # one leaf, the mean: S / n - t
+            cols, vals, const = one, np.array([[1.0 / size, -1.0]]), np.zeros(1)
+        else:  # leaf a: (S - v_a) / (n - 1) - t, v_a = f_a (+ its gain if folded) + g_a . dx_a
+            moving = layout.col[active] >= 0
+            dxc = np.where(moving[:, None], layout.col[active, None] + np.arange(layout.d), -1)
+            cols = np.concatenate([np.repeat(one, active.size, axis=0), dxc], axis=1)
+            vals = np.concatenate([np.tile([1.0 / size, -1.0], (active.size, 1)),
+                                   np.where(moving[:, None], -g[active, j, :] / size, 0.0)], axis=1)
+            const = -(f[active, j] + layout.gain_on(active, j)) / size
+            idle = n - active.size  # leaves S / (n - 1) - t each
+            if idle == 1:
+                cols = np.concatenate([cols, np.pad(one, ((0, 0), (0, layout.d)), constant_values=-1)])
+                vals = np.concatenate([vals, np.pad([[1.0 / size, -1.0]], ((0, 0), (0, layout.d)))])
+                const = np.append(const, 0.0)
+            elif idle > 1:  # c copies y: an item y / c, y >= 0
+                prog.nonneg(np.zeros(2, dtype=np.int64), one[0], np.array([-1.0 / size, 1.0]), np.zeros(1))
+                cols = np.concatenate([cols, np.pad(one, ((0, 0), (0, layout.d)), constant_values=-1)])
+                vals = np.concatenate([vals, np.pad([[1.0 / (size * idle), -1.0 / idle]], ((0, 0), (0, layout.d)))])
+                const = np.append(const, 0.0)
+        width = cols.shape[1]
+        leaves = math.comb(n, size)
+        cols = np.concatenate([cols, np.pad([[tj]], ((0, 0), (0, width - 1)), constant_values=-1)])
+        vals = np.concatenate([vals, np.pad([[1.0 / (leaves + 1)]], ((0, 0), (0, width - 1)))])
+        _star(prog, cols, vals, np.append(const, 0.0))
+
+
+def _pair_order(data: StepData) -> np.ndarray:
+    """(n,) each agent's place in a reverse Cuthill-McKee order of the graph of its pair rows and
+    cones: the star's tree (_star) pairs neighbours in this order, so its subtrees are pieces of
+    the crowd, and the factorisation of the program's KKT system stays sparse (in index order,
+    its binary tree across a 330-agent jam made each interior point iteration ~40 ms)."""
+    n = data.n
+    parts = [p for p in (data.collision, data.links) if p is not None and p.size]
+    if not parts:
+        return np.arange(n)
+    i = np.concatenate([p.i for p in parts])
+    j = np.concatenate([p.j for p in parts])
+    graph = sp.csr_matrix((np.ones(2 * i.size), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n))
+    rank = np.empty(n, dtype=np.int64)
+    rank[reverse_cuthill_mckee(graph, symmetric_mode=True)] = np.arange(n)
+    return rank
+
+
+def _star(prog: Program, cols: np.ndarray, vals: np.ndarray, const: np.ndarray) -> None:
+    """diag(y) >= 0 on the complement of 1 (y = (leaves - t, t / N): lambda2 of the star >= t),
+    y_i = const_i + vals_i . x[cols_i] (cols -1: no entry), as a binary tree whose nodes each
+    hold h <= y_a y_b / (y_a + y_b) with y_a + y_b >= 0 (concave there: y_a - y_a^2 / (y_a + y_b);
+    a rotated cone y_a^2 <= (y_a - h)(y_a + y_b)), the root y_a + y_b >= 0 (module docstring)."""
+    while const.size > 2:
+        pairs = const.size // 2
+        a, b = slice(0, 2 * pairs, 2), slice(1, 2 * pairs, 2)
+        h = prog.var(pairs) + np.arange(pairs)
+        hc, hv = h[:, None], np.ones((pairs, 1))
+        # s = (2 y_a + y_b - h, -y_b - h, 2 y_a) in Q^3, as b - A x: A = -coefficients, b = constants
+        s0c = np.concatenate([cols[a], cols[b], hc], axis=1)
+        s0v = np.concatenate([2.0 * vals[a], vals[b], -hv], axis=1)
+        s1c = np.concatenate([cols[b], hc, np.full_like(cols[a], -1)], axis=1)
+        s1v = np.concatenate([-vals[b], -hv, np.zeros_like(vals[a])], axis=1)
+        s2c = np.concatenate([cols[a], np.full_like(cols[b], -1), np.full_like(hc, -1)], axis=1)
+        s2v = np.concatenate([2.0 * vals[a], np.zeros_like(vals[b]), np.zeros_like(hv)], axis=1)
+        rc = np.stack([s0c, s1c, s2c], axis=1).reshape(3 * pairs, -1)
+        rv = np.stack([s0v, s1v, s2v], axis=1).reshape(3 * pairs, -1)
+        rb = np.stack([2.0 * const[a] + const[b], -const[b], 2.0 * const[a]], axis=1).reshape(-1)
+        row, col = np.nonzero(rc >= 0)
+        prog.soc(3, row, rc[row, col], -rv[row, col], rb)
+        width = cols.shape[1]
+        nxt_c = np.pad(hc, ((0, 0), (0, width - 1)), constant_values=-1)
+        nxt_v = np.pad(hv, ((0, 0), (0, width - 1)))
+        if const.size % 2:  # the odd one out goes up a level as it is
+            nxt_c, nxt_v = np.concatenate([nxt_c, cols[-1:]]), np.concatenate([nxt_v, vals[-1:]])
+            const = np.append(np.zeros(pairs), const[-1])
+        else:
+            const = np.zeros(pairs)
+        cols, vals = nxt_c, nxt_v
+    # the root: y_a + y_b >= 0, i.e. -(coefficients) . x <= constants
+    row, col = np.nonzero(cols >= 0)
+    prog.nonneg(np.zeros(row.size, dtype=np.int64), cols[row, col], -vals[row, col], np.array([const.sum()]))
 
 
 def _smallest(prog: Program, layout: _Layout, f, g, active, size: int, n: int, t: int, j: int) -> None:
