@@ -73,7 +73,7 @@ def run_cell(args: list[str]) -> dict:
     try:
         result = run_sim(load_scenario(path), progress=False)
     except Exception as exc:  # the size guard's ConfigError, or whatever a cell hits: reported
-        return {"error": f"{type(exc).__name__}: {exc}"}
+        return {"error": f"{type(exc).__name__}: {exc}".replace(str(path), path.name)}  # no temp path
     ms = [r.solve_ms for r in result.reports]
     later = ms[1:] or ms
     broken = sorted({k for r in result.reports for k, ok in r.guarantees if not ok})
@@ -122,6 +122,20 @@ def row(r: dict) -> str:
             f"{'/'.join(r['statuses'])} | {broken} |")
 
 
+def write(rows: list[dict], agents: int, dims: list[int], steps: int) -> Path:
+    """docs/perf/scenarios-<agents>.json and .md of these cells; the .md's path."""
+    OUT.mkdir(parents=True, exist_ok=True)
+    stem = OUT / f"scenarios-{agents}"
+    stem.with_suffix(".json").write_text(json.dumps(rows, indent=1) + "\n")
+    lines = [f"`python benchmarks/sweep_scenarios.py --agents {agents} --dims {' '.join(map(str, dims))} "
+             f"--steps {steps}`: the median step after the first, the first and the slowest (ms, "
+             "StepReport.solve_ms), the statuses, the guarantees broken on any step.", "",
+             "| configuration | median ms | first ms | max ms | statuses | broken |", "|---|---:|---:|---:|---|---|"]
+    lines += [row(r) for r in rows]
+    stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    return stem.with_suffix(".md")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--agents", type=int, default=150)
@@ -140,16 +154,7 @@ def main(argv=None) -> int:
         sys.stderr.write(f"\r{i + 1}/{len(todo)} cells")
         sys.stderr.flush()
     sys.stderr.write("\n")
-    OUT.mkdir(parents=True, exist_ok=True)
-    stem = OUT / f"scenarios-{ns.agents}"
-    stem.with_suffix(".json").write_text(json.dumps(rows, indent=1) + "\n")
-    lines = [f"`python benchmarks/sweep_scenarios.py --agents {ns.agents} --dims {' '.join(map(str, ns.dims))} "
-             f"--steps {ns.steps}`: the median step after the first, the first and the slowest (ms, "
-             "StepReport.solve_ms), the statuses, the guarantees broken on any step.", "",
-             "| configuration | median ms | first ms | max ms | statuses | broken |", "|---|---:|---:|---:|---|---|"]
-    lines += [row(r) for r in rows]
-    stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
-    print(stem.with_suffix(".md"))
+    print(write(rows, ns.agents, ns.dims, ns.steps))
     return 0
 
 

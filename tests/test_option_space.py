@@ -85,3 +85,26 @@ def test_small_teams_reach_the_reference_only_where_no_fast_path_builds():
         assert got != "refused", combo
         if always_sparse(combo):
             assert got in ("newton", "cone"), (combo, got)
+
+
+def test_the_sweep_runs_a_cell_as_swarm_sim_does_and_reports_a_refusal_without_temp_paths():
+    """benchmarks/sweep_scenarios.py --cell: one configuration in a child process, as `swarm sim`
+    runs it (its median step, statuses, guarantees broken), or the size guard's refusal, with the
+    cell file named without this machine's temporary folder."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "sweep_scenarios.py"
+
+    def cell(*args):
+        done = subprocess.run([sys.executable, str(script), "--cell", *args], capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    ran = cell("socp", "20", "2", "max_lambda2_visibility", "1", "spanning_tree", "k=2 combinations", "3")
+    assert ran["statuses"] == ["optimal"] and ran["broken"] == [] and ran["median_ms"] > 0.0
+    refused = cell("sdp", "150", "2", "min_motion", "1", "lmi", "off", "2")
+    assert refused["error"].startswith("ConfigError: cell.toml: agents: 150") and "/" not in refused["error"].split(":")[1]

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import itertools
 import zlib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -122,3 +123,36 @@ def test_combinations_stay_off_the_cone_program_past_k_2():
         assert Planner(config("socp", 0.06, "spanning_tree", 2, 2, method="combinations")).backend(n, 3) == "cone"
         assert Planner(config("socp", 0.06, "spanning_tree", 3, 2, method="combinations")).backend(n, 3) != "cone"
     assert Planner(config("sdp", None, None, (1, 2), 2, method="combinations")).backend(20, 2) == "cone"
+
+
+@pytest.mark.parametrize("idle", [1, 2, 3])
+@pytest.mark.parametrize("k", [1, 2])
+def test_agents_that_see_nothing_share_one_leaf_value(monkeypatch, idle, k):
+    """One target (its star bounds t): 1, 2 or 3 agents far away (their leaves are one value, a
+    single leaf or c copies of it) and one exactly at the standoff (a weight of 1 with no
+    gradient: a leaf of its own although nothing pulls it); the cone program's optimum is the
+    star LMI's, folded or not. The steps are short (speed 0.01): with room to move, the optimum
+    ties the two smallest leaves, where lambda2 is the smallest whatever the others are."""
+    o = np.zeros((1, 2))
+    angle = np.array([0.3, 1.4, 2.6, 4.0])
+    radius = np.array([0.15, 0.26, 0.17, 0.23])
+    band = np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1)
+    far = np.array([[1.0, 0.5], [1.2, -0.4], [-1.1, 0.7]])[:idle]
+    x = np.concatenate([band, [[0.2, 0.0]], far])
+    cfg = replace(config("socp", None, None, k, 2, method="combinations"), speeds=0.01)
+    backend, solves = recorded(monkeypatch, cfg, x, o, steps=2)
+    assert backend is ConicStep
+    data = solves[0][1]
+    assert np.sum(data.at.f[:, 0] == 0.0) == idle and data.at.f[4, 0] == 1.0 and not np.any(data.at.g[4, 0])
+    compared = 0
+    for step, data in solves:
+        ref = StepProblem(step.shape).solve(data, "CLARABEL", TIGHT)
+        for fold in (True, False):
+            monkeypatch.setattr(socp_step, "FOLD", fold)
+            got = step.solve(data, "CLARABEL", {})
+            assert got.ok == ref.ok
+            if ref.ok:
+                compared += 1
+                assert got.t == pytest.approx(ref.t, abs=1e-6 * max(1.0, abs(ref.t)))
+                assert violation(data, step.shape, got.dx, got.t) <= 1e-6
+    assert compared >= 2
