@@ -125,17 +125,18 @@ def test_combinations_stay_off_the_cone_program_past_k_2():
     assert Planner(config("sdp", None, None, (1, 2), 2, method="combinations")).backend(20, 2) == "cone"
 
 
-@pytest.mark.parametrize("idle", [1, 2, 3])
+@pytest.mark.parametrize("idle", [0, 1, 2, 3])
 @pytest.mark.parametrize("k", [1, 2])
-def test_agents_that_see_nothing_share_one_leaf_value(monkeypatch, idle, k):
-    """One target (its star bounds t): 1, 2 or 3 agents far away (their leaves are one value, a
+@pytest.mark.parametrize("seeing", [4, 5])  # an odd and an even count of the tree's items
+def test_agents_that_see_nothing_share_one_leaf_value(monkeypatch, idle, k, seeing):
+    """One target (its star bounds t): none, 1, 2 or 3 agents far away (their leaves are one value, a
     single leaf or c copies of it) and one exactly at the standoff (a weight of 1 with no
     gradient: a leaf of its own although nothing pulls it); the cone program's optimum is the
     star LMI's, folded or not. The steps are short (speed 0.01): with room to move, the optimum
     ties the two smallest leaves, where lambda2 is the smallest whatever the others are."""
     o = np.zeros((1, 2))
-    angle = np.array([0.3, 1.4, 2.6, 4.0])
-    radius = np.array([0.15, 0.26, 0.17, 0.23])
+    angle = np.array([0.3, 1.4, 2.6, 4.0, 5.2])[:seeing]
+    radius = np.array([0.15, 0.26, 0.17, 0.23, 0.19])[:seeing]
     band = np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1)
     far = np.array([[1.0, 0.5], [1.2, -0.4], [-1.1, 0.7]])[:idle]
     x = np.concatenate([band, [[0.2, 0.0]], far])
@@ -143,7 +144,8 @@ def test_agents_that_see_nothing_share_one_leaf_value(monkeypatch, idle, k):
     backend, solves = recorded(monkeypatch, cfg, x, o, steps=2)
     assert backend is ConicStep
     data = solves[0][1]
-    assert np.sum(data.at.f[:, 0] == 0.0) == idle and data.at.f[4, 0] == 1.0 and not np.any(data.at.g[4, 0])
+    at = seeing  # the agent at the standoff
+    assert np.sum(data.at.f[:, 0] == 0.0) == idle and data.at.f[at, 0] == 1.0 and not np.any(data.at.g[at, 0])
     compared = 0
     for step, data in solves:
         ref = StepProblem(step.shape).solve(data, "CLARABEL", TIGHT)
