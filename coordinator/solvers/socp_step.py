@@ -448,31 +448,30 @@ def _combinations(prog: Program, layout: _Layout, data: StepData, ks, t: int) ->
         prog.nonneg(np.concatenate([[0], r]), np.concatenate([[S], c]), np.concatenate([[1.0], v]),
                     np.array([f[active, j].sum() + layout.target_gain(np.array([j]))[0]]))
         size = n - int(k) + 1  # the members of a combination
-        one = np.array([[S, tj]])
+        items = []  # (columns, values, constant) of the tree's items other than the agents' leaves
+        cols, vals, const = np.zeros((0, 2 + layout.d), dtype=np.int64), np.zeros((0, 2 + layout.d)), np.zeros(0)
         if k == 1:  # one leaf, the mean: S / n - t
-            cols, vals, const = one, np.array([[1.0 / size, -1.0]]), np.zeros(1)
+            items.append(((S, tj), (1.0 / size, -1.0)))
         else:  # leaf a: (S - v_a) / (n - 1) - t, v_a = f_a (+ its gain if folded) + g_a . dx_a
             moving = layout.col[active] >= 0
             dxc = np.where(moving[:, None], layout.col[active, None] + np.arange(layout.d), -1)
-            cols = np.concatenate([np.repeat(one, active.size, axis=0), dxc], axis=1)
+            cols = np.concatenate([np.tile([S, tj], (active.size, 1)), dxc], axis=1)
             vals = np.concatenate([np.tile([1.0 / size, -1.0], (active.size, 1)),
                                    np.where(moving[:, None], -g[active, j, :] / size, 0.0)], axis=1)
             const = -(f[active, j] + layout.gain_on(active, j)) / size
             idle = n - active.size  # leaves S / (n - 1) - t each
             if idle == 1:
-                cols = np.concatenate([cols, np.pad(one, ((0, 0), (0, layout.d)), constant_values=-1)])
-                vals = np.concatenate([vals, np.pad([[1.0 / size, -1.0]], ((0, 0), (0, layout.d)))])
-                const = np.append(const, 0.0)
+                items.append(((S, tj), (1.0 / size, -1.0)))
             elif idle > 1:  # c copies y: an item y / c, y >= 0
-                prog.nonneg(np.zeros(2, dtype=np.int64), one[0], np.array([-1.0 / size, 1.0]), np.zeros(1))
-                cols = np.concatenate([cols, np.pad(one, ((0, 0), (0, layout.d)), constant_values=-1)])
-                vals = np.concatenate([vals, np.pad([[1.0 / (size * idle), -1.0 / idle]], ((0, 0), (0, layout.d)))])
-                const = np.append(const, 0.0)
-        width = cols.shape[1]
-        leaves = math.comb(n, size)
-        cols = np.concatenate([cols, np.pad([[tj]], ((0, 0), (0, width - 1)), constant_values=-1)])
-        vals = np.concatenate([vals, np.pad([[1.0 / (leaves + 1)]], ((0, 0), (0, width - 1)))])
-        _star(prog, cols, vals, np.append(const, 0.0))
+                prog.nonneg(np.zeros(2, dtype=np.int64), np.array([S, tj]), np.array([-1.0 / size, 1.0]), np.zeros(1))
+                items.append(((S, tj), (1.0 / (size * idle), -1.0 / idle)))
+        items.append(((tj,), (1.0 / (math.comb(n, size) + 1),)))  # t / N, N = the leaves + 1
+        more_c = np.full((len(items), cols.shape[1]), -1, dtype=np.int64)
+        more_v = np.zeros(more_c.shape)
+        for row, (c_, v_) in enumerate(items):
+            more_c[row, :len(c_)], more_v[row, :len(v_)] = c_, v_
+        _star(prog, np.concatenate([cols, more_c]), np.concatenate([vals, more_v]),
+              np.concatenate([const, np.zeros(len(items))]))
 
 
 def _pair_order(data: StepData) -> np.ndarray:
