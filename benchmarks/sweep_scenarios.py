@@ -49,9 +49,9 @@ def scenario_text(formulation: str, agents: int, dim: int, objective: str, colli
     if objective == "min_trace_covariance":
         text += SENSORS
     if collision:
-        text += "[collision]\nd_min = 0.01\n"
+        text += scenario_constraints.EXTRA["+ collision"]
     if network != "off":
-        text += "[network]\nq_min = 0.1\nq_max = 0.6\n"
+        text += scenario_constraints.EXTRA["+ network"]
         text += 'method = "lmi"\n' if network == "lmi" else 'method = "spanning_tree"\n'
         text += "edge_connectivity = 2\n" if network.endswith("2-edge") else ""
     if coverage != "off":

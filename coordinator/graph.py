@@ -197,7 +197,7 @@ def t_metric(config: PlannerConfig, w_at: np.ndarray, w_aa: np.ndarray) -> float
     if config.coverage is not None:
         ks = config.coverage.k_per_target(m)
         if config.coverage.method == "combinations":  # k = 2 without the (n, n) combination matrix
-            return min(_combination_lambda2(w_at[:, j], k) for j, k in enumerate(ks))
+            return min(_target_lambda2(w_at[:, j], k, exact=True) for j, k in enumerate(ks))
         return min(smallest_combination_weight(w_at[:, j], k) for j, k in enumerate(ks))
     if config.formulation == "socp" or OBJECTIVES[config.objective].metric == "coverage":
         return float(w_at.sum(axis=0).min()) / n
@@ -335,13 +335,10 @@ def _network(config: PlannerConfig, agents: np.ndarray, tol: float, net: Weights
     return lam, n < 2 or connected(agents, c.q_max), "components"
 
 
-def _combination_lambda2(w_col: np.ndarray, k: int) -> float:
-    """lambda2 of target j's combination star (kcoverage_lambda2, else from the combination matrix,
-    which refuses a star past MAX_COMBINATIONS leaves)."""
+def _target_lambda2(w_col: np.ndarray, k: int, exact: bool = False) -> float:
+    """lambda2 of target j's combination star (kcoverage_lambda2); past MAX_COMBINATIONS leaves the
+    smallest combination weight (a report), or with `exact` combination_matrix's ValueError."""
     lam = kcoverage_lambda2(w_col, k)
-    return star_lambda2(combination_matrix(w_col.shape[0], k) @ w_col) if lam is None else lam
-
-
-def _target_lambda2(w_col: np.ndarray, k: int) -> float:
-    lam = kcoverage_lambda2(w_col, k)
-    return smallest_combination_weight(w_col, k) if lam is None else lam
+    if lam is not None:
+        return lam
+    return star_lambda2(combination_matrix(w_col.shape[0], k) @ w_col) if exact else smallest_combination_weight(w_col, k)
