@@ -221,8 +221,15 @@ def test_coordinators_started_at_once_only_one_publishes(cluster):
     steps = 10
     c = cluster("fig6", steps, "lockstep")
     c.worldsim()
-    for name, flags in (("a", ("--standby",)), ("b", ("--standby",)), ("c", ())):
-        c.coordinator(name, *flags)
+    for name, flags in (("a", ("--standby",)), ("b", ("--standby",)), ("c", ())):  # -v: they say what they chose
+        c.spawn(name, "-v", "coordinator", c.scenario, "--name", name, *flags, *c.common())
+    # the agents (and so the run) only once each has chosen: a run of fig6 takes well under a
+    # second, and a coordinator whose process started after it ended found no leader left
+    deadline = time.monotonic() + 60.0
+    for name in "abc":
+        while not any(w in c.stderr(name) for w in ("leads run", "stands by", "already has a leading")):
+            assert c.procs[name].poll() is None and time.monotonic() < deadline, c.stderr(name)[-2000:]
+            time.sleep(0.05)
     c.agents(4)
     assert c.wait_exit("worldsim") == 0, c.stderr("worldsim")[-2000:]
     with c.cond:
