@@ -101,7 +101,7 @@ class Planner:
             elif kind == "cone":
                 self._problems[key] = socp_step.ConicStep(shape)
             elif kind == "sdp_ipm":
-                self._problems[key] = sdp_step.SdpStep(shape)
+                self._problems[key] = sdp_step.SdpStep(shape, fallback=size.cvxpy_fits(self.config, n, m))
             else:
                 from coordinator.formulation.problem import StepProblem  # cvxpy: only where no fast path applies
 

@@ -96,6 +96,12 @@ def sdp_seconds(config, n: int) -> float:
     return 40 * 12 * config.dim**2 * n**3 * max(lmis, 1) / SDP_FLOPS
 
 
+def cvxpy_fits(config, n: int, m: int) -> bool:
+    """Whether the cvxpy reference of this step fits the limits `check` holds it to (the
+    structured interior point's fallback runs only where it does)."""
+    return cvxpy_bytes(config, n, m) <= MEMORY_LIMIT and cvxpy_seconds(config, n, m) <= TIME_LIMIT_S
+
+
 def check(config, n: int, m: int, backend: str) -> None:
     """Refuse (ConfigError, one line) a configuration whose step would not fit; backend is
     the planner's choice for it ("cone", "newton", "sdp_ipm" or "cvxpy")."""
@@ -151,7 +157,7 @@ def _instead(config) -> str:
     """What would make the same team fit."""
     if config.solver.name.upper() not in ("AUTO", "FAST"):
         return "solver.name = 'auto' (the sparse fast paths)"
-    if config.objective == "min_trace_covariance" and config.formulation == "sdp":  # no interior point for it yet
+    if config.objective == "min_trace_covariance" and config.formulation == "sdp":  # the trace LMIs: the cone program is faster
         lmi = config.network is not None and config.network.method == "lmi"
         change = ["network.method = 'spanning_tree'"] if lmi else []
         if config.coverage is None or config.coverage.method != "sum_smallest":

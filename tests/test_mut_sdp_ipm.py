@@ -27,8 +27,9 @@ def unvec(v: np.ndarray) -> Cone:
     return Cone(v[:ML].copy(), v[ML:ML + 3 * K].reshape(K, 3).copy(), [v[ML + 3 * K:].reshape(N, N).copy()])
 
 
-def dense_program(rng, p: int, h_scale: float, c_scale: float):
-    """A stand-in Blocks over a dense G (ROWS, p) whose PSD rows are symmetric."""
+def dense_program(rng, p: int, h_scale: float, c_scale: float, quad=None):
+    """A stand-in Blocks over a dense G (ROWS, p) whose PSD rows are symmetric; quad: the
+    cost's P (p, p), else none."""
     g = rng.normal(size=(ROWS, p))
     s0 = ML + 3 * K
     g[s0 + 2] = g[s0 + 1]  # entries (1, 0) and (0, 1) of the PSD block: the same row
@@ -38,7 +39,8 @@ def dense_program(rng, p: int, h_scale: float, c_scale: float):
     c = rng.normal(size=p)
     c *= c_scale / np.linalg.norm(c)
     B = SimpleNamespace(c=c, g_parts=lambda x: tuple(unvec(g @ x)), h_parts=lambda: tuple(unvec(h)),
-                        gt_parts=lambda zl, zq, zs: g.T @ vec(Cone(zl, zq, zs)))
+                        gt_parts=lambda zl, zq, zs: g.T @ vec(Cone(zl, zq, zs)),
+                        quad_x=lambda x: np.zeros_like(x) if quad is None else quad @ x)
     return B, g, h, c
 
 
@@ -48,17 +50,23 @@ def sym_cone(rng) -> Cone:
 
 
 @pytest.mark.parametrize("h_scale,c_scale", [(0.5, 0.25), (7.0, 3.0), (0.5, 9.0), (12.0, 0.1)])
-@pytest.mark.parametrize("seed", [0, 1])
-def test_residuals_against_the_dense_program(h_scale, c_scale, seed):
+@pytest.mark.parametrize("seed,quadratic", [(0, False), (1, False), (2, True)])
+def test_residuals_against_the_dense_program(h_scale, c_scale, seed, quadratic):
+    """rd = G^T z + c + P x, rp = G x + s - h, gap s . z, pcost c x + x P x / 2, dcost -h z - x P x / 2
+    (P the cost's quadratic part, or none), pres and dres relative; G^T z and -h z kept apart."""
     rng = np.random.default_rng(seed)
     p = 5
-    B, g, h, c = dense_program(rng, p, h_scale, c_scale)
+    a = rng.normal(size=(p, p))
+    P = a @ a.T if quadratic else np.zeros((p, p))
+    B, g, h, c = dense_program(rng, p, h_scale, c_scale, quad=P if quadratic else None)
     x, s, z = rng.normal(size=p), sym_cone(rng), sym_cone(rng)
     r = sdp_ipm._residuals(B, sdp_ipm._h(B), x, s, z)
-    rd, rp = g.T @ vec(z) + c, g @ x + vec(s) - h
+    rd, rp = g.T @ vec(z) + c + P @ x, g @ x + vec(s) - h
     np.testing.assert_allclose(r.rd, rd, rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(r.gtz, g.T @ vec(z), rtol=1e-13, atol=1e-14)
+    assert r.hz == pytest.approx(-h @ vec(z), rel=1e-13, abs=1e-15)
     np.testing.assert_allclose(vec(r.rp), rp, rtol=1e-13, atol=1e-14)
-    gap, pcost, dcost = vec(s) @ vec(z), c @ x, -h @ vec(z)
+    gap, pcost, dcost = vec(s) @ vec(z), c @ x + 0.5 * x @ P @ x, -h @ vec(z) - 0.5 * x @ P @ x
     assert r.gap == pytest.approx(gap, rel=1e-13, abs=1e-14)
     assert r.pcost == pytest.approx(pcost, rel=1e-13, abs=1e-15)
     assert r.dcost == pytest.approx(dcost, rel=1e-13, abs=1e-15)
@@ -102,8 +110,10 @@ def test_relative_gap_at_zero_costs():
 
 
 def res(pres=0.0, dres=0.0, gap=0.0, relgap=0.0, dcost=-1.0, rd=None):
+    """A _Res of a linear cost (G^T z = rd - c, -h z = dcost)."""
     rd = np.zeros(3) if rd is None else rd
-    return sdp_ipm._Res(rd=rd, rp=None, gap=gap, pcost=-1.0, dcost=dcost, pres=pres, dres=dres, relgap=relgap)
+    return sdp_ipm._Res(rd=rd, rp=None, gap=gap, pcost=-1.0, dcost=dcost, pres=pres, dres=dres, relgap=relgap,
+                        gtz=rd - C3.c, hz=dcost)
 
 
 C3 = SimpleNamespace(c=np.array([0.0, 3.0, -4.0]))  # |c| = 5

@@ -106,5 +106,5 @@ def test_the_sweep_runs_a_cell_as_swarm_sim_does_and_reports_a_refusal_without_t
 
     ran = cell("socp", "20", "2", "max_lambda2_visibility", "1", "spanning_tree", "k=2 combinations", "3")
     assert ran["statuses"] == ["optimal"] and ran["broken"] == [] and ran["median_ms"] > 0.0
-    refused = cell("sdp", "150", "2", "min_motion", "1", "lmi", "off", "2")
-    assert refused["error"].startswith("ConfigError: cell.toml: agents: 150") and "/" not in refused["error"].split(":")[1]
+    refused = cell("sdp", "1000", "2", "min_trace_covariance", "1", "lmi", "off", "2")
+    assert refused["error"].startswith("ConfigError: cell.toml: agents: 1000") and "/" not in refused["error"].split(":")[1]

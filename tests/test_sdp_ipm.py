@@ -17,7 +17,7 @@ from coordinator.config import NetworkConfig, PlannerConfig, SensingConfig, Solv
 from coordinator.solvers import sdp_ipm
 from coordinator.solvers import sdp_step as sdp_fast
 from coordinator.formulation.problem import StepProblem
-from coordinator.solvers.sdp_blocks import Blocks
+from coordinator.solvers.sdp_blocks import Blocks, DenseLmi
 from coordinator.solvers.sdp_kkt import Kkt, RowSplit
 from coordinator.solvers.sdp_lmi import Lmi
 from coordinator.solvers.sdp_rows import blocks_from_data
@@ -78,22 +78,35 @@ def random_lin(rng, p: int, n_dense: int, n_elim: int) -> np.ndarray:
     return np.array(rows)
 
 
-def random_blocks(rng, n=6, m=2, d=2, extras=(0, 0)) -> Blocks:
+def random_blocks(rng, n=6, m=2, d=2, extras=(0, 0), epigraphs=(), quad=False, dense=False) -> Blocks:
     """Cone data with every kind of row: linear rows (with extras: some holding the eliminated
     ones), step cones and pair cones, two visibility LMIs (with and without t), a network LMI
-    and a combination star (with t)."""
+    and a combination star (with t); `epigraphs`: agents with a motion epigraph cone (s, dx_a),
+    s the dense extras in turn; quad: a cost with agent-diagonal PSD quadratic terms; dense: a
+    DenseLmi block on a few dx columns and the last dense extra."""
     p = n * d + 1
     pairs = np.array([(0, 1), (2, 5), (1, 3)])
-    soc_i = np.r_[np.arange(n), pairs[:, 0]]
-    soc_j = np.r_[np.full(n, -1), pairs[:, 1]]
+    epi = np.asarray(epigraphs, dtype=int)
+    soc_i = np.r_[np.arange(n), pairs[:, 0], epi]
+    soc_j = np.r_[np.full(n, -1), pairs[:, 1], np.full(epi.size, -1)]
+    soc_s = np.r_[np.full(n + pairs.shape[0], -1), p + np.arange(epi.size)]
     inc = rng.uniform(size=(4, n)) * (rng.random((4, n)) < 0.7)
     lmis = [Lmi("vis", rng.normal(size=(n, m, d)), np.eye(n + m), True),
             Lmi("vis", rng.normal(size=(n, m, d)), np.eye(n + m), False),
             Lmi("net", rng.normal(size=(n, n, d)), np.eye(n), False),
             Lmi("star", rng.normal(size=(n, d)), np.eye(5), True, inc)]
     lin = random_lin(rng, p, *extras)
-    return Blocks(n, m, d, lin, rng.normal(size=lin.shape[0]), soc_i, soc_j, rng.uniform(0.5, 1.0, soc_i.size),
-                  0.1 * rng.normal(size=(soc_i.size, d)), lmis=lmis, n_dense=extras[0], n_elim=extras[1])
+    radius, offset = rng.uniform(0.5, 1.0, soc_i.size), 0.1 * rng.normal(size=(soc_i.size, d))
+    radius[soc_s >= 0], offset[soc_s >= 0] = 0.0, 0.0
+    a = rng.normal(size=(n, d, d))
+    blocks = []
+    if dense:
+        cols = np.r_[0, 3, 2 * d + 1, p + extras[0] - 1]  # dx_0, dx_1 / dx_2 entries, a dense extra
+        F = rng.normal(size=(cols.size, 4, 4))
+        blocks = [DenseLmi(cols, F + F.transpose(0, 2, 1), 3.0 * np.eye(4))]
+    return Blocks(n, m, d, lin, rng.normal(size=lin.shape[0]), soc_i, soc_j, radius, offset, lmis=lmis,
+                  n_dense=extras[0], n_elim=extras[1], soc_s=soc_s,
+                  quad=np.einsum("akl,aml->akm", a, a) if quad else None, dense=blocks)
 
 
 def interior(rng, like: sdp_ipm.Cone) -> sdp_ipm.Cone:
@@ -118,17 +131,24 @@ def dense_newton(B: Blocks, W: sdp_ipm.Scaling) -> np.ndarray:
     held = np.zeros(B.nx)
     if B.fixed is not None:
         held[: B.p - 1] = np.repeat(B.fixed, B.d)
-    return G.T @ M + np.diag(held)
+    quad = np.stack([B.quad_x(e) for e in np.eye(B.nx)], axis=1)  # the cost's P, column by column
+    return G.T @ M + np.diag(held) + quad
 
 
-@pytest.mark.parametrize("extras", [(0, 0), (2, 0), (0, 4), (3, 5)])
-def test_newton_system_is_the_dense_one_and_gt_is_the_adjoint(extras):
-    """sdp_kkt.Kkt solves with the dense G^T (W^T W)^-1 G (extras in the Schur complement or
-    eliminated, dense rows through Woodbury); G^T is the adjoint of G; held agents get I."""
+@pytest.mark.parametrize("extras,epigraphs,quad,dense", [((0, 0), (), False, False), ((2, 0), (), False, False),
+                                                          ((0, 4), (), False, False), ((3, 5), (), False, False),
+                                                          ((2, 0), (1, 3), False, False),
+                                                          ((3, 5), (5, 2, 1), False, False), ((0, 4), (), True, False),
+                                                          ((3, 5), (1,), True, True)])
+def test_newton_system_is_the_dense_one_and_gt_is_the_adjoint(extras, epigraphs, quad, dense):
+    """sdp_kkt.Kkt solves with the dense P + G^T (W^T W)^-1 G (extras in the Schur complement or
+    eliminated, dense rows through Woodbury, motion epigraphs' first entries, the cost's
+    quadratic part P, DenseLmi blocks); G^T is the adjoint of G; held agents get I (and no
+    quadratic cost, and leave the DenseLmi blocks)."""
     from coordinator.solvers.sdp_blocks import fix_agents
 
-    rng = np.random.default_rng(1 + sum(extras))
-    B = random_blocks(rng, extras=extras)
+    rng = np.random.default_rng(1 + sum(extras) + len(epigraphs) + quad + 2 * dense)
+    B = random_blocks(rng, extras=extras, epigraphs=epigraphs, quad=quad, dense=dense)
     r = rng.normal(size=B.nx)
     for blocks in (B, fix_agents(B, np.isin(np.arange(B.n), [0, 4]))):
         h = sdp_ipm._h(blocks)
@@ -238,6 +258,16 @@ def test_fixed_agents_keep_the_cones_of_their_partners():
     B2 = Blocks(B.n, B.m, B.d, B.lin, B.lin_h, np.r_[B.soc_i, 1], np.r_[B.soc_j, 2], np.r_[B.soc_r, 0.5],
                 np.vstack([B.soc_o, [[3.0, 0.0]]]), lmis=B.lmis)  # a cone of two held agents, violated
     assert fix_agents(B2, fixed) is None
+    full = random_blocks(np.random.default_rng(9), extras=(3, 5), quad=True, dense=True)
+    full.c[: full.p - 1] = 1.0
+    F = fix_agents(full, np.isin(np.arange(full.n), [0, 4]))
+    for col in np.flatnonzero(np.repeat(F.fixed, F.d)):  # a held agent's dx is in no row, cone, LMI or cost
+        e = np.zeros(F.nx)
+        e[col] = 1.0
+        assert not np.any(flat(sdp_ipm._g(F, e))) and F.c[col] == 0.0 and not np.any(F.quad_x(e)), col
+    moving = random_blocks(np.random.default_rng(9), extras=(2, 0), epigraphs=(0, 3))  # epigraphs of free agents
+    assert fix_agents(moving, fixed) is not None
+    assert fix_agents(random_blocks(np.random.default_rng(9), extras=(2, 0), epigraphs=(0, 2)), fixed) is None
 
 
 def test_a_program_without_a_solution_is_not_reported_optimal(monkeypatch):
@@ -253,6 +283,28 @@ def test_a_program_without_a_solution_is_not_reported_optimal(monkeypatch):
     out = step.solve(data, "auto", {})
     ref = StepProblem(shape).solve(data, "CLARABEL", CLARABEL_TIGHT)
     assert step.fallbacks == 1 and out.status == ref.status and "infeasible" in ref.status
+
+
+def test_a_large_team_never_falls_back_to_the_cvxpy_reference(monkeypatch):
+    """150 agents (the SDP's visibility LMI): where the interior point does not finish, the cvxpy
+    reference (~GiBs, minutes a step at this size) is not built; the solve fails and the planner
+    holds its team where it is, every promise kept. A small team still falls back."""
+    import coordinator.formulation.problem as problem
+
+    built = []
+    monkeypatch.setattr(problem.StepProblem, "__init__", lambda self, shape: built.append(shape.n) or None)
+    monkeypatch.setattr(problem.StepProblem, "solve", lambda self, data, solver, options: sdp_fast.SolveOutcome(
+        "infeasible", None, None, 0.0, None))
+    monkeypatch.setattr(sdp_ipm, "solve", lambda B, **kw: (None, "error", 3))
+    rng = np.random.default_rng(4)
+    x, o = team(rng, 150, 3, 2)
+    planner = Planner(config(2, network=False))
+    plan = planner.step(x, o)
+    assert built == [] and backend(planner, 150, 3).fallbacks >= 1
+    assert plan.report.status.startswith("hold") and np.array_equal(plan.waypoints, x)
+    x, o = team(rng, 14, 2, 2)
+    Planner(config(2, network=False)).step(x, o)
+    assert built == [14]  # the reference fits a small team: the fallback stays
 
 
 def test_the_cvxopt_method_gives_the_same_step(monkeypatch):

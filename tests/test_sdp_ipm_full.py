@@ -18,23 +18,30 @@ from coordinator.solvers.sdp_rows import blocks_from_data
 
 CLARABEL_TIGHT = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}
 
+LAMBDA2_T = ("max_lambda2_visibility", "min_motion")  # the objectives whose t stands for lambda2(L_V) (SDP)
 COMBOS = [(net, col, cov) for net in (False, True) for col in ("off", "hard", "soft")
           for cov in ("off", "sum_smallest", "combinations")]
 
 
 def _vis_lmis(shape, data) -> list:
     """(weights, bound) of each visibility LMI of the step; bound None: t (ahead of cvxpy)."""
-    if shape.coverage_ks is not None:
+    if shape.coverage_ks is not None or shape.formulation == "socp":
         return []
     at_bound = [(data.at, data.b_cov)] if data.coverage_on else []
     if shape.objective_tails:
         return at_bound + [(data.obj, None)]
-    return [(data.at, None)] if shape.objective == "max_lambda2_visibility" else at_bound
+    return [(data.at, None)] if shape.objective in LAMBDA2_T else at_bound
 
 
 def _t_below(shape) -> bool:
     """t >= b_cov is a constraint of its own (else b_cov bounds the band weights' LMI)."""
-    return shape.coverage_ks is not None or (shape.objective == "max_lambda2_visibility" and not shape.objective_tails)
+    return (shape.coverage_ks is not None or shape.formulation == "socp"
+            or (shape.objective in LAMBDA2_T and not shape.objective_tails))
+
+
+def _binodal_t(shape) -> bool:
+    """t <= the bi-nodal weights mean_i w_ij (the SOCP, or max_min_coverage)."""
+    return shape.coverage_ks is None and (shape.formulation == "socp" or shape.objective == "max_min_coverage")
 
 
 def _coverage_reference(shape, data, dx, t) -> list:
@@ -57,7 +64,7 @@ def _coverage_reference(shape, data, dx, t) -> list:
                        [-w_at.T, cp.diag(cp.sum(w_at, axis=0))]])
         cons.append(shift_lmi(lap, n + m, t if bound is None else bound))
     w = lin(data.at)
-    if shape.coverage_ks is None and shape.objective == "max_min_coverage":
+    if _binodal_t(shape):
         cons.append(t <= cp.sum(w, axis=0) / n)
     for j, k in enumerate(shape.coverage_ks or ()):
         if shape.coverage_method == "sum_smallest":
@@ -124,7 +131,7 @@ def violation(shape, data, dx: np.ndarray, t: float) -> float:
         wv = weights.f + np.einsum("ajk,ak->aj", weights.g, dx)
         W = np.block([[np.ones((n, n)) - np.eye(n), wv], [wv.T, np.zeros((m, m))]])
         out.append(shift(graph.laplacian(W), t if bound is None else bound))
-    if shape.coverage_ks is None and shape.objective == "max_min_coverage":
+    if _binodal_t(shape):
         out.append(np.max(t - w.mean(axis=0)))
     for j, k in enumerate(shape.coverage_ks or ()):
         if shape.coverage_method == "sum_smallest":
@@ -232,3 +239,192 @@ def test_the_other_visibility_programs_agree(objective, tails):
         t_ref, _ = reference(shape, data)
         assert abs(out.t - t_ref) <= 1e-6 * max(1.0, abs(t_ref)), (seed, d, out.t, t_ref)
         assert violation(shape, data, out.dx, out.t) <= 1e-6
+
+
+def motion_reference(shape, data) -> float:
+    """min_motion's program in cvxpy (sum_a ||dx_a|| plus the soft rows' penalty, t free above
+    b_cov), written from StepData alone: its optimal cost with Clarabel, tight."""
+    import cvxpy as cp
+
+    dx, t = cp.Variable((data.n, data.d)), cp.Variable()
+    cons = [cp.norm(dx, 2, axis=1) <= data.rho] + _coverage_reference(shape, data, dx, t) + _pair_reference(data, dx)
+    cost = cp.sum(cp.norm(dx, 2, axis=1))
+    c = data.collision
+    if c is not None and c.size:
+        rel = cp.sum(cp.multiply(c.u, dx[c.i] - dx[c.j]), axis=1)
+        cons.append(rel >= c.rhs)
+        if data.pushing:
+            s = cp.Variable(c.size, nonneg=True)
+            cons.append(rel + s >= c.push)
+            cost = cost + c.w_sep * cp.sum(s)
+    prob = cp.Problem(cp.Minimize(cost), cons)
+    prob.solve(solver="CLARABEL", **CLARABEL_TIGHT)
+    assert prob.status == "optimal", prob.status
+    return float(prob.value)
+
+
+def motion_cost(data, dx: np.ndarray) -> float:
+    """sum_a ||dx_a|| plus the soft rows' penalty w_sep sum_p max(0, push_p - u_p . (dx_i - dx_j))."""
+    cost = float(np.linalg.norm(dx, axis=1).sum())
+    c = data.collision
+    if data.pushing:
+        soft = c.push > 0.5 * sdp_fast.OFF
+        rel = np.sum(c.u * (dx[c.i] - dx[c.j]), axis=1)
+        cost += c.w_sep * float(np.sum(np.maximum(0.0, c.push[soft] - rel[soft])))
+    return cost
+
+
+@pytest.mark.parametrize("formulation", ["sdp", "socp"])
+def test_min_motion_agrees_with_a_cvxpy_reference(formulation):
+    """min_motion while tracking on the interior point (the motion epigraphs s_a >= ||dx_a||):
+    the SDP's visibility LMI or the SOCP's bi-nodal rows with the network LMI, x collision (off
+    / hard / hard + soft) x k-coverage (off / sum_smallest / combinations) x pair cones, R^2
+    and R^3; b_cov a little above the value now (or the soft rows) makes the agents move. The
+    cost equals the cvxpy + Clarabel reference's to 1e-6 relative, no fallback, every constraint
+    kept to 1e-6; an agent of speed 0 (held) has no epigraph and does not move."""
+    from dataclasses import replace
+
+    moved = 0
+    for net, col, cov in COMBOS:
+        if formulation == "socp" and not net:
+            continue  # the SOCP without an LMI is the sparse cone program's (socp_step)
+        for seed, d in itertools.product((0, 1), (2, 3)):
+            rng = np.random.default_rng([seed, COMBOS.index((net, col, cov)), d, 17])
+            shape, data = combo_step(rng, net, col, cov, bool(seed), d, objective="min_motion", acquire=False,
+                                     share=1.01)
+            shape = replace(shape, formulation=formulation)
+            if formulation == "socp" and cov == "off":  # b_cov on the bi-nodal weights, a little above them
+                data = replace(data, b_cov=1.01 * float(data.at.f.mean(axis=0).min()))
+            data = replace(data, rho=np.where(np.arange(data.n) == data.n - 1, 0.0, data.rho))  # one held agent
+            step = sdp_fast.SdpStep(shape)
+            out = step.solve(data, "auto", CLARABEL_TIGHT)
+            assert step.fallbacks == 0 and out.status in ("optimal", "optimal_inaccurate"), (net, col, cov, seed, d)
+            ref = motion_reference(shape, data)
+            got = motion_cost(data, out.dx)
+            assert abs(got - ref) <= 1e-6 * max(1.0, ref), (net, col, cov, seed, d, got, ref)
+            assert violation(shape, data, out.dx, out.t) <= 1e-6, (net, col, cov, seed, d)
+            assert np.all(out.dx[-1] == 0.0)
+            moved += ref > 1e-3
+    assert moved >= 8, moved  # the programs make the agents move: the cost is not 0 = 0
+
+
+def test_the_socp_trace_cost_with_the_network_lmi_agrees_with_a_cvxpy_reference():
+    """min_trace_covariance on the SOCP with the network LMI (the linearised trace: grad . dx +
+    1/2 sum_a dx_a^T curv_a dx_a, the interior point's quadratic cost) x collision x k-coverage
+    x pair cones, R^2 and R^3, against the same program in cvxpy + Clarabel: the cost to 1e-6
+    relative, no fallback, every constraint kept to 1e-6, a held agent unmoved."""
+    import cvxpy as cp
+    from dataclasses import replace
+
+    from coordinator.solvers.data import TraceCost
+
+    for (net, col, cov), seed, d in itertools.product([c for c in COMBOS if c[0]], (0, 1), (2, 3)):
+        rng = np.random.default_rng([seed, COMBOS.index((net, col, cov)), d, 23])
+        shape, data = combo_step(rng, net, col, cov, bool(seed), d, objective="min_trace_covariance", acquire=False)
+        shape = replace(shape, formulation="socp")
+        if cov == "off":
+            data = replace(data, b_cov=0.5 * float(data.at.f.mean(axis=0).min()))
+        a = rng.normal(size=(data.n, d, d))
+        trace = TraceCost(grad=rng.normal(size=(data.n, d)), curv=np.einsum("akl,aml->akm", a, a) * 50.0)
+        data = replace(data, trace=trace, rho=np.where(np.arange(data.n) == 0, 0.0, data.rho))
+        step = sdp_fast.SdpStep(shape)
+        out = step.solve(data, "auto", CLARABEL_TIGHT)
+        assert step.fallbacks == 0 and out.status in ("optimal", "optimal_inaccurate"), (net, col, cov, seed, d)
+        dx, t = cp.Variable((data.n, d)), cp.Variable()
+        cons = ([cp.norm(dx, 2, axis=1) <= data.rho] + _coverage_reference(shape, data, dx, t)
+                + _pair_reference(data, dx))
+        cost = cp.sum(cp.multiply(trace.grad, dx)) + 0.5 * sum(cp.quad_form(dx[i], trace.curv[i]) for i in range(data.n))
+        c = data.collision
+        if c is not None and c.size:
+            rel = cp.sum(cp.multiply(c.u, dx[c.i] - dx[c.j]), axis=1)
+            cons.append(rel >= c.rhs)
+            if data.pushing:
+                s = cp.Variable(c.size, nonneg=True)
+                cons.append(rel + s >= c.push)
+                cost = cost + c.w_sep * cp.sum(s)
+        prob = cp.Problem(cp.Minimize(cost), cons)
+        prob.solve(solver="CLARABEL", **CLARABEL_TIGHT)
+        assert prob.status == "optimal"
+        got = (float(np.sum(trace.grad * out.dx)) + 0.5 * float(np.einsum("ak,akl,al->", out.dx, trace.curv, out.dx))
+               + motion_cost(data, out.dx) - float(np.linalg.norm(out.dx, axis=1).sum()))  # + the soft rows' penalty
+        assert abs(got - prob.value) <= 1e-6 * max(1.0, abs(prob.value)), (net, col, cov, seed, d, got, prob.value)
+        assert violation(shape, data, out.dx, out.t) <= 1e-6, (net, col, cov, seed, d)
+        assert np.all(out.dx[0] == 0.0)
+
+
+def random_trace_lmis(rng, data, d: int):
+    """A TraceCost in the SDP's form (trace LMIs) on the step's observed pairs: j0 PD, dj
+    symmetric, weights > 0."""
+    from coordinator.solvers.data import TraceCost
+
+    agent, target = np.nonzero(data.at.f > 0.0)
+    a = rng.normal(size=(data.m, d, d))
+    j0 = np.einsum("jkl,jml->jkm", a, a) + 0.5 * np.eye(d)
+    dj = rng.normal(size=(agent.size, d, d, d))
+    dj = 3.0 * (dj + dj.transpose(0, 1, 3, 2))
+    return TraceCost(j0=j0, agent=agent, target=target, dj=dj, weight=rng.uniform(0.5, 2.0, data.m))
+
+
+def trace_lmi_reference(trace, dx, d: int):
+    """(cost, constraints) of the trace LMIs in cvxpy: sum_j weight_j tr(T_j), [[T_j, I], [I, J_j(dx)]] >= 0."""
+    import cvxpy as cp
+
+    cost, cons = 0.0, []
+    for j in range(trace.j0.shape[0]):
+        T = cp.Variable((d, d), symmetric=True)
+        J = trace.j0[j] + sum(trace.dj[p, k] * dx[trace.agent[p], k]
+                              for p in np.flatnonzero(trace.target == j) for k in range(d))
+        M = cp.bmat([[T, np.eye(d)], [np.eye(d), J]])
+        cons.append(0.5 * (M + M.T) >> 0)
+        cost = cost + trace.weight[j] * cp.trace(T)
+    return cost, cons
+
+
+def trace_lmi_value(trace, dx: np.ndarray) -> float:
+    """sum_j weight_j tr(J_j(dx)^-1): the trace LMIs' optimal cost at dx."""
+    d = dx.shape[1]
+    total = 0.0
+    for j in range(trace.j0.shape[0]):
+        J = trace.j0[j] + sum(trace.dj[p, k] * dx[trace.agent[p], k]
+                              for p in np.flatnonzero(trace.target == j) for k in range(d))
+        total += trace.weight[j] * float(np.trace(np.linalg.inv(J)))
+    return total
+
+
+@pytest.mark.parametrize("net,col,cov", [(False, "off", "off"), (True, "hard", "off"), (True, "soft", "sum_smallest"),
+                                         (False, "hard", "combinations")])
+def test_the_sdp_trace_lmis_agree_with_a_cvxpy_reference(net, col, cov):
+    """min_trace_covariance on the SDP (the trace LMIs [[T_j, I], [I, J_j(dx)]], sdp_blocks.DenseLmi)
+    with the visibility LMI or k-coverage, the network LMI, collision rows and pair cones, R^2
+    and R^3, against the same program in cvxpy + Clarabel: the cost to 1e-6 relative, no
+    fallback, every constraint kept to 1e-6, a held agent unmoved."""
+    import cvxpy as cp
+    from dataclasses import replace
+
+    for seed, d in itertools.product((0, 1), (2, 3)):
+        rng = np.random.default_rng([seed, d, 29, COMBOS.index((net, col, cov))])
+        shape, data = combo_step(rng, net, col, cov, bool(seed), d, objective="min_trace_covariance", acquire=False)
+        trace = random_trace_lmis(rng, data, d)
+        data = replace(data, trace=trace, rho=np.where(np.arange(data.n) == 0, 0.0, data.rho))
+        step = sdp_fast.SdpStep(shape)
+        out = step.solve(data, "auto", CLARABEL_TIGHT)
+        assert step.fallbacks == 0 and out.status in ("optimal", "optimal_inaccurate"), (seed, d, out.status)
+        dx, t = cp.Variable((data.n, d)), cp.Variable()
+        cost, cons = trace_lmi_reference(trace, dx, d)
+        cons += [cp.norm(dx, 2, axis=1) <= data.rho] + _coverage_reference(shape, data, dx, t) + _pair_reference(data, dx)
+        c = data.collision
+        if c is not None and c.size:
+            rel = cp.sum(cp.multiply(c.u, dx[c.i] - dx[c.j]), axis=1)
+            cons.append(rel >= c.rhs)
+            if data.pushing:
+                s = cp.Variable(c.size, nonneg=True)
+                cons.append(rel + s >= c.push)
+                cost = cost + c.w_sep * cp.sum(s)
+        prob = cp.Problem(cp.Minimize(cost), cons)
+        prob.solve(solver="CLARABEL", **CLARABEL_TIGHT)
+        assert prob.status == "optimal"
+        got = trace_lmi_value(trace, out.dx) + motion_cost(data, out.dx) - float(np.linalg.norm(out.dx, axis=1).sum())
+        assert abs(got - prob.value) <= 1e-6 * max(1.0, abs(prob.value)), (seed, d, got, prob.value)
+        assert trace_lmi_value(trace, out.dx) < trace_lmi_value(trace, np.zeros_like(out.dx)) - 1e-3  # it moved for it
+        assert violation(shape, data, out.dx, out.t) <= 1e-6, (seed, d)
+        assert np.all(out.dx[0] == 0.0)

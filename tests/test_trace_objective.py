@@ -473,15 +473,18 @@ def test_run_planner_passes_the_scenario_model_and_the_covariances():
     assert res.report.objective < np.trace(prior(1, 2)[0])
 
 
-def test_size_guard_counts_the_trace_sdp_on_cvxpy():
-    """The trace SDP has no interior-point path: with the visibility LMI it runs on cvxpy +
-    Clarabel and a team past what fits in the time limit is refused in one line; the same team
-    with k-coverage by sum_smallest (the cone program) is accepted."""
+def test_size_guard_counts_the_trace_sdp_on_the_interior_point():
+    """The trace SDP with the visibility LMI runs on the structured interior point (its trace
+    LMIs as sdp_blocks.DenseLmi blocks) from 12 agents, on cvxpy + Clarabel below; a team past
+    what fits in the time limit is refused in one line that names the faster settings; the same
+    team with k-coverage by sum_smallest (the cone program) is accepted."""
     big = config(dim=2)
+    assert Planner(big).backend(150, 3) == "sdp_ipm" and Planner(big).backend(8, 3) == "cvxpy"
+    Planner(big).check_size(150, 3)
     with pytest.raises(ConfigError) as err:
-        Planner(big).check_size(150, 3)
+        Planner(big).check_size(1000, 3)
     line = str(err.value)
     assert "\n" not in line and "objective = 'min_trace_covariance'" in line and "at most" in line
     assert "sum_smallest" in line
-    Planner(config(coverage="sum_smallest")).check_size(150, 3)
+    Planner(config(coverage="sum_smallest")).check_size(1000, 3)
     Planner(big).check_size(20, 3)

@@ -1,8 +1,10 @@
 """A primal-dual interior point of our own for the SDP step's cone program (sdp_blocks.Blocks):
 
-    minimise c^T x   s.t.   G x + s = h,   s in R+^l x (Q^(d+1))^K x S+^N1 x ...
+    minimise c^T x + 1/2 x^T P x   s.t.   G x + s = h,   s in R+^l x (Q^(d+1))^K x S+^N1 x ...
 
-(c = B.c: -t, plus the soft collision rows' weights on their slacks).
+(c = B.c: -t, plus the soft collision rows' weights on their slacks; or min_motion's epigraphs;
+P = B.quad, agent-diagonal, min_trace_covariance's linearised trace, usually none: then the
+Newton system is CVXOPT's coneqp's, H = P + G^T (W^T W)^-1 G, and the costs carry 1/2 x^T P x).
 
 Infeasible start (CVXOPT's least-squares point shifted into the cone, balanced as Mehrotra's),
 NT scaling computed once per iteration (a PSD block: two Cholesky factors and one symmetric
@@ -39,6 +41,9 @@ REFINE, REFINE_GAP = (1, 3), 1e-5
 # "optimal_inaccurate" (Clarabel's "almost solved"): t then agrees to ~NEAR relative.
 NEAR = 1e-7
 SEPARATE = True  # primal (x, s) and dual (z) step lengths of their own
+# Halvings of a step whose end the scaling cannot take (a PSD block that rounding leaves not
+# positive definite near the optimum, seen on the trace LMIs at relative gap 1.5e-7).
+BACKTRACKS = 4
 EIGH_MIN = 1e-10
 
 
@@ -107,8 +112,9 @@ class Scaling:
     def __init__(self, s: Cone, z: Cone) -> None:
         self.lw = np.sqrt(s.l / z.l)
         self.lam_l = np.sqrt(s.l * z.l)
-        ns = np.sqrt(s.q[:, 0] ** 2 - np.sum(s.q[:, 1:] ** 2, axis=1))
-        nz = np.sqrt(z.q[:, 0] ** 2 - np.sum(z.q[:, 1:] ** 2, axis=1))
+        with np.errstate(invalid="ignore"):  # an iterate outside a cone: NaN, the ArithmeticError below
+            ns = np.sqrt(s.q[:, 0] ** 2 - np.sum(s.q[:, 1:] ** 2, axis=1))
+            nz = np.sqrt(z.q[:, 0] ** 2 - np.sum(z.q[:, 1:] ** 2, axis=1))
         if not (np.all(ns > 0) and np.all(nz > 0) and np.all(self.lam_l > 0)):
             raise ArithmeticError("iterate left the cone")
         sb, zb = s.q / ns[:, None], z.q / nz[:, None]
@@ -139,12 +145,11 @@ class Scaling:
                     [r.T @ x @ r for r, x in zip(self.rti, u.s)])
 
     def schur_data(self):
-        """(lin_w, soc_b, P) for sdp_kkt.Kkt."""
+        """(lin_w, soc_w, P) for sdp_kkt.Kkt: soc_w (K, d + 1, d + 1) = W_k^-2 per cone."""
         K, d1 = self.w1.shape[0], self.w1.shape[1] + 1
         cols = np.eye(d1)[None].repeat(K, axis=0)  # W^-1 column by column, (K, d1, d1)
         winv = np.stack([_soc_w(self.w0, self.w1, self.eta, cols[:, :, c], inverse=True) for c in range(d1)], axis=2)
-        soc_b = np.einsum("kab,kbc->kac", winv, winv)[:, 1:, 1:]
-        return 1.0 / self.lw**2, soc_b, [r @ r.T for r in self.rti]
+        return 1.0 / self.lw**2, np.einsum("kab,kbc->kac", winv, winv), [r @ r.T for r in self.rti]
 
     def lam_squared(self) -> Cone:
         """lambda o lambda (diagonal on the PSD blocks: no products)."""
@@ -235,7 +240,7 @@ def _refined(B: Blocks, W: Scaling, kkt: Kkt, r: np.ndarray, rounds: int) -> np.
     u = kkt.solve(r)
     cols = np.flatnonzero(np.repeat(B.fixed, B.d)) if B.fixed is not None else np.zeros(0, dtype=int)
     for _ in range(rounds):
-        res = r - _gt(B, W.winv(W.winv_t(_g(B, u))))
+        res = r - _gt(B, W.winv(W.winv_t(_g(B, u)))) - B.quad_x(u)
         res[cols] -= u[cols]
         u = u + kkt.solve(res)
     return u
@@ -267,17 +272,21 @@ class _Res(NamedTuple):
     pres: float
     dres: float
     relgap: float
+    gtz: np.ndarray  # G^T z
+    hz: float  # -h^T z
 
 
 def _residuals(B: Blocks, h: Cone, x: np.ndarray, s: Cone, z: Cone) -> _Res:
-    c = B.c
-    rd = _gt(B, z) + c
+    c, px = B.c, B.quad_x(x)
+    gtz = _gt(B, z)
+    rd = gtz + c + px
     rp = _comb(_comb(_g(B, x), 1.0, s, 1.0), 1.0, h, -1.0)
-    gap, pcost, dcost = _dot(s, z), float(c @ x), -_dot(h, z)
+    half = 0.5 * float(x @ px)  # the cost's quadratic part (0 without one)
+    gap, pcost, dcost = _dot(s, z), float(c @ x) + half, -_dot(h, z) - half
     pres = np.sqrt(_dot(rp, rp)) / max(1.0, np.sqrt(_dot(h, h)))
     dres = float(np.linalg.norm(rd)) / max(1.0, float(np.linalg.norm(c)))
     relgap = gap / -pcost if pcost < 0 else (gap / dcost if dcost > 0 else np.inf)
-    return _Res(rd, rp, gap, pcost, dcost, pres, dres, relgap)
+    return _Res(rd, rp, gap, pcost, dcost, pres, dres, relgap, gtz, -_dot(h, z))
 
 
 def _verdict(B: Blocks, r: _Res, feastol: float, abstol: float, reltol: float) -> str | None:
@@ -286,7 +295,7 @@ def _verdict(B: Blocks, r: _Res, feastol: float, abstol: float, reltol: float) -
         return "error"
     if r.pres <= feastol and r.dres <= feastol and (r.gap <= abstol or r.relgap <= reltol):
         return "optimal"
-    if r.dcost > 0 and float(np.linalg.norm(r.rd - B.c)) <= feastol * r.dcost:
+    if r.hz > 0 and float(np.linalg.norm(r.gtz)) <= feastol * r.hz:
         # z / (-h^T z) is a Farkas certificate to feastol: a feasible x would need |x| >= 1 / feastol
         return "infeasible"
     return None
@@ -297,10 +306,11 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
     split = RowSplit(B.lin, B.p + B.n_dense)
     h = _h(B)
     K = h.q.shape[0]
-    kkt0 = Kkt(B, split, np.ones(h.l.size), np.broadcast_to(np.eye(B.d), (K, B.d, B.d)),
+    kkt0 = Kkt(B, split, np.ones(h.l.size), np.broadcast_to(np.eye(B.d + 1), (K, B.d + 1, B.d + 1)),
                [np.eye(x.shape[0]) for x in h.s])
     x = kkt0.solve(_gt(B, h))
     s, z = _start(_comb(h, 1.0, _g(B, x), -1.0), _g(B, -kkt0.solve(B.c)))
+    W = Scaling(s, z)
     for it in range(maxiters + 1):
         res = _residuals(B, h, x, s, z)
         status = _verdict(B, res, feastol, abstol, reltol)
@@ -314,13 +324,13 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
             return x, "time_limit", it
         if STOP.is_set():
             return x, "stopped", it
-        x, s, z = _iterate(B, split, res, x, s, z)
+        x, s, z, W = _iterate(B, split, res, x, s, z, W)
     return x, "maxiters", maxiters
 
 
-def _iterate(B: Blocks, split: RowSplit, res: _Res, x: np.ndarray, s: Cone, z: Cone):
-    """One Mehrotra predictor-corrector step from (x, s, z): the next iterate."""
-    W = Scaling(s, z)
+def _iterate(B: Blocks, split: RowSplit, res: _Res, x: np.ndarray, s: Cone, z: Cone, W: Scaling):
+    """One Mehrotra predictor-corrector step from (x, s, z) with its scaling W: the next iterate
+    and its scaling."""
     kkt = Kkt(B, split, *W.schur_data())
     lam, e = W.lam, _identity(s)
     mu = res.gap / sum([s.l.size, s.q.shape[0]] + [v.shape[0] for v in s.s])
@@ -346,4 +356,13 @@ def _iterate(B: Blocks, split: RowSplit, res: _Res, x: np.ndarray, s: Cone, z: C
     tp, td = min(1.0, STEP * W.max_step(dst, 1.0 / STEP)), min(1.0, STEP * W.max_step(dzt, 1.0 / STEP))
     if not SEPARATE:
         tp = td = min(tp, td)
-    return x + tp * dx, _comb(s, 1.0, ds, tp), _comb(z, 1.0, W.winv(dzt), td)
+    dz = W.winv(dzt)
+    for back in range(BACKTRACKS + 1):  # a step that rounding takes out of a cone is shortened
+        s2, z2 = _comb(s, 1.0, ds, tp), _comb(z, 1.0, dz, td)
+        try:
+            return x + tp * dx, s2, z2, Scaling(s2, z2)
+        except ArithmeticError:
+            if back == BACKTRACKS:
+                raise
+            tp, td = 0.5 * tp, 0.5 * td
+    raise AssertionError("unreachable")

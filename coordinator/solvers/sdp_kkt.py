@@ -1,4 +1,5 @@
-"""The Newton system of the SDP step's interior point: H u = r with H = G^T (W^T W)^-1 G over
+"""The Newton system of the SDP step's interior point: H u = r with H = P + G^T (W^T W)^-1 G
+(P the cost's quadratic part, Blocks.quad, agent-diagonal; usually none) over
 x = (y, z), y the p = n d + 1 core variables and the dense extras (sdp_blocks.Blocks), z the
 eliminated extras.
 
@@ -50,13 +51,17 @@ def factor(H: np.ndarray):
 
 
 class Kkt:
-    """H factored for the scaling (lin_w, soc_b, P) of Blocks B; `solve(r)` returns H^-1 r."""
+    """H factored for the scaling (lin_w, soc_w, P) of Blocks B (soc_w (K, d + 1, d + 1): W_k^-2
+    per cone); `solve(r)` returns H^-1 r."""
 
-    def __init__(self, B, split: RowSplit, lin_w: np.ndarray, soc_b: np.ndarray, P: list) -> None:
+    def __init__(self, B, split: RowSplit, lin_w: np.ndarray, soc_w: np.ndarray, P: list) -> None:
         self.split = sp_ = split
         py = sp_.py
         H = np.zeros((py, py))
-        H[: B.p, : B.p] = B.core_schur(soc_b, P)
+        H[: B.p, : B.p] = B.core_schur(soc_w[:, 1:, 1:], P)
+        B.epigraph_schur(H, soc_w)
+        B.dense_schur(H, P[len(B.lmis):])
+        B.add_quad(H)  # the cost's quadratic part: H = P + G^T (W^T W)^-1 G
         ws, wd = lin_w[sp_.sparse], lin_w[sp_.dense]
         H += (sp_.sy.T @ sp.diags(ws) @ sp_.sy).toarray()
         Py = sp_.dy.T * np.sqrt(wd)

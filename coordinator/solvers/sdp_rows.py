@@ -2,7 +2,10 @@
 what StepProblem builds for the SDP, with every pair set sparse and every row family added as
 whole arrays (COO triplets), never row by row.
 
-    maximise t (+ the soft collision rows' penalty)
+    maximise t (+ the soft collision rows' penalty); min_motion while tracking: minimise
+    sum_a s_a with s_a >= ||dx_a|| (a cone whose first entry is the dense extra s_a, for every
+    agent that can move), t free between b_cov and its metric; min_trace_covariance (the SOCP)
+    while tracking: minimise grad . dx + 1/2 sum_a dx_a^T curv_a dx_a, t free likewise
     s.t. ||dx_i|| <= rho_i;  t <= the coverage metric (below), t >= b_cov
          k-coverage "sum_smallest" (no visibility LMI): per target j, with s_j = n - k_j + 1,
              t s_j <= s_j mu_j - sum_i z_ij - c_j y_j,  z_ij >= 0, z_ij >= mu_j - w_ij(dx),
@@ -27,13 +30,18 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
+from coordinator.objectives import OBJECTIVES
 from coordinator.solvers.data import StepData
 from coordinator.solvers.outcome import OFF, is_on
-from coordinator.solvers.sdp_blocks import Blocks
+from coordinator.solvers.sdp_blocks import Blocks, DenseLmi
 from coordinator.solvers.sdp_lmi import net_lmi, star_lmi, vis_lmi
 
 ELIM = 1 << 40  # column code of eliminated extra k: ELIM + k (resolved by RowSet.finish)
 ASCENT = ("max_lambda2_visibility", "max_min_coverage")  # "maximise t" objectives
+MOTION = "min_motion"  # sum_a ||dx_a|| while tracking, "maximise t" while acquiring
+TRACE = "min_trace_covariance"  # the SOCP's linearised trace, the SDP's trace LMIs, while tracking
+# An agent whose step bound is at most this is held at dx = 0 (sdp_step: its cone has no interior).
+HELD = 1e-12
 # The widest combination star (q = C(n, n - k + 1) leaves) the interior point takes; beyond,
 # Clarabel (k = 2: q = n, so teams up to MAX_STAR agents).
 MAX_STAR = 400
@@ -84,8 +92,11 @@ class RowSet:
 
 def supported(shape) -> bool:
     """Whether blocks_from_data builds this shape's program (else: Clarabel through cvxpy): the
-    SDP, and the SOCP where it has an LMI (the network's) and its bi-nodal rows otherwise."""
-    if shape.formulation not in ("sdp", "socp") or shape.objective not in ASCENT:
+    SDP, and the SOCP where it has an LMI (the network's) and its bi-nodal rows otherwise, for
+    the "maximise t" objectives, min_motion and min_trace_covariance (the SOCP's linearised
+    trace: a linear cost plus agent-diagonal quadratic terms; the SDP's trace LMIs: DenseLmi
+    blocks)."""
+    if shape.formulation not in ("sdp", "socp") or shape.objective not in ASCENT + (MOTION, TRACE):
         return False
     if shape.formulation == "socp" and shape.coverage_ks is None:
         return True
@@ -119,18 +130,79 @@ def blocks_from_data(shape, data: StepData) -> Blocks:
     _seen(rows, data)
     _collision(rows, data)
     soc = _cones(rows, data)
+    epi = None
+    if shape.objective == MOTION and not data.acquire:
+        soc, epi = _motion(rows, data, soc)
+    dense = []
+    trace = data.trace if shape.objective == TRACE and not data.acquire else None
+    if trace is not None and trace.lmi:
+        dense, weights = _trace_lmis(rows, trace)
     G, h, n_dense, n_elim, c = rows.finish()
-    return Blocks(n, data.m, d, G, h, *soc, lmis=lmis, n_dense=n_dense, n_elim=n_elim, c=c)
+    quad = None
+    if epi is not None:  # the cost sum_a s_a instead of -t
+        c[t] = 0.0
+        c[epi[epi >= 0]] = 1.0
+    elif shape.objective == TRACE and not data.acquire:
+        c[t] = 0.0
+        if trace is not None and trace.lmi:  # sum_j weight_j tr(T_j)
+            for cols, w in weights:
+                c[cols] = w
+        elif trace is not None:  # grad . dx + 1/2 sum_a dx_a^T curv_a dx_a
+            c[:t] = trace.grad.reshape(-1)
+            quad = np.asarray(trace.curv, dtype=float)
+    return Blocks(n, data.m, d, G, h, *soc, lmis=lmis, n_dense=n_dense, n_elim=n_elim, c=c, soc_s=epi, quad=quad,
+                  dense=dense)
+
+
+def _trace_lmis(rows: RowSet, trace) -> tuple[list, list]:
+    """min_trace_covariance's trace LMIs (the SDP): per target [[T_j, I], [I, J_j(dx)]] >= 0 with
+    J_j(dx) = j0_j + sum_(pairs p of j) sum_k dj_p[k] dx_(agent_p, k), T_j symmetric (its upper
+    triangle: d (d + 1) / 2 dense extras). (the blocks, [(T_j's diagonal columns, weight_j)])."""
+    m, d = trace.j0.shape[0], trace.j0.shape[1]
+    r, cc = np.triu_indices(d)
+    T = np.zeros((r.size, 2 * d, 2 * d))  # T's basis: E_rc + E_cr (E_rr on the diagonal)
+    T[np.arange(r.size), r, cc] = 1.0
+    T[np.arange(r.size), cc, r] = 1.0
+    c0 = np.zeros((m, 2 * d, 2 * d))
+    c0[:, :d, d:] = c0[:, d:, :d] = np.eye(d)
+    c0[:, d:, d:] = trace.j0
+    blocks, weights = [], []
+    for j in range(m):
+        tj = rows.new(r.size, dense=True)
+        pairs = np.flatnonzero(trace.target == j)
+        F = np.zeros((pairs.size * d, 2 * d, 2 * d))  # dx_(agent_p, k): dj_p[k] in the J block
+        F[:, d:, d:] = trace.dj[pairs].reshape(-1, d, d)
+        cols = np.concatenate([rows.dx(trace.agent[pairs]).reshape(-1), tj])
+        blocks.append(DenseLmi(cols.astype(np.int64), np.concatenate([F, T]), c0[j]))
+        weights.append((tj[r == cc], float(trace.weight[j])))
+    return blocks, weights
+
+
+def _motion(rows: RowSet, data: StepData, soc: tuple) -> tuple:
+    """min_motion's epigraph cones (s_a, dx_a), one per agent that can move (rho_a > HELD), after
+    the other cones: (the cones' arrays, soc_s: -1 for the other cones, s_a's column for these)."""
+    movers = np.flatnonzero(np.asarray(data.rho, dtype=float) > HELD)
+    s = rows.new(movers.size, dense=True)
+    ci, cj, cr, co = soc
+    epi = np.concatenate([np.full(ci.size, -1, dtype=np.int64), s.astype(np.int64)])
+    return (np.concatenate([ci, movers]), np.concatenate([cj, np.full(movers.size, -1)]),
+            np.concatenate([cr, np.zeros(movers.size)]), np.concatenate([co, np.zeros((movers.size, data.d))])), epi
+
+
+def _t_is_lambda2(shape) -> bool:
+    """t stands for lambda2(L_V) (objectives.OBJECTIVES' metric "visibility": every objective but
+    max_min_coverage), else for the bi-nodal weights."""
+    return OBJECTIVES[shape.objective].metric == "visibility"
 
 
 def _bounds_t_below(shape) -> bool:
     """t >= b_cov is a row of its own: t bounds L_V itself (else b_cov bounds an LMI)."""
-    return shape.objective == "max_lambda2_visibility" and not shape.objective_tails
+    return _t_is_lambda2(shape) and not shape.objective_tails
 
 
 def _tails_lmi(shape, data: StepData) -> bool:
     """Two visibility LMIs: b_cov bounds the band weights', t the objective's (f_obj, g_obj)."""
-    if not (shape.objective_tails and shape.objective == "max_lambda2_visibility"):
+    if not (shape.objective_tails and _t_is_lambda2(shape)):
         return False
     if data.obj is None:
         raise ValueError("blocks_from_data: the shape has objective_tails but the data no obj weights")
@@ -143,7 +215,7 @@ def _visibility(rows: RowSet, shape, data: StepData) -> list:
     if _tails_lmi(shape, data):
         out = [vis_lmi(at.f, at.g, c, data.b_cov, False)] if is_on(data.b_cov) else []
         return out + [vis_lmi(data.obj.f, data.obj.g, c, 0.0, True)]
-    if shape.objective == "max_lambda2_visibility":
+    if _t_is_lambda2(shape):
         return [vis_lmi(at.f, at.g, c, 0.0, True)]
     _binodal(rows, data)
     return [vis_lmi(at.f, at.g, c, data.b_cov, False)] if is_on(data.b_cov) else []

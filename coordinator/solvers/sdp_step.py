@@ -6,14 +6,17 @@ needs cvxopt).
 
 The program is StepProblem's for the SDP (sdp_rows.py builds it from data.StepData): the
 visibility LMI(s) or k-coverage (sum_smallest), the network LMI, link and band cones, seen
-rows, hard and soft collision rows; objective max_lambda2_visibility or max_min_coverage
-(both "maximise t", acquiring or not). Every LMI basis matrix is a weighted Laplacian of the
-edges at one agent, so the Schur complement H_ij = tr(F_i P F_j P) is built from sums of
-squared quadratic forms beta^T P beta' (sdp_lmi.py) instead of forming W^-T G (p N^3).
-Agents with speed 0 keep dx = 0 (their columns leave the program); whatever the interior
-point does not solve to optimality (no interior, infeasible, iteration limit, a singular
-system), and the shapes it does not build (k-coverage by combinations, the agent-agent
-potential, other objectives), go to Clarabel through the cvxpy StepProblem.
+rows, hard and soft collision rows; every objective: max_lambda2_visibility and
+max_min_coverage ("maximise t", acquiring or not), min_motion (epigraph cones s_a >= ||dx_a||)
+and min_trace_covariance (the SOCP's linearised trace as a quadratic cost; the SDP's trace
+LMIs as small dense PSD blocks, sdp_blocks.DenseLmi). Every Laplacian LMI basis matrix is a
+weighted Laplacian of the edges at one agent, so the Schur complement H_ij = tr(F_i P F_j P)
+is built from sums of squared quadratic forms beta^T P beta' (sdp_lmi.py) instead of forming
+W^-T G (p N^3). Agents with speed 0 keep dx = 0 (their columns leave the program); whatever
+the interior point does not solve to optimality (no interior, infeasible, iteration limit, a
+singular system), and the shapes it does not build (k-coverage by combinations past
+sdp_rows.MAX_STAR, the agent-agent potential), go to Clarabel through the cvxpy StepProblem
+where that fits (coordinator.size), else fail (the planner shortens the step, then holds).
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from coordinator.solvers.data import StepData
 from coordinator.solvers.outcome import OFF, SolveOutcome
 from coordinator.solvers.sdp_blocks import Blocks, fix_agents
 from coordinator.solvers.sdp_kkt import Kkt, RowSplit
-from coordinator.solvers.sdp_rows import ASCENT, blocks_from_data, supported
+from coordinator.solvers.sdp_rows import ASCENT, HELD, blocks_from_data, supported
 
 # Below this many agents Clarabel is faster (docs/performance.md, "SDP (eq. 14)").
 MIN_AGENTS = 12
@@ -72,9 +75,9 @@ def blas_threads(limit: int | None):
 
 def eligible(shape) -> bool:
     """Whether the interior point solves the programs of this ProblemShape (sdp_rows.supported:
-    the SDP with objective max_lambda2_visibility or max_min_coverage, any of the network LMI,
-    pair cones, collision rows and k-coverage "sum_smallest"; the visibility LMI with a
-    constant agent-agent weight)."""
+    the SDP, or the SOCP with the network LMI, any objective, any of the network LMI, pair
+    cones, collision rows and k-coverage; the visibility LMI with a constant agent-agent
+    weight)."""
     return supported(shape)
 
 
@@ -82,11 +85,13 @@ class SdpStep:
     """The SDP step of one team shape (interface of StepProblem); agents with a step bound of 0
     are held (sdp_blocks.fix_agents); Clarabel through the cvxpy StepProblem when the interior
     point does not finish (a status other than optimal and optimal_inaccurate, sdp_ipm.NEAR) or
-    the shape is not one it builds. `iterations` and `fallbacks` count."""
+    the shape is not one it builds, unless `fallback` is False (the reference would not fit: a
+    failed solve instead). `iterations` and `fallbacks` count."""
 
-    def __init__(self, shape, options: dict | None = None, method: str = "ipm") -> None:
+    def __init__(self, shape, options: dict | None = None, method: str = "ipm", fallback: bool = True) -> None:
         self.shape = shape
         self.method = method
+        self.fallback = fallback  # False: the cvxpy reference would not fit (coordinator.size): no fallback
         self.ipm_options = {"feastol": 1e-8, "abstol": 1e-8, "reltol": 1e-8, "maxiters": 60}
         self.iterations = 0
         self.options = {"show_progress": False, "abstol": 1e-8, "reltol": 1e-8, "feastol": 1e-8,
@@ -101,7 +106,7 @@ class SdpStep:
             return self._clarabel(data, options)
         rho = np.asarray(data.rho, dtype=float)
         blocks = blocks_from_data(self.shape, data)
-        fixed = rho <= 1e-12  # dx_i = 0 is the whole cone (no interior): solve without dx_i
+        fixed = rho <= HELD  # dx_i = 0 is the whole cone (no interior): solve without dx_i
         if np.any(fixed):
             blocks = fix_agents(blocks, fixed)
             if blocks is None:
@@ -131,8 +136,12 @@ class SdpStep:
             return None, "error"
 
     def _clarabel(self, data: StepData, options) -> SolveOutcome:
-        """Clarabel through the cvxpy StepProblem of the same shape (built on first use)."""
+        """Clarabel through the cvxpy StepProblem of the same shape (built on first use), where it
+        fits; else a failed solve (the planner retries on a shorter step, then holds)."""
         self.fallbacks += 1
+        if not self.fallback:
+            return SolveOutcome("solver_error: the interior point did not finish and the cvxpy reference "
+                                "is too large for this team", None, None, 0.0, None)
         if self._fallback is None:
             from coordinator.formulation.problem import StepProblem
 
@@ -177,9 +186,8 @@ def _cvxopt_kkt(blocks: Blocks, split: RowSplit, W):
     jv[:, 1:] *= -1.0
     J = np.diag(np.r_[1.0, -np.ones(d)])
     winv = (2.0 * jv[:, :, None] * jv[:, None, :] - J) / beta[:, None, None]
-    soc_b = np.einsum("kab,kbc->kac", winv, winv)[:, 1:, 1:]
     P = [np.array(r) @ np.array(r).T for r in W["rti"]]
-    K = Kkt(blocks, split, np.array(W["di"]).reshape(-1) ** 2, soc_b, P)
+    K = Kkt(blocks, split, np.array(W["di"]).reshape(-1) ** 2, np.einsum("kab,kbc->kac", winv, winv), P)
 
     def solve(x, y, z):
         misc.scale(z, W, trans="T", inverse="I")  # z := W^-T bz
