@@ -85,7 +85,7 @@ def random_blocks(rng, n=6, m=2, d=2, extras=(0, 0), epigraphs=(), quad=False, d
     s the dense extras in turn; quad: a cost with agent-diagonal PSD quadratic terms; dense: a
     DenseLmi block on a few dx columns and the last dense extra."""
     p = n * d + 1
-    pairs = np.array([(0, 1), (2, 5), (1, 3)])
+    pairs = np.array([(0, 1), (2, 5), (1, 3), (4, 0)])
     epi = np.asarray(epigraphs, dtype=int)
     soc_i = np.r_[np.arange(n), pairs[:, 0], epi]
     soc_j = np.r_[np.full(n, -1), pairs[:, 1], np.full(epi.size, -1)]
@@ -101,7 +101,7 @@ def random_blocks(rng, n=6, m=2, d=2, extras=(0, 0), epigraphs=(), quad=False, d
     a = rng.normal(size=(n, d, d))
     blocks = []
     if dense:
-        cols = np.r_[0, 3, 2 * d + 1, p + extras[0] - 1]  # dx_0, dx_1 / dx_2 entries, a dense extra
+        cols = np.r_[0, 3, 2 * d + 1, p - 2, p - 1, p + extras[0] - 1]  # dx_0, dx_1, dx_2, dx_(n-1) entries, t, an extra
         F = rng.normal(size=(cols.size, 4, 4))
         blocks = [DenseLmi(cols, F + F.transpose(0, 2, 1), 3.0 * np.eye(4))]
     return Blocks(n, m, d, lin, rng.normal(size=lin.shape[0]), soc_i, soc_j, radius, offset, lmis=lmis,
@@ -258,13 +258,23 @@ def test_fixed_agents_keep_the_cones_of_their_partners():
     B2 = Blocks(B.n, B.m, B.d, B.lin, B.lin_h, np.r_[B.soc_i, 1], np.r_[B.soc_j, 2], np.r_[B.soc_r, 0.5],
                 np.vstack([B.soc_o, [[3.0, 0.0]]]), lmis=B.lmis)  # a cone of two held agents, violated
     assert fix_agents(B2, fixed) is None
+    B3 = Blocks(B.n, B.m, B.d, B.lin, B.lin_h, np.r_[B.soc_i, 1], np.r_[B.soc_j, 2], np.r_[B.soc_r, 0.5],
+                np.vstack([B.soc_o, [[0.5, 0.0]]]), lmis=B.lmis)  # a cone of two held agents on its boundary
+    assert fix_agents(B3, fixed) is not None
     full = random_blocks(np.random.default_rng(9), extras=(3, 5), quad=True, dense=True)
     full.c[: full.p - 1] = 1.0
-    F = fix_agents(full, np.isin(np.arange(full.n), [0, 4]))
-    for col in np.flatnonzero(np.repeat(F.fixed, F.d)):  # a held agent's dx is in no row, cone, LMI or cost
+    F = fix_agents(full, np.isin(np.arange(full.n), [0, 5]))
+    assert F.dims()["s"] == full.dims()["s"]  # the same LMIs and DenseLmi blocks
+    held = np.repeat(F.fixed, F.d)
+    for col in range(F.nx):
         e = np.zeros(F.nx)
         e[col] = 1.0
-        assert not np.any(flat(sdp_ipm._g(F, e))) and F.c[col] == 0.0 and not np.any(F.quad_x(e)), col
+        if col < F.p - 1 and held[col]:  # a held agent's dx is in no row, cone, LMI or cost
+            assert not np.any(flat(sdp_ipm._g(F, e))) and F.c[col] == 0.0 and not np.any(F.quad_x(e)), col
+        else:  # every other column keeps its LMI and DenseLmi entries and its cost
+            for a, b in zip(sdp_ipm._g(F, e).s, sdp_ipm._g(full, e).s):
+                np.testing.assert_array_equal(a, b)
+            assert F.c[col] == full.c[col] and np.array_equal(F.quad_x(e), full.quad_x(e)), col
     moving = random_blocks(np.random.default_rng(9), extras=(2, 0), epigraphs=(0, 3))  # epigraphs of free agents
     assert fix_agents(moving, fixed) is not None
     assert fix_agents(random_blocks(np.random.default_rng(9), extras=(2, 0), epigraphs=(0, 2)), fixed) is None

@@ -37,9 +37,14 @@ PSD_SCALING = "eigh"
 # is below REFINE_GAP, REFINE[1] from there on (one more round costs ~3 % of an iteration).
 REFINE, REFINE_GAP = (1, 3), 1e-5
 # An iteration that breaks down (an iterate leaves the cone, the iteration limit) after an iterate
-# met these tolerances (feasibility, and the gap absolute or relative) returns that iterate as
-# "optimal_inaccurate" (Clarabel's "almost solved"): t then agrees to ~NEAR relative.
+# met these tolerances (feasibility NEAR, and the gap NEAR_GAP absolute or relative) returns that
+# iterate as "optimal_inaccurate" (Clarabel's "almost solved", whose own reduced tolerances are
+# 5e-5 on the gap and 1e-4 on feasibility): the cost then agrees to ~NEAR_GAP relative. The
+# trace LMIs' dual blocks stall the gap at 2e-7 .. 7e-7 relative on some steps at 150 agents
+# (their smallest eigenvalues 1e-11 against 1 with the network LMI beside them), then leave
+# the cone: NEAR_GAP = NEAR held those steps (the planner's hold, docs/perf/scenarios-150.md).
 NEAR = 1e-7
+NEAR_GAP = 1e-6
 SEPARATE = True  # primal (x, s) and dual (z) step lengths of their own
 # Halvings of a step whose end the scaling cannot take (a PSD block that rounding leaves not
 # positive definite near the optimum, seen on the trace LMIs at relative gap 1.5e-7).
@@ -316,7 +321,7 @@ def _solve(B: Blocks, feastol: float, abstol: float, reltol: float, maxiters: in
         status = _verdict(B, res, feastol, abstol, reltol)
         if status is not None:
             return x, status, it
-        if res.pres <= NEAR and res.dres <= NEAR and min(res.gap, res.relgap) <= NEAR:
+        if res.pres <= NEAR and res.dres <= NEAR and min(res.gap, res.relgap) <= NEAR_GAP:
             near.update(x=x, it=it)
         if it == maxiters:
             break
