@@ -207,8 +207,10 @@ def test_a_large_gap_sends_the_solve_to_the_interior_point(monkeypatch):
 
 
 def _res(pres=0.0, dres=0.0, gap=0.0, relgap=0.0, dcost=-1.0, rd=None):
+    """A _Res of a linear cost (G^T z = rd - c, -h z = dcost)."""
     rd = np.zeros(3) if rd is None else rd
-    return sdp_ipm._Res(rd=rd, rp=None, gap=gap, pcost=-1.0, dcost=dcost, pres=pres, dres=dres, relgap=relgap)
+    return sdp_ipm._Res(rd=rd, rp=None, gap=gap, pcost=-1.0, dcost=dcost, pres=pres, dres=dres, relgap=relgap,
+                        gtz=rd - B_STUB.c, hz=dcost)
 
 
 B_STUB = SimpleNamespace(c=np.array([0.0, 0.0, -1.0]))
