@@ -14,7 +14,7 @@ import pytest
 
 from coordinator.solvers import sdp_ipm
 from coordinator.solvers import sdp_step as sdp_fast
-from coordinator.solvers.sdp_rows import blocks_from_data
+from coordinator.solvers.sdp_rows import HELD, blocks_from_data
 
 CLARABEL_TIGHT = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}
 
@@ -295,7 +295,7 @@ def test_min_motion_agrees_with_a_cvxpy_reference(formulation):
             shape = replace(shape, formulation=formulation)
             if formulation == "socp" and cov == "off":  # b_cov on the bi-nodal weights, a little above them
                 data = replace(data, b_cov=1.01 * float(data.at.f.mean(axis=0).min()))
-            data = replace(data, rho=np.where(np.arange(data.n) == data.n - 1, 0.0, data.rho))  # one held agent
+            data = replace(data, rho=np.where(np.arange(data.n) == data.n - 1, HELD, data.rho))  # held: rho at HELD
             step = sdp_fast.SdpStep(shape)
             out = step.solve(data, "auto", CLARABEL_TIGHT)
             assert step.fallbacks == 0 and out.status in ("optimal", "optimal_inaccurate"), (net, col, cov, seed, d)
