@@ -4,8 +4,9 @@ whole arrays (COO triplets), never row by row.
 
     maximise t (+ the soft collision rows' penalty); min_motion while tracking: minimise
     sum_a s_a with s_a >= ||dx_a|| (a cone whose first entry is the dense extra s_a, for every
-    agent that can move), t free between b_cov and its metric; min_trace_covariance (the SOCP)
-    while tracking: minimise grad . dx + 1/2 sum_a dx_a^T curv_a dx_a, t free likewise
+    agent that can move), t free between b_cov and its metric; min_trace_covariance while
+    tracking: the SOCP's grad . dx + 1/2 sum_a dx_a^T curv_a dx_a, the SDP's sum_j weight_j
+    tr(T_j) with [[T_j, I], [I, J_j(dx)]] >= 0 (sdp_blocks.DenseLmi), t free likewise
     s.t. ||dx_i|| <= rho_i;  t <= the coverage metric (below), t >= b_cov
          k-coverage "sum_smallest" (no visibility LMI): per target j, with s_j = n - k_j + 1,
              t s_j <= s_j mu_j - sum_i z_ij - c_j y_j,  z_ij >= 0, z_ij >= mu_j - w_ij(dx),
