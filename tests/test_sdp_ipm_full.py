@@ -98,13 +98,16 @@ def _pair_reference(data, dx) -> list:
     return cons
 
 
-def reference(shape, data):
-    """The same program in cvxpy, written from StepData alone; (t, dx) with Clarabel, tight."""
+def solve_reference(shape, data, cost_of):
+    """The step's program in cvxpy, written from StepData alone, with the cost cost_of(dx, t) ->
+    (expression, its own constraints) plus the soft collision rows' penalty, solved with
+    Clarabel, tight: (the problem, dx, t)."""
     import cvxpy as cp
 
     dx, t = cp.Variable((data.n, data.d)), cp.Variable()
-    cons = [cp.norm(dx, 2, axis=1) <= data.rho] + _coverage_reference(shape, data, dx, t) + _pair_reference(data, dx)
-    cost = -t
+    cost, own = cost_of(dx, t)
+    cons = (list(own) + [cp.norm(dx, 2, axis=1) <= data.rho] + _coverage_reference(shape, data, dx, t)
+            + _pair_reference(data, dx))
     c = data.collision
     if c is not None and c.size:
         rel = cp.sum(cp.multiply(c.u, dx[c.i] - dx[c.j]), axis=1)
@@ -116,6 +119,12 @@ def reference(shape, data):
     prob = cp.Problem(cp.Minimize(cost), cons)
     prob.solve(solver="CLARABEL", **CLARABEL_TIGHT)
     assert prob.status == "optimal", prob.status
+    return prob, dx, t
+
+
+def reference(shape, data):
+    """The same program in cvxpy (maximise t); (t, dx) with Clarabel, tight."""
+    _, dx, t = solve_reference(shape, data, lambda dx, t: (-t, []))
     return float(t.value), dx.value
 
 
@@ -246,32 +255,22 @@ def motion_reference(shape, data) -> float:
     b_cov), written from StepData alone: its optimal cost with Clarabel, tight."""
     import cvxpy as cp
 
-    dx, t = cp.Variable((data.n, data.d)), cp.Variable()
-    cons = [cp.norm(dx, 2, axis=1) <= data.rho] + _coverage_reference(shape, data, dx, t) + _pair_reference(data, dx)
-    cost = cp.sum(cp.norm(dx, 2, axis=1))
+    return float(solve_reference(shape, data, lambda dx, t: (cp.sum(cp.norm(dx, 2, axis=1)), []))[0].value)
+
+
+def soft_penalty(data, dx: np.ndarray) -> float:
+    """The soft collision rows' penalty at dx: w_sep sum_p max(0, push_p - u_p . (dx_i - dx_j))."""
+    if not data.pushing:
+        return 0.0
     c = data.collision
-    if c is not None and c.size:
-        rel = cp.sum(cp.multiply(c.u, dx[c.i] - dx[c.j]), axis=1)
-        cons.append(rel >= c.rhs)
-        if data.pushing:
-            s = cp.Variable(c.size, nonneg=True)
-            cons.append(rel + s >= c.push)
-            cost = cost + c.w_sep * cp.sum(s)
-    prob = cp.Problem(cp.Minimize(cost), cons)
-    prob.solve(solver="CLARABEL", **CLARABEL_TIGHT)
-    assert prob.status == "optimal", prob.status
-    return float(prob.value)
+    soft = c.push > 0.5 * sdp_fast.OFF
+    rel = np.sum(c.u * (dx[c.i] - dx[c.j]), axis=1)
+    return c.w_sep * float(np.sum(np.maximum(0.0, c.push[soft] - rel[soft])))
 
 
 def motion_cost(data, dx: np.ndarray) -> float:
-    """sum_a ||dx_a|| plus the soft rows' penalty w_sep sum_p max(0, push_p - u_p . (dx_i - dx_j))."""
-    cost = float(np.linalg.norm(dx, axis=1).sum())
-    c = data.collision
-    if data.pushing:
-        soft = c.push > 0.5 * sdp_fast.OFF
-        rel = np.sum(c.u * (dx[c.i] - dx[c.j]), axis=1)
-        cost += c.w_sep * float(np.sum(np.maximum(0.0, c.push[soft] - rel[soft])))
-    return cost
+    """min_motion's cost at dx: sum_a ||dx_a|| plus the soft rows' penalty."""
+    return float(np.linalg.norm(dx, axis=1).sum()) + soft_penalty(data, dx)
 
 
 @pytest.mark.parametrize("formulation", ["sdp", "socp"])
@@ -330,23 +329,10 @@ def test_the_socp_trace_cost_with_the_network_lmi_agrees_with_a_cvxpy_reference(
         step = sdp_fast.SdpStep(shape)
         out = step.solve(data, "auto", CLARABEL_TIGHT)
         assert step.fallbacks == 0 and out.status in ("optimal", "optimal_inaccurate"), (net, col, cov, seed, d)
-        dx, t = cp.Variable((data.n, d)), cp.Variable()
-        cons = ([cp.norm(dx, 2, axis=1) <= data.rho] + _coverage_reference(shape, data, dx, t)
-                + _pair_reference(data, dx))
-        cost = cp.sum(cp.multiply(trace.grad, dx)) + 0.5 * sum(cp.quad_form(dx[i], trace.curv[i]) for i in range(data.n))
-        c = data.collision
-        if c is not None and c.size:
-            rel = cp.sum(cp.multiply(c.u, dx[c.i] - dx[c.j]), axis=1)
-            cons.append(rel >= c.rhs)
-            if data.pushing:
-                s = cp.Variable(c.size, nonneg=True)
-                cons.append(rel + s >= c.push)
-                cost = cost + c.w_sep * cp.sum(s)
-        prob = cp.Problem(cp.Minimize(cost), cons)
-        prob.solve(solver="CLARABEL", **CLARABEL_TIGHT)
-        assert prob.status == "optimal"
+        prob, _, _ = solve_reference(shape, data, lambda dx, t: (
+            cp.sum(cp.multiply(trace.grad, dx)) + 0.5 * sum(cp.quad_form(dx[i], trace.curv[i]) for i in range(data.n)), []))
         got = (float(np.sum(trace.grad * out.dx)) + 0.5 * float(np.einsum("ak,akl,al->", out.dx, trace.curv, out.dx))
-               + motion_cost(data, out.dx) - float(np.linalg.norm(out.dx, axis=1).sum()))  # + the soft rows' penalty
+               + soft_penalty(data, out.dx))
         assert abs(got - prob.value) <= 1e-6 * max(1.0, abs(prob.value)), (net, col, cov, seed, d, got, prob.value)
         assert violation(shape, data, out.dx, out.t) <= 1e-6, (net, col, cov, seed, d)
         assert np.all(out.dx[0] == 0.0)
@@ -398,7 +384,6 @@ def test_the_sdp_trace_lmis_agree_with_a_cvxpy_reference(net, col, cov):
     with the visibility LMI or k-coverage, the network LMI, collision rows and pair cones, R^2
     and R^3, against the same program in cvxpy + Clarabel: the cost to 1e-6 relative, no
     fallback, every constraint kept to 1e-6, a held agent unmoved."""
-    import cvxpy as cp
     from dataclasses import replace
 
     for seed, d in itertools.product((0, 1), (2, 3)):
@@ -409,21 +394,8 @@ def test_the_sdp_trace_lmis_agree_with_a_cvxpy_reference(net, col, cov):
         step = sdp_fast.SdpStep(shape)
         out = step.solve(data, "auto", CLARABEL_TIGHT)
         assert step.fallbacks == 0 and out.status in ("optimal", "optimal_inaccurate"), (seed, d, out.status)
-        dx, t = cp.Variable((data.n, d)), cp.Variable()
-        cost, cons = trace_lmi_reference(trace, dx, d)
-        cons += [cp.norm(dx, 2, axis=1) <= data.rho] + _coverage_reference(shape, data, dx, t) + _pair_reference(data, dx)
-        c = data.collision
-        if c is not None and c.size:
-            rel = cp.sum(cp.multiply(c.u, dx[c.i] - dx[c.j]), axis=1)
-            cons.append(rel >= c.rhs)
-            if data.pushing:
-                s = cp.Variable(c.size, nonneg=True)
-                cons.append(rel + s >= c.push)
-                cost = cost + c.w_sep * cp.sum(s)
-        prob = cp.Problem(cp.Minimize(cost), cons)
-        prob.solve(solver="CLARABEL", **CLARABEL_TIGHT)
-        assert prob.status == "optimal"
-        got = trace_lmi_value(trace, out.dx) + motion_cost(data, out.dx) - float(np.linalg.norm(out.dx, axis=1).sum())
+        prob, _, _ = solve_reference(shape, data, lambda dx, t: trace_lmi_reference(trace, dx, d))
+        got = trace_lmi_value(trace, out.dx) + soft_penalty(data, out.dx)
         assert abs(got - prob.value) <= 1e-6 * max(1.0, abs(prob.value)), (seed, d, got, prob.value)
         assert trace_lmi_value(trace, out.dx) < trace_lmi_value(trace, np.zeros_like(out.dx)) - 1e-3  # it moved for it
         assert violation(shape, data, out.dx, out.t) <= 1e-6, (seed, d)
