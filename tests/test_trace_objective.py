@@ -214,6 +214,32 @@ def test_cone_program_agrees_with_the_cvxpy_reference(monkeypatch, formulation, 
     assert compared >= 3
 
 
+@pytest.mark.parametrize("formulation,network,dim", [("sdp", None, 2), ("sdp", "lmi", 3), ("socp", "lmi", 2)])
+def test_the_interior_point_agrees_with_the_cvxpy_reference_on_the_planners_solves(monkeypatch, formulation,
+                                                                                    network, dim):
+    """14 agents with an LMI (the SDP's visibility LMI, the network LMI): the planner's backend is
+    the structured interior point, whose trace model (the SDP's trace LMIs as DenseLmi blocks, the
+    SOCP's linearised trace as its quadratic cost) reaches the cvxpy StepProblem's optimum to 1e-6
+    on the planner's own solves, without a fallback, and moves for it."""
+    from coordinator.solvers.sdp_step import SdpStep
+
+    rng = np.random.default_rng(zlib.crc32(repr((formulation, network, dim)).encode()))
+    cfg = config(formulation, 0.06, network, None, dim)
+    x, o = two_targets(rng, dim, n=14)
+    cls, solves = recorded(monkeypatch, cfg, x, o, prior(2, dim), steps=2)
+    assert cls is SdpStep
+    for step, data in solves:
+        assert data.trace is not None and data.trace.lmi == (formulation == "sdp")
+        ours = SdpStep(step.shape)
+        fast = ours.solve(data, "auto", {})
+        ref = StepProblem(step.shape).solve(data, "CLARABEL", TIGHT)
+        assert fast.ok and ref.ok and ours.fallbacks == 0, (fast.status, ref.status)
+        a, b = model_cost(data, fast.dx), model_cost(data, ref.dx)
+        assert a == pytest.approx(b, abs=1e-6), (a, b)
+        assert a < model_cost(data, np.zeros_like(fast.dx)) - 1e-3
+    assert len(solves) >= 2
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_schur_lmi_optimum_is_tr_inv_and_decreases_the_exact_trace(dim):
     """The SDP's trace LMIs (cvxpy StepProblem, per-target scaled) against an independent
