@@ -295,6 +295,37 @@ def test_a_program_without_a_solution_is_not_reported_optimal(monkeypatch):
     assert step.fallbacks == 1 and out.status == ref.status and "infeasible" in ref.status
 
 
+@pytest.mark.parametrize("formulation,d", [("sdp", 2), ("socp", 3)])
+def test_min_motion_through_the_planner_agrees_with_clarabel(monkeypatch, formulation, d):
+    """min_motion with the network LMI through the planner (14 agents): the interior point's
+    solves reach the cvxpy StepProblem's objective to 1e-6 without a fallback: t while acquiring;
+    while tracking sum ||dx||, which is 0 here (dx = 0 keeps every promise: nothing makes a
+    covered team move; test_sdp_ipm_full's programs make it move); the plans keep every promise."""
+    from dataclasses import replace as dc_replace
+
+    rng = np.random.default_rng(41 + d)
+    x, o = team(rng, 14, 2, d)
+    cfg = dc_replace(config(d, network=True), objective="min_motion", formulation=formulation)
+    tracked = 0
+    for shape, data in recorded_data(monkeypatch, cfg, x, o, steps=3):
+        ours = sdp_fast.SdpStep(shape)
+        a = ours.solve(data, "auto", {})
+        b = StepProblem(shape).solve(data, "CLARABEL", CLARABEL_TIGHT)
+        assert ours.fallbacks == 0 and a.ok and b.ok, (a.status, b.status)
+        if data.acquire:
+            assert a.t == pytest.approx(b.t, rel=1e-6, abs=1e-8)
+        else:
+            tracked += 1
+            cost = lambda dx: float(np.linalg.norm(dx, axis=1).sum())  # noqa: E731
+            assert cost(a.dx) == pytest.approx(cost(b.dx), rel=1e-6, abs=1e-8) and cost(a.dx) <= 1e-6
+    assert tracked >= 1
+    planner = Planner(cfg)
+    for _ in range(2):
+        plan = planner.step(x, o)
+        assert all(plan.report.guarantees[k] for k in plan.report.promised), plan.report
+        x = plan.waypoints
+
+
 def test_a_large_team_never_falls_back_to_the_cvxpy_reference(monkeypatch):
     """150 agents (the SDP's visibility LMI): where the interior point does not finish, the cvxpy
     reference (~GiBs, minutes a step at this size) is not built; the solve fails and the planner
