@@ -55,7 +55,8 @@ class RowSet:
         self.n, self.d, self.p = n, d, n * d + 1
         self.rows, self.cols, self.vals, self.h = [], [], [], []
         self.count = self.n_dense = self.n_elim = 0
-        self.cost: list[tuple[np.ndarray, float]] = []  # (eliminated extras, weight in c)
+        self.cost: list[tuple[np.ndarray, np.ndarray | float]] = []  # (column codes, their weights in c)
+        self.maximise = True  # the cost -t; False: t is free (the objective's own cost only)
 
     def dx(self, agents: np.ndarray) -> np.ndarray:
         """(len, d) the columns of dx_a."""
@@ -85,9 +86,9 @@ class RowSet:
         cols = np.where(cols >= ELIM, cols - ELIM + self.p + self.n_dense, cols)
         G = sp.csr_matrix((cat(self.vals, float), (cat(self.rows, np.int64), cols)), shape=(self.count, nx))
         c = np.zeros(nx)
-        c[self.p - 1] = -1.0
+        c[self.p - 1] = -1.0 if self.maximise else 0.0
         for codes, weight in self.cost:
-            c[codes - ELIM + self.p + self.n_dense] = weight
+            c[np.where(codes >= ELIM, codes - ELIM + self.p + self.n_dense, codes)] = weight
         return G, cat(self.h, float), self.n_dense, self.n_elim, c
 
 
@@ -131,34 +132,26 @@ def blocks_from_data(shape, data: StepData) -> Blocks:
     _seen(rows, data)
     _collision(rows, data)
     soc = _cones(rows, data)
-    epi = None
-    if shape.objective == MOTION and not data.acquire:
-        soc, epi = _motion(rows, data, soc)
-    dense = []
-    trace = data.trace if shape.objective == TRACE and not data.acquire else None
-    if trace is not None and trace.lmi:
-        dense, weights = _trace_lmis(rows, trace)
-    G, h, n_dense, n_elim, c = rows.finish()
-    quad = None
-    if epi is not None:  # the cost sum_a s_a instead of -t
-        c[t] = 0.0
-        c[epi[epi >= 0]] = 1.0
-    elif shape.objective == TRACE and not data.acquire:
-        c[t] = 0.0
-        if trace is not None and trace.lmi:  # sum_j weight_j tr(T_j)
-            for cols, w in weights:
-                c[cols] = w
+    epi, dense, quad = None, [], None
+    if shape.objective in (MOTION, TRACE) and not data.acquire:  # the objective's own cost, t free
+        rows.maximise = False
+        trace = data.trace if shape.objective == TRACE else None
+        if shape.objective == MOTION:
+            soc, epi = _motion(rows, data, soc)
+        elif trace is not None and trace.lmi:
+            dense = _trace_lmis(rows, trace)
         elif trace is not None:  # grad . dx + 1/2 sum_a dx_a^T curv_a dx_a
-            c[:t] = trace.grad.reshape(-1)
+            rows.cost.append((np.arange(t), trace.grad.reshape(-1)))
             quad = np.asarray(trace.curv, dtype=float)
+    G, h, n_dense, n_elim, c = rows.finish()
     return Blocks(n, data.m, d, G, h, *soc, lmis=lmis, n_dense=n_dense, n_elim=n_elim, c=c, soc_s=epi, quad=quad,
                   dense=dense)
 
 
-def _trace_lmis(rows: RowSet, trace) -> tuple[list, list]:
+def _trace_lmis(rows: RowSet, trace) -> list:
     """min_trace_covariance's trace LMIs (the SDP): per target [[T_j, I], [I, J_j(dx)]] >= 0 with
     J_j(dx) = j0_j + sum_(pairs p of j) sum_k dj_p[k] dx_(agent_p, k), T_j symmetric (its upper
-    triangle: d (d + 1) / 2 dense extras). (the blocks, [(T_j's diagonal columns, weight_j)])."""
+    triangle: d (d + 1) / 2 dense extras), and their cost sum_j weight_j tr(T_j)."""
     m, d = trace.j0.shape[0], trace.j0.shape[1]
     r, cc = np.triu_indices(d)
     T = np.zeros((r.size, 2 * d, 2 * d))  # T's basis: E_rc + E_cr (E_rr on the diagonal)
@@ -167,7 +160,7 @@ def _trace_lmis(rows: RowSet, trace) -> tuple[list, list]:
     c0 = np.zeros((m, 2 * d, 2 * d))
     c0[:, :d, d:] = c0[:, d:, :d] = np.eye(d)
     c0[:, d:, d:] = trace.j0
-    blocks, weights = [], []
+    blocks = []
     for j in range(m):
         tj = rows.new(r.size, dense=True)
         pairs = np.flatnonzero(trace.target == j)
@@ -175,15 +168,17 @@ def _trace_lmis(rows: RowSet, trace) -> tuple[list, list]:
         F[:, d:, d:] = trace.dj[pairs].reshape(-1, d, d)
         cols = np.concatenate([rows.dx(trace.agent[pairs]).reshape(-1), tj])
         blocks.append(DenseLmi(cols.astype(np.int64), np.concatenate([F, T]), c0[j]))
-        weights.append((tj[r == cc], float(trace.weight[j])))
-    return blocks, weights
+        rows.cost.append((tj[r == cc], float(trace.weight[j])))
+    return blocks
 
 
 def _motion(rows: RowSet, data: StepData, soc: tuple) -> tuple:
     """min_motion's epigraph cones (s_a, dx_a), one per agent that can move (rho_a > HELD), after
-    the other cones: (the cones' arrays, soc_s: -1 for the other cones, s_a's column for these)."""
+    the other cones, and their cost sum_a s_a: (the cones' arrays, soc_s: -1 for the other cones,
+    s_a's column for these)."""
     movers = np.flatnonzero(np.asarray(data.rho, dtype=float) > HELD)
     s = rows.new(movers.size, dense=True)
+    rows.cost.append((s, 1.0))
     ci, cj, cr, co = soc
     epi = np.concatenate([np.full(ci.size, -1, dtype=np.int64), s.astype(np.int64)])
     return (np.concatenate([ci, movers]), np.concatenate([cj, np.full(movers.size, -1)]),

@@ -31,7 +31,7 @@ from coordinator.solvers.data import StepData
 from coordinator.solvers.outcome import OFF, SolveOutcome
 from coordinator.solvers.sdp_blocks import Blocks, fix_agents
 from coordinator.solvers.sdp_kkt import Kkt, RowSplit
-from coordinator.solvers.sdp_rows import ASCENT, HELD, blocks_from_data, supported
+from coordinator.solvers.sdp_rows import HELD, blocks_from_data, supported
 
 # Below this many agents Clarabel is faster (docs/performance.md, "SDP (eq. 14)").
 MIN_AGENTS = 12
