@@ -567,3 +567,97 @@ def test_clarabel_options_of_the_right_type_pass_the_check():
     check_options({"max_threads": 1, "time_limit": 5, "tol_gap_abs": 1e-7, "verbose": False, "max_iters": "x"})
     with pytest.raises(ConfigError, match=r"^solver\.options\.max_iter: expected an integer >= 0"):
         check_options({"max_iter": 2.5})
+
+
+# -- Clarabel's KKT solver -------------------------------------------------------------------
+
+def test_the_kkt_solver_by_the_programs_width():
+    """QDLDL up to LDL_COLUMNS columns, above Clarabel's own choice; one thread either way (faer's
+    two threads yield to each other on this machine: docs/performance.md, session 16)."""
+    from coordinator.solvers import conic
+
+    assert conic.linear_solver(1) == conic.linear_solver(conic.LDL_COLUMNS) == {"direct_solve_method": "qdldl",
+                                                                                 "max_threads": 1}
+    assert conic.linear_solver(conic.LDL_COLUMNS + 1) == {"direct_solve_method": "auto", "max_threads": 1}
+
+
+def _settings_spy(monkeypatch):
+    """The options of every Clarabel run of conic (the real runs: the spy only records)."""
+    from coordinator.solvers import conic
+
+    seen, run = [], conic._run
+
+    def spy(clarabel, P, q, A, b, cones, options):
+        seen.append(dict(options))
+        return run(clarabel, P, q, A, b, cones, options)
+
+    monkeypatch.setattr(conic, "_run", spy)
+    return seen
+
+
+def test_clarabel_gets_that_solver_unless_the_scenario_sets_its_own(monkeypatch):
+    from coordinator.solvers import conic
+
+    seen = _settings_spy(monkeypatch)
+    answers = {}
+    for name, width, options in [("narrow", None, {}), ("wide", 0, {}),
+                                 ("scenario", None, {"direct_solve_method": "faer", "max_threads": 2})]:
+        if width is not None:
+            monkeypatch.setattr(conic, "LDL_COLUMNS", width)
+        prog, t = _two_crowds()
+        status, x, _ = prog.solve(options)
+        assert status == "optimal"
+        answers[name] = x
+    narrow, wide, scenario = seen
+    assert narrow["direct_solve_method"] == "qdldl" and narrow["max_threads"] == 1
+    assert wide["direct_solve_method"] == "auto" and wide["max_threads"] == 1
+    assert scenario["direct_solve_method"] == "faer" and scenario["max_threads"] == 2
+    assert all(conic.FAST.items() <= o.items() for o in seen)
+    for x in answers.values():
+        assert x[-1] == pytest.approx(3.0, abs=1e-7)  # the crowds' least optimum, 1 * 3, whichever solver
+
+
+def test_the_retry_with_clarabels_defaults_keeps_the_solver(monkeypatch):
+    """A numerical failure (here: an iteration limit) is solved once more without FAST, with the
+    same KKT solver."""
+    from coordinator.solvers import conic
+
+    seen = _settings_spy(monkeypatch)
+    prog, t = _two_crowds()
+    status, x, _ = prog.solve({"max_iter": 1})
+    assert status == "max_iterations" and x is None
+    first, retry = seen
+    assert conic.FAST.items() <= first.items() and not conic.FAST.keys() & retry.keys()
+    assert first["direct_solve_method"] == retry["direct_solve_method"] == "qdldl" and retry["max_threads"] == 1
+
+
+@pytest.mark.parametrize("method, why", [("mkl", "not available"), ("bogus", "Bad value"), ("QDLDL", "Bad value")])
+def test_a_kkt_solver_clarabel_lacks_is_one_line_naming_the_ones_it_has(method, why):
+    """Clarabel takes any string for direct_solve_method and refuses it only at its constructor
+    (a traceback at the first solve): the check builds it once."""
+    from coordinator.errors import ConfigError
+    from coordinator.solvers.conic import check_options
+
+    with pytest.raises(ConfigError) as err:
+        check_options({"direct_solve_method": method})
+    line = str(err.value)
+    assert line.startswith(f"solver.options.direct_solve_method: Clarabel refuses {method!r} (") and why in line
+    assert line.endswith("this Clarabel has auto, qdldl, faer") and "\n" not in line
+    check_options({"direct_solve_method": "faer", "max_threads": 1})  # what it has passes
+
+
+def test_swarm_sim_with_a_kkt_solver_clarabel_lacks_is_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    from swarm.scenario import SCENARIO_DIR
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text((SCENARIO_DIR / "large-full.toml").read_text()
+                   + '\n[solver]\nname = "auto"\noptions = { direct_solve_method = "mkl" }\n')
+    res = subprocess.run([sys.executable, "-m", "swarm.run.cli", "sim", str(bad), "--steps", "1"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr
+    assert "bad.toml: solver.options.direct_solve_method: Clarabel refuses 'mkl'" in lines[0]

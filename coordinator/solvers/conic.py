@@ -40,6 +40,16 @@ OPTIONS = ("max_iter", "time_limit", "tol_gap_abs", "tol_gap_rel", "tol_feas", "
 # progress, an almost-infeasible verdict) is solved again with Clarabel's defaults
 # (docs/performance.md has the figures).
 FAST = {"presolve_enable": False, "iterative_refinement_enable": False}
+# Clarabel's linear solver, unless the scenario sets it (`linear_solver`). Its default "auto"
+# takes faer's supernodal LDL^T where the factor is dense enough (Clarabel's rule: an AMD
+# ordering's flops per factor entry >= 40) and QDLDL otherwise, and runs faer on every core
+# (max_threads 0). On this 2-core machine faer's two threads spend their time yielding to each
+# other: on the collision programs of a dense crowd (the issue's N(0, 0.3) scenario at 2,000 to
+# 10,000 agents) a solve took 3-8x as long as on one thread. Up to LDL_COLUMNS columns QDLDL is
+# faster than faer on one thread too (2,000 agents: 0.37 against 0.75 s, 3,000: 2.2 against
+# 3.1 s); above, faer on one thread is (5,000 agents: 12.8 against 23.4 s; 10,000: 64 s, QDLDL
+# over 300 s). docs/performance.md, session 16.
+LDL_COLUMNS = 9000
 _RETRY = {"MaxIterations", "NumericalError", "InsufficientProgress", "AlmostPrimalInfeasible",
           "AlmostDualInfeasible", "Unsolved"}
 
@@ -157,12 +167,22 @@ class Program:
         return status, x, time.perf_counter() - start
 
 
+def linear_solver(columns: int) -> dict:
+    """Clarabel's KKT solver for a program of this many columns (LDL_COLUMNS): QDLDL, or
+    Clarabel's own choice on one thread."""
+    if columns <= LDL_COLUMNS:
+        return {"direct_solve_method": "qdldl", "max_threads": 1}
+    return {"direct_solve_method": "auto", "max_threads": 1}
+
+
 def _solve(clarabel, P, q, A, b, cones, options: dict):
     """Clarabel's solution with the FAST settings, and once more with its defaults on a
-    numerical failure (unless the scenario sets them)."""
-    sol = _run(clarabel, P, q, A, b, cones, {**FAST, **options})
+    numerical failure (unless the scenario sets them); the linear solver is `linear_solver`'s
+    in both, unless the scenario sets it."""
+    own = {**linear_solver(A.shape[1]), **options}
+    sol = _run(clarabel, P, q, A, b, cones, {**FAST, **own})
     if str(sol.status) in _RETRY and not FAST.keys() <= options.keys():
-        sol = _run(clarabel, P, q, A, b, cones, options)  # Clarabel's own defaults, once
+        sol = _run(clarabel, P, q, A, b, cones, own)  # Clarabel's own defaults, once
     return sol
 
 
@@ -222,6 +242,25 @@ def check_options(options: dict) -> None:
         except (TypeError, ValueError, OverflowError):
             kind = _KINDS.get(type(getattr(settings, key)), "a value of Clarabel's type")
             raise ConfigError(f"solver.options.{key}: expected {kind} (Clarabel's setting), got {value!r}") from None
+    for key, value in options.items():  # the values Clarabel takes only at its constructor (e.g. a KKT solver it lacks)
+        if key in OPTIONS and (why := _refused(clarabel, {key: value})):
+            hint = ""
+            if key == "direct_solve_method":
+                hint = f"; this Clarabel has {', '.join(m for m in _METHODS if not _refused(clarabel, {key: m}))}"
+            raise ConfigError(f"solver.options.{key}: Clarabel refuses {value!r} ({why}){hint}")
+
+
+_METHODS = ("auto", "qdldl", "faer", "mkl", "panua")
+
+
+def _refused(clarabel, options: dict) -> str:
+    """Why Clarabel's constructor refuses these settings on a one-variable program ("": it takes them)."""
+    try:
+        clarabel.DefaultSolver(sp.csc_matrix((1, 1)), np.zeros(1), sp.csc_matrix(np.ones((1, 1))), np.ones(1),
+                               [clarabel.NonnegativeConeT(1)], _settings(clarabel, options))
+    except Exception as exc:  # Clarabel raises a bare Exception ("Bad settings: ...")
+        return str(exc).removeprefix("Bad settings: ")
+    return ""
 
 
 def _settings(clarabel, options: dict):
