@@ -45,7 +45,7 @@ FAST = {"presolve_enable": False, "iterative_refinement_enable": False}
 # ordering's flops per factor entry >= 40) and QDLDL otherwise, and runs faer on every core
 # (max_threads 0). On this 2-core machine faer's two threads spend their time yielding to each
 # other: on the collision programs of a dense crowd (the issue's N(0, 0.3) scenario at 2,000 to
-# 10,000 agents) a solve took 3-8x as long as on one thread. Up to LDL_COLUMNS columns QDLDL is
+# 10,000 agents) a solve took 3-4x as long as on one thread. Up to LDL_COLUMNS columns QDLDL is
 # faster than faer on one thread too (2,000 agents: 0.37 against 0.75 s, 3,000: 2.2 against
 # 3.1 s); above, faer on one thread is (5,000 agents: 12.8 against 23.4 s; 10,000: 64 s, QDLDL
 # over 300 s). docs/performance.md, session 16.
@@ -170,9 +170,7 @@ class Program:
 def linear_solver(columns: int) -> dict:
     """Clarabel's KKT solver for a program of this many columns (LDL_COLUMNS): QDLDL, or
     Clarabel's own choice on one thread."""
-    if columns <= LDL_COLUMNS:
-        return {"direct_solve_method": "qdldl", "max_threads": 1}
-    return {"direct_solve_method": "auto", "max_threads": 1}
+    return {"direct_solve_method": "qdldl" if columns <= LDL_COLUMNS else "auto", "max_threads": 1}
 
 
 def _solve(clarabel, P, q, A, b, cones, options: dict):
