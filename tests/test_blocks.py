@@ -631,6 +631,18 @@ def test_the_retry_with_clarabels_defaults_keeps_the_solver(monkeypatch):
     assert first["direct_solve_method"] == retry["direct_solve_method"] == "qdldl" and retry["max_threads"] == 1
 
 
+def test_a_scenario_that_sets_every_fast_setting_gets_no_retry(monkeypatch):
+    """The retry is with Clarabel's defaults for what FAST changes; a scenario that sets all of
+    it (here FAST is max_iter alone) has chosen them, and its failure stands."""
+    from coordinator.solvers import conic
+
+    monkeypatch.setattr(conic, "FAST", {"max_iter": 3})
+    seen = _settings_spy(monkeypatch)
+    prog, t = _two_crowds()
+    status, x, _ = prog.solve({"max_iter": 1})
+    assert status == "max_iterations" and len(seen) == 1 and seen[0]["max_iter"] == 1
+
+
 @pytest.mark.parametrize("method, why", [("mkl", "not available"), ("bogus", "Bad value"), ("QDLDL", "Bad value")])
 def test_a_kkt_solver_clarabel_lacks_is_one_line_naming_the_ones_it_has(method, why):
     """Clarabel takes any string for direct_solve_method and refuses it only at its constructor
