@@ -638,9 +638,29 @@ def test_a_scenario_that_sets_every_fast_setting_gets_no_retry(monkeypatch):
 
     monkeypatch.setattr(conic, "FAST", {"max_iter": 3})
     seen = _settings_spy(monkeypatch)
+    for options in ({"max_iter": 1}, {"max_iter": 1, "verbose": False}):  # all of FAST, and more
+        seen.clear()
+        prog, t = _two_crowds()
+        status, x, _ = prog.solve(options)
+        assert status == "max_iterations" and len(seen) == 1 and seen[0]["max_iter"] == 1
+    monkeypatch.setattr(conic, "FAST", {"max_iter": 1, "verbose": False})  # the scenario sets none of it
+    seen.clear()
     prog, t = _two_crowds()
-    status, x, _ = prog.solve({"max_iter": 1})
-    assert status == "max_iterations" and len(seen) == 1 and seen[0]["max_iter"] == 1
+    status, x, _ = prog.solve({})
+    assert len(seen) == 2 and "max_iter" not in seen[1]  # the retry, with Clarabel's own limit, solves it
+    assert status == "optimal" and x[-1] == pytest.approx(3.0, abs=1e-7)
+
+
+def test_only_the_kkt_solver_lists_what_clarabel_has(monkeypatch):
+    """Another setting Clarabel's constructor refused would be named with Clarabel's reason and
+    no list (this Clarabel refuses none: the reason comes from a stand-in here)."""
+    from coordinator.errors import ConfigError
+    from coordinator.solvers import conic
+
+    monkeypatch.setattr(conic, "_refused", lambda clarabel, options: "out of range" if "tol_feas" in options else "")
+    with pytest.raises(ConfigError) as err:
+        conic.check_options({"tol_feas": 1e-3})
+    assert str(err.value) == "solver.options.tol_feas: Clarabel refuses 0.001 (out of range)"
 
 
 @pytest.mark.parametrize("method, why", [("mkl", "not available"), ("bogus", "Bad value"), ("QDLDL", "Bad value")])
