@@ -567,6 +567,8 @@ def test_clarabel_options_of_the_right_type_pass_the_check():
     check_options({"max_threads": 1, "time_limit": 5, "tol_gap_abs": 1e-7, "verbose": False, "max_iters": "x"})
     with pytest.raises(ConfigError, match=r"^solver\.options\.max_iter: expected an integer >= 0"):
         check_options({"max_iter": 2.5})
+    with pytest.raises(ConfigError, match=r"^solver\.options\.max_iter: expected"):  # past a key not Clarabel's
+        check_options({"max_iters": "x", "max_iter": 2.5})
 
 
 # -- Clarabel's KKT solver -------------------------------------------------------------------
@@ -613,6 +615,11 @@ def test_clarabel_gets_that_solver_unless_the_scenario_sets_its_own(monkeypatch)
     assert wide["direct_solve_method"] == "auto" and wide["max_threads"] == 1
     assert scenario["direct_solve_method"] == "faer" and scenario["max_threads"] == 2
     assert all(conic.FAST.items() <= o.items() for o in seen)
+    prog, t = _two_crowds()  # the width is the columns: 7 here, against 8 rows
+    monkeypatch.setattr(conic, "LDL_COLUMNS", prog.size)
+    assert prog.solve({})[0] == "optimal" and seen[-1]["direct_solve_method"] == "qdldl"
+    monkeypatch.setattr(conic, "LDL_COLUMNS", prog.size - 1)
+    assert prog.solve({})[0] == "optimal" and seen[-1]["direct_solve_method"] == "auto"
     for x in answers.values():
         assert x[-1] == pytest.approx(3.0, abs=1e-7)  # the crowds' least optimum, 1 * 3, whichever solver
 
