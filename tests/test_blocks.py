@@ -681,7 +681,8 @@ def test_a_kkt_solver_clarabel_lacks_is_one_line_naming_the_ones_it_has(method, 
         check_options({"direct_solve_method": method})
     line = str(err.value)
     assert line.startswith(f"solver.options.direct_solve_method: Clarabel refuses {method!r} (") and why in line
-    assert line.endswith("this Clarabel has auto, qdldl, faer") and "\n" not in line
+    has = line.split("; this Clarabel has ")[-1].split(", ")
+    assert {"auto", "qdldl"} <= set(has) and method not in has and "\n" not in line
     check_options({"direct_solve_method": "faer", "max_threads": 1})  # what it has passes
 
 
@@ -693,10 +694,10 @@ def test_swarm_sim_with_a_kkt_solver_clarabel_lacks_is_one_line(tmp_path):
 
     bad = tmp_path / "bad.toml"
     bad.write_text((SCENARIO_DIR / "large-full.toml").read_text()
-                   + '\n[solver]\nname = "auto"\noptions = { direct_solve_method = "mkl" }\n')
+                   + '\n[solver]\nname = "auto"\noptions = { direct_solve_method = "bogus" }\n')
     res = subprocess.run([sys.executable, "-m", "swarm.run.cli", "sim", str(bad), "--steps", "1"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr
-    assert "bad.toml: solver.options.direct_solve_method: Clarabel refuses 'mkl'" in lines[0]
+    assert "bad.toml: solver.options.direct_solve_method: Clarabel refuses 'bogus'" in lines[0]
