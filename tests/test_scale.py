@@ -147,7 +147,11 @@ def test_a_signal_stops_the_run_in_the_middle_of_a_solve(tmp_path, signum):
     path.write_text(BIG_SDP.format(steps=50, formulation="sdp", count=400))
     proc = subprocess.Popen([sys.executable, "-m", "swarm.run.cli", "sim", str(path), "--log", str(log), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(12.0)  # start-up, then inside a step
+    deadline = time.monotonic() + 60.0
+    while not log.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)  # the log opens at start-up, just before the first step
+    assert log.exists(), proc.communicate()
+    time.sleep(3.0)  # then inside the first step's solve (its interior point runs ~20 s here)
     assert proc.poll() is None, proc.communicate()
     sent = time.monotonic()
     proc.send_signal(signum)
