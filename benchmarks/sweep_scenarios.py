@@ -7,10 +7,10 @@ formulation x objective x [collision] x [network] method x [coverage] k and meth
 
 Each cell is a child process with a time limit (--limit s) and an address-space limit (10 GiB),
 so a configuration that runs away is reported, not waited for. Writes
-docs/perf/scenarios-<agents>.json and .md: per cell the median step after the first, the
-first, the slowest, the statuses, the guarantees broken on any step, or the size guard's
-one-line refusal. Progress on stderr. (min_trace_covariance gets a range-bearing sensor and a
-filter, as in track-ring.toml.)
+docs/perf/scenarios-<agents>.json and .md (scenarios-<agents>-r3 for --dims 3 alone): per cell
+the median step after the first, the first, the slowest, the statuses, the guarantees broken on
+any step, or the size guard's one-line refusal. Progress on stderr. (min_trace_covariance gets a
+range-bearing sensor and a filter, as in track-ring.toml.)
 """
 
 from __future__ import annotations
@@ -116,16 +116,18 @@ def row(r: dict) -> str:
     if "outcome" in r:
         return f"| {name} | {r['outcome']} | | | | |"
     if "error" in r:
-        return f"| {name} | refused: {r['error'].split(': ', 1)[-1][:160]} | | | | |"
+        why = r["error"].split(": ", 1)[-1].replace("|", "\\|")  # the whole one-line refusal
+        return f"| {name} | refused: {why} | | | | |"
     broken = ", ".join(r["broken"]) or "none"
     return (f"| {name} | {r['median_ms']:.1f} | {r['first_ms']:.1f} | {r['max_ms']:.1f} | "
             f"{'/'.join(r['statuses'])} | {broken} |")
 
 
 def write(rows: list[dict], agents: int, dims: list[int], steps: int) -> Path:
-    """docs/perf/scenarios-<agents>.json and .md of these cells; the .md's path."""
+    """docs/perf/scenarios-<agents>.json and .md of these cells (scenarios-<agents>-r3 for
+    --dims 3 alone); the .md's path."""
     OUT.mkdir(parents=True, exist_ok=True)
-    stem = OUT / f"scenarios-{agents}"
+    stem = OUT / (f"scenarios-{agents}" if 2 in dims else f"scenarios-{agents}-r3")
     stem.with_suffix(".json").write_text(json.dumps(rows, indent=1) + "\n")
     lines = [f"`python benchmarks/sweep_scenarios.py --agents {agents} --dims {' '.join(map(str, dims))} "
              f"--steps {steps}`: the median step after the first, the first and the slowest (ms, "
