@@ -116,15 +116,17 @@ def _run(swarm: _Swarm, sc: Scenario, on_step: StepCallback | None, bar: Progres
     swarm.world.publish_state()
     swarm.bus.drain()
     reports: list[P.StepReport] = []
-    for k in range(sc.steps):
-        if stop is not None and stop.is_set():
-            break
-        res, targets = swarm.step(k)
-        reports.append(res.report)
-        if on_step is not None:
-            on_step(k, res, swarm.positions(), targets)
-        bar.update(k + 1, res.report.status)
-    bar.close()
+    try:
+        for k in range(sc.steps):
+            if stop is not None and stop.is_set():
+                break
+            res, targets = swarm.step(k)
+            reports.append(res.report)
+            if on_step is not None:
+                on_step(k, res, swarm.positions(), targets)
+            bar.update(k + 1, res.report.status)
+    finally:  # also on an error: the ticker stops before the error is printed
+        bar.close()
     swarm.world.finish()
     swarm.bus.drain()
     return SimResult(reports=reports, agent_positions=swarm.positions(),
