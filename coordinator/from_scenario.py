@@ -28,7 +28,7 @@ def planner_config(sc: Scenario) -> PlannerConfig:
     from coordinator.planner import Planner  # the size guard asks the planner which backend it would build
 
     try:
-        Planner(config).check_size(sc.n_agents, len(sc.targets))
+        Planner(config).check_size(sc.n_agents, len(sc.targets), sc.initial_agent_positions())
     except ConfigError as exc:
         raise ConfigError(f"{sc.source}: {exc}") from None
     return config

@@ -121,9 +121,12 @@ class Planner:
             return "sdp_ipm"
         return "cvxpy"
 
-    def check_size(self, n: int, m: int) -> None:
-        """Refuse, in one line (ConfigError), a team whose step would not fit (coordinator.size)."""
+    def check_size(self, n: int, m: int, starts: np.ndarray | None = None) -> None:
+        """Refuse, in one line (ConfigError), a team whose step would not fit (coordinator.size),
+        and starts (n, d) so dense that its collision rows would not (size.check_crowd)."""
         size.check(self.config, n, m, self.backend(n, m))
+        if starts is not None:
+            size.check_crowd(self.config, starts, self.backend(n, m))
 
     def _shape(self, n: int, m: int) -> ProblemShape:
         c = self.config

@@ -4,7 +4,9 @@ in one line that names the scenario fields that make it large and says what woul
 
 Which backend a configuration gets decides its size (coordinator.planner.problem_for):
 - the sparse cone program (solvers/socp_step.py) and the SOCP dual Newton: O(n m + pairs),
-  always fits (min_trace_covariance's Schur LMIs there are m cones of 2d x 2d);
+  whose memory always fits (min_trace_covariance's Schur LMIs there are m cones of 2d x 2d);
+  but the time of its collision rows grows faster than the pairs where the crowd is dense, and
+  the team's size does not show that: `check_crowd` counts the pairs at the starts;
 - the structured SDP interior point (solvers/sdp_step.py): the Schur complement in the
   p = d n + 1 variables and the LMIs' n x n blocks; its time grows as n^3 per iteration;
 - the cvxpy reference (formulation/, for what no fast path covers, or an explicit solver
@@ -38,6 +40,15 @@ CVXPY_PSD_SECONDS = 1.5e-9
 # The SDP interior point: ~40 iterations of 12 d^2 n^3 flops per LMI, at the rate that gives
 # the measured 0.5-0.6 s per step at 150 agents (network LMI + collision + k = 2).
 SDP_FLOPS = 1e10
+# The sparse cone program's collision rows in a dense crowd: its KKT factor fills in faster than
+# the rows grow, and faster in R^3. One step of the issue-13 scenario (N(0, 0.3) starts, speed
+# 0.2, dt 0.1, d_min 0.01) by the agent pairs that can meet within a step at the starts
+# (docs/performance.md, sessions 16 and 17). R^2: 13,660 pairs 0.37 s (2000 agents), 30,818
+# 2.2 s, 85,919 12.8 s, 347,233 64-109 s (10,000 agents), 1,380,956 more than 990 s (20,000;
+# stopped). R^3: 86,485 pairs 26-30 s (20,000 agents), 194,036 212 s (30,000). Per dimension
+# (pairs, seconds, power): seconds * (p / pairs)^power, through the largest point measured and
+# above the smaller ones.
+CROWD_FIT = {2: (347_233, 64.0, 1.6), 3: (194_036, 212.0, 2.5)}
 
 
 def cvxpy_bytes(config, n: int, m: int) -> float:
@@ -128,6 +139,47 @@ def check(config, n: int, m: int, backend: str) -> None:
             fit = _largest(lambda k: sdp_seconds(config, k) <= TIME_LIMIT_S, n)
             raise ConfigError(f"{_fields(config, n)}: one SDP step would take ~{need:.0f} s "
                               f"(limit {TIME_LIMIT_S:.0f} s); at most {fit} agents fit, or {_instead(config)}")
+
+
+def crowd_pairs(config, x) -> int:
+    """The agent pairs at positions x (n, d) that can come within d_min in one step (closer
+    than d_min + 2 speed dt, the fastest agent's speed): the collision rows of a step there.
+    Counted with a spatial index, no pair list (O(n log n + pairs), no n x n array)."""
+    from scipy.spatial import cKDTree  # late: the rest of the guard is pure
+
+    speeds = (config.speeds,) if isinstance(config.speeds, (int, float)) else config.speeds
+    reach = config.collision.d_min + 2.0 * max(speeds) * config.dt
+    tree = cKDTree(x)
+    return int(tree.count_neighbors(tree, reach) - x.shape[0]) // 2
+
+
+def crowd_seconds(pairs: int, dim: int) -> float:
+    """The expected step time (s) of the sparse cone program with this many collision pairs."""
+    at, seconds, power = CROWD_FIT[dim]
+    return seconds * (pairs / at) ** power
+
+
+def check_crowd(config, x, backend: str) -> None:
+    """Refuse (ConfigError, one line) starts x (n, d) so dense that one step of the sparse cone
+    program's collision rows would take past TIME_LIMIT_S (`crowd_seconds`); the size of the
+    team does not show it: 10,000 agents spread over a field have a few pairs each, packed
+    into N(0, 0.3) they have ~35 (the line says how many agents of the same spread, or how much
+    wider a spread, would fit)."""
+    n = x.shape[0]
+    if backend != "cone" or config.collision is None or n < 2:
+        return
+    pairs = crowd_pairs(config, x)
+    need = crowd_seconds(pairs, config.dim)
+    if need <= TIME_LIMIT_S:
+        return
+    at, seconds, power = CROWD_FIT[config.dim]
+    most = at * (TIME_LIMIT_S / seconds) ** (1.0 / power)  # the pairs that fit
+    fit = int(n * math.sqrt(most / pairs))  # pairs grow as n^2 at the same spread
+    wider = math.ceil(10.0 * (pairs / most) ** (1.0 / config.dim)) / 10.0  # and as spread^-d
+    raise ConfigError(f"{_fields(config, n)}: the starts hold {pairs:,} pairs of agents that can meet within "
+                      f"one step; one step's collision rows would take ~{need:.0f} s (limit {TIME_LIMIT_S:.0f} s); "
+                      f"about {fit:,} agents of the same spread fit, or starts {wider:g}x as spread out, "
+                      "or a smaller speed or collision.d_min")
 
 
 def _largest(fits, n: int) -> int:

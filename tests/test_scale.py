@@ -162,3 +162,83 @@ def test_a_signal_stops_the_run_in_the_middle_of_a_solve(tmp_path, signum):
     assert took < 3.0, took  # the step in progress alone takes longer than this
     info = swarm("log", "info", str(log))
     assert info.returncode == 0 and "complete" in info.stdout, info.stdout + info.stderr
+
+
+def _crowd(tmp_path, count, sigma=0.3, formulation="socp", dim=2):
+    path = tmp_path / f"crowd-{count}-{sigma}-{dim}.toml"
+    text = BIG_SDP.format(steps=3, formulation=formulation, count=count).replace("sigma = 0.3", f"sigma = {sigma}")
+    if dim == 3:
+        for old, new in (("dim = 2", "dim = 3"), ("center = [0.0, 0.0]", "center = [0.0, 0.0, 0.0]"),
+                         ("[-0.2, 0.0]", "[-0.2, 0.0, 0.0]"), ("[0.2, 0.1]", "[0.2, 0.1, 0.1]")):
+            assert old in text
+            text = text.replace(old, new)
+    path.write_text(text)
+    return path
+
+
+def _crowd_refusal(path):
+    from coordinator.errors import ConfigError
+    from coordinator.from_scenario import planner_config
+
+    try:
+        planner_config(load_scenario(path))
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
+def test_a_crowd_too_dense_is_refused_in_one_line(tmp_path):
+    """20,000 agents from N(0, 0.3) with collision rows: ~1.4 million pairs that can meet in a
+    step, a first step of more than 16 minutes (docs/performance.md, session 17). The team's
+    size alone does not show it: refused at load, before anything is built, in one line."""
+    path = _crowd(tmp_path, 20000)
+    out = swarm("sim", str(path))
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
+    line = lines[0]
+    assert str(path) in line and "agents: 20000" in line and "[collision]" in line
+    assert "pairs of agents that can meet within one step" in line and "limit 120 s" in line
+    assert "agents of the same spread fit" in line and "as spread out" in line and "collision.d_min" in line
+
+
+@pytest.mark.parametrize("dim,count", [(2, 20000), (3, 30000)])
+def test_the_team_and_the_spread_the_refusal_suggests_fit(tmp_path, dim, count):
+    """In R^3 the factor fills in faster at the same pairs (30,000 agents, 194,036 pairs: 212 s
+    a step; 10,000 in R^2 with 347,233 pairs: 64-109 s): each dimension has its own fit."""
+    import re
+
+    line = _crowd_refusal(_crowd(tmp_path, count, dim=dim))
+    fit = int(re.search(r"about ([\d,]+) agents", line).group(1).replace(",", ""))
+    wider = float(re.search(r"starts ([\d.]+)x as spread out", line).group(1))
+    assert count / 2 < fit < count and 1.0 < wider < 2.0
+    assert _crowd_refusal(_crowd(tmp_path, int(0.95 * fit), dim=dim)) is None
+    assert _crowd_refusal(_crowd(tmp_path, int(1.05 * fit), dim=dim)) is not None
+    assert _crowd_refusal(_crowd(tmp_path, count, sigma=round(0.3 * wider, 6), dim=dim)) is None
+    assert _crowd_refusal(_crowd(tmp_path, count, sigma=round(0.3 * (1 + (wider - 1) / 2), 6), dim=dim)) is not None
+
+
+def test_the_crowd_check_counts_the_planners_collision_rows():
+    """size.crowd_pairs is the number of pairs the planner gives collision rows at those
+    positions (pairs.meeting_pairs), without listing them."""
+    from coordinator import size
+    from coordinator.config import CollisionConfig, PlannerConfig
+    from coordinator.solvers.pairs import meeting_pairs
+
+    rng = np.random.default_rng(3)
+    for dim, n in ((2, 3000), (3, 4000)):
+        x = rng.normal(0.0, 0.3, (n, dim))
+        config = PlannerConfig(dim=dim, dt=0.1, speeds=0.2, formulation="socp", collision=CollisionConfig(0.01))
+        i, _, _ = meeting_pairs(x, np.full(n, 0.02), 0.01)
+        assert size.crowd_pairs(config, x) == i.size > 1000
+
+
+def test_the_crowd_check_is_for_the_cone_programs_collision_rows_only(tmp_path):
+    """No collision rows, or another backend (the SDP's interior point has its own n^3 guard):
+    the crowd's pairs are not counted against it."""
+    text = _crowd(tmp_path, 20000).read_text().replace("[collision]\nd_min = 0.01\n", "")
+    plain = tmp_path / "plain.toml"
+    plain.write_text(text)
+    assert _crowd_refusal(plain) is None
+    sdp = _crowd_refusal(_crowd(tmp_path, 20000, formulation="sdp"))
+    assert sdp is not None and "one SDP step would take" in sdp and "pairs of agents" not in sdp
