@@ -163,7 +163,7 @@ def check_crowd(config, x, backend: str) -> None:
     """Refuse (ConfigError, one line) starts x (n, d) so dense that one step of the sparse cone
     program's collision rows would take past TIME_LIMIT_S (`crowd_seconds`); the size of the
     team does not show it: 10,000 agents spread over a field have a few pairs each, packed
-    into N(0, 0.3) they have ~35 (the line says how many agents of the same spread, or how much
+    into N(0, 0.3) they have ~70 (the line says how many agents of the same spread, or how much
     wider a spread, would fit)."""
     n = x.shape[0]
     if backend != "cone" or config.collision is None or n < 2:
