@@ -33,6 +33,7 @@ from swarm.bus import Bus, close_all
 from swarm.inbox import DropCounter
 from swarm.run.progress import Progress
 from swarm.run.summary import print_summary, summarize
+from swarm.errors import ScenarioError
 from swarm.scenario import Scenario, load_scenario
 from swarm.transport import free_port, wait_port  # noqa: F401 - free_port: launch's API too
 
@@ -40,6 +41,11 @@ log = logging.getLogger(__name__)
 DEFAULT_SCENARIO = "fig8-ring"
 GRACE_S = 3.0
 COORDINATORS = ("coordinator", "standby")  # `swarm up --standby`: the children's names
+# An agent process's own memory (MiB): RssAnon 13.2 and page tables 0.2 (fig8-ring, session
+# 17; 12.5 with 400 agents, docs/runtime.md). The interpreter's text and libraries are shared.
+AGENT_PRIVATE_MIB = 13.5
+# The share of the memory available at launch that the agent processes may take.
+FLEET_SHARE = 0.8
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -152,7 +158,37 @@ def _port_free(port: int) -> bool:
     return True
 
 
-def start_run(sc: Scenario, sc_arg: str, ns: argparse.Namespace, children: Children) -> tuple[str, str]:
+def available_bytes() -> int | None:
+    """The memory available to new processes (/proc/meminfo's MemAvailable), None where unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_fleet(sc: Scenario, available: int | None) -> None:
+    """Refuse (ScenarioError, one line) a team whose agent processes would not fit in the
+    memory available (FLEET_SHARE of it, AGENT_PRIVATE_MIB each): past it the kernel kills
+    processes of the run, or of the machine. No check where the memory is not known."""
+    if available is None:
+        return
+    each = AGENT_PRIVATE_MIB * 2**20
+    if sc.n_agents * each <= FLEET_SHARE * available:
+        return
+    fit = int(FLEET_SHARE * available / each)
+    raise ScenarioError(sc.source, "agents", (
+        f"at most {fit:,} agents as processes on this machine (swarm up starts one process per agent, "
+        f"~{AGENT_PRIVATE_MIB:g} MiB of its own each: ~{sc.n_agents * each / 2**30:.0f} GiB, with "
+        f"{available / 2**30:.0f} GiB available); `swarm sim` runs the same team in one process, or start "
+        "the agents on several hosts (docs/deployment.md)"), sc.n_agents)
+
+
+def start_run(sc: Scenario, sc_arg: str, ns: argparse.Namespace, children: Children,
+              stop: threading.Event | None = None) -> tuple[str, str]:
     port = ns.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     if ns.port and not _port_free(port):  # else wait_port below would find the other listener
@@ -171,6 +207,8 @@ def start_run(sc: Scenario, sc_arg: str, ns: argparse.Namespace, children: Child
     else:
         children.spawn("coordinator", ["coordinator", *base, "--team-timeout", f"{team:g}"])
     for i in range(sc.n_agents):
+        if stop is not None and stop.is_set():  # SIGTERM / Ctrl-C while the team starts: no more
+            break
         agent = ["agent", *agent_args(sc, sc_arg, i, ns.seed), "--run", run, "--mode", ns.mode,
                  "--connect", endpoint]
         children.spawn(f"agent-{i}", agent, nice=ns.agent_nice)
@@ -277,6 +315,10 @@ def check_log_path(path: str) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     ns = build_parser().parse_args(argv)
     sc = load_scenario(ns.scenario).with_overrides(steps=ns.steps, seed=ns.seed)
+    check_fleet(sc, available_bytes())
+    from coordinator.from_scenario import planner_config  # the size guard, before any process starts
+
+    planner_config(sc)
     if ns.log:
         check_log_path(ns.log)
     if ns.foxglove:
@@ -292,7 +334,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     transport.install_stop_signals(stop)
     children = Children(ns.process_logs)
     try:
-        endpoint, run = start_run(sc, ns.scenario, ns, children)
+        endpoint, run = start_run(sc, ns.scenario, ns, children, stop)
         opts = transport.TransportOptions(connect=(endpoint,))
         with transport.open_bus(opts, stop) as bus:
             follower = Follower(bus, run)
