@@ -124,9 +124,10 @@ class Planner:
     def check_size(self, n: int, m: int, starts: np.ndarray | None = None) -> None:
         """Refuse, in one line (ConfigError), a team whose step would not fit (coordinator.size),
         and starts (n, d) so dense that its collision rows would not (size.check_crowd)."""
-        size.check(self.config, n, m, self.backend(n, m))
+        backend = self.backend(n, m)
+        size.check(self.config, n, m, backend)
         if starts is not None:
-            size.check_crowd(self.config, starts, self.backend(n, m))
+            size.check_crowd(self.config, starts, backend)
 
     def _shape(self, n: int, m: int) -> ProblemShape:
         c = self.config

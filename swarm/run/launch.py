@@ -30,10 +30,10 @@ import numpy as np
 from swarm import protocol as P
 from swarm import transport
 from swarm.bus import Bus, close_all
+from swarm.errors import ScenarioError
 from swarm.inbox import DropCounter
 from swarm.run.progress import Progress
 from swarm.run.summary import print_summary, summarize
-from swarm.errors import ScenarioError
 from swarm.scenario import Scenario, load_scenario
 from swarm.transport import free_port, wait_port  # noqa: F401 - free_port: launch's API too
 
