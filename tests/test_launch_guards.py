@@ -71,17 +71,26 @@ def test_a_step_the_size_guard_refuses_is_refused_before_any_process_starts(tmp_
     assert str(path) in line and "solver.name = 'CLARABEL'" in line and "at most" in line
 
 
+SENSOR = ('[measurement]\nmodel = "range_bearing"\nsigma_range = 0.05\nsigma_bearing = 0.01\n'
+          '[estimation]\nprocess_noise = 0.0005\ninitial_sigma = 0.1\n')
+
+
 @pytest.mark.parametrize("available,refused", [(None, False), (2**40, False), (2 * 2**30, True)])
-def test_the_fleet_check_holds_the_processes_to_the_memory_available(tmp_path, available, refused):
-    sc = load_scenario(_team(tmp_path, 200))  # 200 x 13.5 MiB = 2.6 GiB
+@pytest.mark.parametrize("sensor", [False, True])
+def test_the_fleet_check_holds_the_processes_to_the_memory_available(tmp_path, available, refused, sensor):
+    """200 agents: 2.6 GiB of their own, 4.3 GiB with a sensor (an agent with one loads numpy)."""
+    sc = load_scenario(_team(tmp_path, 200, extra=SENSOR if sensor else ""))
+    assert (sc.measurement is not None) == sensor
     if not refused:
         launch.check_fleet(sc, available)
         return
     with pytest.raises(ScenarioError) as err:
         launch.check_fleet(sc, available)
-    fit = int(launch.FLEET_SHARE * available / (launch.AGENT_PRIVATE_MIB * 2**20))
+    each = launch.AGENT_SENSOR_PRIVATE_MIB if sensor else launch.AGENT_PRIVATE_MIB
+    fit = int(launch.FLEET_SHARE * available / (each * 2**20))
     assert f"at most {fit:,} agents" in str(err.value) and "2 GiB available" in str(err.value)
-    launch.check_fleet(load_scenario(_team(tmp_path, fit)), available)  # the team it names fits
+    assert f"~{each:g} MiB of its own" in str(err.value)
+    launch.check_fleet(load_scenario(_team(tmp_path, fit, extra=SENSOR if sensor else "")), available)  # it fits
 
 
 def test_available_memory_is_read_from_the_kernel():

@@ -42,8 +42,10 @@ DEFAULT_SCENARIO = "fig8-ring"
 GRACE_S = 3.0
 COORDINATORS = ("coordinator", "standby")  # `swarm up --standby`: the children's names
 # An agent process's own memory (MiB): RssAnon 13.2 and page tables 0.2 (fig8-ring, session
-# 17; 12.5 with 400 agents, docs/runtime.md). The interpreter's text and libraries are shared.
+# 17; 12.5 with 400 agents, docs/runtime.md); with a sensor (it loads numpy) RssAnon 21.5 and
+# page tables 0.3 (track-bearing). The interpreter's text and libraries are shared.
 AGENT_PRIVATE_MIB = 13.5
+AGENT_SENSOR_PRIVATE_MIB = 22.0
 # The share of the memory available at launch that the agent processes may take.
 FLEET_SHARE = 0.8
 
@@ -172,17 +174,19 @@ def available_bytes() -> int | None:
 
 def check_fleet(sc: Scenario, available: int | None) -> None:
     """Refuse (ScenarioError, one line) a team whose agent processes would not fit in the
-    memory available (FLEET_SHARE of it, AGENT_PRIVATE_MIB each): past it the kernel kills
-    processes of the run, or of the machine. No check where the memory is not known."""
+    memory available (FLEET_SHARE of it, AGENT_PRIVATE_MIB each, AGENT_SENSOR_PRIVATE_MIB with a
+    sensor): past it the kernel kills processes of the run, or of the machine. No check where
+    the memory is not known."""
     if available is None:
         return
-    each = AGENT_PRIVATE_MIB * 2**20
+    mib = AGENT_PRIVATE_MIB if sc.measurement is None else AGENT_SENSOR_PRIVATE_MIB
+    each = mib * 2**20
     if sc.n_agents * each <= FLEET_SHARE * available:
         return
     fit = int(FLEET_SHARE * available / each)
     raise ScenarioError(sc.source, "agents", (
         f"at most {fit:,} agents as processes on this machine (swarm up starts one process per agent, "
-        f"~{AGENT_PRIVATE_MIB:g} MiB of its own each: ~{sc.n_agents * each / 2**30:.0f} GiB, with "
+        f"~{mib:g} MiB of its own each: ~{sc.n_agents * each / 2**30:.0f} GiB, with "
         f"{available / 2**30:.0f} GiB available); `swarm sim` runs the same team in one process, or start "
         "the agents on several hosts (docs/deployment.md)"), sc.n_agents)
 
