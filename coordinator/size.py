@@ -165,9 +165,9 @@ def check_crowd(config, x, backend: str) -> None:
     team does not show it: 10,000 agents spread over a field have a few pairs each, packed
     into N(0, 0.3) they have ~70 (the line says how many agents of the same spread, or how much
     wider a spread, would fit)."""
-    n = x.shape[0]
-    if backend != "cone" or config.collision is None or n < 2:
+    if backend != "cone" or config.collision is None:
         return
+    n = x.shape[0]
     pairs = crowd_pairs(config, x)
     need = crowd_seconds(pairs, config.dim)
     if need <= TIME_LIMIT_S:
