@@ -88,14 +88,21 @@ def test_the_fleet_check_holds_the_processes_to_the_memory_available(tmp_path, a
         launch.check_fleet(sc, available)
     each = launch.AGENT_SENSOR_PRIVATE_MIB if sensor else launch.AGENT_PRIVATE_MIB
     fit = int(launch.FLEET_SHARE * available / (each * 2**20))
-    assert f"at most {fit:,} agents" in str(err.value) and "2 GiB available" in str(err.value)
+    total = "~4 GiB" if sensor else "~3 GiB"  # 200 x 22 MiB = 4.3 GiB, 200 x 13.5 MiB = 2.6 GiB
+    assert f"at most {fit:,} agents" in str(err.value) and f"{total}, with 2 GiB available" in str(err.value)
     assert f"~{each:g} MiB of its own" in str(err.value)
     launch.check_fleet(load_scenario(_team(tmp_path, fit, extra=SENSOR if sensor else "")), available)  # it fits
 
 
-def test_available_memory_is_read_from_the_kernel():
+def test_available_memory_is_read_from_the_kernel(tmp_path):
     got = launch.available_bytes()
     assert got is None or 2**26 < got < 2**50
+    meminfo = tmp_path / "meminfo"
+    meminfo.write_text("MemTotal:       24683532 kB\nMemFree:        22682204 kB\nMemAvailable:   1000 kB\n")
+    assert launch.available_bytes(str(meminfo)) == 1_024_000  # kB of 1024 bytes
+    meminfo.write_text("MemTotal:       24683532 kB\n")  # an old kernel: no MemAvailable
+    assert launch.available_bytes(str(meminfo)) is None
+    assert launch.available_bytes(str(tmp_path / "none")) is None
 
 
 def test_sigterm_while_the_team_starts_stops_the_starting_and_every_process(tmp_path):

@@ -160,10 +160,11 @@ def _port_free(port: int) -> bool:
     return True
 
 
-def available_bytes() -> int | None:
-    """The memory available to new processes (/proc/meminfo's MemAvailable), None where unknown."""
+def available_bytes(meminfo: str = "/proc/meminfo") -> int | None:
+    """The memory available to new processes (the kernel's MemAvailable, in kB there), None
+    where unknown."""
     try:
-        with open("/proc/meminfo") as f:
+        with open(meminfo) as f:
             for line in f:
                 if line.startswith("MemAvailable:"):
                     return int(line.split()[1]) * 1024
