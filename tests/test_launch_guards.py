@@ -100,6 +100,8 @@ def test_available_memory_is_read_from_the_kernel(tmp_path):
     meminfo = tmp_path / "meminfo"
     meminfo.write_text("MemTotal:       24683532 kB\nMemFree:        22682204 kB\nMemAvailable:   1000 kB\n")
     assert launch.available_bytes(str(meminfo)) == 1_024_000  # kB of 1024 bytes
+    meminfo.write_text("MemAvailable:\n")  # a line without its value
+    assert launch.available_bytes(str(meminfo)) is None
     meminfo.write_text("MemTotal:       24683532 kB\n")  # an old kernel: no MemAvailable
     assert launch.available_bytes(str(meminfo)) is None
     assert launch.available_bytes(str(tmp_path / "none")) is None

@@ -230,7 +230,8 @@ def test_the_crowd_check_counts_the_planners_collision_rows():
         x = rng.normal(0.0, 0.3, (n, dim))
         config = PlannerConfig(dim=dim, dt=0.1, speeds=0.2, formulation="socp", collision=CollisionConfig(0.01))
         i, _, _ = meeting_pairs(x, np.full(n, 0.02), 0.01)
-        assert size.crowd_pairs(config, x) == i.size > 1000
+        got = size.crowd_pairs(config, x)
+        assert isinstance(got, int) and got == i.size > 1000
 
 
 def test_the_crowd_check_is_for_the_cone_programs_collision_rows_only(tmp_path):
@@ -242,3 +243,17 @@ def test_the_crowd_check_is_for_the_cone_programs_collision_rows_only(tmp_path):
     assert _crowd_refusal(plain) is None
     sdp = _crowd_refusal(_crowd(tmp_path, 20000, formulation="sdp"))
     assert sdp is not None and "one SDP step would take" in sdp and "pairs of agents" not in sdp
+
+
+def test_the_crowd_check_leaves_the_other_backends_to_their_own_guards():
+    """The same dense starts, refused on the cone program, pass for every other backend."""
+    from coordinator import size
+    from coordinator.config import CollisionConfig, PlannerConfig
+    from coordinator.errors import ConfigError
+
+    x = np.random.default_rng(0).normal(0.0, 0.3, (20000, 2))
+    config = PlannerConfig(dim=2, dt=0.1, speeds=0.2, formulation="socp", collision=CollisionConfig(0.01))
+    with pytest.raises(ConfigError, match="pairs of agents"):
+        size.check_crowd(config, x, "cone")
+    for backend in ("newton", "sdp_ipm", "cvxpy"):
+        size.check_crowd(config, x, backend)
