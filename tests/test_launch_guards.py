@@ -46,7 +46,9 @@ def _up(*args, timeout=120):
 
 def _refused_before_anything_started(tmp_path, path):
     run, logs = f"t{uuid.uuid4().hex[:8]}", tmp_path / "logs"
-    out = _up(str(path), "--run", run, "--process-logs", str(logs))
+    # A refusal takes under a second; the short timeout bounds what a regression would start
+    # (the agents die with their launcher: PR_SET_PDEATHSIG).
+    out = _up(str(path), "--run", run, "--process-logs", str(logs), timeout=30)
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
