@@ -195,8 +195,24 @@ def _answer(sol) -> tuple[str, np.ndarray | None]:
     return _STATUS.get(name, name.lower()), None
 
 
+class _Lists:
+    """A CSC matrix as Clarabel's Python binding reads it (`data`, `indices`, `indptr`, `shape`,
+    `has_canonical_format`), its arrays as Python lists. The binding copies each array into Rust
+    element by element under the GIL; from a numpy array each element goes through a numpy
+    scalar, from a list it does not: the constructor of a 2,900 x 670 block took 4.4 ms from
+    numpy arrays and 3.7 ms from lists (docs/performance.md, session 18)."""
+
+    __slots__ = ("data", "indices", "indptr", "shape", "has_canonical_format")
+
+    def __init__(self, M: sp.csc_matrix) -> None:
+        self.data, self.indices, self.indptr = M.data.tolist(), M.indices.tolist(), M.indptr.tolist()
+        self.shape = M.shape
+        self.has_canonical_format = M.has_canonical_format
+
+
 def _run(clarabel, P, q, A, b, cones, options: dict):
-    solver = clarabel.DefaultSolver(P, q, A, b, cones, _settings(clarabel, options))
+    solver = clarabel.DefaultSolver(_Lists(P), np.asarray(q, dtype=float).tolist(), _Lists(A),
+                                    np.asarray(b, dtype=float).tolist(), cones, _settings(clarabel, options))
     solver.set_termination_callback(lambda _info: STOP.is_set())
     return solver.solve()
 
