@@ -257,3 +257,19 @@ def test_the_crowd_check_leaves_the_other_backends_to_their_own_guards():
         size.check_crowd(config, x, "cone")
     for backend in ("newton", "sdp_ipm", "cvxpy"):
         size.check_crowd(config, x, backend)
+
+
+def test_a_crowd_estimated_at_the_limit_is_taken(monkeypatch):
+    """The limit is the most a step may take: a crowd whose step is estimated at exactly
+    TIME_LIMIT_S runs, one a hair above it is refused."""
+    from coordinator import size
+    from coordinator.config import CollisionConfig, PlannerConfig
+    from coordinator.errors import ConfigError
+
+    x = np.random.default_rng(1).normal(0.0, 0.3, (500, 2))
+    config = PlannerConfig(dim=2, dt=0.1, speeds=0.2, formulation="socp", collision=CollisionConfig(0.01))
+    monkeypatch.setattr(size, "crowd_seconds", lambda pairs, dim: size.TIME_LIMIT_S)
+    size.check_crowd(config, x, "cone")
+    monkeypatch.setattr(size, "crowd_seconds", lambda pairs, dim: size.TIME_LIMIT_S * (1.0 + 1e-12))
+    with pytest.raises(ConfigError, match="limit 120 s"):
+        size.check_crowd(config, x, "cone")
