@@ -96,6 +96,20 @@ def test_the_fleet_check_holds_the_processes_to_the_memory_available(tmp_path, a
     launch.check_fleet(load_scenario(_team(tmp_path, fit, extra=SENSOR if sensor else "")), available)  # it fits
 
 
+@pytest.mark.parametrize("sensor", [False, True])
+def test_a_team_of_exactly_the_share_fits_and_one_agent_more_does_not(tmp_path, sensor):
+    """The share is the most the processes may take: 200 agents in exactly FLEET_SHARE of the
+    memory fit; 201 are refused, though they fit in all of it."""
+    each = (launch.AGENT_SENSOR_PRIVATE_MIB if sensor else launch.AGENT_PRIVATE_MIB) * 2**20
+    available = int(200 * each / launch.FLEET_SHARE)
+    assert launch.FLEET_SHARE * available == 200 * each  # exactly the share, no rounding
+    extra = SENSOR if sensor else ""
+    launch.check_fleet(load_scenario(_team(tmp_path, 200, extra=extra)), available)
+    assert 201 * each < available
+    with pytest.raises(ScenarioError, match="at most 200 agents"):
+        launch.check_fleet(load_scenario(_team(tmp_path, 201, extra=extra)), available)
+
+
 def test_available_memory_is_read_from_the_kernel(tmp_path):
     got = launch.available_bytes()
     assert got is None or 2**26 < got < 2**50
