@@ -240,6 +240,27 @@ def test_steplog_waits_for_a_late_pose_then_the_next_step_forces_it_out(recorder
                                                      ["1", "pose"], ["0", "waypoint"], ["1", "waypoint"]]
 
 
+def test_steplog_final_poses_wait_for_the_last_report_in_the_log(recorder):
+    """The world ends the last step on its own copy of the report; the log's copy may come
+    after the final poses. Waiting for the final poses waits for it too, so the last step
+    is written whole and the report stays in its step."""
+    log = StepLog(recorder, RUN, start_ns=1000, dt_ns=10)
+    for key, data in [*_state(0, 1000), _pose(0, 0, 1000), _waypoint(0, 0, 1000)]:
+        log.add(key, data)
+    log.end_step(0, (0,))  # the world has the report; the log has not
+    for key, data in [*_state(1, 1010), _pose(0, 1, 1010)]:
+        log.add(key, data)
+    assert not log.wait_poses(1, (0,), 0.0)  # the final poses are in, step 0's report is not
+    log.add(*_report(0, 1000, (0,)))
+    assert log.wait_poses(1, (0,), 0.0)
+    log.end_step(1, (0,), report=False)
+    log.close()
+    assert _logged(recorder) == [
+        (["world", "clock"], 1000), (["world", "targets"], 1000), (["0", "pose"], 1000),
+        (["0", "waypoint"], 1000), (["coordinator", "report"], 1000),
+        (["world", "clock"], 1010), (["world", "targets"], 1010), (["0", "pose"], 1010)]
+
+
 def test_wall_log_keeps_arrival_order_and_drops_resends(recorder):
     log = WallLog(recorder)
     for key, data in [_pose(0, 0, 5), _pose(0, 0, 5), _pose(0, 0, 6)]:

@@ -142,14 +142,18 @@ class StepLog:
 
     def wait_poses(self, k: int, agents: tuple[int, ...], timeout_s: float) -> bool:
         """Block until every agent's pose naming step k is in (estimating: and its measurement
-        of the final targets) (False after the timeout)."""
+        of the final targets) and every earlier step is written (False after the timeout).
+        The earlier steps too: the world ends step k - 1 on its own subscription's report, and
+        the log's copy of that report may come later (zenoh orders neither subscription after
+        the other); a run that ended at the poses alone wrote step k - 1 without its report,
+        which then went to the last step."""
         keys = {P.pose_key(self.run, i) for i in agents}
         if self.estimating:
             keys |= {P.measurement_key(self.run, i) for i in agents}
 
         def arrived() -> bool:
             entry = self._steps.get(k)
-            return self._open > k or (entry is not None and keys <= entry.named)
+            return self._open > k or (self._open == k and entry is not None and keys <= entry.named)
         with self._lock:
             return self._lock.wait_for(arrived, timeout_s)
 
