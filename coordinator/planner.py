@@ -95,7 +95,7 @@ class Planner:
         key = (n, m)
         if key not in self._problems:
             shape, kind = self._shape(n, m), self.backend(n, m)
-            size.check(self.config, n, m, kind)
+            size.check(self.config, n, m, kind, lambda k: self.backend(k, m))
             if kind == "newton":
                 self._problems[key] = fast_step.FastSocpStep(shape)
             elif kind == "cone":
@@ -125,7 +125,7 @@ class Planner:
         """Refuse, in one line (ConfigError), a team whose step would not fit (coordinator.size),
         and starts (n, d) so dense that its collision rows would not (size.check_crowd)."""
         backend = self.backend(n, m)
-        size.check(self.config, n, m, backend)
+        size.check(self.config, n, m, backend, lambda k: self.backend(k, m))
         if starts is not None:
             size.check_crowd(self.config, starts, backend)
 

@@ -113,32 +113,47 @@ def cvxpy_fits(config, n: int, m: int) -> bool:
     return cvxpy_bytes(config, n, m) <= MEMORY_LIMIT and cvxpy_seconds(config, n, m) <= TIME_LIMIT_S
 
 
-def check(config, n: int, m: int, backend: str) -> None:
+def check(config, n: int, m: int, backend: str, backend_for=None) -> None:
     """Refuse (ConfigError, one line) a configuration whose step would not fit; backend is
-    the planner's choice for it ("cone", "newton", "sdp_ipm" or "cvxpy")."""
+    the planner's choice for it ("cone", "newton", "sdp_ipm" or "cvxpy"), backend_for(k) its
+    choice for k agents (default: the same backend at every size). The line's "at most N agents
+    fit" is a team that passes this whole check on its own backend, and N + 1 agents do not:
+    N found by bisection over both limits, so a team sized by the line is not refused again by
+    the other limit or on another backend."""
+    why = _refusal(config, n, m, backend)
+    if why is None:
+        return
+    if "{fit}" in why:
+        backend_for = backend_for or (lambda k: backend)
+        fit = _largest(lambda k: _refusal(config, k, m, backend_for(k)) is None, n)
+        why = why.replace("{fit}", str(fit))
+    raise ConfigError(why)
+
+
+def _refusal(config, n: int, m: int, backend: str) -> str | None:
+    """Why a step of n agents on this backend would not fit (its "{fit}" for the team that
+    does, `check`), or None where it fits."""
     if backend == "cvxpy":
         need = cvxpy_bytes(config, n, m)
         if need > MEMORY_LIMIT:
-            fit = _largest(lambda k: cvxpy_bytes(config, k, m) <= MEMORY_LIMIT, n)
-            raise ConfigError(f"{_fields(config, n)}: the step's program (cvxpy, every agent pair) would "
-                              f"need ~{need / 2**30:.0f} GiB (limit {MEMORY_LIMIT / 2**30:.0f} GiB); "
-                              f"at most {fit} agents fit, or {_instead(config)}")
+            return (f"{_fields(config, n)}: the step's program (cvxpy, every agent pair) would "
+                    f"need ~{need / 2**30:.0f} GiB (limit {MEMORY_LIMIT / 2**30:.0f} GiB); "
+                    f"at most {{fit}} agents fit, or {_instead(config)}")
         need = cvxpy_seconds(config, n, m)
         if need > TIME_LIMIT_S:
-            fit = _largest(lambda k: cvxpy_seconds(config, k, m) <= TIME_LIMIT_S, n)
-            raise ConfigError(f"{_fields(config, n)}: one step of the program (cvxpy + Clarabel, its LMIs dense in "
-                              f"Clarabel's KKT system) would take ~{need:.0f} s (limit {TIME_LIMIT_S:.0f} s); "
-                              f"at most {fit} agents fit, or {_instead(config)}")
+            return (f"{_fields(config, n)}: one step of the program (cvxpy + Clarabel, its LMIs dense in "
+                    f"Clarabel's KKT system) would take ~{need:.0f} s (limit {TIME_LIMIT_S:.0f} s); "
+                    f"at most {{fit}} agents fit, or {_instead(config)}")
     elif backend == "newton" and 8.0 * m * m * n > MEMORY_LIMIT:  # solver FAST named explicitly
-        raise ConfigError(f"{_fields(config, n)}, targets: {m}: the SOCP's dual Newton keeps an m x m matrix "
-                          f"per agent (~{8.0 * m * m * n / 2**30:.0f} GiB); solver.name = 'auto' solves it as a "
-                          "sparse cone program")
+        return (f"{_fields(config, n)}, targets: {m}: the SOCP's dual Newton keeps an m x m matrix "
+                f"per agent (~{8.0 * m * m * n / 2**30:.0f} GiB); solver.name = 'auto' solves it as a "
+                "sparse cone program")
     elif backend == "sdp_ipm":
         need = sdp_seconds(config, n)
         if need > TIME_LIMIT_S:
-            fit = _largest(lambda k: sdp_seconds(config, k) <= TIME_LIMIT_S, n)
-            raise ConfigError(f"{_fields(config, n)}: one SDP step would take ~{need:.0f} s "
-                              f"(limit {TIME_LIMIT_S:.0f} s); at most {fit} agents fit, or {_instead(config)}")
+            return (f"{_fields(config, n)}: one SDP step would take ~{need:.0f} s "
+                    f"(limit {TIME_LIMIT_S:.0f} s); at most {{fit}} agents fit, or {_instead(config)}")
+    return None
 
 
 def crowd_pairs(config, x) -> int:

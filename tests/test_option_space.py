@@ -77,6 +77,39 @@ def test_every_combination_is_on_a_fast_path_or_refused_in_one_line(n):
     assert "refused" in seen.values() and "cone" in seen.values()
 
 
+def _refusal(cfg: PlannerConfig, n: int, m: int = 3) -> str | None:
+    try:
+        Planner(cfg).check_size(n, m)
+    except ConfigError as err:
+        return str(err)
+    return None
+
+
+def test_the_team_a_refusal_says_fits_does_and_one_more_agent_does_not():
+    """"At most N agents fit": N agents pass the whole check, on the backend the planner picks
+    for N, and N + 1 do not. Before, N came from the one limit that refused: a team sized by the
+    line could be refused again by the other limit (k = 3 by combinations, 60 agents: "at most
+    38", then at 38 "at most 36"), and 32 cells at 1000 agents named fewer than fit (the
+    structured interior point takes more than cvxpy)."""
+    import dataclasses
+    import re
+
+    kinds = set()
+    for solver in ("auto", "CLARABEL"):
+        for n in (60, 150, 1000):
+            for combo in SPACE:
+                cfg = dataclasses.replace(config(*combo), solver=SolverConfig(solver))
+                line = _refusal(cfg, n)
+                if line is None:
+                    continue
+                kinds.add("GiB" if "GiB" in line else "cvxpy + Clarabel" if "cvxpy + Clarabel" in line else "SDP")
+                fit = int(re.search(r"at most (\d+) agents fit", line).group(1))
+                assert 1 <= fit < n, (combo, solver, n, line)
+                assert _refusal(cfg, fit) is None, (combo, solver, n, fit, _refusal(cfg, fit))
+                assert _refusal(cfg, fit + 1) is not None, (combo, solver, n, fit)
+    assert kinds == {"GiB", "cvxpy + Clarabel", "SDP"}  # every limit's line was tried
+
+
 def test_small_teams_reach_the_reference_only_where_no_fast_path_builds():
     """At 8 agents nothing is refused; cvxpy only for what no fast path builds (an LMI under
     min_motion or min_trace_covariance, or fewer agents than the structured interior point takes)."""
