@@ -1,0 +1,105 @@
+"""The size guard's estimates and lines (coordinator/size.py `check`, `_refusal`, `cvxpy_fits`,
+`sdp_seconds`), in process: the figures a refusal gives are the estimates', each limit holds
+at its boundary, the dual Newton's m x m matrices are refused past 8 GiB, and the SDP's time
+counts its LMIs. The mutation run of these functions (docs/testing.md, session 18) found each
+of these untested."""
+
+import dataclasses
+
+import pytest
+
+from coordinator import size
+from coordinator.config import SolverConfig
+from coordinator.errors import ConfigError
+from coordinator.planner import Planner
+from test_option_space import config
+
+
+def _line(cfg, n: int, m: int = 3) -> str | None:
+    try:
+        Planner(cfg).check_size(n, m)
+    except ConfigError as err:
+        return str(err)
+    return None
+
+
+def _clarabel(*combo):
+    return dataclasses.replace(config(*combo), solver=SolverConfig("CLARABEL"))
+
+
+COLLISION = ("socp", "max_lambda2_visibility", True, None, None, 2)  # cvxpy: every pair's rows
+LMI = ("sdp", "max_lambda2_visibility", False, "lmi", None, 2)  # cvxpy: the LMIs dense in the KKT
+
+
+def _time_bound(cfg) -> int:
+    """The least team whose cvxpy step is past the time limit while its memory fits."""
+    n = next(k for k in range(10, 200) if size.cvxpy_seconds(cfg, k, 3) > size.TIME_LIMIT_S)
+    assert size.cvxpy_bytes(cfg, n, 3) <= size.MEMORY_LIMIT
+    return n
+
+
+def test_the_memory_line_gives_the_programs_estimate_and_the_limit():
+    cfg = _clarabel(*COLLISION)
+    line = _line(cfg, 150)
+    assert f"would need ~{size.cvxpy_bytes(cfg, 150, 3) / 2**30:.0f} GiB (limit 8 GiB)" in line, line
+    assert size.cvxpy_bytes(cfg, 150, 3) / 2**30 > 10  # ~15 GiB: the figure is not the limit's
+
+
+def test_the_time_line_gives_the_programs_estimate_and_the_limit():
+    cfg = _clarabel(*LMI)
+    n = _time_bound(cfg)
+    line = _line(cfg, n)
+    assert "cvxpy + Clarabel" in line and f"would take ~{size.cvxpy_seconds(cfg, n, 3):.0f} s (limit 120 s)" in line
+
+
+def test_cvxpy_fits_needs_both_limits():
+    cfg = _clarabel(*LMI)
+    n = _time_bound(cfg)
+    assert size.cvxpy_fits(cfg, 60, 3)  # 1.1 GiB, 34 s
+    assert not size.cvxpy_fits(cfg, n, 3)  # memory fits, time does not
+    assert not size.cvxpy_fits(_clarabel(*COLLISION), 150, 3)  # memory does not
+    assert size.cvxpy_fits(_clarabel(*COLLISION), 100, 3)
+
+
+def test_the_sdp_step_time_counts_its_lmis_and_grows_as_n_cubed():
+    """The network LMI and the visibility LMI (no k-coverage) on the interior point: twice the
+    one LMI's time; ~192 s at 1000 agents for one (docs/performance.md, session 16)."""
+    two, one = config(*LMI), config("sdp", "max_lambda2_visibility", False, "lmi", (2, None), 2)
+    assert size.sdp_seconds(one, 1000) == pytest.approx(192.0, rel=0.01)
+    assert size.sdp_seconds(two, 1000) == pytest.approx(2 * size.sdp_seconds(one, 1000))
+    assert size.sdp_seconds(config("sdp", "max_lambda2_visibility", False, None, None, 2), 1000) == \
+        pytest.approx(size.sdp_seconds(one, 1000))  # the visibility LMI alone
+    assert size.sdp_seconds(one, 2000) == pytest.approx(8 * size.sdp_seconds(one, 1000))
+    line = _line(two, 1000)
+    assert f"would take ~{size.sdp_seconds(two, 1000):.0f} s (limit 120 s)" in line and "at most 678 agents" in line
+    assert "at most 854 agents" in _line(one, 1000)
+
+
+def test_the_dual_newton_is_refused_past_8_gib_of_its_matrices():
+    """solver FAST keeps an m x m matrix per agent: 1000 agents and 1037 targets are 8.01 GiB,
+    1036 targets 7.996 GiB."""
+    fast = dataclasses.replace(config("socp", "max_lambda2_visibility", False, None, None, 2),
+                               solver=SolverConfig("FAST"))
+    assert Planner(fast).backend(1000, 1037) == "newton"
+    line = _line(fast, 1000, 1037)
+    assert line is not None and "targets: 1037" in line and "(~8 GiB)" in line and "solver.name = 'auto'" in line
+    assert _line(fast, 1000, 1036) is None
+
+
+@pytest.mark.parametrize("limit", ["memory", "time", "sdp"])
+def test_each_limit_is_the_most_a_step_may_take(monkeypatch, limit):
+    """At exactly a limit the step runs; a hair above it is refused."""
+    cfg = config(*LMI)
+    at = {"memory": size.MEMORY_LIMIT, "time": size.TIME_LIMIT_S, "sdp": size.TIME_LIMIT_S}[limit]
+    backend = "sdp_ipm" if limit == "sdp" else "cvxpy"
+
+    def patch(value):
+        monkeypatch.setattr(size, "cvxpy_bytes", lambda *a: value if limit == "memory" else 0.0)
+        monkeypatch.setattr(size, "cvxpy_seconds", lambda *a: value if limit == "time" else 0.0)
+        monkeypatch.setattr(size, "sdp_seconds", lambda *a: value if limit == "sdp" else 0.0)
+
+    patch(at)
+    size.check(cfg, 50, 3, backend)
+    patch(at * (1.0 + 1e-12))
+    with pytest.raises(ConfigError):
+        size.check(cfg, 50, 3, backend)
