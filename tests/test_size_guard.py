@@ -103,3 +103,31 @@ def test_each_limit_is_the_most_a_step_may_take(monkeypatch, limit):
     patch(at * (1.0 + 1e-12))
     with pytest.raises(ConfigError):
         size.check(cfg, 50, 3, backend)
+
+
+def test_the_sdp_step_time_counts_only_the_network_lmi_and_the_sdps_visibility_lmi():
+    """The spanning tree is no LMI; the SOCP's visibility is no LMI; a program with neither still
+    costs one (its trace LMIs)."""
+    one = size.sdp_seconds(config("sdp", "max_lambda2_visibility", False, "lmi", (2, None), 2), 1000)
+    assert size.sdp_seconds(config("sdp", "max_lambda2_visibility", False, "spanning_tree", None, 2), 1000) == \
+        pytest.approx(one)
+    assert size.sdp_seconds(config("socp", "max_lambda2_visibility", False, "lmi", None, 2), 1000) == pytest.approx(one)
+    assert size.sdp_seconds(config("sdp", "min_trace_covariance", False, None, (2, None), 2), 1000) == \
+        pytest.approx(one)
+
+
+def test_each_backend_is_held_to_its_own_limit_only():
+    """The m x m matrices are the dual Newton's alone: the same 1037 targets pass on the cone
+    program and, for a small team, on the SDP interior point."""
+    cfg = config(*LMI)
+    size.check(cfg, 1000, 1037, "cone")
+    size.check(cfg, 100, 4000, "sdp_ipm")
+    with pytest.raises(ConfigError, match="dual Newton"):
+        size.check(cfg, 1000, 1037, "newton")
+
+
+def test_cvxpy_fits_at_exactly_both_limits(monkeypatch):
+    cfg = config(*LMI)
+    monkeypatch.setattr(size, "cvxpy_bytes", lambda *a: size.MEMORY_LIMIT)
+    monkeypatch.setattr(size, "cvxpy_seconds", lambda *a: size.TIME_LIMIT_S)
+    assert size.cvxpy_fits(cfg, 50, 3)
