@@ -86,7 +86,9 @@ def coordinator_main(argv: Sequence[str] | None = None) -> int:
                                 "(start this one with --standby to take over when it is lost)")
             if not leads:
                 log.info("%s stands by in run %r", name, ns.run)
-            if not node.wait_for_team(ns.team_timeout):
+            log.info("%s waits up to %.0fs for the %d agents of run %r", name, ns.team_timeout,
+                     sc.n_agents, ns.run)
+            if not node.wait_for_team(ns.team_timeout) and not stop.is_set():
                 log.warning("only %d of %d agents alive after %.0fs: planning for those",
                             len(node.live_agents()), sc.n_agents, ns.team_timeout)
             start = node.first_step(ns.team_timeout) if ns.mode == "lockstep" else 0
