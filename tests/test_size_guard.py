@@ -131,3 +131,35 @@ def test_cvxpy_fits_at_exactly_both_limits(monkeypatch):
     monkeypatch.setattr(size, "cvxpy_bytes", lambda *a: size.MEMORY_LIMIT)
     monkeypatch.setattr(size, "cvxpy_seconds", lambda *a: size.TIME_LIMIT_S)
     assert size.cvxpy_fits(cfg, 50, 3)
+
+
+def test_the_sdp_step_time_grows_as_the_dimension_squared():
+    """R^3: 9/4 of R^2's time (d^2 of the Schur complement's d n columns, squared over n^3)."""
+    r2, r3 = config(*LMI), config(*LMI[:-1], 3)
+    assert size.sdp_seconds(r3, 400) == pytest.approx(9 / 4 * size.sdp_seconds(r2, 400))
+    assert size.sdp_seconds(r3, 150) == pytest.approx(40 * 12 * 9 * 150**3 * 2 / size.SDP_FLOPS)
+
+
+def test_the_dual_newton_at_exactly_8_gib_runs():
+    """1024 agents x 1024 targets x 1024 x 8 bytes is 8 GiB to the byte: at the limit, not past it."""
+    fast = dataclasses.replace(config("socp", "max_lambda2_visibility", False, None, None, 2),
+                               solver=SolverConfig("FAST"))
+    assert 8.0 * 1024 * 1024 * 1024 == size.MEMORY_LIMIT
+    size.check(fast, 1024, 1024, "newton")
+    with pytest.raises(ConfigError, match="dual Newton"):
+        size.check(fast, 1025, 1024, "newton")
+
+
+@pytest.mark.parametrize("most", [1, 2, 3, 7, 499, 999, 1000])
+def test_the_largest_team_that_fits_is_found_by_bisection(most):
+    """`_largest` finds the last k that fits (1 always does) in O(log n) looks, not one by one:
+    a refusal's "at most N" costs ~log2(n) size estimates."""
+    looked = []
+
+    def fits(k):
+        looked.append(k)
+        return k <= most
+
+    assert size._largest(fits, 1000) == most
+    assert len(looked) <= 11, looked  # ceil(log2(1000)) + 1
+    assert all(1 <= k <= 1000 for k in looked)
