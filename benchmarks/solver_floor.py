@@ -6,8 +6,10 @@ planner builds (swarm bench's instances with every constraint on, or a scenario'
     python benchmarks/solver_floor.py --scenario-agents 1000 [--steps 12]   # the issue's N(0, 0.3) scenario
 
 For the last step's program it prints: Clarabel's setup, solve, iterations and time per
-iteration (the planner's settings, conic.FAST); a QDLDL factorisation (the `qdldl` package,
-cvxpy's dependency: the same LDL^T code as Clarabel's default) of Clarabel's own KKT matrix
+iteration (the planner's settings, conic.FAST); the same for the program with only the
+collision rows that bind at its optimum (the floor of any constraint generation: the rows
+that bind, known before the solve); a QDLDL factorisation (the `qdldl` package, cvxpy's
+dependency: the same LDL^T code as Clarabel's default) of Clarabel's own KKT matrix
 [[d I, A^T], [A, -(W^2 + d I)]]; and of the reduced normal matrix A_s^T W^-2 A_s (an
 interior point on the normal equations, with the rows of more than 40 entries, the target
 rows, left to a small dense Schur complement). W is a random positive scaling with the
@@ -36,9 +38,18 @@ DENSE_ROW = 40
 
 
 def captured(ns: argparse.Namespace) -> dict:
-    """The last cone program the planner solved (A, b, q, cones) on ns's run."""
-    programs = []
-    solve = conic.Program.solve
+    """The last cone program the planner solved (A, b, q, cones, and `collision`: the range of
+    its hard collision rows) on ns's run."""
+    import coordinator.solvers.socp_step as socp_step
+
+    programs, marks = [], {}
+    solve, pairs = conic.Program.solve, socp_step._pairs
+
+    def mark(prog, layout, data):
+        start, c = prog.height, data.collision
+        rows = 0 if c is None else c.size if layout.keep_collision is None else int(layout.keep_collision.sum())
+        pairs(prog, layout, data)
+        marks["collision"] = (start, start + rows)
 
     def keep(self, options=None):
         A = sp.csc_matrix((np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
@@ -46,10 +57,12 @@ def captured(ns: argparse.Namespace) -> dict:
         q = np.zeros(self.size)
         for cols, values in self.q:
             np.add.at(q, cols, values)
-        programs.append({"A": A, "b": np.concatenate(self.b), "q": q, "cones": list(self.cones)})
+        programs.append({"A": A, "b": np.concatenate(self.b), "q": q, "cones": list(self.cones),
+                         "collision": marks.pop("collision", (0, 0))})
         return solve(self, options)
 
     conic.Program.solve = keep
+    socp_step._pairs = mark
     try:
         if ns.scenario_agents:
             import scenario_constraints as sc
@@ -73,8 +86,20 @@ def captured(ns: argparse.Namespace) -> dict:
             for _ in range(ns.steps + 1):
                 x = planner.step(x, o).waypoints
     finally:
-        conic.Program.solve = solve
+        conic.Program.solve, socp_step._pairs = solve, pairs
     return programs[-1]
+
+
+def without_rows(A: sp.csc_matrix, b: np.ndarray, cones: list, drop: np.ndarray):
+    """(A, b, cones) without the rows `drop` (nonnegative rows only)."""
+    keep = np.ones(A.shape[0], dtype=bool)
+    keep[drop] = False
+    out, at = [], 0
+    for kind, *rest in cones:
+        rows = rest[0] if kind == "l" else rest[1] * (rest[0] if kind == "q" else rest[0] * (rest[0] + 1) // 2)
+        out.append(("l", int(keep[at:at + rows].sum())) if kind == "l" else (kind, *rest))
+        at += rows
+    return sp.csr_matrix(A)[keep].tocsc(), b[keep], out
 
 
 def scaling(cones: list, rng: np.random.Generator) -> sp.csr_matrix:
@@ -117,15 +142,26 @@ def main(argv=None) -> int:
     P = sp.csc_matrix((n, n))
     spec = conic._cones(clarabel, cones)
 
-    setup, solve, iterations = [], [], 0
-    for _ in range(5):
-        start = time.perf_counter()
-        solver = clarabel.DefaultSolver(P, q, A, b, spec, conic._settings(clarabel, conic.FAST))
-        mid = time.perf_counter()
-        iterations = solver.solve().iterations
-        setup.append(mid - start)
-        solve.append(time.perf_counter() - mid)
-    clarabel_setup, clarabel_solve = 1e3 * statistics.median(setup), 1e3 * statistics.median(solve)
+    def clarabel_times(A, b, spec):
+        setup, solve, sol = [], [], None
+        for _ in range(5):
+            start = time.perf_counter()
+            solver = clarabel.DefaultSolver(P, q, A, b, spec, conic._settings(clarabel, conic.FAST))
+            mid = time.perf_counter()
+            sol = solver.solve()
+            setup.append(mid - start)
+            solve.append(time.perf_counter() - mid)
+        return 1e3 * statistics.median(setup), 1e3 * statistics.median(solve), sol
+
+    clarabel_setup, clarabel_solve, sol = clarabel_times(A, b, spec)
+    iterations = sol.iterations
+    # the floor of a constraint generation: the same program with only the collision rows that
+    # bind at its optimum (slack < 1e-7), as if they were known before the solve
+    lo, hi = prog["collision"]
+    slack = b[lo:hi] - A[lo:hi] @ np.asarray(sol.x)
+    idle = lo + np.flatnonzero(slack >= 1e-7)
+    Ab, bb, cb = without_rows(A, b, cones, idle)
+    bind_setup, bind_solve, bind_sol = clarabel_times(Ab, bb, conic._cones(clarabel, cb))
 
     rng = np.random.default_rng(0)
     W2 = scaling(cones, rng)
@@ -150,6 +186,9 @@ def main(argv=None) -> int:
     print(f"program: {m} rows x {n} columns, {A.nnz} entries, {int(dense.sum())} rows of more than {DENSE_ROW} entries")
     print(f"Clarabel: setup {clarabel_setup:.1f} ms, solve {clarabel_solve:.1f} ms, {iterations} iterations, "
           f"{clarabel_solve / max(iterations, 1):.2f} ms an iteration")
+    print(f"the binding collision rows alone ({hi - lo - idle.size} of {hi - lo}): setup {bind_setup:.1f} ms, "
+          f"solve {bind_solve:.1f} ms, {bind_sol.iterations} iterations, the same optimum to "
+          f"{abs(bind_sol.obj_val - sol.obj_val):.1e}")
     print(f"QDLDL of Clarabel's KKT matrix ({m + n} x {m + n}, L {kkt_l} entries): {kkt_ms:.2f} ms")
     print(f"QDLDL of the reduced normal matrix ({touched.size} x {touched.size}, L {normal_l} entries): {normal_ms:.2f} ms")
     return 0
