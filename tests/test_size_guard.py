@@ -163,3 +163,24 @@ def test_the_largest_team_that_fits_is_found_by_bisection(most):
     assert size._largest(fits, 1000) == most
     assert len(looked) <= 11, looked  # ceil(log2(1000)) + 1
     assert all(1 <= k <= 1000 for k in looked)
+
+
+def test_the_memory_estimate_is_what_cvxpy_took_or_more():
+    """The two measurements the estimate is fitted to (coordinator/size.py): the SOCP with
+    collision at 150 agents held 8.8 GB resident; with the network LMI it was killed past 24 GB.
+    The estimate is at least that, and not more than twice it where the run finished."""
+    collision = _clarabel(*COLLISION)
+    assert 8.8e9 <= size.cvxpy_bytes(collision, 150, 3) <= 2 * 8.8e9
+    assert size.cvxpy_bytes(_clarabel("socp", "max_lambda2_visibility", False, "lmi", None, 2), 150, 3) >= 24e9
+    assert size.cvxpy_bytes(collision, 150, 3) > 10 * size.cvxpy_bytes(_clarabel(*COLLISION[:2], False, None, None, 2), 150, 3)
+
+
+@pytest.mark.parametrize("n, lmis, measured", [(30, 2, 0.9), (40, 2, 2.3), (50, 2, 8.5), (60, 2, 25.0), (60, 1, 5.5)])
+def test_the_time_estimate_is_within_a_factor_of_the_measured_step(n, lmis, measured):
+    """min_trace_covariance on the SDP through cvxpy + Clarabel, 3 targets: its visibility LMIs of
+    size n + 3 (two without the weights' cutoff, one with it) took these seconds a step
+    (coordinator/size.py's docstring); the estimate is within 2.5x of each."""
+    cfg = _clarabel("sdp", "min_trace_covariance", False, None, None, 2)
+    cfg = dataclasses.replace(cfg, sensing=dataclasses.replace(cfg.sensing, cutoff=lmis == 1))
+    assert size._visibility_lmis(cfg) == lmis
+    assert measured / 2.5 <= size.cvxpy_seconds(cfg, n, 3) <= 2.5 * measured
