@@ -2,7 +2,8 @@
 `sdp_seconds`), in process: the figures a refusal gives are the estimates', each limit holds
 at its boundary, the dual Newton's m x m matrices are refused past 8 GiB, and the SDP's time
 counts its LMIs. The mutation run of these functions (docs/testing.md, session 18) found each
-of these untested."""
+of these untested. Session 19's run of cvxpy_bytes and cvxpy_seconds: the estimates against the
+measurements they are fitted to, and the refusal lines users read, whole (LINES)."""
 
 import dataclasses
 
@@ -184,3 +185,53 @@ def test_the_time_estimate_is_within_a_factor_of_the_measured_step(n, lmis, meas
     cfg = dataclasses.replace(cfg, sensing=dataclasses.replace(cfg.sensing, cutoff=lmis == 1))
     assert size._visibility_lmis(cfg) == lmis
     assert measured / 2.5 <= size.cvxpy_seconds(cfg, n, 3) <= 2.5 * measured
+
+
+# The refusal lines users read, whole, for seven configurations chosen so that each term of
+# cvxpy_bytes and cvxpy_seconds decides at least one of them: a change to any term that moves a
+# line anywhere in the option space (tests/test_option_space.SPACE x solvers "auto" and
+# "CLARABEL" x 30 to 5000 agents x 3 or 20 targets) moves one of these (the mutation run of
+# session 19, docs/testing.md). A recalibration of the estimates changes them on purpose:
+# update them, and docs/perf's sweep tables, with the new lines.
+# (solver, combination as tests/test_option_space.config takes it, agents, targets, the line)
+LINES = [
+    ('auto', ('sdp', 'min_trace_covariance', True, 'lmi', (2, 'combinations'), 3), 5000, 3,
+     "agents: 5000, formulation = 'sdp', objective = 'min_trace_covariance', network.method = "
+     "'lmi', [collision], coverage.method = 'combinations': the step's program (cvxpy, every agent "
+     'pair) would need ~97831893 GiB (limit 8 GiB); at most 400 agents fit, or network.method = '
+     "'spanning_tree' and [coverage] method = 'sum_smallest' (the sparse cone program with the "
+     "trace LMIs), or formulation = 'socp'"),
+    ('CLARABEL', ('sdp', 'max_lambda2_visibility', False, 'lmi', None, 2), 1000, 3,
+     "agents: 1000, formulation = 'sdp', network.method = 'lmi', solver.name = 'CLARABEL': the "
+     "step's program (cvxpy, every agent pair) would need ~78438 GiB (limit 8 GiB); at most 74 "
+     "agents fit, or solver.name = 'auto' (the sparse fast paths)"),
+    ('auto', ('socp', 'max_lambda2_visibility', False, None, (3, 'combinations'), 2), 30, 3,
+     "agents: 30, formulation = 'socp', coverage.method = 'combinations': one step of the program "
+     "(cvxpy + Clarabel, its LMIs dense in Clarabel's KKT system) would take ~3890687 s (limit 120 "
+     "s); at most 28 agents fit, or coverage.method = 'sum_smallest' (O(n) per target)"),
+    ('CLARABEL', ('socp', 'max_lambda2_visibility', False, 'spanning_tree', (2, None), 2), 1000, 3,
+     "agents: 1000, formulation = 'socp', network.method = 'spanning_tree', coverage.method = "
+     "'sum_smallest', solver.name = 'CLARABEL': the step's program (cvxpy, every agent pair) would "
+     "need ~33461 GiB (limit 8 GiB); at most 124 agents fit, or solver.name = 'auto' (the sparse "
+     'fast paths)'),
+    ('CLARABEL', ('socp', 'min_trace_covariance', False, None, None, 3), 5000, 3,
+     "agents: 5000, formulation = 'socp', objective = 'min_trace_covariance', solver.name = "
+     "'CLARABEL': the step's program (cvxpy, every agent pair) would need ~18 GiB (limit 8 GiB); "
+     "at most 3343 agents fit, or solver.name = 'auto' (the sparse fast paths)"),
+    ('auto', ('sdp', 'min_trace_covariance', False, 'spanning_tree', (3, 'combinations'), 3), 5000, 20,
+     "agents: 5000, formulation = 'sdp', objective = 'min_trace_covariance', network.method = "
+     "'spanning_tree', coverage.method = 'combinations': the step's program (cvxpy, every agent "
+     'pair) would need ~18619041880492 GiB (limit 8 GiB); at most 28 agents fit, or [coverage] '
+     "method = 'sum_smallest' (the sparse cone program with the trace LMIs), or formulation = "
+     "'socp'"),
+    ('auto', ('sdp', 'max_lambda2_visibility', False, 'spanning_tree', (3, 'combinations'), 3), 5000, 3,
+     "agents: 5000, formulation = 'sdp', network.method = 'spanning_tree', coverage.method = "
+     "'combinations': the step's program (cvxpy, every agent pair) would need ~418964842474 GiB "
+     "(limit 8 GiB); at most 28 agents fit, or coverage.method = 'sum_smallest' (O(n) per target)"),
+]
+
+
+@pytest.mark.parametrize("solver, combo, n, m, line", LINES)
+def test_the_refusal_lines_users_read(solver, combo, n, m, line):
+    cfg = dataclasses.replace(config(*combo), solver=SolverConfig(solver))
+    assert _line(cfg, n, m) == line
