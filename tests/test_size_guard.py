@@ -235,3 +235,20 @@ LINES = [
 def test_the_refusal_lines_users_read(solver, combo, n, m, line):
     cfg = dataclasses.replace(config(*combo), solver=SolverConfig(solver))
     assert _line(cfg, n, m) == line
+
+
+def test_the_sdp_counts_a_second_visibility_lmi_only_for_tails_it_keeps():
+    """With the weights' cutoff, an ascent objective keeps a second LMI for the tails only when
+    track_tails > 0; without the cutoff there are always two."""
+    cfg = config("sdp", "max_lambda2_visibility", False, None, None, 2)
+    assert cfg.sensing.cutoff and cfg.sensing.track_tails > 0 and size._visibility_lmis(cfg) == 2
+    none = dataclasses.replace(cfg, sensing=dataclasses.replace(cfg.sensing, track_tails=0.0))
+    assert size._visibility_lmis(none) == 1
+    uncut = dataclasses.replace(none, sensing=dataclasses.replace(none.sensing, cutoff=False))
+    assert size._visibility_lmis(uncut) == 2
+
+
+def test_the_time_of_a_solver_other_than_clarabel_is_not_estimated():
+    assert size.cvxpy_seconds(_clarabel(*LMI), 150, 3) > 0.0
+    other = dataclasses.replace(config(*LMI), solver=SolverConfig("SCS"))
+    assert size.cvxpy_seconds(other, 150, 3) == 0.0
