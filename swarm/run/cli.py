@@ -17,8 +17,9 @@ import threading
 from typing import Callable, Sequence
 
 USER_ERROR = 2
-# After SIGTERM / Ctrl-C, how long the step in progress may take to end (s).
-GRACE_S = 0.8
+# After SIGTERM / Ctrl-C, how long the step in progress may take to end (s); then the logs are
+# closed and the process leaves: 0.90-1.01 s in all with 0.8 on a 3000-agent step (session 19).
+GRACE_S = 0.5
 
 
 def _sim(ns: argparse.Namespace) -> int:
