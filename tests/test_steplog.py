@@ -9,6 +9,7 @@ import pytest
 
 from swarm import protocol as P
 from test_bus import RUN, _logged, _pose, _report, _state, _waypoint, recorder  # noqa: F401 - the fixture
+from worldsim import steplog
 from worldsim.steplog import StepLog
 
 START, DT = 1000, 10
@@ -79,10 +80,10 @@ def test_the_last_step_is_written_by_the_done_clock_and_only_a_true_done(recorde
     assert written(log) == 2
 
 
-@pytest.mark.parametrize("step", [True, 0.5, "1", -1, 2, 5])
+@pytest.mark.parametrize("step", [True, 0.5, "1", -1, steplog.LEAD + 1, 50])
 def test_a_message_whose_step_is_not_the_next_one_goes_to_the_step_in_progress(recorder, step):  # noqa: F811
-    """A step field that is no step (a bool, a float, a string, negative) or one far ahead is
-    logged in the step in progress; the log closes."""
+    """A step field that is no step (a bool, a float, a string, negative) or one more than LEAD
+    steps ahead is logged in the step in progress; the log closes."""
     log = _log(recorder)
     log.add(*_garbage(step))
     log.add(*_garbage(None, "marker"))
@@ -91,6 +92,30 @@ def test_a_message_whose_step_is_not_the_next_one_goes_to_the_step_in_progress(r
     assert written(log) == 1
     log.close()
     assert ([RUN, "junk"], START) in _logged(recorder)
+
+
+def test_a_pose_up_to_three_steps_ahead_waits_for_its_own_step(recorder):  # noqa: F811
+    """Lockstep under load: the world has published state(k + 1) but not yet ended step k in the
+    log, nor step k - 1, whose messages are all in; an agent already answers waypoint(k + 1)
+    with pose(k + 2). Here k = 3: pose(4) and pose(5) are logged in their own steps, not in
+    step 2 (with one step of lead they were: a failover run's log differed from `swarm sim`'s
+    in session 19's CI)."""
+    assert steplog.LEAD == 3
+    log = _log(recorder)
+    for k in range(3):
+        _whole_step(log, k)
+    log.end_step(0, (0,))
+    log.end_step(1, (0,))
+    assert written(log) == 2  # step 2 is in progress: its end_step has not come
+    for key, data in _state(3, START + 3 * DT):
+        log.add(key, data)
+    log.add(*_waypoint(0, 3, START + 3 * DT))
+    log.add(*_pose(0, 4, START + 4 * DT))  # 2 ahead
+    log.add(*_pose(0, 5, START + 5 * DT))  # 3 ahead (a lag one step longer)
+    log.end_step(2, (0,))
+    log.close()
+    poses = [t for (key, t) in _logged(recorder) if key == ["0", "pose"]]
+    assert poses == [START + k * DT for k in range(6) if k != 3], poses
 
 
 def test_a_message_for_a_step_already_written_goes_to_the_step_in_progress(recorder):  # noqa: F811

@@ -5,11 +5,11 @@ the time stamped inside them, and in the order of a step: clock, targets, the po
 agent id, the measurements by agent id (estimation runs), the waypoints by agent id, the
 estimates, the report, the world's truth report, anything else as it came; then the
 step's viewer records (/scene, /report). A message belongs to the step it names (its
-``step`` field); one without (garbage) or for a step already written goes to the step in
-progress. A step is written once the world has ended it and its report, and every
-planned agent's pose and waypoint (and, estimating, its measurement, the estimates and the
-truth report), are in (zenoh does not order messages from different
-processes), or when the next step ends, whichever comes first. So the in-process run
+``step`` field); one without (garbage), for a step already written or for one more than
+LEAD steps ahead goes to the step in progress. A step is written once the world has ended it
+and its report, and every planned agent's pose and waypoint (and, estimating, its
+measurement, the estimates and the truth report), are in (zenoh does not order messages from
+different processes), or when the next step ends, whichever comes first. So the in-process run
 (swarm sim) and the distributed lockstep run write the same log, message for message.
 
 ``WallLog`` (realtime): every message as it arrives, at the wall clock.
@@ -55,6 +55,13 @@ class _Resends:
 
 
 DONE = "#done"  # marks the done clock among the keys a step has seen
+# How far ahead of the step in progress a message may name its own step (further: garbage, logged
+# in the step in progress, so a bogus step number is not held until the run reaches it). In
+# lockstep, pose(k + 2) needs waypoint(k + 1), hence the world's state(k + 1), which the world
+# publishes after report(k) and before it calls end_step(k) (worldsim.node: recording is off the
+# next step's path); end_step(k - 1) came before, so the step in progress is at least k - 1: 3
+# ahead. With 1, a leader's failover under load put two agents' pose(7) into step 5 (session 19).
+LEAD = 3
 
 
 def _step_of(data: bytes) -> tuple[int | None, bool]:
@@ -106,7 +113,7 @@ class StepLog:
             if not self._resends.is_new(key, data):
                 return
             named, done = _step_of(data)
-            step = named if named is not None and self._open <= named <= self._open + 1 \
+            step = named if named is not None and self._open <= named <= self._open + LEAD \
                 else self._open
             entry = self._steps[step]
             entry.messages.append((*_order(key), self._seq, key, data))
